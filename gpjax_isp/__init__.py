@@ -1,0 +1,16 @@
+"""gpjax_isp: Gaussian process implicit surface potentials for touch-based shape
+estimation, grasp planning and exploration, in JAX.
+
+The library never changes global JAX configuration; enable float64 in your entry
+point (``jax.config.update("jax_enable_x64", True)``) for GP solves.
+"""
+
+from gpjax_isp import posterior
+from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
+
+__all__ = [
+    "GPISP",
+    "Hyperparameters",
+    "default_hyperparameters",
+    "posterior",
+]

@@ -1,0 +1,457 @@
+"""The GPISP model: a Gaussian process implicit surface potential.
+
+Notation: d dimension, N observation points, C capacity (points), R = C (d + 1)
+rows, M query points. Each observation point j owns d + 1 rows in point-major
+order: its value f(x_j) = y_j (0 for a surface point) and the d components of
+its outward normal, observed as the gradient of f. A mask (C, d + 1) says which
+rows hold data; unused rows are identity rows of the Gram matrix, so the lower
+Cholesky factor keeps a fixed (R, R) shape and new observations are appended by
+extending it (thesis 4.5), never by refactorising.
+
+With G the Gram matrix plus noise and jitter on the diagonal, the posterior is
+
+.. math::
+
+    m(x) = m_0(x) + k_x^T \\alpha, \\quad \\alpha = G^{-1}(y - m_0(X)),
+    \\qquad v(x) = k(x, x) - k_x^T G^{-1} k_x,
+
+where a gradient row subtracts the prior mean's gradient (brief §1).
+
+Default hyperparameters (``GPISP.fit`` with None), from the extent
+``L = max_e (max_j x_je - min_j x_je)`` of the observed points (``L = 0.1`` when a
+single point gives no extent, a hand-sized object in metres):
+
+* ``width = L / 3``  (the detail size: a few centimetres for a 10 cm object);
+* ``bias = L / 3``   (the constant prior mean far from data, in the units of x);
+* ``prior_variance = bias ** 2`` (lets data pull the mean through zero, thesis fig. 3.7);
+* ``point_noise = (0.03 * bias) ** 2`` (1 mm standard deviation for a 10 cm object);
+* ``normal_noise = 0.01`` (normals are unit vectors: about 0.1 standard deviation).
+
+Jitter: ``jitter * prior row variance`` is added to every observed diagonal entry
+(``sp2`` on value rows, ``sp2 / w^2`` on gradient rows), 1e-10 in float64 and 1e-6
+in float32 by default, so duplicate points with zero noise stay positive definite.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from functools import partial
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from kernels import SquaredExponential, gram
+from gpjax_isp import validation as V
+
+__all__ = ["GPISP", "default_hyperparameters", "Hyperparameters"]
+
+DEFAULT_EXTENT = 0.1
+WIDTH_FRACTION = 1.0 / 3.0
+BIAS_FRACTION = 1.0 / 3.0
+POINT_NOISE_FRACTION = 0.03
+DEFAULT_NORMAL_NOISE = 0.01
+DEFAULT_JITTER = {jnp.dtype(jnp.float64): 1e-10, jnp.dtype(jnp.float32): 1e-6}
+
+
+class Hyperparameters(NamedTuple):
+    """Hyperparameters derived from the data's extent (module docstring rule)."""
+
+    width: float
+    bias: float
+    prior_variance: float
+    point_noise: float
+    normal_noise: float
+
+
+def default_hyperparameters(points) -> Hyperparameters:
+    """Hyperparameters derived from the extent of ``points`` (N, d); see the module rule."""
+    pts = np.asarray(points, dtype=float)
+    extent = float(np.max(np.ptp(pts, axis=0))) if pts.shape[0] > 1 else 0.0
+    if not extent > 0.0:
+        extent = DEFAULT_EXTENT
+    width = WIDTH_FRACTION * extent
+    bias = BIAS_FRACTION * extent
+    return Hyperparameters(
+        width=width,
+        bias=bias,
+        prior_variance=bias**2,
+        point_noise=(POINT_NOISE_FRACTION * bias) ** 2,
+        normal_noise=DEFAULT_NORMAL_NOISE,
+    )
+
+
+def _prior_mean_and_gradient(prior, bias, points):
+    """m0 (N,) and grad m0 (N, d) at points (N, d)."""
+    if prior is None:
+        n, d = points.shape
+        return jnp.full((n,), bias, points.dtype), jnp.zeros((n, d), points.dtype)
+    return prior.mean(points), prior.gradient(points)
+
+
+def _diagonal(kernel, noise, mask, jitter):
+    """Noise plus jitter on observed rows, one on unobserved rows; (C, d+1) -> (R,)."""
+    d = noise.shape[-1] - 1
+    row_var = jnp.concatenate(
+        [kernel.prior_variance[None], jnp.full((d,), 1.0, noise.dtype) * kernel.prior_variance / kernel.width**2]
+    )
+    diag = jnp.where(mask, noise + jitter * row_var, 1.0)
+    return diag.reshape(-1)
+
+
+def _residuals(prior, bias, points, targets, mask):
+    m0, dm0 = _prior_mean_and_gradient(prior, bias, points)
+    prior_rows = jnp.concatenate([m0[:, None], dm0], axis=1)
+    return jnp.where(mask, targets - prior_rows, 0.0).reshape(-1)
+
+
+def _solve(cholesky, rhs):
+    z = jax.scipy.linalg.solve_triangular(cholesky, rhs, lower=True)
+    return jax.scipy.linalg.solve_triangular(cholesky.T, z, lower=False)
+
+
+@partial(jax.jit)
+def _factorise(kernel, points, mask, noise, jitter):
+    g = gram(kernel, points, mask)
+    g = g + jnp.diag(_diagonal(kernel, noise, mask, jitter))
+    return jnp.linalg.cholesky(g)
+
+
+@jax.jit
+def _fit_arrays(kernel, bias, prior, points, mask, targets, noise, jitter):
+    chol = _factorise(kernel, points, mask, noise, jitter)
+    alpha = _solve(chol, _residuals(prior, bias, points, targets, mask))
+    ok = jnp.all(jnp.isfinite(chol)) & jnp.all(jnp.isfinite(alpha))
+    return chol, alpha, ok
+
+
+@jax.jit
+def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise):
+    """Extends the Cholesky factor by the rows of the new points, O(R^2 b) for b new rows."""
+    c, d1 = model.mask.shape
+    b = new_points.shape[0]
+    start = model.count.astype(jnp.int32)
+    zero = jnp.zeros((), jnp.int32)
+    fits = start + b <= c
+    kernel = model.kernel
+    cross = gram(kernel, model.points, model.mask, new_points, new_mask)  # (R, b d1)
+    v = jax.scipy.linalg.solve_triangular(model.cholesky, cross, lower=True)
+    block = gram(kernel, new_points, new_mask) + jnp.diag(_diagonal(kernel, new_noise, new_mask, model.jitter))
+    l22 = jnp.linalg.cholesky(block - v.T @ v)
+    slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))
+    chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (start * d1, zero))
+    points = jax.lax.dynamic_update_slice(model.points, new_points, (start, zero))
+    mask = jax.lax.dynamic_update_slice(model.mask, new_mask, (start, zero))
+    targets = jax.lax.dynamic_update_slice(model.targets, new_targets, (start, zero))
+    noise = jax.lax.dynamic_update_slice(model.noise, new_noise, (start, zero))
+    alpha = _solve(chol, _residuals(model.prior, model.bias, points, targets, mask))
+    ok = model.ok & fits & jnp.all(jnp.isfinite(l22)) & jnp.all(jnp.isfinite(alpha))
+    return dataclasses.replace(
+        model, points=points, mask=mask, targets=targets, noise=noise, cholesky=chol,
+        alpha=alpha, count=start + b, ok=ok,
+    )
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class GPISP:
+    """Posterior of a GP implicit surface potential with a fixed capacity.
+
+    Build with :meth:`GPISP.fit`, extend with :meth:`GPISP.add`. Every field is a
+    pytree leaf, so models of equal capacity share compiled code and a stack of
+    models (e.g. different widths) passes through ``jax.vmap``.
+
+    Attributes:
+      kernel: squared-exponential kernel (width w, prior variance sp2).
+      bias: () constant prior mean mu0, used when ``prior`` is None.
+      prior: None or an analytic shape potential (with ``mean``/``gradient``/``hessian``)
+        used as the prior mean m0.
+      points: (C, d) observation points; rows past ``count`` are unused.
+      mask: (C, d + 1) bool, observed rows (value, normal components).
+      targets: (C, d + 1) observed values and normal components.
+      noise: (C, d + 1) noise variances of the rows.
+      cholesky: (R, R) lower Cholesky factor of the Gram matrix plus noise.
+      alpha: (R,) G^-1 (y - m0(X)).
+      count: () int, number of observation points held.
+      jitter: () relative diagonal jitter.
+      default_point_noise, default_normal_noise: () noise variances ``add`` uses
+        when given none.
+      ok: () bool, False when a factorisation failed or capacity overflowed
+        inside a traced call (a per-model status; host calls raise instead).
+    """
+
+    kernel: SquaredExponential
+    bias: jax.Array
+    prior: Any
+    points: jax.Array
+    mask: jax.Array
+    targets: jax.Array
+    noise: jax.Array
+    cholesky: jax.Array
+    alpha: jax.Array
+    count: jax.Array
+    jitter: jax.Array
+    default_point_noise: jax.Array
+    default_normal_noise: jax.Array
+    ok: jax.Array
+
+    # ----------------------------------------------------------------- sizes
+    @property
+    def dim(self) -> int:
+        return self.points.shape[-1]
+
+    @property
+    def capacity(self) -> int:
+        return self.points.shape[-2]
+
+    @property
+    def width(self) -> jax.Array:
+        return self.kernel.width
+
+    @property
+    def prior_variance(self) -> jax.Array:
+        return self.kernel.prior_variance
+
+    @property
+    def dtype(self):
+        return self.points.dtype
+
+    # ----------------------------------------------------------- construction
+    @classmethod
+    def fit(
+        cls,
+        points,
+        normals=None,
+        *,
+        values=None,
+        width=None,
+        prior_variance=None,
+        bias=None,
+        prior=None,
+        point_noise=None,
+        normal_noise=None,
+        capacity: int | None = None,
+        jitter=None,
+    ) -> "GPISP":
+        """Conditions the GP prior on surface points, normals and values.
+
+        Args:
+          points: (N, d) observation points, d >= 1.
+          normals: (N, d) outward normals (normalised here; a zero normal is an
+            error) or None for value-only observations.
+          values: (N,) observed potential values, default 0 (surface points).
+          width: covariance width w > 0; None: ``L / 3`` (module docstring).
+          prior_variance: sp2 > 0; None: ``bias ** 2``.
+          bias: constant prior mean mu0; None: ``L / 3``.
+          prior: None for the constant bias, or a shape potential used as prior mean.
+          point_noise: value noise variance, scalar or (N,); None: ``(0.03 bias)^2``.
+          normal_noise: normal noise variance, scalar or (N,); None: 0.01.
+          capacity: number of observation points the model can hold (>= N);
+            None: N. Adding up to capacity never changes array shapes.
+          jitter: relative diagonal jitter; None: 1e-10 (float64) / 1e-6 (float32).
+
+        Returns:
+          The posterior model. Raises ``ValueError`` naming the argument for bad
+          input and when the Gram matrix is not positive definite.
+        """
+        dtype = V.float_dtype(points, normals, values)
+        pts = V.as_float_array("points", points, dtype, ndim=2)
+        n, d = pts.shape
+        if n == 0 or d == 0:
+            raise ValueError(f"points must have shape (N, d) with N, d >= 1, got {tuple(pts.shape)}")
+        traced = V.is_traced(points, width, prior_variance, bias, point_noise, normal_noise)
+        defaults = None if V.is_traced(points) else default_hyperparameters(pts)
+
+        def resolve(name, given, default_of):
+            if given is not None:
+                V.check_positive(name, given)
+                return V.as_float_array(name, given, dtype, ndim=0)
+            if defaults is None:
+                raise ValueError(f"{name} must be given when points are traced (no extent on the host)")
+            return jnp.asarray(default_of(defaults), dtype)
+
+        w = resolve("width", width, lambda h: h.width)
+        b = resolve("bias", bias, lambda h: h.bias)
+        sp2 = b**2 if prior_variance is None else resolve("prior_variance", prior_variance, None)
+        pn_default = (POINT_NOISE_FRACTION * b) ** 2
+        nn_default = jnp.asarray(DEFAULT_NORMAL_NOISE, dtype)
+        if capacity is None:
+            capacity = n
+        if not isinstance(capacity, (int, np.integer)) or isinstance(capacity, bool):
+            raise TypeError(f"capacity must be an int, got {type(capacity).__name__}")
+        if capacity < n:
+            raise ValueError(f"capacity ({capacity}) is smaller than the number of points ({n})")
+        jit_value = DEFAULT_JITTER[jnp.dtype(dtype)] if jitter is None else jitter
+        V.check_positive("jitter", jit_value, allow_zero=True)
+        _check_prior(prior, d)
+
+        obs = _observations(pts, normals, values, point_noise, normal_noise, pn_default, nn_default, dtype)
+        kernel = SquaredExponential(width=w, prior_variance=sp2)
+        pad = capacity - n
+        points_c = jnp.concatenate([obs.points, jnp.zeros((pad, d), dtype)])
+        mask_c = jnp.concatenate([obs.mask, jnp.zeros((pad, d + 1), bool)])
+        targets_c = jnp.concatenate([obs.targets, jnp.zeros((pad, d + 1), dtype)])
+        noise_c = jnp.concatenate([obs.noise, jnp.ones((pad, d + 1), dtype)])
+        jit_arr = jnp.asarray(jit_value, dtype)
+        chol, alpha, ok = _fit_arrays(kernel, b, prior, points_c, mask_c, targets_c, noise_c, jit_arr)
+        model = cls(
+            kernel=kernel, bias=b, prior=prior, points=points_c, mask=mask_c, targets=targets_c,
+            noise=noise_c, cholesky=chol, alpha=alpha, count=jnp.asarray(n, jnp.int32), jitter=jit_arr,
+            default_point_noise=pn_default, default_normal_noise=nn_default, ok=ok,
+        )
+        if not traced and not bool(ok):
+            raise ValueError(
+                "the Gram matrix is not positive definite for these points and noises; "
+                "increase point_noise, normal_noise or jitter"
+            )
+        return model
+
+    def add(self, points, normals=None, *, values=None, point_noise=None, normal_noise=None) -> "GPISP":
+        """Conditions on more observations by appending rows to the Cholesky factor.
+
+        Costs O(R^2 b) for b new rows instead of the O(R^3) of a refit; the result
+        equals ``fit`` on all observations. Arguments as in :meth:`fit`; noises
+        default to the model's defaults. Raises ``ValueError`` past capacity.
+
+        Returns:
+          A new model; ``self`` is unchanged.
+        """
+        dtype = self.dtype
+        pts = V.as_float_array("points", points, dtype, ndim=(1, 2))
+        if pts.ndim == 1:
+            pts = pts[None]
+            normals = None if normals is None else jnp.asarray(normals)[None]
+            values = None if values is None else jnp.reshape(jnp.asarray(values), (1,))
+        if pts.shape[1] != self.dim:
+            raise ValueError(f"points must have {self.dim} columns like the model, got shape {tuple(pts.shape)}")
+        if not V.is_traced(self.count):
+            held = int(self.count)
+            if held + pts.shape[0] > self.capacity:
+                raise ValueError(
+                    f"points: adding {pts.shape[0]} to {held} exceeds the capacity of {self.capacity}; "
+                    f"fit with a larger capacity"
+                )
+        obs = _observations(pts, normals, values, point_noise, normal_noise,
+                            self.default_point_noise, self.default_normal_noise, dtype)
+        model = _append_arrays(self, obs.points, obs.mask, obs.targets, obs.noise)
+        if not V.is_traced(model.ok) and not bool(model.ok):
+            raise ValueError("the extended Gram matrix is not positive definite; increase the noise or jitter")
+        return model
+
+    def refit(self) -> "GPISP":
+        """Refactorises from scratch (same arrays); useful to check incremental updates."""
+        chol, alpha, ok = _fit_arrays(self.kernel, self.bias, self.prior, self.points, self.mask,
+                                      self.targets, self.noise, self.jitter)
+        return dataclasses.replace(self, cholesky=chol, alpha=alpha, ok=ok)
+
+    # ---------------------------------------------------------------- queries
+    def prior_mean(self, x):
+        from gpjax_isp import posterior
+
+        return posterior.prior_mean(self, x)
+
+    def mean(self, x, *, autodiff: bool = False):
+        """Posterior mean m(x); x (d,) -> () or (M, d) -> (M,)."""
+        from gpjax_isp import posterior
+
+        return posterior.mean(self, x)
+
+    def gradient(self, x, *, autodiff: bool = False):
+        """Gradient of the mean; (d,) -> (d,), (M, d) -> (M, d). Closed form unless ``autodiff``."""
+        from gpjax_isp import posterior
+
+        return posterior.gradient_autodiff(self, x) if autodiff else posterior.gradient(self, x)
+
+    def hessian(self, x, *, autodiff: bool = False):
+        """Hessian of the mean; (d,) -> (d, d), (M, d) -> (M, d, d)."""
+        from gpjax_isp import posterior
+
+        return posterior.hessian_autodiff(self, x) if autodiff else posterior.hessian(self, x)
+
+    def variance(self, x):
+        """Posterior variance v(x); (d,) -> (), (M, d) -> (M,)."""
+        from gpjax_isp import posterior
+
+        return posterior.variance(self, x)
+
+    def variance_gradient(self, x, *, autodiff: bool = False):
+        """Gradient of the variance; (d,) -> (d,), (M, d) -> (M, d)."""
+        from gpjax_isp import posterior
+
+        return posterior.variance_gradient_autodiff(self, x) if autodiff else posterior.variance_gradient(self, x)
+
+    def __call__(self, x):
+        return self.mean(x)
+
+    @property
+    def max_variance(self) -> jax.Array:
+        """Vmax = k(x, x) = sp2, the variance far from all data."""
+        return self.kernel.prior_variance
+
+    def observed(self):
+        """The held observations as host NumPy arrays: points (N, d), normals (N, d) (NaN
+        rows where none), values (N,)."""
+        n = int(self.count)
+        pts = np.asarray(self.points[:n])
+        mask = np.asarray(self.mask[:n])
+        tg = np.asarray(self.targets[:n])
+        normals = np.where(mask[:, 1:], tg[:, 1:], np.nan)
+        return pts, normals, tg[:, 0]
+
+
+def _check_prior(prior, d):
+    if prior is None:
+        return
+    for attr in ("mean", "gradient"):
+        if not callable(getattr(prior, attr, None)):
+            raise TypeError(f"prior must be None or a shape potential with .mean/.gradient, got {type(prior).__name__}")
+    pdim = getattr(prior, "dim", d)
+    if pdim != d:
+        raise ValueError(f"prior has dimension {pdim} but points have {d}")
+
+
+@dataclasses.dataclass(frozen=True)
+class _Observations:
+    points: jax.Array
+    mask: jax.Array
+    targets: jax.Array
+    noise: jax.Array
+
+
+def _per_point(name, value, n, dtype):
+    arr = V.as_float_array(name, value, dtype, ndim=(0, 1))
+    if arr.ndim == 1 and arr.shape[0] != n:
+        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {tuple(arr.shape)}")
+    V.check_positive(name, arr, allow_zero=True)
+    return jnp.broadcast_to(arr, (n,))
+
+
+def _observations(pts, normals, values, point_noise, normal_noise, pn_default, nn_default, dtype):
+    """Validates and packs observations into (N, d+1) rows: value, then normal components."""
+    n, d = pts.shape
+    if values is None:
+        vals = jnp.zeros((n,), dtype)
+    else:
+        vals = V.as_float_array("values", values, dtype, ndim=1)
+        if vals.shape[0] != n:
+            raise ValueError(f"values must have shape ({n},), got {tuple(vals.shape)}")
+    pn = _per_point("point_noise", pn_default if point_noise is None else point_noise, n, dtype)
+    nn = _per_point("normal_noise", nn_default if normal_noise is None else normal_noise, n, dtype)
+    if normals is None:
+        nrm = jnp.zeros((n, d), dtype)
+        mask = jnp.concatenate([jnp.ones((n, 1), bool), jnp.zeros((n, d), bool)], axis=1)
+    else:
+        nrm = V.as_float_array("normals", normals, dtype, ndim=2)
+        if nrm.shape != (n, d):
+            raise ValueError(f"normals must have shape {(n, d)} like points, got {tuple(nrm.shape)}")
+        length = jnp.linalg.norm(nrm, axis=1)
+        if not V.is_traced(length):
+            tiny = np.asarray(length) <= 1e-12
+            if np.any(tiny):
+                raise ValueError(f"normals has a zero-length row at index {int(np.argmax(tiny))}")
+        nrm = nrm / length[:, None]
+        mask = jnp.ones((n, d + 1), bool)
+    targets = jnp.concatenate([vals[:, None], nrm], axis=1)
+    noise = jnp.concatenate([pn[:, None], jnp.broadcast_to(nn[:, None], (n, d))], axis=1)
+    return _Observations(points=pts, mask=mask, targets=targets, noise=noise)

@@ -1,0 +1,253 @@
+"""Posterior queries of a GPISP: mean, gradient, Hessian, variance, variance gradient.
+
+Notation: d dimension, C capacity (points), R = C (d + 1) rows, M queries,
+r_j = x - x_j, w width, k_j = k(x, x_j), alpha reshaped to (C, d + 1) as a value
+weight a_j and a gradient weight g_j (d,). The closed forms (brief §1, thesis A.2):
+
+.. math::
+
+    m(x) = m_0(x) + \\sum_j k_j A_j, \\quad A_j = a_j + r_j \\cdot g_j / w^2
+
+    \\nabla m(x) = \\nabla m_0(x) + \\sum_j k_j (g_j - A_j r_j) / w^2
+
+    H m(x) = H m_0(x) + \\sum_j k_j (A_j r_j r_j^T - r_j g_j^T - g_j r_j^T) / w^4
+             - I \\sum_j k_j A_j / w^2
+
+    v(x) = k(x, x) - k_x^T G^{-1} k_x, \\quad
+    \\nabla v(x) = -2 (\\partial k_x / \\partial x)^T G^{-1} k_x
+
+The variance gradient reuses the gradient formula with the per-query weights
+beta = G^-1 k_x in place of alpha. Every query takes a point (d,) or a batch
+(M, d) and works through batches in chunks, so memory stays linear in M (never a
+query-by-query block). The ``*_autodiff`` variants differentiate the posterior
+mean and variance of a single point with JAX and exist to check the closed forms.
+"""
+
+from __future__ import annotations
+
+from functools import partial
+
+import jax
+import jax.numpy as jnp
+
+from kernels import cross_covariance
+
+__all__ = [
+    "prior_mean",
+    "mean",
+    "gradient",
+    "mean_and_gradient",
+    "hessian",
+    "variance",
+    "variance_gradient",
+    "variance_and_gradient",
+    "gradient_autodiff",
+    "hessian_autodiff",
+    "variance_gradient_autodiff",
+    "mean_single",
+    "variance_single",
+    "posterior_covariance",
+    "sample",
+]
+
+MEAN_CHUNK = 8192
+VARIANCE_CHUNK = 2048
+
+
+def _as_batch(model, x):
+    x = jnp.asarray(x, model.dtype)
+    if x.ndim not in (1, 2) or x.shape[-1] != model.dim:
+        raise ValueError(f"x must have shape ({model.dim},) or (M, {model.dim}), got {tuple(x.shape)}")
+    return x.ndim == 1, jnp.atleast_2d(x)
+
+
+def _chunked(fn, x, chunk):
+    """Applies fn (M', d) -> pytree of (M', ...) over x (M, d) in chunks of ``chunk`` rows."""
+    m = x.shape[0]
+    if m <= chunk:
+        return fn(x)
+    n_chunks = -(-m // chunk)
+    pad = n_chunks * chunk - m
+    xp = jnp.concatenate([x, jnp.broadcast_to(x[-1:], (pad, x.shape[1]))]) if pad else x
+    out = jax.lax.map(fn, xp.reshape(n_chunks, chunk, x.shape[1]))
+    return jax.tree_util.tree_map(lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:m], out)
+
+
+def _query(model, x, fn, chunk):
+    single, xb = _as_batch(model, x)
+    out = _chunked(partial(fn, model), xb, chunk)
+    return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
+
+
+def _prior_terms(model, x, order):
+    """m0, grad m0, Hessian m0 at x (M, d), up to ``order``."""
+    m, d = x.shape
+    if model.prior is None:
+        terms = [jnp.full((m,), model.bias, x.dtype), jnp.zeros((m, d), x.dtype), jnp.zeros((m, d, d), x.dtype)]
+        return terms[: order + 1]
+    fns = [model.prior.mean, model.prior.gradient, model.prior.hessian]
+    return [f(x) for f in fns[: order + 1]]
+
+
+def _centre(model):
+    """A reference point among the data; distances are taken relative to it for accuracy."""
+    w = model.mask[:, 0] | model.mask[:, 1]
+    total = jnp.maximum(jnp.sum(w), 1)
+    return jnp.sum(jnp.where(w[:, None], model.points, 0.0), axis=0) / total
+
+
+def _weights(model):
+    a = model.alpha.reshape(model.capacity, model.dim + 1)
+    return a[:, 0], a[:, 1:]
+
+
+def _mean_gradient_chunk(model, x):
+    """Mean (M,) and gradient (M, d) by matrix products over the C points."""
+    w2 = model.kernel.width**2
+    c = _centre(model)
+    xq = x - c
+    xo = model.points - c
+    a_v, a_g = _weights(model)
+    sq = jnp.sum(xq * xq, 1)[:, None] + jnp.sum(xo * xo, 1)[None, :] - 2.0 * xq @ xo.T
+    k = model.kernel.prior_variance * jnp.exp(-jnp.maximum(sq, 0.0) / (2.0 * w2))
+    s = xq @ a_g.T - jnp.sum(xo * a_g, 1)[None, :]
+    b = k * (a_v[None, :] + s / w2)
+    m0, dm0 = _prior_terms(model, x, 1)
+    mean_ = m0 + jnp.sum(b, 1)
+    grad = dm0 + (b @ xo - xq * jnp.sum(b, 1)[:, None] + k @ a_g) / w2
+    return mean_, grad
+
+
+def _hessian_chunk(model, x):
+    w2 = model.kernel.width**2
+    a_v, a_g = _weights(model)
+    r = x[:, None, :] - model.points[None, :, :]
+    k = model.kernel.prior_variance * jnp.exp(-jnp.sum(r * r, -1) / (2.0 * w2))
+    big_a = a_v[None, :] + jnp.einsum("mje,je->mj", r, a_g) / w2
+    b = k * big_a
+    rg = jnp.einsum("mj,mje,js->mes", k, r, a_g)
+    hess = (jnp.einsum("mj,mje,mjs->mes", b, r, r) - rg - jnp.swapaxes(rg, 1, 2)) / w2**2
+    hess = hess - jnp.eye(model.dim, dtype=x.dtype) * (jnp.sum(b, 1) / w2)[:, None, None]
+    return _prior_terms(model, x, 2)[2] + hess
+
+
+def _variance_chunk(model, x, with_gradient):
+    kx = cross_covariance(model.kernel, x, model.points, model.mask)  # (M, R)
+    v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)  # (R, M)
+    var = model.kernel.prior_variance - jnp.sum(v * v, 0)
+    if not with_gradient:
+        return var
+    beta = jax.scipy.linalg.solve_triangular(model.cholesky.T, v, lower=False)  # (R, M)
+    beta = beta.T.reshape(x.shape[0], model.capacity, model.dim + 1)
+    w2 = model.kernel.width**2
+    r = x[:, None, :] - model.points[None, :, :]
+    k = model.kernel.prior_variance * jnp.exp(-jnp.sum(r * r, -1) / (2.0 * w2))
+    b_v, b_g = beta[..., 0], beta[..., 1:]
+    b = k * (b_v + jnp.sum(r * b_g, -1) / w2)
+    grad_kx_beta = (jnp.sum(k[..., None] * b_g, 1) - jnp.sum(b[..., None] * r, 1)) / w2
+    return var, -2.0 * grad_kx_beta
+
+
+# ------------------------------------------------------------------ public API
+def prior_mean(model, x, *, chunk: int = MEAN_CHUNK):
+    """Prior mean m0(x): the bias or the shape prior; (d,) -> (), (M, d) -> (M,)."""
+    return _query(model, x, lambda mdl, xb: _prior_terms(mdl, xb, 0)[0], chunk)
+
+
+def mean_and_gradient(model, x, *, chunk: int = MEAN_CHUNK):
+    """(m(x), grad m(x)) in closed form; shapes () and (d,) per point."""
+    return _query(model, x, _mean_gradient_chunk, chunk)
+
+
+def mean(model, x, *, chunk: int = MEAN_CHUNK):
+    """Posterior mean m(x) = m0(x) + k_x^T alpha; (d,) -> (), (M, d) -> (M,)."""
+    return mean_and_gradient(model, x, chunk=chunk)[0]
+
+
+def gradient(model, x, *, chunk: int = MEAN_CHUNK):
+    """Gradient of the posterior mean, closed form; (d,) -> (d,), (M, d) -> (M, d)."""
+    return mean_and_gradient(model, x, chunk=chunk)[1]
+
+
+def hessian(model, x, *, chunk: int = MEAN_CHUNK // 4):
+    """Hessian of the posterior mean, closed form; (d,) -> (d, d), (M, d) -> (M, d, d)."""
+    return _query(model, x, _hessian_chunk, chunk)
+
+
+def variance(model, x, *, chunk: int = VARIANCE_CHUNK):
+    """Posterior variance v(x) = sp2 - k_x^T G^-1 k_x; (d,) -> (), (M, d) -> (M,)."""
+    return _query(model, x, partial(_variance_chunk, with_gradient=False), chunk)
+
+
+def variance_and_gradient(model, x, *, chunk: int = VARIANCE_CHUNK):
+    """(v(x), grad v(x)) with grad v = -2 (d k_x / dx)^T G^-1 k_x, closed form."""
+    return _query(model, x, partial(_variance_chunk, with_gradient=True), chunk)
+
+
+def variance_gradient(model, x, *, chunk: int = VARIANCE_CHUNK):
+    """Gradient of the posterior variance, closed form; (d,) -> (d,), (M, d) -> (M, d)."""
+    return variance_and_gradient(model, x, chunk=chunk)[1]
+
+
+def mean_single(model, x):
+    """m(x) of one point (d,) -> () from the full cross-covariance vector; autodiff base."""
+    kx = cross_covariance(model.kernel, x[None], model.points, model.mask)[0]
+    return _prior_terms(model, x[None], 0)[0][0] + kx @ model.alpha
+
+
+def variance_single(model, x):
+    """v(x) of one point (d,) -> () = sp2 - |L^-1 k_x|^2; autodiff base."""
+    kx = cross_covariance(model.kernel, x[None], model.points, model.mask)[0]
+    v = jax.scipy.linalg.solve_triangular(model.cholesky, kx, lower=True)
+    return model.kernel.prior_variance - v @ v
+
+
+def _autodiff(model, x, single_fn):
+    single, xb = _as_batch(model, x)
+    out = jax.vmap(lambda p: single_fn(model, p))(xb)
+    return out[0] if single else out
+
+
+def gradient_autodiff(model, x):
+    """jax.grad of the posterior mean; same shapes as :func:`gradient`."""
+    return _autodiff(model, x, jax.grad(mean_single, argnums=1))
+
+
+def hessian_autodiff(model, x):
+    """jax.hessian of the posterior mean; same shapes as :func:`hessian`."""
+    return _autodiff(model, x, jax.hessian(mean_single, argnums=1))
+
+
+def variance_gradient_autodiff(model, x):
+    """jax.grad of the posterior variance; same shapes as :func:`variance_gradient`."""
+    return _autodiff(model, x, jax.grad(variance_single, argnums=1))
+
+
+def posterior_covariance(model, x):
+    """Joint posterior mean (M,) and covariance (M, M) of the values f(x_m), x (M, d)."""
+    _, xb = _as_batch(model, x)
+    from kernels import gram
+
+    kxx = gram(model.kernel, xb, jnp.zeros((xb.shape[0], model.dim + 1), bool).at[:, 0].set(True))
+    kxx = kxx.reshape(xb.shape[0], model.dim + 1, xb.shape[0], model.dim + 1)[:, 0, :, 0]
+    kx = cross_covariance(model.kernel, xb, model.points, model.mask)
+    v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)
+    return mean(model, xb), kxx - v.T @ v
+
+
+def sample(model, x, key, num_samples: int = 1, *, jitter: float | None = None):
+    """Joint samples of the posterior function values at points x (M, d).
+
+    Draws f = m + L_* z with L_* the Cholesky factor of the posterior covariance
+    plus ``jitter * sp2`` on its diagonal (default 1e-8 in float64, 1e-4 in float32).
+
+    Returns:
+      (num_samples, M) function values.
+    """
+    mu, cov = posterior_covariance(model, x)
+    if jitter is None:
+        jitter = 1e-8 if mu.dtype == jnp.float64 else 1e-4
+    cov = 0.5 * (cov + cov.T) + jitter * model.kernel.prior_variance * jnp.eye(mu.shape[0], dtype=mu.dtype)
+    chol = jnp.linalg.cholesky(cov)
+    z = jax.random.normal(key, (num_samples, mu.shape[0]), mu.dtype)
+    return mu[None, :] + z @ chol.T

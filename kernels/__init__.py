@@ -1,0 +1,15 @@
+"""Squared-exponential kernel with closed-form derivative blocks.
+
+This package depends on nothing else in the project.
+"""
+
+from kernels.gram import cross_covariance, cross_covariance_gradient, gram, rows_per_point
+from kernels.squared_exponential import SquaredExponential
+
+__all__ = [
+    "SquaredExponential",
+    "cross_covariance",
+    "cross_covariance_gradient",
+    "gram",
+    "rows_per_point",
+]

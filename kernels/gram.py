@@ -1,0 +1,120 @@
+"""Gram and cross-covariance assembly for mixed value and gradient observations.
+
+Notation: N observation points X (N, d); M query points x (M, d); each observation
+point owns d + 1 rows in point-major order, row ``j * (d + 1) + c``: c = 0 the value
+f(x_j), c = 1..d the gradient component df/dx_{c-1}(x_j). A boolean ``mask``
+(N, d + 1) says which rows are observed; unobserved rows and columns are zero in
+the covariances so that a Gram matrix padded with the identity on those rows
+factorises into a block-identity Cholesky factor (fixed capacity).
+
+All functions are vectorised over points (no Python loops) and jit/vmap-able.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from kernels.squared_exponential import SquaredExponential
+
+__all__ = ["gram", "cross_covariance", "cross_covariance_gradient", "rows_per_point"]
+
+
+def rows_per_point(dim: int) -> int:
+    """Number of observation rows a point owns: 1 value + dim gradient components."""
+    return dim + 1
+
+
+def _pairwise(kernel: SquaredExponential, a: jax.Array, b: jax.Array):
+    """u = (a_i - b_j) / w^2 (P, Q, d) and k(a_i, b_j) (P, Q)."""
+    w2 = kernel.width**2
+    r = a[:, None, :] - b[None, :, :]
+    sq = jnp.sum(r * r, axis=-1)
+    k = kernel.prior_variance * jnp.exp(-sq / (2.0 * w2))
+    return r / w2, k
+
+
+def gram(
+    kernel: SquaredExponential,
+    points: jax.Array,
+    mask: jax.Array | None = None,
+    other_points: jax.Array | None = None,
+    other_mask: jax.Array | None = None,
+) -> jax.Array:
+    """Prior covariance between observation rows, without noise.
+
+    Args:
+      kernel: the squared-exponential kernel.
+      points: (N, d) observation points (rows of the result).
+      mask: (N, d + 1) bool, observed rows; None observes all.
+      other_points: (P, d) points of the columns; None means ``points``.
+      other_mask: (P, d + 1) bool; None means ``mask`` when ``other_points`` is None,
+        else all observed.
+
+    Returns:
+      (N (d+1), P (d+1)) matrix whose (i, j) block is ``kernel.joint_block(x_i, y_j)``,
+      with unobserved rows and columns zeroed.
+    """
+    if other_points is None:
+        other_points, other_mask = points, mask
+    n, d = points.shape
+    p = other_points.shape[0]
+    u, k = _pairwise(kernel, points, other_points)
+    w2 = kernel.width**2
+    eye = jnp.eye(d, dtype=u.dtype)
+    top_left = k[..., None, None]
+    top_right = (u * k[..., None])[..., None, :]
+    bottom_left = (-u * k[..., None])[..., :, None]
+    bottom_right = (eye / w2 - u[..., :, None] * u[..., None, :]) * k[..., None, None]
+    top = jnp.concatenate([top_left, top_right], axis=-1)
+    bottom = jnp.concatenate([bottom_left, bottom_right], axis=-1)
+    blocks = jnp.concatenate([top, bottom], axis=-2)  # (N, P, d+1, d+1)
+    g = jnp.transpose(blocks, (0, 2, 1, 3)).reshape(n * (d + 1), p * (d + 1))
+    if mask is not None:
+        g = g * mask.reshape(-1).astype(g.dtype)[:, None]
+    if other_mask is not None:
+        g = g * other_mask.reshape(-1).astype(g.dtype)[None, :]
+    return g
+
+
+def cross_covariance(
+    kernel: SquaredExponential, queries: jax.Array, points: jax.Array, mask: jax.Array | None = None
+) -> jax.Array:
+    """cov(f(x_m), observation rows).
+
+    Args:
+      queries: (M, d) query points.
+      points: (N, d) observation points.
+      mask: (N, d + 1) bool or None.
+
+    Returns:
+      (M, N (d+1)): per point j the value entry k(x, x_j) and gradient entries
+      (x - x_j)_e / w^2 k(x, x_j).
+    """
+    m_q = queries.shape[0]
+    u, k = _pairwise(kernel, queries, points)
+    rows = jnp.concatenate([k[..., None], u * k[..., None]], axis=-1)  # (M, N, d+1)
+    if mask is not None:
+        rows = rows * mask.astype(rows.dtype)
+    return rows.reshape(m_q, -1)
+
+
+def cross_covariance_gradient(
+    kernel: SquaredExponential, queries: jax.Array, points: jax.Array, mask: jax.Array | None = None
+) -> jax.Array:
+    """cov(grad f(x_m), observation rows) = d/dx of ``cross_covariance``.
+
+    Returns:
+      (M, d, N (d+1)): value entries -u_e k, gradient entries (delta_es / w^2 - u_e u_s) k
+      with u = (x - x_j) / w^2.
+    """
+    m_q, d = queries.shape
+    u, k = _pairwise(kernel, queries, points)
+    w2 = kernel.width**2
+    eye = jnp.eye(d, dtype=u.dtype)
+    value = -u * k[..., None]  # (M, N, d): [m, j, e]
+    grad = (eye / w2 - u[..., :, None] * u[..., None, :]) * k[..., None, None]  # [m, j, e, s]
+    rows = jnp.concatenate([value[..., None], grad], axis=-1)  # (M, N, d, d+1)
+    if mask is not None:
+        rows = rows * mask.astype(rows.dtype)[None, :, None, :]
+    return jnp.transpose(rows, (0, 2, 1, 3)).reshape(m_q, d, -1)

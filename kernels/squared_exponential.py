@@ -20,8 +20,8 @@ gradient_value         d/da_e k = -u_e k                              (d,)
 gradient_gradient      (delta_es / w^2 - u_e u_s) k                   (d, d)
 hessian_value          (u_e u_s - delta_es / w^2) k                   (d, d)
 hessian_gradient       d^2/da_e da_s d/db_t k                         (d, d, d)
-                       = (delta_es u_t + delta_et u_s + delta_st u_e)
-                       k / w^2 - u_e u_s u_t k
+                       = u_e u_s u_t k - (delta_es u_t + delta_et u_s
+                       + delta_st u_e) k / w^2
 =====================  =============================================  ===========
 
 Indices of a block follow its arguments: the first group differentiates ``a``,
@@ -81,7 +81,7 @@ class SquaredExponential:
     def hessian_gradient(self, a: jax.Array, b: jax.Array) -> jax.Array:
         """cov(d^2f/da_e da_s(a), df/db_t(b)); -> (d, d, d).
 
-        Equals (delta_es u_t + delta_et u_s + delta_st u_e) k / w^2 - u_e u_s u_t k
+        Equals u_e u_s u_t k - (delta_es u_t + delta_et u_s + delta_st u_e) k / w^2
         with u = (a - b) / w^2.
         """
         w2 = self.width**2
@@ -92,7 +92,7 @@ class SquaredExponential:
             + jnp.einsum("et,s->est", eye, u)
             + jnp.einsum("st,e->est", eye, u)
         )
-        return (sym / w2 - jnp.einsum("e,s,t->est", u, u, u)) * self.value_value(a, b)
+        return (jnp.einsum("e,s,t->est", u, u, u) - sym / w2) * self.value_value(a, b)
 
     def joint_block(self, a: jax.Array, b: jax.Array) -> jax.Array:
         """Covariance of (f, grad f) at a with (f, grad f) at b; -> (d+1, d+1).

@@ -289,7 +289,13 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--no-gpytorch", action="store_true")
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--plot-only", type=Path, default=None, help="replot an existing JSON result")
     args = p.parse_args(argv)
+    if args.plot_only:
+        import json
+
+        plot(json.loads(args.plot_only.read_text()), args.plot_only.with_suffix(".png"))
+        return
     out = args.out or T.RESULTS / f"gp_throughput_{T.device_tag()}.json"
     try:
         import gpytorch  # noqa: F401
@@ -298,7 +304,10 @@ def main(argv=None):
     except ImportError:
         with_gp = False
     result = run(args.sizes, args.repeats, with_gp, out)
-    plot(result, out.with_suffix(".png"))
+    try:
+        plot(result, out.with_suffix(".png"))
+    except ImportError:  # matplotlib missing (e.g. on the GPU image): plot later with --plot-only
+        print("matplotlib not installed: no PNG written")
     print(f"wrote {out} and {out.with_suffix('.png')}")
 
 

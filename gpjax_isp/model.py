@@ -128,7 +128,14 @@ def _fit_arrays(kernel, bias, prior, points, mask, targets, noise, jitter):
 
 @jax.jit
 def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise):
-    """Extends the Cholesky factor by the rows of the new points, O(R^2 b) for b new rows."""
+    """Extends the factor and the weights by b new rows; O(R^2 b), never refactorises.
+
+    With G12 the covariance of held and new rows, V = L^-1 G12 and the Schur
+    complement S = G22 - V^T V = L22 L22^T, the weights follow from the block
+    inverse: alpha2 = S^-1 (y2 - G12^T alpha1), alpha1' = alpha1 - L^-T (V alpha2).
+    Unused rows of L are identity and unused rows of G12 zero, so the padded
+    factor can be used as is.
+    """
     c, d1 = model.mask.shape
     b = new_points.shape[0]
     start = model.count.astype(jnp.int32)
@@ -139,13 +146,16 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     v = jax.scipy.linalg.solve_triangular(model.cholesky, cross, lower=True)
     block = gram(kernel, new_points, new_mask) + jnp.diag(_diagonal(kernel, new_noise, new_mask, model.jitter))
     l22 = jnp.linalg.cholesky(block - v.T @ v)
+    y2 = _residuals(model.prior, model.bias, new_points, new_targets, new_mask)
+    alpha2 = _solve(l22, y2 - cross.T @ model.alpha)
+    alpha1 = model.alpha - jax.scipy.linalg.solve_triangular(model.cholesky.T, v @ alpha2, lower=False)
+    alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))
     chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (start * d1, zero))
     points = jax.lax.dynamic_update_slice(model.points, new_points, (start, zero))
     mask = jax.lax.dynamic_update_slice(model.mask, new_mask, (start, zero))
     targets = jax.lax.dynamic_update_slice(model.targets, new_targets, (start, zero))
     noise = jax.lax.dynamic_update_slice(model.noise, new_noise, (start, zero))
-    alpha = _solve(chol, _residuals(model.prior, model.bias, points, targets, mask))
     ok = model.ok & fits & jnp.all(jnp.isfinite(l22)) & jnp.all(jnp.isfinite(alpha))
     return dataclasses.replace(
         model, points=points, mask=mask, targets=targets, noise=noise, cholesky=chol,

@@ -123,7 +123,9 @@ def gpytorch_suite(pts, nrm, xq_mean, xq_var, repeats):
     ty = torch.tensor(np.concatenate([np.zeros((len(pts), 1)), nrm], 1), dtype=dtype, device=dev)
 
     def build():
-        lik = gpytorch.likelihoods.MultitaskGaussianLikelihood(num_tasks=d + 1, has_global_noise=False).to(dev, dtype)
+        lik = gpytorch.likelihoods.MultitaskGaussianLikelihood(
+            num_tasks=d + 1, has_global_noise=False, noise_constraint=gpytorch.constraints.GreaterThan(1e-12)
+        ).to(dev, dtype)
         lik.task_noises = torch.tensor([POINT_NOISE] + [NORMAL_NOISE] * d, dtype=dtype, device=dev)
         model = GradGP(tx, ty, lik).to(dev, dtype)
         model.mean_module.constant.data.fill_(BIAS)

@@ -7,9 +7,15 @@ point (``jax.config.update("jax_enable_x64", True)``) for GP solves.
 
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
+from gpjax_isp.shapes import Box, FiniteCylinder, InfiniteCylinder, Sphere, phi
 
 __all__ = [
+    "Box",
+    "FiniteCylinder",
     "GPISP",
+    "InfiniteCylinder",
+    "Sphere",
+    "phi",
     "Hyperparameters",
     "default_hyperparameters",
     "posterior",

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpjax_isp import GPISP, default_hyperparameters, posterior
+from gpjax_isp import GPISP, FiniteCylinder, Sphere, default_hyperparameters, posterior
 
 
 @jax.tree_util.register_dataclass
@@ -51,6 +51,10 @@ def random_model(d, prior_kind, seed=0, value_only_frac=0.3):
     prior = None
     if prior_kind == "shape":
         prior = QuadraticPrior(jnp.zeros(d) + 0.1, jnp.asarray(-0.3), jnp.asarray(2.0))
+    elif prior_kind == "sphere":
+        prior = Sphere.create(np.full(d, 0.1), 0.9, amplitude=0.6)
+    elif prior_kind == "cylinder":
+        prior = FiniteCylinder.create(np.zeros(3), np.array([0.0, 0.3, 1.0]), 0.8, 1.5, amplitude=0.6)
     model = GPISP.fit(pts, nrm, values=values, width=0.8, bias=0.6, prior=prior,
                       point_noise=1e-3, normal_noise=1e-2)
     # a second batch of value-only observations, appended incrementally
@@ -107,8 +111,8 @@ def dense_reference(pts, nrm, values, extra, extra_values, width, sp2, bias, pri
     return mean, var, n
 
 
-@pytest.mark.parametrize("d", [1, 2, 3])
-@pytest.mark.parametrize("prior_kind", ["bias", "shape"])
+@pytest.mark.parametrize("d, prior_kind", [(d, p) for d in (1, 2, 3) for p in ("bias", "shape", "sphere")]
+                         + [(3, "cylinder")])
 def test_closed_forms_match_autodiff(d, prior_kind):
     model, x = random_model(d, prior_kind, seed=d)
     np.testing.assert_allclose(model.gradient(x), model.gradient(x, autodiff=True), rtol=1e-8, atol=1e-12)

@@ -1,0 +1,453 @@
+"""Damped Gauss-Newton (Levenberg-Marquardt) for a single posture.
+
+Notation: n the number of joints, K the size of the residual. A residual
+function ``r(q) -> (K,)`` already carries its precisions (``r = sqrt(rho) (y(q) - y*)``),
+so the objective is
+
+.. math::
+
+    C(q) = |r(q)|^2 + (q - q_{ref})^T W (q - q_{ref}),
+    \\qquad l \\le q \\le u,
+
+with W (n, n) symmetric positive semi-definite and optional box limits ``l, u``.
+With J = dr/dq at the current q (``jax.jacfwd``), the half gradient and the
+Gauss-Newton Hessian are
+
+.. math::
+
+    g = J^T r + W (q - q_{ref}), \\qquad H = J^T J + W,
+
+and a step solves the Marquardt-damped system
+
+.. math::
+
+    (H + \\lambda D)\\, \\delta = -g, \\qquad D = \\mathrm{diag}(H)
+    \\text{ (floored at } 10^{-8} (1 + \\max_i H_{ii})\\text{)},
+
+then clips ``q + delta`` into the box (projected step). The step is accepted
+when the cost at the new point is finite, its Jacobian is finite and
+``C_new <= C``; then ``lambda`` is scaled by Nielsen's rule
+``max(damping_decrease, 1 - (2 rho - 1)^3)`` with the gain ratio
+``rho = (C - C_new) / (-2 d^T g - d^T H d)`` (actual over predicted decrease of
+the clipped step d, clipped to [0, 1]). Otherwise the posture is kept and
+``lambda`` grows to ``max(lambda * damping_increase, damping_floor)`` (capped at
+``damping_max``). Accepted costs therefore never increase and no NaN ever
+enters the iterate.
+
+Convergence (status ``CONVERGED``): an accepted step whose relative decrease
+``(C - C_new) <= tol * C``, or a (finite) proposed step with
+``max_i |q_new - q|_i <= step_tol * (1 + max_i |q_i|)``.
+
+Status codes (per element, so a ``vmap`` batch reports each member):
+
+* ``CONVERGED = 0``: a tolerance was met.
+* ``MAX_ITER = 1``: the iteration budget ran out first.
+* ``NON_FINITE = 2``: the cost or Jacobian at the initial posture is not finite;
+  the posture is returned unchanged.
+* ``RUNNING = -1``: only inside a ``GaussNewtonState`` that is still iterating.
+
+Two interfaces: :func:`gauss_newton` runs the whole loop (``lax.while_loop``,
+fixed budget, jit- and vmap-able); :func:`gauss_newton_init` and
+:func:`gauss_newton_step` are an optax-style pair for users who iterate
+themselves (a step on a finished state is a no-op).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import jax.scipy.linalg as jsl
+import numpy as np
+
+__all__ = [
+    "CONVERGED",
+    "MAX_ITER",
+    "NON_FINITE",
+    "RUNNING",
+    "GaussNewtonConfig",
+    "GaussNewtonState",
+    "GaussNewtonResult",
+    "gauss_newton",
+    "gauss_newton_init",
+    "gauss_newton_step",
+    "least_squares_cost",
+]
+
+CONVERGED = 0
+MAX_ITER = 1
+NON_FINITE = 2
+RUNNING = -1
+
+Residual = Callable[[jax.Array], jax.Array]
+
+
+# --------------------------------------------------------------------------- helpers
+# (shared with optimisation.aico; the optimisation package stays free of robot code)
+
+
+def _is_traced(*xs) -> bool:
+    """True when any leaf of ``xs`` is a JAX tracer (values unknown on the host)."""
+    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(xs))
+
+
+def _float_dtype(*xs):
+    """float32 only when every array input is float32, else the default float."""
+    dtypes = [jnp.asarray(x).dtype for x in xs if x is not None and hasattr(x, "dtype")]
+    if dtypes and all(dt == jnp.float32 for dt in dtypes):
+        return jnp.dtype(jnp.float32)
+    return jnp.dtype(jnp.result_type(float))
+
+
+def _as_vector(name: str, x, n: int | None, dtype) -> jax.Array:
+    """``x`` as a float vector (n,), raising ``ValueError`` naming ``name``."""
+    arr = jnp.asarray(x, dtype=dtype)
+    if arr.ndim != 1 or (n is not None and arr.shape[0] != n) or arr.shape[0] < 1:
+        want = f"({n},)" if n is not None else "(n,) with n >= 1"
+        raise ValueError(f"{name} must have shape {want}, got {tuple(arr.shape)}")
+    return arr
+
+
+def _as_metric(name: str, W, n: int, dtype, *, definite: bool) -> jax.Array:
+    """A metric given as a scalar, a diagonal (n,) or a matrix (n, n), as (n, n).
+
+    Concrete values are checked on the host: symmetric and positive definite
+    (``definite``) or positive semi-definite. Traced values are checked for shape only.
+    """
+    traced = _is_traced(W)
+    xp = jnp if traced else np  # concrete input: shape and check on the host first
+    arr = jnp.asarray(W, dtype=dtype) if traced else np.asarray(W, dtype=np.float64)
+    if arr.ndim == 0:
+        arr = arr * xp.eye(n)
+    elif arr.ndim == 1 and arr.shape[0] == n:
+        arr = xp.diag(arr)
+    elif arr.shape != (n, n):
+        raise ValueError(f"{name} must be a scalar, ({n},) or ({n}, {n}), got shape {tuple(arr.shape)}")
+    if not traced:
+        m = arr
+        if not np.all(np.isfinite(m)):
+            raise ValueError(f"{name} contains NaN or inf")
+        scale = max(1.0, float(np.max(np.abs(m))))
+        if np.max(np.abs(m - m.T)) > 1e-6 * scale:
+            raise ValueError(f"{name} must be symmetric")
+        low = float(np.min(np.linalg.eigvalsh(0.5 * (m + m.T))))
+        if definite and not low > 0.0:
+            raise ValueError(f"{name} must be positive definite (smallest eigenvalue {low:.3g})")
+        if not definite and low < -1e-10 * scale:
+            raise ValueError(f"{name} must be positive semi-definite (smallest eigenvalue {low:.3g})")
+    arr = jnp.asarray(arr, dtype=dtype)
+    return 0.5 * (arr + arr.T)
+
+
+def _check_number(name: str, value, *, low=None, high=None, low_open=False, high_open=False,
+                  integer=False) -> None:
+    """Host check of a static setting, ``ValueError`` naming it."""
+    if integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
+        raise ValueError(f"{name} must be an int, got {value!r}")
+    if not integer and not isinstance(value, (int, float, np.integer, np.floating)):
+        raise ValueError(f"{name} must be a number, got {value!r}")
+    if not np.isfinite(value):
+        raise ValueError(f"{name} must be finite, got {value!r}")
+    if low is not None and (value <= low if low_open else value < low):
+        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {value!r}")
+    if high is not None and (value >= high if high_open else value > high):
+        raise ValueError(f"{name} must be {'<' if high_open else '<='} {high}, got {value!r}")
+
+
+def _all_finite(*xs) -> jax.Array:
+    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in xs]))
+
+
+def _linearise(residual: Residual, q: jax.Array, dtype):
+    """r(q) (K,) and J(q) (K, n) from one forward-mode pass."""
+
+    def f(x):
+        r = jnp.asarray(residual(x), dtype=dtype)
+        return r, r
+
+    jac, r = jax.jacfwd(f, has_aux=True)(q)
+    return r, jac
+
+
+# --------------------------------------------------------------------------- API
+
+
+@dataclasses.dataclass(frozen=True)
+class GaussNewtonConfig:
+    """Static settings of the damped Gauss-Newton solver (hashable, jit-static).
+
+    Attributes:
+      max_iter: iteration budget (>= 1); one iteration = one proposed step.
+      tol: relative cost decrease below which an accepted step counts as converged (>= 0).
+      step_tol: converged when ``max |q_new - q| <= step_tol * (1 + max |q|)`` (>= 0).
+      damping: initial Marquardt damping ``lambda`` (>= 0; 0 starts undamped).
+      damping_increase: factor (> 1) on ``lambda`` after a rejected step.
+      damping_decrease: smallest factor in (0, 1] on ``lambda`` after an accepted step
+        (reached when the quadratic model predicts the decrease well).
+      damping_floor: ``lambda`` after a rejection from ``lambda = 0`` (> 0).
+      damping_max: cap on ``lambda`` (> damping_floor).
+    """
+
+    max_iter: int = 50
+    tol: float = 1e-10
+    step_tol: float = 1e-10
+    damping: float = 1e-3
+    damping_increase: float = 4.0
+    damping_decrease: float = 1.0 / 3.0
+    damping_floor: float = 1e-6
+    damping_max: float = 1e12
+
+    def __post_init__(self):
+        _check_number("max_iter", self.max_iter, low=1, integer=True)
+        _check_number("tol", self.tol, low=0.0)
+        _check_number("step_tol", self.step_tol, low=0.0)
+        _check_number("damping", self.damping, low=0.0)
+        _check_number("damping_increase", self.damping_increase, low=1.0, low_open=True)
+        _check_number("damping_decrease", self.damping_decrease, low=0.0, high=1.0, low_open=True)
+        _check_number("damping_floor", self.damping_floor, low=0.0, low_open=True)
+        _check_number("damping_max", self.damping_max, low=self.damping_floor, low_open=True)
+
+
+class GaussNewtonState(NamedTuple):
+    """Iterate of :func:`gauss_newton_step` (all arrays; a pytree).
+
+    Attributes:
+      q: (n,) current accepted posture.
+      cost: () C(q).
+      residual: (K,) r(q).
+      jacobian: (K, n) dr/dq at q.
+      damping: () current Marquardt damping lambda.
+      iteration: () int32 steps taken so far.
+      status: () int32 ``RUNNING``, ``CONVERGED`` or ``NON_FINITE``.
+      accepted: () bool, whether the last step was accepted.
+      q_ref: (n,) reference posture of the quadratic regulariser.
+      W: (n, n) regulariser metric.
+      lower: (n,) lower joint limits (``-inf`` when unbounded).
+      upper: (n,) upper joint limits (``+inf`` when unbounded).
+    """
+
+    q: jax.Array
+    cost: jax.Array
+    residual: jax.Array
+    jacobian: jax.Array
+    damping: jax.Array
+    iteration: jax.Array
+    status: jax.Array
+    accepted: jax.Array
+    q_ref: jax.Array
+    W: jax.Array
+    lower: jax.Array
+    upper: jax.Array
+
+
+class GaussNewtonResult(NamedTuple):
+    """Outcome of :func:`gauss_newton`.
+
+    Attributes:
+      q: (n,) final posture (the last accepted one; never NaN unless q_init was).
+      cost: () C(q).
+      iterations: () int32 steps taken.
+      converged: () bool, ``status == CONVERGED``.
+      status: () int32 ``CONVERGED``, ``MAX_ITER`` or ``NON_FINITE``.
+    """
+
+    q: jax.Array
+    cost: jax.Array
+    iterations: jax.Array
+    converged: jax.Array
+    status: jax.Array
+
+
+def least_squares_cost(r: jax.Array, q: jax.Array, q_ref: jax.Array, W: jax.Array) -> jax.Array:
+    """C = |r|^2 + (q - q_ref)^T W (q - q_ref).
+
+    Args:
+      r: (K,) residual at q.
+      q: (n,) posture.
+      q_ref: (n,) reference posture.
+      W: (n, n) metric.
+
+    Returns:
+      () the cost.
+    """
+    d = q - q_ref
+    return jnp.dot(r, r) + d @ (W @ d)
+
+
+def gauss_newton_init(
+    residual: Residual,
+    q_init,
+    config: GaussNewtonConfig = GaussNewtonConfig(),
+    *,
+    q_ref=None,
+    W=None,
+    lower=None,
+    upper=None,
+) -> GaussNewtonState:
+    """Starting state: checks inputs on the host and linearises at ``q_init``.
+
+    Args:
+      residual: ``r(q) -> (K,)``, precision-weighted residual, differentiable by ``jacfwd``.
+      q_init: (n,) initial posture (clipped into the box).
+      config: static solver settings.
+      q_ref: (n,) reference posture of the regulariser; defaults to ``q_init``.
+      W: scalar, (n,) diagonal or (n, n) positive semi-definite metric; defaults to 0.
+      lower: (n,) or scalar lower joint limits; defaults to ``-inf``.
+      upper: (n,) or scalar upper joint limits; defaults to ``+inf``.
+
+    Returns:
+      A ``GaussNewtonState`` with status ``RUNNING``, or ``NON_FINITE`` when the cost or
+      the Jacobian at the initial posture is not finite.
+
+    Raises:
+      ValueError: naming the argument, for bad shapes, an indefinite ``W`` or
+        ``lower > upper`` (values are checked only when not traced).
+    """
+    if not isinstance(config, GaussNewtonConfig):
+        raise ValueError(f"config must be a GaussNewtonConfig, got {type(config).__name__}")
+    dtype = _float_dtype(q_init, q_ref, W, lower, upper)
+    q = _as_vector("q_init", q_init, None, dtype)
+    n = q.shape[0]
+    q_ref = q if q_ref is None else _as_vector("q_ref", q_ref, n, dtype)
+    W = jnp.zeros((n, n), dtype) if W is None else _as_metric("W", W, n, dtype, definite=False)
+    lo = jnp.full((n,), -jnp.inf, dtype) if lower is None else jnp.broadcast_to(jnp.asarray(lower, dtype), (n,))
+    hi = jnp.full((n,), jnp.inf, dtype) if upper is None else jnp.broadcast_to(jnp.asarray(upper, dtype), (n,))
+    if lower is not None and upper is not None and not _is_traced(lower, upper) and np.any(
+        np.asarray(lower, dtype=np.float64) > np.asarray(upper, dtype=np.float64)
+    ):
+        raise ValueError("lower must be <= upper in every joint")
+    out = jax.eval_shape(residual, q)
+    if not hasattr(out, "shape") or len(out.shape) != 1 or out.shape[0] < 1:
+        raise ValueError(f"residual must return a 1-D array (K,), got {getattr(out, 'shape', out)}")
+
+    q = jnp.clip(q, lo, hi)
+    r, J = _linearise(residual, q, dtype)
+    cost = least_squares_cost(r, q, q_ref, W)
+    finite = _all_finite(cost, J)
+    return GaussNewtonState(
+        q=q,
+        cost=cost,
+        residual=r,
+        jacobian=J,
+        damping=jnp.asarray(config.damping, dtype),
+        iteration=jnp.asarray(0, jnp.int32),
+        status=jnp.where(finite, RUNNING, NON_FINITE).astype(jnp.int32),
+        accepted=jnp.asarray(False),
+        q_ref=q_ref,
+        W=W,
+        lower=lo,
+        upper=hi,
+    )
+
+
+def gauss_newton_step(
+    residual: Residual, state: GaussNewtonState, config: GaussNewtonConfig = GaussNewtonConfig()
+) -> GaussNewtonState:
+    """One damped, projected Gauss-Newton step (a no-op once the state has finished).
+
+    Solves ``(J^T J + W + lambda D) delta = -(J^T r + W (q - q_ref))`` by Cholesky,
+    clips ``q + delta`` into the box, and accepts it when its cost is finite and
+    not larger (module docstring). ``config.max_iter`` is not enforced here.
+
+    Args:
+      residual: ``r(q) -> (K,)``, the function given to :func:`gauss_newton_init`.
+      state: current state (q (n,), ...).
+      config: static solver settings.
+
+    Returns:
+      The next ``GaussNewtonState``.
+    """
+    dtype = state.q.dtype
+    q, r, J, W = state.q, state.residual, state.jacobian, state.W
+    lam = state.damping
+
+    H = J.T @ J + W
+    g = J.T @ r + W @ (q - state.q_ref)
+    diag = jnp.diagonal(H)
+    D = jnp.maximum(diag, 1e-8 * (1.0 + jnp.max(diag)))
+    chol = jsl.cho_factor(H + lam * jnp.diag(D), lower=True)
+    delta = -jsl.cho_solve(chol, g)
+    q_new = jnp.clip(q + delta, state.lower, state.upper)
+
+    r_new, J_new = _linearise(residual, q_new, dtype)
+    cost_new = least_squares_cost(r_new, q_new, state.q_ref, W)
+    finite = _all_finite(q_new, cost_new, J_new)
+    accept = finite & (cost_new <= state.cost)
+
+    step = jnp.max(jnp.abs(q_new - q))
+    small_step = finite & (step <= config.step_tol * (1.0 + jnp.max(jnp.abs(q))))
+    small_decrease = accept & (state.cost - cost_new <= config.tol * state.cost)
+    converged = small_step | small_decrease
+
+    # Gain ratio rho = actual / predicted decrease; predicted from the quadratic model
+    # C(q + d) ~ C + 2 d^T g + d^T H d with the clipped step d.
+    d = q_new - q
+    predicted = -(2.0 * jnp.dot(d, g) + d @ (H @ d))
+    rho = jnp.clip((state.cost - cost_new) / jnp.where(predicted > 0, predicted, jnp.inf), 0.0, 1.0)
+    lam_down = lam * jnp.maximum(config.damping_decrease, 1.0 - (2.0 * rho - 1.0) ** 3)
+    lam_up = jnp.minimum(jnp.maximum(lam * config.damping_increase, config.damping_floor), config.damping_max)
+    new = GaussNewtonState(
+        q=jnp.where(accept, q_new, q),
+        cost=jnp.where(accept, cost_new, state.cost),
+        residual=jnp.where(accept, r_new, r),
+        jacobian=jnp.where(accept, J_new, J),
+        damping=jnp.where(accept, lam_down, lam_up).astype(dtype),
+        iteration=state.iteration + 1,
+        status=jnp.where(converged, CONVERGED, RUNNING).astype(jnp.int32),
+        accepted=accept,
+        q_ref=state.q_ref,
+        W=W,
+        lower=state.lower,
+        upper=state.upper,
+    )
+    finished = state.status != RUNNING
+    return jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
+
+
+def gauss_newton(
+    residual: Residual,
+    q_init,
+    config: GaussNewtonConfig = GaussNewtonConfig(),
+    *,
+    q_ref=None,
+    W=None,
+    lower=None,
+    upper=None,
+) -> GaussNewtonResult:
+    """Minimises ``|r(q)|^2 + (q - q_ref)^T W (q - q_ref)`` within box limits.
+
+    A ``lax.while_loop`` over :func:`gauss_newton_step` that stops at convergence or
+    after ``config.max_iter`` steps; jit-able (close over ``residual`` and ``config``)
+    and vmap-able (each batch member keeps its own status).
+
+    Args:
+      residual: ``r(q) -> (K,)``, precision-weighted residual, differentiable by ``jacfwd``.
+      q_init: (n,) initial posture.
+      config: static solver settings.
+      q_ref: (n,) reference posture; defaults to ``q_init``.
+      W: scalar, (n,) diagonal or (n, n) positive semi-definite metric; defaults to 0.
+      lower: (n,) or scalar lower joint limits; defaults to ``-inf``.
+      upper: (n,) or scalar upper joint limits; defaults to ``+inf``.
+
+    Returns:
+      ``GaussNewtonResult(q (n,), cost (), iterations (), converged (), status ())``.
+
+    Raises:
+      ValueError: naming the argument, for bad shapes or settings (host-side).
+    """
+    state = gauss_newton_init(residual, q_init, config, q_ref=q_ref, W=W, lower=lower, upper=upper)
+
+    def cond(s):
+        return (s.status == RUNNING) & (s.iteration < config.max_iter)
+
+    state = jax.lax.while_loop(cond, lambda s: gauss_newton_step(residual, s, config), state)
+    status = jnp.where(state.status == RUNNING, MAX_ITER, state.status).astype(jnp.int32)
+    return GaussNewtonResult(
+        q=state.q,
+        cost=state.cost,
+        iterations=state.iteration,
+        converged=status == CONVERGED,
+        status=status,
+    )

@@ -50,8 +50,14 @@ __all__ = [
     "sample",
 ]
 
-MEAN_CHUNK = 8192
+MEAN_CHUNK = None  # None: 1024 rows on the CPU (cache-sized), 8192 on accelerators
 VARIANCE_CHUNK = 2048
+
+
+def _default_chunk(chunk, cpu, accelerator):
+    if chunk is not None:
+        return chunk
+    return cpu if jax.default_backend() == "cpu" else accelerator
 
 
 def _as_batch(model, x):
@@ -75,6 +81,7 @@ def _chunked(fn, x, chunk):
 
 def _query(model, x, fn, chunk):
     single, xb = _as_batch(model, x)
+    chunk = _default_chunk(chunk, 1024, 8192)
     out = _chunked(partial(fn, model), xb, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
 
@@ -149,27 +156,27 @@ def _variance_chunk(model, x, with_gradient):
 
 
 # ------------------------------------------------------------------ public API
-def prior_mean(model, x, *, chunk: int = MEAN_CHUNK):
+def prior_mean(model, x, *, chunk: int | None = MEAN_CHUNK):
     """Prior mean m0(x): the bias or the shape prior; (d,) -> (), (M, d) -> (M,)."""
     return _query(model, x, lambda mdl, xb: _prior_terms(mdl, xb, 0)[0], chunk)
 
 
-def mean_and_gradient(model, x, *, chunk: int = MEAN_CHUNK):
+def mean_and_gradient(model, x, *, chunk: int | None = MEAN_CHUNK):
     """(m(x), grad m(x)) in closed form; shapes () and (d,) per point."""
     return _query(model, x, _mean_gradient_chunk, chunk)
 
 
-def mean(model, x, *, chunk: int = MEAN_CHUNK):
+def mean(model, x, *, chunk: int | None = MEAN_CHUNK):
     """Posterior mean m(x) = m0(x) + k_x^T alpha; (d,) -> (), (M, d) -> (M,)."""
     return mean_and_gradient(model, x, chunk=chunk)[0]
 
 
-def gradient(model, x, *, chunk: int = MEAN_CHUNK):
+def gradient(model, x, *, chunk: int | None = MEAN_CHUNK):
     """Gradient of the posterior mean, closed form; (d,) -> (d,), (M, d) -> (M, d)."""
     return mean_and_gradient(model, x, chunk=chunk)[1]
 
 
-def hessian(model, x, *, chunk: int = MEAN_CHUNK // 4):
+def hessian(model, x, *, chunk: int = 1024):
     """Hessian of the posterior mean, closed form; (d,) -> (d, d), (M, d) -> (M, d, d)."""
     return _query(model, x, _hessian_chunk, chunk)
 

@@ -186,7 +186,7 @@ class GPISP:
       count: () int, number of observation points held.
       jitter: () relative diagonal jitter.
       default_point_noise, default_normal_noise: () noise variances ``add`` uses
-        when given none.
+        when given none: fit's scalar noises, else the default rule.
       ok: () bool, False when a factorisation failed or capacity overflowed
         inside a traced call (a per-model status; host calls raise instead).
     """
@@ -284,8 +284,12 @@ class GPISP:
         w = resolve("width", width, lambda h: h.width)
         b = resolve("bias", bias, lambda h: h.bias)
         sp2 = b**2 if prior_variance is None else resolve("prior_variance", prior_variance, None)
+        # add() reuses fit's scalar noises; per-point arrays fall back to the rule.
         pn_default = (POINT_NOISE_FRACTION * b) ** 2
-        nn_default = jnp.asarray(DEFAULT_NORMAL_NOISE, dtype)
+        if point_noise is not None and np.ndim(point_noise) == 0:
+            pn_default = jnp.asarray(point_noise, dtype)
+        nn_default = jnp.asarray(DEFAULT_NORMAL_NOISE if normal_noise is None or np.ndim(normal_noise) != 0
+                                 else normal_noise, dtype)
         if capacity is None:
             capacity = n
         if not isinstance(capacity, (int, np.integer)) or isinstance(capacity, bool):

@@ -342,3 +342,11 @@ def test_posterior_samples_have_posterior_statistics():
     np.testing.assert_allclose(s.mean(0), mu, atol=4 * np.sqrt(float(cov.diagonal().max()) / 20000) + 1e-6)
     np.testing.assert_allclose(np.cov(np.asarray(s).T), cov, atol=0.03 * float(model.max_variance))
     np.testing.assert_allclose(cov.diagonal(), model.variance(x), rtol=1e-8, atol=1e-12)
+
+
+def test_add_reuses_the_noises_given_to_fit():
+    pts, nrm = sphere_data(10, 3, radius=0.05, seed=13)
+    full = GPISP.fit(pts, nrm, point_noise=3e-5, normal_noise=0.05)
+    inc = GPISP.fit(pts[:4], nrm[:4], point_noise=3e-5, normal_noise=0.05, capacity=10).add(pts[4:], nrm[4:])
+    np.testing.assert_allclose(inc.alpha, full.alpha, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(inc.default_point_noise, 3e-5)

@@ -37,6 +37,8 @@ import numpy as np
 
 from gpjax_isp import task_variables as tv
 from gpjax_isp.kinematics import forward_kinematics, kinematics_jacobian
+from gpjax_isp.model import GPISP
+from gpjax_isp.potentials import ScaledPotential, unwrap
 from gpjax_isp.robot import Robot
 from optimisation.aico import AICOConfig, aico_solve
 from optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, GaussNewtonConfig, gauss_newton
@@ -77,26 +79,33 @@ class PlannerConfig:
       open_fingers: (7,) hand posture of the pre-grasp (coupled, f1p, f1d, f2p, f2d, f3p, f3d).
       min_elevation: lowest elevation (radians) of sampled directions above the table plane.
       ray_length: metres searched along a ray for the surface point.
-      variance_precision: precision of the fingertip variance task when a target is given.
+      variance_precision: precision of the fingertip variance task (on v / Vmax) when a
+        target is given.
+      potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
+        (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
+        analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
+        values near the surface are about 10 x the metric distance, while a GPISP mean
+        with unit normals is about the distance itself.
     """
 
     n_directions: int = 16
     n_random: int = 0
     horizon: int = 24
-    mode: str = "power"
+    mode: str = "precision"
     standoff: float = 0.03
     pregrasp_iterations: int = 25
     grasp_iterations: int = 30
     aico_sweeps: int = 12
     reverse: bool = False
-    weights: tv.GraspWeights = tv.GraspWeights()
+    weights: tv.GraspWeights = tv.GraspWeights(centre_offset=-0.06)
     posture_metric: float = 1e-3
     transition_metric: float = 1.0
     bias_metric: float = 10.0
     open_fingers: tuple = (1.0472, -0.3, 0.3, -0.3, 0.3, -0.3, 0.3)
     min_elevation: float = 0.15
     ray_length: float = 0.4
-    variance_precision: float = 1e4
+    variance_precision: float = 1.0
+    potential_scale: float = 10.0
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps"):
@@ -179,6 +188,7 @@ def approach_directions(n: int, key=None, n_random: int = 0, min_elevation: floa
 
 def potential_centre(potential) -> jax.Array:
     """A point inside the object: a shape's centre or the mean of a GPISP's observed points."""
+    potential = unwrap(potential)
     if hasattr(potential, "center"):
         return jnp.asarray(potential.center)
     w = potential.mask[:, 0].astype(potential.points.dtype)
@@ -255,7 +265,8 @@ def _grasp_residual(robot, config, kin, q, potential, variance_target, collision
     if variance_target is not None:
         tips = kin.site_pos[jnp.asarray(robot.tip_index)]
         v = potential.variance(tips)
-        parts.append(grasp_mask * jnp.sqrt(config.variance_precision) * (v - variance_target))
+        vmax = potential.max_variance
+        parts.append(grasp_mask * jnp.sqrt(config.variance_precision) * (v - variance_target) / vmax)
     return jnp.concatenate(parts)
 
 
@@ -275,14 +286,12 @@ def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
 
 
 # ------------------------------------------------------------------ planner
-def _tv_costs(robot, config, q, potential):
-    tvs = tv.task_values(robot, q, potential, config.weights, config.mode)
-    return tv.tv_costs(tvs)
-
-
-def _task_cost(robot, config, q, potential, variance_target):
-    r = _grasp_residual(robot, config, forward_kinematics(robot, q), q, potential, variance_target)
-    return jnp.dot(r, r)
+def _final_costs(robot, config, q, potential, variance_target):
+    """Task cost () and per-TV costs at q from one forward-kinematics pass."""
+    kin = forward_kinematics(robot, q)
+    r = _grasp_residual(robot, config, kin, q, potential, variance_target)
+    tvs = tv.task_values(robot, q, potential, config.weights, config.mode, kin=kin)
+    return jnp.dot(r, r), tv.tv_costs(tvs)
 
 
 def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
@@ -316,6 +325,8 @@ def _make_planner(robot: Robot, config: PlannerConfig):
     traj_r = kinematic_residual(robot, traj_fn)
 
     def plan(potential, q0, key, variance_target=None):
+        if isinstance(potential, GPISP):
+            potential = ScaledPotential(potential, jnp.asarray(config.potential_scale, q0.dtype))
         dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
         centre = potential_centre(potential).astype(q0.dtype)
 
@@ -326,7 +337,7 @@ def _make_planner(robot: Robot, config: PlannerConfig):
                                lower=lower, upper=upper)
             grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target)), pre.q, gn_grasp,
                                  q_ref=pre.q, W=config.posture_metric, lower=lower, upper=upper)
-            cost = _task_cost(robot, config, grasp.q, potential, variance_target)
+            cost = grasp.cost  # task cost plus the (small) posture metric term
             failed = (grasp.status == NON_FINITE) | (pre.status == NON_FINITE) | ~jnp.isfinite(cost)
             status = jnp.where(failed, FAILED, jnp.where(grasp.status == CONVERGED, OK, NOT_CONVERGED))
             return pre.q, grasp.q, jnp.where(failed, jnp.inf, cost), status
@@ -347,13 +358,13 @@ def _make_planner(robot: Robot, config: PlannerConfig):
             traj = jnp.where(better, fwd.trajectory, traj)
             res = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), fwd, res)
         q_end = traj[-1]
-        task_cost = _task_cost(robot, config, q_end, potential, variance_target)
+        task_cost, costs = _final_costs(robot, config, q_end, potential, variance_target)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
         status = jnp.where(~finite, FAILED, jnp.where(res.status == CONVERGED, OK, NOT_CONVERGED))
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
         return GraspPlan(
             trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
-            total_cost=res.cost, tv_costs=_tv_costs(robot, config, q_end, potential),
+            total_cost=res.cost, tv_costs=costs,
             candidate_costs=cand_cost, candidate_status=cand_status, candidate_postures=cand_q,
             directions=dirs, pregrasp=pre_q[best], aico_cost_history=res.cost_history, status=status,
         )

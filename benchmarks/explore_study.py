@@ -1,0 +1,173 @@
+"""The naive vs uncertainty-aware exploration study (thesis 7.1.4, fig. 7.4).
+
+N paired runs: the same hidden object, pose and initial contact for both
+controllers, G grasps each. Runs are batched across environments (one ``vmap``
+planner call per grasp for a whole batch) and every finished grasp is appended to
+a JSONL file, so an interrupted study resumes where it stopped.
+
+Usage:
+  python benchmarks/explore_study.py [--pairs 200] [--grasps 20] [--batch 8] [--out DIR]
+Writes ``explore_study.jsonl`` (records), ``explore_study.json`` (summary with the
+thesis's claims beside ours and Wilcoxon tests at grasp 10 and 20) and
+``explore_study.png`` (mean eps and omega per grasp with standard errors, and the
+paired differences) into ``benchmarks/results/`` (or DIR).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import _timing as T  # noqa: E402
+
+import numpy as np  # noqa: E402
+
+from gpjax_isp.tactile_world import KINDS, sample_environment  # noqa: E402
+from optimisation.exploration import ExploreConfig, explore_sequences  # noqa: E402
+from optimisation.planner import PlannerConfig  # noqa: E402
+
+CLAIMS = [
+    "error curves agree for the first 4-5 grasps",
+    "aware after 10 grasps beats naive after 20 (eps)",
+    "aware omega after 6-7 grasps equals naive omega after 20",
+    "eps does not fall below about 0.2 (the table hides the underside)",
+]
+
+
+def load_done(path: Path):
+    done = {}
+    if path.exists():
+        for line in path.read_text().splitlines():
+            if line.strip():
+                r = json.loads(line)
+                # a rerun of an interrupted sequence writes its grasps again: keep the last
+                done.setdefault((r["run"], r["controller"]), {})[r["grasp"]] = r
+    return done
+
+
+def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0):
+    from tqdm import tqdm
+
+    jsonl = out_dir / "explore_study.jsonl"
+    done = load_done(jsonl)
+    planner = PlannerConfig(n_directions=directions, horizon=horizon)
+    timings = {}
+    for controller in ("naive", "aware"):
+        cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner)
+        todo = [r for r in range(pairs) if len(done.get((r, controller), {})) < grasps + 1]
+        t0 = time.perf_counter()
+        with tqdm(total=len(todo) * grasps, desc=controller) as bar:
+            for start in range(0, len(todo), batch):
+                runs = todo[start:start + batch]
+                envs = [sample_environment(seed0 + r, KINDS[r % len(KINDS)]) for r in runs]
+
+                def append(rec, model, i):
+                    with jsonl.open("a") as f:
+                        f.write(json.dumps(rec._asdict()) + "\n")
+
+                explore_sequences(envs, cfg, seeds=[seed0 + r for r in runs], run_ids=runs,
+                                  on_grasp=append, progress=bar)
+        timings[controller] = time.perf_counter() - t0
+    return timings
+
+
+def summarise(jsonl: Path, grasps: int):
+    from scipy.stats import wilcoxon
+
+    done = load_done(jsonl)
+    runs = sorted({r for (r, c) in done if len(done[(r, c)]) >= grasps + 1
+                   and len(done.get((r, "naive" if c == "aware" else "aware"), {})) >= grasps + 1})
+    arr = {}
+    for c in ("naive", "aware"):
+        for key in ("eps", "omega", "omega_prime"):
+            m = np.full((len(runs), grasps + 1), np.nan)
+            for i, r in enumerate(runs):
+                for gi, rec in done[(r, c)].items():
+                    if gi <= grasps:
+                        m[i, gi] = rec[key]
+            arr[(c, key)] = m
+    out = {"pairs": len(runs), "grasps": grasps, "claims": CLAIMS, "curves": {}}
+    for (c, key), m in arr.items():
+        out["curves"][f"{c}_{key}_mean"] = np.nanmean(m, 0).tolist()
+        out["curves"][f"{c}_{key}_sem"] = (np.nanstd(m, 0) / np.sqrt(max(len(runs), 1))).tolist()
+    tests = {}
+    for g in (5, 10, 20):
+        if g <= grasps and len(runs) >= 6:
+            for key in ("eps", "omega"):
+                d = arr[("aware", key)][:, g] - arr[("naive", key)][:, g]
+                d = d[np.isfinite(d)]
+                if len(d) >= 6 and np.any(d != 0):
+                    tests[f"{key}_grasp{g}"] = {"median_aware_minus_naive": float(np.median(d)),
+                                                "wilcoxon_p": float(wilcoxon(d).pvalue)}
+    out["paired_tests"] = tests
+    if grasps >= 10:
+        ours = {
+            "eps_aware_at_10": float(np.nanmean(arr[("aware", "eps")][:, 10])),
+            "eps_naive_at_last": float(np.nanmean(arr[("naive", "eps")][:, -1])),
+            "omega_naive_at_last": float(np.nanmean(arr[("naive", "omega")][:, -1])),
+            "omega_aware_curve": np.nanmean(arr[("aware", "omega")], 0).tolist(),
+            "eps_min_aware": float(np.nanmin(np.nanmean(arr[("aware", "eps")], 0))),
+        }
+        out["ours"] = ours
+    return out, arr
+
+
+def plot(arr, grasps, path: Path):
+    from matplotlib.figure import Figure
+
+    g = np.arange(grasps + 1)
+    fig = Figure(figsize=(12, 8))
+    axes = fig.subplots(2, 2)
+    for col, key in enumerate(("eps", "omega")):
+        ax = axes[0, col]
+        for c, colour in (("naive", "tab:orange"), ("aware", "tab:blue")):
+            m = arr[(c, key)]
+            mu, se = np.nanmean(m, 0), np.nanstd(m, 0) / np.sqrt(max(len(m), 1))
+            ax.plot(g, mu, "o-", color=colour, label=c)
+            ax.fill_between(g, mu - se, mu + se, color=colour, alpha=0.2)
+        ax.set_title(f"mean {key} per grasp (+- s.e.)")
+        ax.set_xlabel("grasps")
+        ax.legend()
+        ax.grid(alpha=0.3)
+        ax = axes[1, col]
+        d = arr[("aware", key)] - arr[("naive", key)]
+        mu, se = np.nanmean(d, 0), np.nanstd(d, 0) / np.sqrt(max(len(d), 1))
+        ax.plot(g, mu, "o-", color="tab:green")
+        ax.fill_between(g, mu - se, mu + se, color="tab:green", alpha=0.2)
+        ax.axhline(0, color="k", lw=0.8)
+        ax.set_title(f"paired difference aware - naive ({key})")
+        ax.set_xlabel("grasps")
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--pairs", type=int, default=200)
+    p.add_argument("--grasps", type=int, default=20)
+    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--directions", type=int, default=8)
+    p.add_argument("--horizon", type=int, default=16)
+    p.add_argument("--out", type=Path, default=T.RESULTS)
+    args = p.parse_args(argv)
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon)
+    summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
+    summary.update(environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
+                   batch=args.batch, directions=args.directions, horizon=args.horizon)
+    T.write_json(args.out / "explore_study.json", summary)
+    if summary["pairs"]:
+        plot(arr, args.grasps, args.out / "explore_study.png")
+    print(json.dumps({k: v for k, v in summary.items() if k != "curves"}, indent=1, default=float))
+
+
+if __name__ == "__main__":
+    main()

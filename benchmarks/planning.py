@@ -1,0 +1,152 @@
+"""Grasp planning speed: one plan for K approach directions and a batch of plans.
+
+Measures, on a GPISP belief of a 10 cm sphere on the table (30 contacts):
+* latency of one plan (compile apart) for K in {1, 8, 64, 256};
+* throughput of a batch of B plans (``vmap`` over B beliefs) at K = 8;
+* stage 1b posture optimisation by damped Gauss-Newton against optax Adam on the
+  same grasp residual (cost reached and time), the benchmark that picks the solver.
+
+Usage:
+  python benchmarks/planning.py [--ks 1 8 64 256] [--batch 64] [--horizon 24] [--out PATH]
+Writes ``benchmarks/results/planning_<cpu|gpu>.json`` (after every measurement) and a PNG.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import _timing as T  # noqa: E402  (XLA flags and x64 first)
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+from gpjax_isp import GPISP  # noqa: E402
+from gpjax_isp.robot import load_robot  # noqa: E402
+from optimisation import planner as P  # noqa: E402
+
+CENTRE = np.array([0.55, 0.0, 0.05])
+
+
+def belief(seed=0, n=30, noise=1e-6):
+    rng = np.random.default_rng(seed)
+    nrm = rng.normal(size=(n, 3))
+    nrm[:, 2] = np.abs(nrm[:, 2])  # the visible upper part
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return GPISP.fit(CENTRE + 0.05 * nrm, nrm, width=0.04, bias=0.04, point_noise=noise, capacity=n)
+
+
+def optimiser_comparison(robot, model, config, iters_adam=300):
+    """Stage 1b on K = 8 pre-grasp postures: Gauss-Newton vs optax Adam."""
+    import optax
+
+    from optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
+
+    r = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, config, kin, q, p, None))
+    lower, upper = jnp.asarray(robot.q_limits[:, 0]), jnp.asarray(robot.q_limits[:, 1])
+    key = jax.random.PRNGKey(1)
+    starts = jnp.asarray(robot.q_home) + 0.05 * jax.random.normal(key, (8, robot.n))
+
+    gn = jax.jit(jax.vmap(lambda q: gauss_newton(lambda x: r(x, model), q, GaussNewtonConfig(max_iter=30),
+                                                 lower=lower, upper=upper).cost))
+
+    def adam_one(q):
+        opt = optax.adam(2e-2)
+        loss = lambda x: jnp.sum(r(x, model) ** 2)  # noqa: E731
+
+        def step(carry, _):
+            x, s = carry
+            g = jax.grad(loss)(x)
+            u, s = opt.update(g, s, x)
+            return (jnp.clip(optax.apply_updates(x, u), lower, upper), s), None
+
+        (x, _), _ = jax.lax.scan(step, (q, opt.init(q)), None, length=iters_adam)
+        return loss(x)
+
+    adam = jax.jit(jax.vmap(adam_one))
+    out = {}
+    for name, fn in (("gauss_newton_30", gn), (f"adam_{iters_adam}", adam)):
+        first, med, cost = T.time_call(fn, starts, repeats=3)
+        out[name] = {"median_cost": float(jnp.median(cost)), "run_ms": 1e3 * med, "compile_s": first - med}
+    return out
+
+
+def run(ks, batch, horizon, out_path, compare):
+    robot = load_robot()
+    model = belief()
+    q0 = jnp.asarray(robot.q_home)
+    key = jax.random.PRNGKey(0)
+    result = {"environment": T.environment(), "horizon": horizon, "belief_contacts": 30, "latency": [],
+              "throughput": None}
+    for k in ks:
+        cfg = P.PlannerConfig(n_directions=k, horizon=horizon)
+        fn = P.make_planner(robot, cfg)
+        first, med, plan = T.time_call(fn, model, q0, key, None, repeats=3)
+        result["latency"].append({"K": k, "run_ms": 1e3 * med, "compile_s": first - med,
+                                  "task_cost": float(plan.task_cost), "status": int(plan.status),
+                                  "plans_per_s": 1.0 / med, "candidates_per_s": k / med})
+        T.write_json(out_path, result)
+        print(result["latency"][-1], flush=True)
+    if batch:
+        cfg = P.PlannerConfig(n_directions=8, horizon=horizon)
+        models = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[belief(seed=s) for s in range(batch)])
+        fn = jax.jit(jax.vmap(P.make_planner(robot, cfg), in_axes=(0, None, None, None)))
+        first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
+        result["throughput"] = {"B": batch, "K": 8, "batch_ms": 1e3 * med, "compile_s": first - med,
+                                "plans_per_s": batch / med,
+                                "ok": int(np.sum(np.asarray(plans.status) == 0))}
+        T.write_json(out_path, result)
+        print(result["throughput"], flush=True)
+    if compare:
+        result["stage_1b_solvers"] = optimiser_comparison(robot, model, P.PlannerConfig())
+        T.write_json(out_path, result)
+        print(result["stage_1b_solvers"], flush=True)
+    return result
+
+
+def plot(result, path):
+    from matplotlib.figure import Figure
+
+    lat = result["latency"]
+    fig = Figure(figsize=(10, 4))
+    a, b = fig.subplots(1, 2)
+    ks = [r["K"] for r in lat]
+    a.loglog(ks, [r["run_ms"] for r in lat], "o-")
+    a.set_xlabel("approach directions K")
+    a.set_ylabel("one plan [ms]")
+    a.grid(True, which="both", alpha=0.3)
+    b.semilogx(ks, [r["candidates_per_s"] for r in lat], "o-")
+    b.set_xlabel("approach directions K")
+    b.set_ylabel("candidates per second")
+    b.grid(True, which="both", alpha=0.3)
+    env = result["environment"]
+    fig.suptitle(f"plan latency on {env['device']} ({env['backend']}), T = {result['horizon']}")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--ks", type=int, nargs="+", default=[1, 8, 64, 256])
+    p.add_argument("--batch", type=int, default=64)
+    p.add_argument("--horizon", type=int, default=24)
+    p.add_argument("--no-compare", action="store_true")
+    p.add_argument("--out", type=Path, default=None)
+    args = p.parse_args(argv)
+    out = args.out or T.RESULTS / f"planning_{T.device_tag()}.json"
+    result = run(args.ks, args.batch, args.horizon, out, not args.no_compare)
+    try:
+        plot(result, out.with_suffix(".png"))
+    except ImportError:
+        print("matplotlib not installed: no PNG written")
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,240 @@
+"""Explorative grasp sequences (thesis Algorithm 2, 7.1): plan on the belief, play until
+contact, update the GPISP, retract; naive and uncertainty-aware controllers.
+
+Notation: B environments run in lockstep, G grasps, n = 14 joints, N contacts.
+
+Per grasp and environment:
+
+1. plan a grasp on the current belief (:func:`optimisation.planner.make_planner`,
+   batched with ``vmap`` over the B beliefs): the *naive* controller uses the grasp
+   task variables only, the *aware* one adds the fingertip variance task with target
+   Vmax = k(0, 0) (explore-grasp, thesis 6.2);
+2. play the trajectory in the simulator until any robot part touches the hidden
+   object; if nothing touched, close the fingers until contact or self-collision;
+3. every contact becomes a surface point with an outward normal; the GPISP is
+   extended incrementally (:meth:`gpjax_isp.GPISP.add`, no refactorisation);
+4. retract along the executed path (the next plan starts from the start posture).
+
+After each grasp: eps = 1 - similarity against the true object on a voxel grid,
+omega = mean variance on the true surface, omega' = mean variance on the belief's
+surface, the contact count and the planning time (:class:`GraspRecord`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpjax_isp import GPISP, measures
+from gpjax_isp.robot import Robot, load_robot
+from gpjax_isp.tactile_world import Environment, TactileWorld, sample_surface
+from optimisation.planner import PlannerConfig, make_planner
+
+__all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
+           "CONTROLLERS"]
+
+CONTROLLERS = ("naive", "aware")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExploreConfig:
+    """Settings of an explorative grasp sequence.
+
+    Attributes:
+      grasps: G, number of grasps.
+      controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
+      width, bias: GPISP covariance width and prior mean (metres); prior variance bias^2.
+      point_noise, normal_noise: GPISP noise variances of a contact's point and normal.
+      sensor_point_noise: simulated contact position noise (std, m).
+      sensor_normal_noise: simulated normal noise (angular std, rad).
+      max_contacts: contacts kept per grasp (the deepest ones, one per robot geom first).
+      measure_resolution: voxels per axis of the eps / omega' grids.
+      surface_samples: true-surface points for omega.
+      planner: planner settings.
+    """
+
+    grasps: int = 20
+    controller: str = "aware"
+    width: float = 0.04
+    bias: float = 0.04
+    point_noise: float = 1e-6
+    normal_noise: float = 0.01
+    sensor_point_noise: float = 0.0
+    sensor_normal_noise: float = 0.0
+    max_contacts: int = 6
+    measure_resolution: int = 32
+    surface_samples: int = 400
+    planner: PlannerConfig = PlannerConfig(n_directions=8, horizon=16)
+
+    def __post_init__(self):
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if not isinstance(self.grasps, int) or self.grasps < 1:
+            raise ValueError(f"grasps must be a positive int, got {self.grasps!r}")
+        for name in ("width", "bias"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if self.max_contacts < 1:
+            raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
+
+    @property
+    def capacity(self) -> int:
+        return 1 + self.grasps * self.max_contacts
+
+
+class GraspRecord(NamedTuple):
+    """One grasp of one sequence (plain Python values, for JSON/CSV)."""
+
+    run: int
+    controller: str
+    grasp: int
+    eps: float
+    omega: float
+    omega_prime: float
+    contacts: int
+    total_contacts: int
+    reason: str
+    planning_time: float
+    task_cost: float
+    plan_status: int
+
+
+class ExploreResult(NamedTuple):
+    """Result of :func:`explore_sequences`: per-grasp records and the final beliefs."""
+
+    records: list
+    models: list
+
+
+def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
+    """The belief from the one fictive initial contact, with the sequence's capacity."""
+    return GPISP.fit(env.contact_point[None], env.contact_normal[None], width=config.width, bias=config.bias,
+                     point_noise=config.point_noise, normal_noise=config.normal_noise, capacity=config.capacity)
+
+
+def _truth_occupancy(env: Environment):
+    return lambda x: np.asarray(env.signed_distance(np.asarray(x))) < 0
+
+
+def _measure(model: GPISP, env: Environment, truth_points, config: ExploreConfig):
+    bounds = env.bounds(margin=0.06)
+    sim = measures.similarity(model, _truth_occupancy(env), bounds, config.measure_resolution)
+    omega = measures.surface_variance_true(model, truth_points)
+    try:
+        omega_p = measures.surface_variance_estimated(model, bounds, config.measure_resolution)
+    except ValueError:  # no estimated surface inside the grid
+        omega_p = float("nan")
+    return float(sim.error), float(omega), float(omega_p)
+
+
+def _select_contacts(result, k: int):
+    """At most k contacts, spread over distinct robot geoms."""
+    pts, nrm, geoms = result.points, result.normals, np.asarray(result.geoms)
+    if len(pts) <= k:
+        return pts, nrm
+    order, seen = [], set()
+    for i, g in enumerate(geoms):
+        if g not in seen:
+            seen.add(g)
+            order.append(i)
+    order += [i for i in range(len(pts)) if i not in order]
+    idx = np.asarray(order[:k])
+    return pts[idx], nrm[idx]
+
+
+def _stack(models):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
+
+
+def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, robot: Robot | None = None,
+                      seeds: Sequence[int] | None = None, run_ids: Sequence[int] | None = None,
+                      on_grasp: Callable[[GraspRecord, GPISP, int], None] | None = None,
+                      progress=None, batched: bool | None = None) -> ExploreResult:
+    """Runs B explorative grasp sequences in lockstep, planning all B beliefs in one
+    batched call per grasp.
+
+    Args:
+      envs: B environments (hidden objects).
+      config: sequence settings (the controller decides the variance task).
+      robot: the robot (default :func:`load_robot`).
+      seeds: per-environment sensor-noise seeds (default 0..B-1).
+      run_ids: labels of the runs in the records (default 0..B-1).
+      on_grasp: called as ``on_grasp(record, model, b)`` after every grasp (e.g. to
+        append to a JSONL file or write a mesh).
+      progress: optional tqdm-like object with ``update(n)``.
+      batched: plan all B beliefs in one ``vmap`` call (None: on accelerators only;
+        on the CPU the B plans run one after another through the same compiled
+        planner, which XLA:CPU runs faster than the batched while loops).
+
+    Returns:
+      ExploreResult(records, models): B x G records (grasp 0 is the initial belief).
+    """
+    robot = robot or load_robot()
+    envs = list(envs)
+    b = len(envs)
+    if b == 0:
+        raise ValueError("envs must hold at least one environment")
+    seeds = list(range(b)) if seeds is None else list(seeds)
+    run_ids = list(range(b)) if run_ids is None else list(run_ids)
+    worlds = [TactileWorld(e, robot=robot, point_noise=config.sensor_point_noise,
+                           normal_noise=config.sensor_normal_noise, seed=s) for e, s in zip(envs, seeds)]
+    truth = [sample_surface(e, config.surface_samples, 1000 + s, robot=robot)[0] for e, s in zip(envs, seeds)]
+    models = [initial_belief(e, config) for e in envs]
+    if batched is None:
+        batched = jax.default_backend() != "cpu"
+    single = make_planner(robot, config.planner)
+    aware = config.controller == "aware"
+    vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
+
+    def planner(batch, q0, key, vt):
+        if batched:
+            return vmapped(batch, q0, key, vt)
+        plans = [single(jax.tree_util.tree_map(lambda a: a[i], batch), q0, key,
+                        None if vt is None else vt[i]) for i in range(b)]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *plans)
+
+    q0 = jnp.asarray(robot.q_home)
+    key = jax.random.PRNGKey(0)
+    records = []
+    totals = [1] * b
+    for i in range(b):
+        eps, omega, omega_p = _measure(models[i], envs[i], truth[i], config)
+        rec = GraspRecord(run_ids[i], config.controller, 0, eps, omega, omega_p, 1, 1, "initial", 0.0,
+                          float("nan"), 0)
+        records.append(rec)
+        if on_grasp:
+            on_grasp(rec, models[i], i)
+    for g in range(1, config.grasps + 1):
+        batch = _stack(models)
+        vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
+              if config.controller == "aware" else None)
+        t0 = time.perf_counter()
+        plans = jax.block_until_ready(planner(batch, q0, key, vt))
+        dt = (time.perf_counter() - t0) / b
+        trajs = np.asarray(plans.trajectory)
+        for i in range(b):
+            played = worlds[i].play(trajs[i])
+            if not played.contact:
+                played = worlds[i].close_fingers(played.q)
+            n_new = 0
+            if played.contact and len(played.points):
+                pts, nrm = _select_contacts(played, config.max_contacts)
+                models[i] = models[i].add(pts, nrm, point_noise=config.point_noise,
+                                          normal_noise=config.normal_noise)
+                n_new = len(pts)
+            totals[i] += n_new
+            worlds[i].retract(played.path)
+            eps, omega, omega_p = _measure(models[i], envs[i], truth[i], config)
+            rec = GraspRecord(run_ids[i], config.controller, g, eps, omega, omega_p, n_new, totals[i],
+                              played.reason, dt, float(plans.task_cost[i]), int(plans.status[i]))
+            records.append(rec)
+            if on_grasp:
+                on_grasp(rec, models[i], i)
+        if progress is not None:
+            progress.update(1)
+    return ExploreResult(records, models)

@@ -1,0 +1,94 @@
+"""Batched grasp planner: directions, ray search, custom-JVP residuals, a full plan
+replayed in MuJoCo, and batching over potentials."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gpjax_isp import Sphere
+from gpjax_isp.kinematics import forward_kinematics
+from gpjax_isp.robot import load_robot
+from optimisation import planner as P
+
+CFG = P.PlannerConfig(n_directions=4, horizon=10, pregrasp_iterations=15, grasp_iterations=20, aico_sweeps=8)
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def sphere():
+    return Sphere.create(np.array([0.55, 0.0, 0.045]), 0.045, scale=10.0)
+
+
+@pytest.fixture(scope="module")
+def plan(robot, sphere):
+    return P.plan_grasp(robot, sphere, robot.q_home, n_directions=CFG.n_directions, horizon=CFG.horizon,
+                        config=CFG)
+
+
+def test_approach_directions_cover_the_upper_cap():
+    d = np.asarray(P.approach_directions(64, min_elevation=0.2))
+    np.testing.assert_allclose(np.linalg.norm(d, axis=1), 1.0, atol=1e-12)
+    assert d[:, 2].min() >= np.sin(0.2) - 1e-12
+    assert len(np.unique(np.round(d, 6), axis=0)) == 64
+    # quasi-uniform: the mean direction points up, azimuths spread over the circle
+    assert np.linalg.norm(d[:, :2].mean(0)) < 0.1
+    r = np.asarray(P.approach_directions(4, jax.random.PRNGKey(3), n_random=5))
+    assert r.shape == (9, 3) and r[:, 2].min() >= np.sin(0.15) - 1e-12
+    with pytest.raises(ValueError, match="key"):
+        P.approach_directions(4, None, n_random=2)
+
+
+def test_surface_point_along_a_ray(sphere):
+    a = jnp.asarray([0.6, 0.0, 0.8])
+    p = P.surface_point_along(sphere, sphere.center, a, 0.3)
+    np.testing.assert_allclose(p, np.asarray(sphere.center) + 0.045 * np.asarray(a), atol=1e-8)
+
+
+def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere):
+    fn = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, CFG, kin, q, p, None))
+    q = jnp.asarray(robot.q_home) + 0.05
+    jac = jax.jacfwd(fn)(q, sphere)
+    h = 1e-6
+    fd = np.stack([(fn(q.at[i].add(h), sphere) - fn(q.at[i].add(-h), sphere)) / (2 * h) for i in range(robot.n)], 1)
+    np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
+
+
+def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan):
+    assert plan.trajectory.shape == (CFG.horizon + 1, robot.n)
+    np.testing.assert_allclose(plan.trajectory[0], robot.q_home, atol=1e-9)
+    assert int(plan.status) in (P.OK, P.NOT_CONVERGED)
+    assert np.all(np.isfinite(plan.trajectory))
+    hist = np.asarray(plan.aico_cost_history)
+    assert np.all(np.diff(hist) <= 1e-9 * hist[0])
+    costs = np.asarray(plan.candidate_costs)
+    assert np.isclose(costs.min(), costs[np.argmin(costs)]) and plan.candidate_status.shape == (4,)
+    np.testing.assert_allclose(plan.approach_direction, plan.directions[np.argmin(costs)])
+    kin = forward_kinematics(robot, plan.trajectory[-1])
+    tips = np.asarray(robot.tip_index)
+    dist = np.asarray(sphere.distance(kin.site_pos[tips])) / 10.0
+    assert np.abs(dist).max() < 0.02, dist  # fingertips within 2 cm of the surface
+    assert float(plan.task_cost) < 1.0
+
+
+def test_planned_grasp_replays_in_mujoco(robot, sphere, plan):
+    from optimisation.grasp_check import check_grasp, shape_scene
+
+    scene = shape_scene(robot, sphere)
+    check = check_grasp(robot, np.asarray(plan.trajectory[-1]), scene, shape=sphere)
+    assert check.table_penetration < 0.005 and check.object_penetration < 0.01, check
+
+
+def test_bad_config_and_inputs(robot, sphere):
+    with pytest.raises(ValueError, match="horizon"):
+        P.PlannerConfig(horizon=0)
+    with pytest.raises(ValueError, match="mode"):
+        P.PlannerConfig(mode="pinch")
+    with pytest.raises(ValueError, match="q"):
+        P.plan_grasp(robot, sphere, np.zeros(5), config=CFG, n_directions=4, horizon=10)
+    with pytest.raises(ValueError, match="variance"):
+        P.plan_grasp(robot, sphere, robot.q_home, variance_target=0.0, config=CFG, n_directions=4, horizon=10)

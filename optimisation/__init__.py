@@ -12,6 +12,9 @@ from optimisation.aico import (
     reverse_trajectory,
     trajectory_cost,
 )
+from optimisation.exploration import ExploreConfig, ExploreResult, GraspRecord, explore_sequences
+from optimisation.feedback import FeedbackConfig, FeedbackResult, run_feedback
+from optimisation.planner import GraspPlan, PlannerConfig, approach_directions, make_planner, plan_grasp
 from optimisation.gauss_newton import (
     GaussNewtonConfig,
     GaussNewtonResult,
@@ -22,6 +25,18 @@ from optimisation.gauss_newton import (
 )
 
 __all__ = [
+    "ExploreConfig",
+    "ExploreResult",
+    "FeedbackConfig",
+    "FeedbackResult",
+    "GraspPlan",
+    "GraspRecord",
+    "PlannerConfig",
+    "approach_directions",
+    "explore_sequences",
+    "make_planner",
+    "plan_grasp",
+    "run_feedback",
     "AICOConfig",
     "AICOResult",
     "AICOState",

@@ -286,11 +286,18 @@ def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
 
 
 # ------------------------------------------------------------------ planner
+def _grasp_scale(config):
+    """Collision margins of the grasp itself: the trajectory profile at t = T (the hand
+    may touch the target)."""
+    return tv.collision_profile(config.horizon, config.horizon)
+
+
 def _final_costs(robot, config, q, potential, variance_target):
     """Task cost () and per-TV costs at q from one forward-kinematics pass."""
     kin = forward_kinematics(robot, q)
-    r = _grasp_residual(robot, config, kin, q, potential, variance_target)
-    tvs = tv.task_values(robot, q, potential, config.weights, config.mode, kin=kin)
+    scale = _grasp_scale(config)
+    r = _grasp_residual(robot, config, kin, q, potential, variance_target, scale)
+    tvs = tv.task_values(robot, q, potential, config.weights, config.mode, kin=kin, collision_scale=scale)
     return jnp.dot(r, r), tv.tv_costs(tvs)
 
 
@@ -314,7 +321,8 @@ def _make_planner(robot: Robot, config: PlannerConfig):
     aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4)
 
     pre_r = kinematic_residual(robot, lambda kin, q, p: _pregrasp_residual(robot, config, kin, q, *p))
-    grasp_r = kinematic_residual(robot, lambda kin, q, p: _grasp_residual(robot, config, kin, q, *p))
+    grasp_r = kinematic_residual(
+        robot, lambda kin, q, p: _grasp_residual(robot, config, kin, q, *p, _grasp_scale(config)))
 
     def traj_fn(kin, q, p):
         potential, variance_target, t = p

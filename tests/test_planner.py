@@ -72,7 +72,8 @@ def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan
     tips = np.asarray(robot.tip_index)
     dist = np.asarray(sphere.distance(kin.site_pos[tips])) / 10.0
     assert np.abs(dist).max() < 0.02, dist  # fingertips within 2 cm of the surface
-    assert float(plan.task_cost) < 1.0
+    assert float(plan.task_cost) < 1.0, plan.tv_costs
+    assert float(plan.task_cost) <= float(np.min(costs)) * 3 + 0.1
 
 
 def test_planned_grasp_replays_in_mujoco(robot, sphere, plan):
@@ -80,7 +81,7 @@ def test_planned_grasp_replays_in_mujoco(robot, sphere, plan):
 
     scene = shape_scene(robot, sphere)
     check = check_grasp(robot, np.asarray(plan.trajectory[-1]), scene, shape=sphere)
-    assert check.table_penetration < 0.005 and check.object_penetration < 0.01, check
+    assert check.success, check  # tips within 5 mm, fingers oppose, palm faces, no penetration
 
 
 def test_bad_config_and_inputs(robot, sphere):

@@ -236,5 +236,5 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
             if on_grasp:
                 on_grasp(rec, models[i], i)
         if progress is not None:
-            progress.update(1)
+            progress.update(b)
     return ExploreResult(records, models)

@@ -18,10 +18,12 @@ an end bias, collision and joint-limit TVs along the trajectory (with the margin
 profile of :func:`~gpjax_isp.task_variables.collision_profile`) and the grasp
 TVs at t = T; (3) optionally the reversed trajectory is optimised as well.
 
-Both posture stages are damped Gauss-Newton (:mod:`optimisation.gauss_newton`):
-the task variables are least squares, so Gauss-Newton converges in a few tens of
-iterations where first-order optax methods need hundreds (``benchmarks/planning.py``
-compares them). Jacobians use the geometric kinematic Jacobian through a
+Both posture stages are damped Gauss-Newton (:mod:`optimisation.gauss_newton`) on
+the least-squares task variables. From the pre-grasp (the planner's use) 20-30
+iterations reach task costs near 1e-4 on the validation shapes; started far away,
+at the home posture, optax Adam with 300 steps reached lower costs than 30 GN
+iterations in ``benchmarks/planning.py`` (``stage_1b_solvers``), so the choice is
+tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian through a
 ``jax.custom_jvp`` rule, so MJX itself is never differentiated.
 """
 

@@ -42,6 +42,7 @@ from gpjax_isp.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.model import GPISP
 from gpjax_isp.potentials import ScaledPotential, unwrap
 from gpjax_isp.robot import Robot
+from gpjax_isp.variance_task import variance_values
 from optimisation.aico import AICOConfig, aico_solve
 from optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, GaussNewtonConfig, gauss_newton
 
@@ -265,9 +266,9 @@ def _grasp_residual(robot, config, kin, q, potential, variance_target, collision
         parts.append(r if name == "collision" else grasp_mask * r)
     parts.append(_sqrt_weighted(tv.joint_limit_task(robot, q, config.weights)))
     if variance_target is not None:
-        tips = kin.site_pos[jnp.asarray(robot.tip_index)]
-        v = potential.variance(tips)
-        vmax = potential.max_variance
+        belief = unwrap(potential)
+        v = variance_values(robot, kin, belief)
+        vmax = belief.max_variance
         parts.append(grasp_mask * jnp.sqrt(config.variance_precision) * (v - variance_target) / vmax)
     return jnp.concatenate(parts)
 

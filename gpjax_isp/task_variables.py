@@ -316,10 +316,11 @@ def _check_kin(robot: Robot, kin: Kinematics) -> None:
                          f"sphere_pos {kin.sphere_pos.shape}")
 
 
-def _check_q(robot: Robot, q) -> jax.Array:
+def _check_q(robot: Robot, q, name: str = "q") -> jax.Array:
+    """q as a float (n,) array; ValueError naming ``name`` for another shape."""
     q = jnp.asarray(q)
     if q.shape != (robot.n,):
-        raise ValueError(f"q must have shape ({robot.n},), got {q.shape}; use jax.vmap "
+        raise ValueError(f"{name} must have shape ({robot.n},), got {q.shape}; use jax.vmap "
                          "for batches")
     if not jnp.issubdtype(q.dtype, jnp.floating):
         q = q.astype(jnp.result_type(float))

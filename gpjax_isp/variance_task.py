@@ -47,7 +47,7 @@ import numpy as np
 from gpjax_isp import posterior
 from gpjax_isp.kinematics import Kinematics, kinematics_jacobian
 from gpjax_isp.robot import Robot
-from gpjax_isp.task_variables import TaskValue
+from gpjax_isp.task_variables import _check_q, TaskValue
 
 __all__ = [
     "MODES",
@@ -297,12 +297,7 @@ def linearise_variance_task(robot: Robot, q, model, modes="explore", precision=1
     Raises:
         ValueError: for q of the wrong shape or bad modes, precision or sites.
     """
-    q = jnp.asarray(q)
-    if q.shape != (robot.n,):
-        raise ValueError(f"q must have shape ({robot.n},), got {q.shape}; use jax.vmap "
-                         "for batches")
-    if not jnp.issubdtype(q.dtype, jnp.floating):
-        q = q.astype(jnp.result_type(float))
+    q = _check_q(robot, q)
     kin, kjac = kinematics_jacobian(robot, q, spheres=False, method="geometric")
     tv = variance_task(robot, kin, model, modes, precision, sites)
     jacobian = variance_task_jacobian(robot, kin, kjac, model, tangential=tangential,

@@ -62,10 +62,11 @@ from typing import Any, Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
+
 import numpy as np
 
 from gpjax_isp.robot import Robot
-from gpjax_isp.task_variables import (COLLISION_GROUPS, GraspWeights, TaskValue,
+from gpjax_isp.task_variables import (COLLISION_GROUPS, GraspWeights, TaskValue, _check_q,
                                       grasp_centre_index, linearise_task,
                                       sphere_target_distance, task_layout)
 
@@ -258,13 +259,7 @@ class FeedbackResult(NamedTuple):
 
 
 def _check_q0(robot: Robot, q0) -> jax.Array:
-    q0 = jnp.asarray(q0)
-    if q0.shape != (robot.n,):
-        raise ValueError(f"q0 must have shape ({robot.n},), got {q0.shape}; use "
-                         "run_feedback_batch or jax.vmap for batches")
-    if not jnp.issubdtype(q0.dtype, jnp.floating):
-        q0 = q0.astype(jnp.result_type(float))
-    return q0
+    return _check_q(robot, q0, "q0")
 
 
 def _limits(robot: Robot, dtype):

@@ -51,19 +51,29 @@ def load_done(path: Path):
     return done
 
 
-def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0):
+def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0,
+              controllers=("naive", "aware"), time_limit=None):
+    """Runs the missing sequences in batches; with ``time_limit`` (s) no new batch starts
+    once the time a batch took so far would overrun it."""
     from tqdm import tqdm
 
     jsonl = out_dir / "explore_study.jsonl"
     done = load_done(jsonl)
     planner = PlannerConfig(n_directions=directions, horizon=horizon)
     timings = {}
-    for controller in ("naive", "aware"):
+    start_time = time.perf_counter()
+    for controller in controllers:
         cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner)
         todo = [r for r in range(pairs) if len(done.get((r, controller), {})) < grasps + 1]
         t0 = time.perf_counter()
         with tqdm(total=len(todo) * grasps, desc=controller) as bar:
+            longest = 0.0
             for start in range(0, len(todo), batch):
+                elapsed = time.perf_counter() - start_time
+                if time_limit is not None and elapsed + longest > time_limit:
+                    print(f"time limit: stopping {controller} after {start} of {len(todo)} runs", flush=True)
+                    break
+                t_batch = time.perf_counter()
                 runs = todo[start:start + batch]
                 envs = [sample_environment(seed0 + r, KINDS[r % len(KINDS)]) for r in runs]
 
@@ -73,6 +83,7 @@ def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0)
 
                 explore_sequences(envs, cfg, seeds=[seed0 + r for r in runs], run_ids=runs,
                                   on_grasp=append, progress=bar)
+                longest = max(longest, time.perf_counter() - t_batch)
         timings[controller] = time.perf_counter() - t0
     return timings
 
@@ -156,10 +167,14 @@ def main(argv=None):
     p.add_argument("--directions", type=int, default=8)
     p.add_argument("--horizon", type=int, default=16)
     p.add_argument("--out", type=Path, default=T.RESULTS)
+    p.add_argument("--controllers", nargs="+", default=["naive", "aware"], choices=["naive", "aware"])
+    p.add_argument("--time-limit", type=float, default=None,
+                   help="start no new batch that would end after this many seconds")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon)
+    timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon,
+                        controllers=args.controllers, time_limit=args.time_limit)
     summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
     summary.update(environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
                    batch=args.batch, directions=args.directions, horizon=args.horizon)

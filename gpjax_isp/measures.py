@@ -65,6 +65,7 @@ __all__ = [
     "similarity_from_occupancy",
     "total_variance",
     "surface_points",
+    "level_set",
     "surface_variance_true",
     "surface_variance_estimated",
 ]
@@ -372,7 +373,7 @@ class Surface(NamedTuple):
     weights: np.ndarray
 
 
-def _level_set(values: np.ndarray, grid: VoxelGrid) -> Surface:
+def level_set(values: np.ndarray, grid: VoxelGrid) -> Surface:
     """Zero level set of cell-centre values (M,) as segment / triangle centroids."""
     from skimage import measure
 
@@ -433,11 +434,11 @@ def surface_points(obj, bounds=None, resolution=None, *, count: int = 4096, seed
         return Surface(np.asarray(pts, float), np.full((count,), obj.area / count))
     grid = _grid(bounds, resolution)
     if _is_potential(obj):
-        surf = _level_set(grid_values(obj, grid), grid)
+        surf = level_set(grid_values(obj, grid), grid)
         if newton_steps and surf.points.shape[0] and callable(getattr(obj, "gradient", None)):
             surf = Surface(_project(obj, surf.points, newton_steps), surf.weights)
         return surf
-    return _level_set(np.where(occupancy(obj, grid.centres()), -1.0, 1.0), grid)
+    return level_set(np.where(occupancy(obj, grid.centres()), -1.0, 1.0), grid)
 
 
 def _weighted_mean_variance(model, surface) -> float:

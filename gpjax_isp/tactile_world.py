@@ -535,6 +535,10 @@ class TactileWorld:
         self._robot_geoms = set(self.scene.robot_geom_ids.tolist())
         self._object_geoms = set(self.scene.object_geom_ids.tolist())
         self._table = int(self.scene.table_geom_id)
+        self._is_robot = np.zeros(self.model.ngeom, bool)
+        self._is_robot[self.scene.robot_geom_ids] = True
+        self._is_object = np.zeros(self.model.ngeom, bool)
+        self._is_object[self.scene.object_geom_ids] = True
         self._qpos0 = self.model.qpos0.copy()
         self._adr = self.scene.robot_qpos_adr
         self._coupling = self.robot.coupling
@@ -557,18 +561,19 @@ class TactileWorld:
     def _events(self, q) -> tuple[bool, bool, frozenset]:
         """(object contact, table contact, robot-robot geom pairs) at q."""
         self._set(q)
-        obj = table = False
-        pairs = set()
-        for c in self.data.contact[:self.data.ncon]:
-            g1, g2 = int(c.geom1), int(c.geom2)
-            r1, r2 = g1 in self._robot_geoms, g2 in self._robot_geoms
-            if (r1 and g2 in self._object_geoms) or (r2 and g1 in self._object_geoms):
-                obj = True
-            elif (r1 and g2 == self._table) or (r2 and g1 == self._table):
-                table = True
-            elif r1 and r2:
-                pairs.add((min(g1, g2), max(g1, g2)))
-        return obj, table, frozenset(pairs)
+        ncon = self.data.ncon
+        if ncon == 0:
+            return False, False, frozenset()
+        # struct-of-arrays access: slicing data.contact builds ncon Python objects
+        geom = np.asarray(self.data.contact.geom[:ncon])
+        r = self._is_robot[geom]
+        o = self._is_object[geom]
+        t = geom == self._table
+        obj = bool(np.any((r[:, 0] & o[:, 1]) | (r[:, 1] & o[:, 0])))
+        table = bool(np.any((r[:, 0] & t[:, 1]) | (r[:, 1] & t[:, 0])))
+        both = r[:, 0] & r[:, 1]
+        pairs = frozenset((int(min(a, b)), int(max(a, b))) for a, b in geom[both])
+        return obj, table, pairs
 
     def contacts(self, q, *, noise: bool = True) -> Contacts:
         """All robot contacts at configuration q.

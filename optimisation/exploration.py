@@ -122,6 +122,7 @@ def _truth_occupancy(env: Environment):
 
 
 def _measure(model: GPISP, env: Environment, truth_points, config: ExploreConfig):
+    """eps, omega, omega' of one belief (reference for :class:`_BatchMeasures`)."""
     bounds = env.bounds(margin=0.06)
     sim = measures.similarity(model, _truth_occupancy(env), bounds, config.measure_resolution)
     omega = measures.surface_variance_true(model, truth_points)
@@ -130,6 +131,75 @@ def _measure(model: GPISP, env: Environment, truth_points, config: ExploreConfig
     except ValueError:  # no estimated surface inside the grid
         omega_p = float("nan")
     return float(sim.error), float(omega), float(omega_p)
+
+
+def _mean_grids(models, axes):
+    return jax.vmap(measures.mean_on_grid)(models, axes)
+
+
+def _surface_variances(models, points, weights, newton_steps):
+    """Weighted mean variance on padded surface points (B, K, 3), weights (B, K) (0 = pad),
+    after Newton steps onto m = 0 as in :func:`gpjax_isp.measures.surface_points`."""
+
+    def one(model, x, w):
+        for _ in range(newton_steps):
+            f, g = model.mean(x), model.gradient(x)
+            x = x - (f / jnp.maximum(jnp.sum(g * g, 1), 1e-300))[:, None] * g
+        v = model.variance(x)
+        return jnp.sum(w * v) / jnp.maximum(jnp.sum(w), 1e-300)
+
+    return jax.vmap(one)(models, points, weights)
+
+
+_mean_grids_jit = jax.jit(_mean_grids)
+_surface_variances_jit = jax.jit(_surface_variances, static_argnums=3)
+
+
+class _BatchMeasures:
+    """eps, omega and omega' of B beliefs of equal capacity in few batched calls.
+
+    The same numbers as :func:`_measure` per environment: the true occupancy of each
+    environment's voxel grid is computed once; every grasp costs one ``vmap`` of
+    :func:`gpjax_isp.measures.mean_on_grid` (eps and the belief's level set), the
+    marching cubes on the host and one ``vmap`` of the variance at the true and the
+    estimated surface points (padded to a power of two, zero weights).
+    """
+
+    def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig):
+        self.grids = [measures.VoxelGrid(e.bounds(margin=0.06), config.measure_resolution) for e in envs]
+        self.axes = [jnp.stack([jnp.asarray(g.axes()[k]) for g in self.grids]) for k in range(3)]
+        self.truth_inside = jnp.stack([jnp.asarray(_truth_occupancy(e)(g.centres()))
+                                       for e, g in zip(envs, self.grids)])
+        self.cell_volume = jnp.asarray([g.cell_volume for g in self.grids])
+        tp = [np.asarray(t, float) for t in truth_points]
+        self.truth_points, self.truth_weights = self._pad(tp, [np.ones(len(t)) for t in tp])
+        self.newton_steps = 2
+
+    @staticmethod
+    def _pad(points, weights):
+        k = max(1, max(len(p) for p in points))
+        k = 1 << (k - 1).bit_length()
+        pts = np.zeros((len(points), k, 3))
+        wts = np.zeros((len(points), k))
+        for i, (p, w) in enumerate(zip(points, weights)):
+            if len(p):
+                pts[i, :len(p)] = p
+                wts[i, :len(p)] = w
+                pts[i, len(p):] = p[0]
+        return jnp.asarray(pts), jnp.asarray(wts)
+
+    def __call__(self, models: GPISP) -> np.ndarray:
+        """(B, 3) eps, omega, omega' of the stacked beliefs (omega' NaN without a surface)."""
+        vals = _mean_grids_jit(models, self.axes)
+        b = vals.shape[0]
+        sim = measures.similarity_from_occupancy((vals < 0).reshape(b, -1), self.truth_inside, self.cell_volume)
+        omega = _surface_variances_jit(models, self.truth_points, self.truth_weights, 0)
+        vals = np.asarray(vals).reshape(b, -1)
+        surfaces = [measures.level_set(v, g) for v, g in zip(vals, self.grids)]
+        pts, wts = self._pad([s.points for s in surfaces], [s.weights for s in surfaces])
+        omega_p = np.array(_surface_variances_jit(models, pts, wts, self.newton_steps))
+        omega_p[[len(s.points) == 0 for s in surfaces]] = np.nan
+        return np.stack([np.asarray(sim.error), np.asarray(omega), omega_p], 1)
 
 
 def _select_contacts(result, k: int):
@@ -200,11 +270,12 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
 
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
+    measure = _BatchMeasures(envs, truth, config)
     records = []
     totals = [1] * b
+    metrics = measure(_stack(models))
     for i in range(b):
-        eps, omega, omega_p = _measure(models[i], envs[i], truth[i], config)
-        rec = GraspRecord(run_ids[i], config.controller, 0, eps, omega, omega_p, 1, 1, "initial", 0.0,
+        rec = GraspRecord(run_ids[i], config.controller, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0,
                           float("nan"), 0)
         records.append(rec)
         if on_grasp:
@@ -217,6 +288,8 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         plans = jax.block_until_ready(planner(batch, q0, key, vt))
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
+        task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
+        new, reasons = [], []
         for i in range(b):
             played = worlds[i].play(trajs[i])
             if not played.contact:
@@ -229,9 +302,12 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
                 n_new = len(pts)
             totals[i] += n_new
             worlds[i].retract(played.path)
-            eps, omega, omega_p = _measure(models[i], envs[i], truth[i], config)
-            rec = GraspRecord(run_ids[i], config.controller, g, eps, omega, omega_p, n_new, totals[i],
-                              played.reason, dt, float(plans.task_cost[i]), int(plans.status[i]))
+            new.append(n_new)
+            reasons.append(played.reason)
+        metrics = measure(_stack(models))
+        for i in range(b):
+            rec = GraspRecord(run_ids[i], config.controller, g, *map(float, metrics[i]), new[i], totals[i],
+                              reasons[i], dt, float(task_cost[i]), int(status[i]))
             records.append(rec)
             if on_grasp:
                 on_grasp(rec, models[i], i)

@@ -24,3 +24,25 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     assert summary["grasps"] == 2 and summary["controller"] == "aware"
     for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply"):
         assert (out / name).stat().st_size > 0, name
+
+
+def test_batched_measures_equal_the_per_environment_measures():
+    import numpy as np
+
+    from gpjax_isp.robot import load_robot
+    from gpjax_isp.tactile_world import sample_environment, sample_surface
+    from optimisation.exploration import ExploreConfig, _BatchMeasures, _measure, _stack, initial_belief
+
+    robot = load_robot()
+    cfg = ExploreConfig(grasps=2, measure_resolution=20, surface_samples=100)
+    envs = [sample_environment(s, k, robot=robot) for s, k in ((0, "small"), (1, "lengthy"), (2, "big"))]
+    truth = [sample_surface(e, cfg.surface_samples, 10 + i, robot=robot)[0] for i, e in enumerate(envs)]
+    rng = np.random.default_rng(0)
+    models = []
+    for e in envs:
+        m = initial_belief(e, cfg)
+        pts = np.asarray(e.contact_point) + 0.02 * rng.normal(size=(4, 3))
+        models.append(m.add(pts, np.tile(np.asarray(e.contact_normal), (4, 1))))
+    got = _BatchMeasures(envs, truth, cfg)(_stack(models))
+    want = np.array([_measure(m, e, t, cfg) for m, e, t in zip(models, envs, truth)])
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)

@@ -1,5 +1,6 @@
 """Optimisation: single-posture Gauss-Newton, kinematic AICO trajectory optimisation,
-the potential-field feedback controller and the batched grasp planner."""
+the potential-field feedback controller, the batched grasp planner and the
+single-fingertip exploration sequencer."""
 
 from optimisation.aico import (
     AICOConfig,
@@ -14,6 +15,15 @@ from optimisation.aico import (
 )
 from optimisation.exploration import ExploreConfig, ExploreResult, GraspRecord, explore_sequences
 from optimisation.feedback import FeedbackConfig, FeedbackResult, run_feedback
+from optimisation.fingertip_exploration import (
+    ContactRecord,
+    FingertipConfig,
+    FingertipResult,
+    TipState,
+    fingertip_environment,
+    make_tip_controller,
+    run_fingertip_exploration,
+)
 from optimisation.planner import GraspPlan, PlannerConfig, approach_directions, make_planner, plan_grasp
 from optimisation.gauss_newton import (
     GaussNewtonConfig,
@@ -25,6 +35,13 @@ from optimisation.gauss_newton import (
 )
 
 __all__ = [
+    "ContactRecord",
+    "FingertipConfig",
+    "FingertipResult",
+    "TipState",
+    "fingertip_environment",
+    "make_tip_controller",
+    "run_fingertip_exploration",
     "ExploreConfig",
     "ExploreResult",
     "FeedbackConfig",

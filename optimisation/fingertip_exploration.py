@@ -43,7 +43,7 @@ the variance term on only near the belief surface (fully for |m| < w, off beyond
 1.5 w), kappa = ``variance_saturation`` sp2 / w. The normal term descends to a hover
 potential that depends on the variance,
 
-    m_h = m* + (tau_far - m*) h,   h = 1 - v / sp2 (explore),  h = v / sp2 (exploit),
+    m_h = m* + (tau_far - m*) h^2,   h = 1 - v / sp2 (explore),  h = v / sp2 (exploit),
 
 so the tip hovers at tau_far over known surface and slides towards uncertain surface,
 where it descends to m* (exploit: the reverse): "step to max var and min potential". Where the belief is flat (|dm| < ``flat_gradient``; far from data m is
@@ -53,7 +53,9 @@ observation. |u| <= s; outside CLOSE the tip is kept above the table top by r pl
 to a cone of half-angle ``max_tilt`` around -z so the hand stays above the table:
 
     dq = (J_p^T J_p + rho_a J_a^T J_a + mu I)^-1
-         (J_p^T u + rho_a J_a^T (a* - a) + mu g (q_rest - q)),    |dq|_inf <= dq_max,
+         (J_p^T u + rho_a J_a^T e_a + mu g (q_rest - q)),    |dq|_inf <= dq_max,
+
+with e_a = a* - a shortened to at most ``axis_step``,
 
 clipped to the joint limits. The step is one jitted pure function of (belief, state);
 :func:`make_tip_controller` also compiles a ``lax.while_loop`` segment of up to K
@@ -133,6 +135,7 @@ class FingertipConfig:
         flat_gradient: |dm| below which the tip seeks the nearest observation.
         max_tilt: largest angle (rad) between the finger axis target and -z.
         orientation_weight: rho_a.
+        axis_step: largest axis correction |a* - a| asked for in one step.
         damping: mu of the least squares.
         posture_gain: g, pull towards the start posture in the damping term.
         max_joint_step: dq_max (rad).
@@ -171,11 +174,12 @@ class FingertipConfig:
     flat_gradient: float = 0.1
     max_tilt: float = math.radians(50.0)
     orientation_weight: float = 0.0005
+    axis_step: float = 0.05
     damping: float = 1e-4
     posture_gain: float = 0.02
     max_joint_step: float = 0.05
     table_clearance: float = 0.004
-    phase_steps: int = 150
+    phase_steps: int = 80
     segment: int = 32
     max_contacts: int = 15
     max_steps: int = 3000
@@ -195,7 +199,7 @@ class FingertipConfig:
             raise ValueError(f"finger must be 1, 2 or 3, got {self.finger!r}")
         positive = ("width", "bias", "point_noise", "normal_noise", "free_noise", "tau_path",
                     "step", "close_step", "gain", "variance_step", "variance_saturation",
-                    "flat_gradient", "max_tilt", "orientation_weight", "damping",
+                    "flat_gradient", "max_tilt", "orientation_weight", "axis_step", "damping",
                     "max_joint_step", "measure_resolution")
         for name in positive:
             v = getattr(self, name)
@@ -331,7 +335,9 @@ def _tip_geometry(robot: Robot, finger: int):
         raise ValueError(f"the robot has no geom {name!r}")
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, m.geom_quat[g])
-    end = m.geom_pos[g] + rot.reshape(3, 3)[:, 2] * m.geom_size[g, 1]
+    axis = rot.reshape(3, 3)[:, 2] * m.geom_size[g, 1]
+    ends = (m.geom_pos[g] + axis, m.geom_pos[g] - axis)
+    end = max(ends, key=lambda e: float(np.linalg.norm(e)))  # away from the joint
     return int(m.geom_bodyid[g]), end, float(m.geom_size[g, 0]), name
 
 
@@ -401,7 +407,9 @@ def make_tip_controller(robot: Robot, config: FingertipConfig) -> TipController:
     def solve(q, p, a, jp, ja, u, a_target, q_rest):
         w = c.orientation_weight
         h = jp.T @ jp + w * ja.T @ ja + c.damping * jnp.eye(_ARM, dtype=q.dtype)
-        rhs = jp.T @ u + w * ja.T @ (a_target - a) + c.damping * c.posture_gain * (
+        da = a_target - a
+        da = da * jnp.minimum(1.0, c.axis_step / jnp.maximum(jnp.linalg.norm(da), 1e-300))
+        rhs = jp.T @ u + w * ja.T @ da + c.damping * c.posture_gain * (
             q_rest[:_ARM] - q[:_ARM])
         dq = jnp.linalg.solve(h, rhs)
         dq = dq * jnp.minimum(1.0, c.max_joint_step / jnp.maximum(jnp.max(jnp.abs(dq)), 1e-300))
@@ -443,7 +451,7 @@ def make_tip_controller(robot: Robot, config: FingertipConfig) -> TipController:
         ramp = jnp.clip(2.0 * (1.5 - jnp.abs(m) / w), 0.0, 1.0)
         tangential = c.sign * c.variance_step * ramp * dv_t / (jnp.linalg.norm(dv_t) + kappa)
         ratio = jnp.clip(v / belief.kernel.prior_variance, 0.0, 1.0)
-        hover = 1.0 - ratio if c.mode == "explore" else ratio
+        hover = (1.0 - ratio if c.mode == "explore" else ratio) ** 2
         target = c.surface_target + (c.tau_far - c.surface_target) * hover
         normal = -jnp.clip(c.gain * (m - target), -c.step, c.step) * nrm
         surf = belief.mask[:, 1]
@@ -460,7 +468,8 @@ def make_tip_controller(robot: Robot, config: FingertipConfig) -> TipController:
         u = jnp.where(new_mode == CLOSE, u, u.at[2].set(lift))
 
         # ---- axis target and joint step
-        a_goal = jnp.where(new_mode == CLOSE, direction, jnp.where(flat, seek, -nrm))
+        down = jnp.array([0.0, 0.0, -1.0], p.dtype)
+        a_goal = jnp.where(new_mode == CLOSE, direction, jnp.where(flat, down, -nrm))
         a_target = _cone(a_goal, c.max_tilt)
         q_new = solve(q, p, a, jp, ja, u, a_target, jnp.asarray(q_fixed, q.dtype))
         return TipState(q=q_new, mode=new_mode.astype(jnp.int32), event=event.astype(jnp.int32),
@@ -791,12 +800,23 @@ def run_fingertip_exploration(env: Environment, config: FingertipConfig = Finger
     truth_pts = _true_surface(env, config.surface_samples, 1000 + seed)
     r = ctrl.tip_radius
 
-    # start: tip beside the fictive contact, finger along -normal (within the cone)
-    target = env.contact_point + (r + config.start_standoff) * env.contact_normal
-    q0 = np.asarray(ctrl.reach(jnp.asarray(ctrl.q_fixed), jnp.asarray(target),
-                               jnp.asarray(-env.contact_normal)))
-    if any(probe.events(q0)):
-        raise ValueError("the start posture touches the object or the table; increase "
+    # start: tip beside the fictive contact, finger along -normal (within the cone); a
+    # start posture that touches anything is retried farther out along the normal, then
+    # straight above the contact with the finger pointing down (contacts in concavities)
+    q0 = None
+    down = np.array([0.0, 0.0, -1.0])
+    p0, n0 = env.contact_point, env.contact_normal
+    tries = [(p0 + (r + k * config.start_standoff) * n0, -n0) for k in (1.0, 2.0)]
+    tries += [(p0 + (r + k * config.start_standoff) * -down, down) for k in (1.5, 3.0)]
+    for target, axis in tries:
+        target[2] = max(target[2], robot.table.top + r + config.table_clearance)
+        q_try = np.asarray(ctrl.reach(jnp.asarray(ctrl.q_fixed), jnp.asarray(target),
+                                      jnp.asarray(axis)))
+        if not any(probe.events(q_try)):
+            q0 = q_try
+            break
+    if q0 is None:
+        raise ValueError("every start posture touches the object or the table; increase "
                          "start_standoff")
 
     records: list[ContactRecord] = []

@@ -1,0 +1,206 @@
+"""Single-fingertip exploration of non-convex hidden objects (thesis 7.2-7.3, Algorithm 3).
+
+Valve handle (hexagonal capsule ring with three spokes, lying on the table): the
+sequencer of :mod:`optimisation.fingertip_exploration` runs for several seeds (object
+yaw, table position and fictive contact drawn per seed) in explore mode and, for
+comparison, exploit mode. Per belief update it records eps, omega, omega' and the
+contact count; the belief's mean at the three hole centres tells whether the ring's
+holes are outside the belief. Pictures of the first explore run's belief, coloured by
+variance, after 1, 3, 7 and 15 contacts (fig. 7.9-like). A T-shape run shows the belief
+capturing the concave corners between bar and stem (fig. 7.5-like).
+
+Writes ``results/valve_exploration.json``, ``valve_exploration.png`` (eps and omega
+against contacts), ``valve_beliefs.png`` and ``t_shape_belief.png``.
+
+    python benchmarks/valve_exploration.py [--seeds 4] [--contacts 20] [--quick]
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+import _timing  # noqa: E402  (XLA flags and x64 first)
+
+import numpy as np  # noqa: E402
+
+from gpjax_isp import surface  # noqa: E402
+from gpjax_isp.nonconvex_objects import (_quat_mat, capsule_segments, hole_centres,  # noqa: E402
+                                         t_shape_primitives, valve_primitives)
+from gpjax_isp.robot import load_robot  # noqa: E402
+from optimisation.fingertip_exploration import (FingertipConfig, fingertip_environment,  # noqa: E402
+                                                run_fingertip_exploration)
+
+PICTURE_CONTACTS = (1, 3, 7, 15)
+
+
+def _environment(primitives, seed: int, robot):
+    rng = np.random.default_rng(100 + seed)
+    pos = (rng.uniform(0.48, 0.62), rng.uniform(-0.12, 0.12))
+    return fingertip_environment(primitives, pos, rng.uniform(-np.pi, np.pi), seed=seed,
+                                 robot=robot)
+
+
+def _holes(env):
+    return hole_centres() @ _quat_mat(env.quat).T + env.position
+
+
+def _t_corners(env, tube=0.02):
+    """World points in the two concave corners between bar and stem (object frame
+    (-2.2 tube, +-2.2 tube, tube)), outside the T by about 1.1 tube."""
+    local = np.array([[-2.2 * tube, 2.2 * tube, tube], [-2.2 * tube, -2.2 * tube, tube]])
+    return local @ _quat_mat(env.quat).T + env.position
+
+
+def _render(belief, env, path, title, resolution=56):
+    b = env.bounds(margin=0.03)
+    b[0, 2] = 0.0
+    try:
+        mesh = surface.marching_cubes(belief, b, resolution)
+    except ValueError:
+        return None
+    return surface.render_mesh_png(mesh, path, observations=belief, elev=55.0, title=title)
+
+
+def _tile(paths, out, titles):
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    import matplotlib.image as mpimg
+
+    fig = Figure(figsize=(4 * len(paths), 4.2))
+    FigureCanvasAgg(fig)
+    for i, (p, t) in enumerate(zip(paths, titles)):
+        ax = fig.add_subplot(1, len(paths), i + 1)
+        ax.axis("off")
+        if p is not None:
+            ax.imshow(mpimg.imread(p))
+        ax.set_title(t)
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+
+
+def _plot_curves(runs, out):
+    from matplotlib.figure import Figure
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = Figure(figsize=(10, 4))
+    FigureCanvasAgg(fig)
+    ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
+    colours = {"explore": "tab:blue", "exploit": "tab:red"}
+    for run in runs:
+        recs = [r for r in run["records"] if r["kind"] in ("initial", "contact")]
+        c = [r["contacts"] for r in recs]
+        col = colours[run["mode"]]
+        ax1.plot(c, [r["eps"] for r in recs], color=col, alpha=0.6,
+                 label=run["mode"] if run["seed"] == 0 else None)
+        ax2.semilogy(c, [r["omega"] for r in recs], color=col, alpha=0.6)
+    ax1.set_xlabel("surface observations (fictive contact included)")
+    ax1.set_ylabel("eps = 1 - similarity")
+    ax1.legend()
+    ax1.set_title("valve: error")
+    ax2.set_xlabel("surface observations")
+    ax2.set_ylabel("omega (mean variance on the true surface)")
+    ax2.set_title("valve: variance")
+    fig.tight_layout()
+    fig.savefig(out, dpi=110)
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", type=int, default=4)
+    ap.add_argument("--contacts", type=int, default=20)
+    ap.add_argument("--exploit-seeds", type=int, default=2)
+    ap.add_argument("--quick", action="store_true", help="2 seeds, 8 contacts, no T-shape")
+    args = ap.parse_args(argv)
+    if args.quick:
+        args.seeds, args.contacts, args.exploit_seeds = 2, 8, 1
+    out = _timing.RESULTS
+    out.mkdir(parents=True, exist_ok=True)
+    robot = load_robot()
+    runs = []
+    t_all = time.perf_counter()
+    for mode, n_seeds in (("explore", args.seeds), ("exploit", args.exploit_seeds)):
+        cfg = FingertipConfig(mode=mode, max_contacts=args.contacts,
+                              max_steps=150 * args.contacts)
+        for seed in range(n_seeds):
+            env = _environment(valve_primitives(), seed, robot)
+            t0 = time.perf_counter()
+            res = run_fingertip_exploration(env, cfg, seed=seed, robot=robot)
+            wall = time.perf_counter() - t0
+            hole_m = np.asarray(res.belief.mean(_holes(env))).tolist()
+            a, b, _ = capsule_segments(env.primitives, env)
+            t = np.linspace(0.0, 1.0, 9)[:, None, None]
+            axis_pts = (a[None] + t * (b - a)[None]).reshape(-1, 3)
+            covered = float(np.mean(np.asarray(res.belief.mean(axis_pts)) < 0))
+            run = {"object": "valve", "mode": mode, "seed": seed,
+                   "position": env.position.tolist(), "yaw": env.yaw,
+                   "records": [r._asdict() for r in res.records], "events": res.events,
+                   "steps": res.steps, "stop": res.stop, "wall_seconds": wall,
+                   "compile_seconds": res.compile_seconds, "step_seconds": res.step_seconds,
+                   "hole_mean": hole_m, "holes_outside": bool(np.all(np.asarray(hole_m) > 0)),
+                   "axis_inside_fraction": covered}
+            runs.append(run)
+            eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
+            print(f"valve {mode} seed {seed}: eps {eps[0]:.3f} -> {eps[-1]:.3f} with "
+                  f"{len(eps)} observations, {res.steps} steps, "
+                  f"{1e3 * res.step_seconds:.2f} ms/step, holes m = "
+                  f"{np.round(hole_m, 4).tolist()}, capsule axes inside {covered:.2f}, "
+                  f"wall {wall:.1f} s", flush=True)
+            if mode == "explore" and seed == 0:
+                paths = []
+                for k in PICTURE_CONTACTS:
+                    b = res.beliefs.get(k)
+                    paths.append(None if b is None else _render(
+                        b, env, out / f"valve_belief_{k}.png", f"{k} contacts"))
+                _tile(paths, out / "valve_beliefs.png",
+                      [f"after {k} contact{'s' if k > 1 else ''}" for k in PICTURE_CONTACTS])
+
+    summary = {}
+    for mode in ("explore", "exploit"):
+        sel = [r for r in runs if r["mode"] == mode]
+        if not sel:
+            continue
+        start = [r["records"][0]["eps"] for r in sel]
+        end = [[x for x in r["records"] if x["kind"] in ("initial", "contact")][-1]["eps"]
+               for r in sel]
+        summary[mode] = {
+            "runs": len(sel), "eps_start_median": float(np.median(start)),
+            "eps_end_median": float(np.median(end)), "eps_end": end,
+            "holes_outside": sum(r["holes_outside"] for r in sel),
+            "axis_inside_fraction_median": float(np.median([r["axis_inside_fraction"]
+                                                            for r in sel])),
+            "step_ms_median": 1e3 * float(np.median([r["step_seconds"] for r in sel])),
+        }
+
+    t_run = None
+    if not args.quick:
+        env = fingertip_environment(t_shape_primitives(), (0.56, 0.02), 0.4, seed=3, robot=robot)
+        cfg = FingertipConfig(max_contacts=15, max_steps=2250, bias=0.04, tau_far=0.02)
+        res = run_fingertip_exploration(env, cfg, seed=0, robot=robot)
+        corners = np.asarray(res.belief.mean(_t_corners(env))).tolist()
+        eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
+        t_run = {"object": "t_shape", "records": [r._asdict() for r in res.records],
+                 "events": res.events, "steps": res.steps, "corner_mean": corners,
+                 "concavity_outside": bool(np.all(np.asarray(corners) > 0)),
+                 "step_seconds": res.step_seconds}
+        print(f"T-shape: eps {eps[0]:.3f} -> {eps[-1]:.3f}, corner m = "
+              f"{np.round(corners, 4).tolist()}", flush=True)
+        _render(res.belief, env, out / "t_shape_belief.png",
+                f"T-shape after {len(eps)} observations (dark = high variance)")
+
+    _plot_curves(runs, out / "valve_exploration.png")
+    _timing.write_json(out / "valve_exploration.json", {
+        "benchmark": "valve_exploration", "environment": _timing.environment(),
+        "config": {k: v for k, v in FingertipConfig().__dict__.items()},
+        "contacts": args.contacts, "summary": summary, "runs": runs, "t_shape": t_run,
+        "wall_seconds": time.perf_counter() - t_all})
+    print(summary)
+
+
+if __name__ == "__main__":
+    main()

@@ -6,8 +6,11 @@ yaw, table position and fictive contact drawn per seed) in explore mode and, for
 comparison, exploit mode. Per belief update it records eps, omega, omega' and the
 contact count; the belief's mean at the three hole centres tells whether the ring's
 holes are outside the belief. Pictures of the first explore run's belief, coloured by
-variance, after 1, 3, 7 and 15 contacts (fig. 7.9-like). A T-shape run shows the belief
-capturing the concave corners between bar and stem (fig. 7.5-like).
+variance, after 1, 3, 7 and 15 contacts (fig. 7.9-like). A T-shape run records the
+belief's mean at the two concave corners between bar and stem (fig. 7.5-like); note
+that far from all data the mean is the bias, so a positive corner value only means
+something where contacts lie nearby (in the recorded run the tip explored the stem
+only and never reached the bar: the concavity is not captured).
 
 Writes ``results/valve_exploration.json``, ``valve_exploration.png`` (eps and omega
 against contacts), ``valve_beliefs.png`` and ``t_shape_belief.png``.

@@ -14,6 +14,7 @@ Writes ``benchmarks/results/planning_<cpu|gpu>.json`` (after every measurement) 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -43,22 +44,32 @@ def belief(seed=0, n=30, noise=1e-6):
 
 
 def optimiser_comparison(robot, model, config, iters_adam=300):
-    """Stage 1b on K = 8 pre-grasp postures: Gauss-Newton vs optax Adam."""
+    """Stage 1b on 8 postures, damped Gauss-Newton vs optax Adam on the same grasp residual,
+    from two kinds of start: near the home posture (far from any grasp) and from the
+    planner's stage 1a pre-grasps (the starts stage 1b really gets)."""
     import optax
 
     from optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
-    r = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, config, kin, q, p, None))
+    # exactly the planner's stage 1b objective: grasp-time collision margins, posture metric
+    r = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, config, kin, q, p, None,
+                                                                        P._grasp_scale(config)))
+    w = jnp.full((robot.n,), config.posture_metric)
     lower, upper = jnp.asarray(robot.q_limits[:, 0]), jnp.asarray(robot.q_limits[:, 1])
     key = jax.random.PRNGKey(1)
-    starts = jnp.asarray(robot.q_home) + 0.05 * jax.random.normal(key, (8, robot.n))
+    potential = P.ScaledPotential(model, jnp.asarray(config.potential_scale))
+    starts = {"home": jnp.asarray(robot.q_home) + 0.05 * jax.random.normal(key, (8, robot.n))}
+    plan = P.make_planner(robot, dataclasses.replace(config, n_directions=8))(model, jnp.asarray(robot.q_home),
+                                                                            key, None)
+    starts["pregrasp"] = plan.candidate_pregrasps
 
-    gn = jax.jit(jax.vmap(lambda q: gauss_newton(lambda x: r(x, model), q, GaussNewtonConfig(max_iter=30),
+    gn_cfg = GaussNewtonConfig(max_iter=config.grasp_iterations, tol=1e-6)
+    gn = jax.jit(jax.vmap(lambda q: gauss_newton(lambda x: r(x, potential), q, gn_cfg, q_ref=q, W=w,
                                                  lower=lower, upper=upper).cost))
 
     def adam_one(q):
         opt = optax.adam(2e-2)
-        loss = lambda x: jnp.sum(r(x, model) ** 2)  # noqa: E731
+        loss = lambda x: jnp.sum(r(x, potential) ** 2) + jnp.sum(w * (x - q) ** 2)  # noqa: E731
 
         def step(carry, _):
             x, s = carry
@@ -71,9 +82,12 @@ def optimiser_comparison(robot, model, config, iters_adam=300):
 
     adam = jax.jit(jax.vmap(adam_one))
     out = {}
-    for name, fn in (("gauss_newton_30", gn), (f"adam_{iters_adam}", adam)):
-        first, med, cost = T.time_call(fn, starts, repeats=3)
-        out[name] = {"median_cost": float(jnp.median(cost)), "run_ms": 1e3 * med, "compile_s": first - med}
+    for start_name, q in starts.items():
+        for name, fn in ((f"gauss_newton_{config.grasp_iterations}", gn), (f"adam_{iters_adam}", adam)):
+            first, med, cost = T.time_call(fn, q, repeats=3)
+            out[f"{name}_from_{start_name}"] = {"median_cost": float(jnp.median(cost)),
+                                               "costs": np.asarray(cost).tolist(), "run_ms": 1e3 * med,
+                                               "compile_s": first - med}
     return out
 
 

@@ -19,10 +19,12 @@ profile of :func:`~gpjax_isp.task_variables.collision_profile`) and the grasp
 TVs at t = T; (3) optionally the reversed trajectory is optimised as well.
 
 Both posture stages are damped Gauss-Newton (:mod:`optimisation.gauss_newton`) on
-the least-squares task variables. From the pre-grasp (the planner's use) 20-30
-iterations reach task costs near 1e-4 on the validation shapes; started far away,
-at the home posture, optax Adam with 300 steps reached lower costs than 30 GN
-iterations in ``benchmarks/planning.py`` (``stage_1b_solvers``), so the choice is
+the least-squares task variables. ``benchmarks/planning.py`` (``stage_1b_solvers``)
+decides against optax Adam on the planner's exact stage 1b objective: from the stage 1a
+pre-grasps of K = 8 directions, 30 GN iterations reach a lower best candidate (1c keeps
+only the lowest: 7.4e-4 against 1.3e-3 for 300 Adam steps) in about half the time,
+though GN leaves some candidates in poor local minima (median 1.2e-2 against 1.8e-3);
+from the home posture Adam is far more robust (median 3.5e-3 against 7.5). So GN stays,
 tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian through a
 ``jax.custom_jvp`` rule, so MJX itself is never differentiated.
 """
@@ -141,6 +143,7 @@ class GraspPlan(NamedTuple):
       candidate_postures: (K, n) the candidate postures.
       directions: (K, 3) the approach directions tried.
       pregrasp: (n,) the chosen candidate's pre-grasp posture.
+      candidate_pregrasps: (K, n) every candidate's pre-grasp posture (stage 1a).
       aico_cost_history: (sweeps,) accepted AICO cost per sweep.
       status: () 0 ok, 1 AICO did not converge, 2 no finite candidate or a non-finite plan.
     """
@@ -156,6 +159,7 @@ class GraspPlan(NamedTuple):
     candidate_postures: jax.Array
     directions: jax.Array
     pregrasp: jax.Array
+    candidate_pregrasps: jax.Array
     aico_cost_history: jax.Array
     status: jax.Array
 
@@ -377,7 +381,7 @@ def _make_planner(robot: Robot, config: PlannerConfig):
             trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
             total_cost=res.cost, tv_costs=costs,
             candidate_costs=cand_cost, candidate_status=cand_status, candidate_postures=cand_q,
-            directions=dirs, pregrasp=pre_q[best], aico_cost_history=res.cost_history, status=status,
+            directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history, status=status,
         )
 
     return jax.jit(plan)

@@ -50,6 +50,7 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
+from gpjax_isp.nonconvex_objects import capsule_signed_distance
 from gpjax_isp.robot import Robot, load_robot
 from gpjax_isp.scene import Primitive, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
@@ -159,6 +160,19 @@ class Environment(NamedTuple):
                              "potentials or signed_distance")
         return self.potentials[0]
 
+    def _distances(self, x: np.ndarray) -> np.ndarray:
+        """(P, M) metric signed distance of (M, 3) points to each primitive."""
+        rot = _quat_mat(self.quat)
+        out = []
+        for prim, pot in zip(self.primitives, self.potentials):
+            if pot is not None:
+                out.append(np.asarray(pot.distance(x)) / float(pot.scale))
+                continue
+            r, c = _world_pose(prim, rot, self.position)  # capsule along its local z
+            half = float(prim.size[1]) * r[:, 2]
+            out.append(capsule_signed_distance(x, c - half, c + half, float(prim.size[0])))
+        return np.stack(out)
+
     def signed_distance(self, x) -> np.ndarray:
         """Metric signed distance to the object (m; < 0 inside), min over primitives.
 
@@ -169,21 +183,28 @@ class Environment(NamedTuple):
             () or (M,) distances (exact for one primitive; the union's distance outside
             and a bound inside for several).
         """
-        if any(p is None for p in self.potentials):
-            raise ValueError("signed_distance needs analytic potentials for all primitives")
         x = np.asarray(x, float)
-        d = [np.asarray(p.distance(np.atleast_2d(x))) / float(p.scale)
-             for p in self.potentials]
-        out = np.min(np.stack(d), axis=0)
+        out = np.min(self._distances(np.atleast_2d(x)), axis=0)
         return out[0] if x.ndim == 1 else out
 
     def outward_normal(self, x) -> np.ndarray:
-        """Unit gradient of the (nearest primitive's) true potential; (3,) or (M, 3)."""
+        """Unit gradient of the nearest primitive's signed distance; (3,) or (M, 3)."""
         x = np.asarray(x, float)
         xb = np.atleast_2d(x)
-        d = np.stack([np.asarray(p.distance(xb)) / float(p.scale) for p in self.potentials])
-        g = np.stack([np.asarray(p.gradient(xb)) for p in self.potentials])
-        g = g[np.argmin(d, axis=0), np.arange(len(xb))]
+        nearest = np.argmin(self._distances(xb), axis=0)
+        g = np.zeros_like(xb)
+        rot = _quat_mat(self.quat)
+        for k, (prim, pot) in enumerate(zip(self.primitives, self.potentials)):
+            sel = nearest == k
+            if not np.any(sel):
+                continue
+            if pot is not None:
+                g[sel] = np.asarray(pot.gradient(xb[sel]))
+            else:
+                r, c = _world_pose(prim, rot, self.position)
+                axis, half = r[:, 2], float(prim.size[1])
+                t = np.clip((xb[sel] - c) @ axis, -half, half)
+                g[sel] = xb[sel] - (c + t[:, None] * axis)
         g = g / np.linalg.norm(g, axis=1, keepdims=True)
         return g[0] if x.ndim == 1 else g
 
@@ -291,12 +312,9 @@ def sample_surface(env: Environment, n: int, rng, *, robot: Robot | None = None,
             r, c = _world_pose(p, rot, env.position)
             wp, wn = lp @ r.T + c, ln @ r.T
             keep = wp[:, 2] > top + hidden
-            if len(prims) > 1 and all(q is not None for q in env.potentials):
-                others = [q for i, q in enumerate(env.potentials) if i != j]
-                inside = np.zeros(len(wp), bool)
-                for q in others:
-                    inside |= np.asarray(q.distance(wp)) / float(q.scale) < -1e-9
-                keep &= ~inside
+            if len(prims) > 1:
+                others = np.delete(env._distances(wp), j, axis=0)
+                keep &= ~np.any(others < -1e-9, axis=0)
             out_p.append(wp[keep])
             out_n.append(wn[keep])
             have += int(keep.sum())

@@ -51,3 +51,16 @@ def test_valve_builds_scene_and_contacts():
     assert len(c.points) == 0  # home posture is above the valve
     b = env.bounds()
     assert b[0, 2] == pytest.approx(0.018) and b[1, 2] == pytest.approx(0.042)
+
+
+def test_environment_signed_distance_and_normal_of_capsule_objects():
+    from gpjax_isp.nonconvex_objects import union_normal
+    from gpjax_isp.tactile_world import make_environment
+
+    for prims in (t_shape_primitives(), valve_primitives()):
+        env = make_environment(prims, (0.58, 0.0), 0.3, contact_seed=0)
+        x = env.position + np.random.default_rng(0).normal(scale=0.06, size=(300, 3))
+        np.testing.assert_allclose(env.signed_distance(x), union_signed_distance(env.primitives, env, x),
+                                   atol=1e-12)
+        np.testing.assert_allclose(env.outward_normal(x), union_normal(env.primitives, env, x), atol=1e-10)
+        assert abs(env.signed_distance(env.contact_point)) < 1e-9

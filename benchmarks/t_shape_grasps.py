@@ -96,9 +96,10 @@ def main(argv=None):
             mesh = surface.marching_cubes(snapshots[g], bounds, 56)
         except ValueError:
             continue
-        surface.render_mesh_png(mesh, path, observations=snapshots[g], elev=60.0, title=f"after {g} grasps")
+        title = f"after {g} grasp{'s' if g > 1 else ''}"
+        surface.render_mesh_png(mesh, path, observations=snapshots[g], elev=60.0, title=title)
         paths.append(path)
-        titles.append(f"after {g} grasps")
+        titles.append(title)
     if paths:
         from matplotlib.figure import Figure
         import matplotlib.image as mpimg

@@ -4,6 +4,7 @@ import csv
 import json
 
 import numpy as np
+import pytest
 
 from optimisation import cli
 
@@ -46,3 +47,27 @@ def test_batched_measures_equal_the_per_environment_measures():
     got = _BatchMeasures(envs, truth, cfg)(_stack(models))
     want = np.array([_measure(m, e, t, cfg) for m, e, t in zip(models, envs, truth)])
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_planned_grasps_capture_the_t_shape_concavity():
+    """Thesis fig. 7.5: after a few planned explorative grasps the belief is a T, with the
+    concave corners between bar and stem outside and the capsule axes inside."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from t_shape_grasps import axis_points, corner_points
+
+    from gpjax_isp.nonconvex_objects import t_shape_primitives
+    from gpjax_isp.tactile_world import make_environment
+    from optimisation.exploration import ExploreConfig, explore_sequences
+    from optimisation.planner import PlannerConfig
+
+    env = make_environment(t_shape_primitives(tube=0.02), (0.58, 0.0), 0.3, contact_seed=0, seed=0)
+    cfg = ExploreConfig(grasps=6, controller="aware", planner=PlannerConfig(n_directions=8, horizon=16))
+    res = explore_sequences([env], cfg, seeds=[0])
+    model = res.models[0]
+    assert res.records[-1].eps < 0.8 < res.records[0].eps
+    assert np.all(np.asarray(model.mean(corner_points(env))) > 0)
+    assert np.mean(np.asarray(model.mean(axis_points(env))) < 0) >= 0.8

@@ -52,7 +52,7 @@ def load_done(path: Path):
 
 
 def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0,
-              controllers=("naive", "aware"), time_limit=None):
+              controllers=("naive", "aware"), time_limit=None, width=None, bias=None):
     """Runs the missing sequences in batches; with ``time_limit`` (s) no new batch starts
     once the time a batch took so far would overrun it."""
     from tqdm import tqdm
@@ -63,7 +63,8 @@ def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0,
     timings = {}
     start_time = time.perf_counter()
     for controller in controllers:
-        cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner)
+        gp = {k: v for k, v in (("width", width), ("bias", bias)) if v is not None}
+        cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner, **gp)
         todo = [r for r in range(pairs) if len(done.get((r, controller), {})) < grasps + 1]
         t0 = time.perf_counter()
         with tqdm(total=len(todo) * grasps, desc=controller) as bar:
@@ -168,15 +169,18 @@ def main(argv=None):
     p.add_argument("--horizon", type=int, default=16)
     p.add_argument("--out", type=Path, default=T.RESULTS)
     p.add_argument("--controllers", nargs="+", default=["naive", "aware"], choices=["naive", "aware"])
+    p.add_argument("--width", type=float, default=None, help="GPISP width (default ExploreConfig's)")
+    p.add_argument("--bias", type=float, default=None, help="GPISP bias (default ExploreConfig's)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="start no new batch that would end after this many seconds")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon,
-                        controllers=args.controllers, time_limit=args.time_limit)
+                        controllers=args.controllers, time_limit=args.time_limit, width=args.width,
+                        bias=args.bias)
     summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
-    summary.update(environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
+    summary.update(width=args.width, bias=args.bias, environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
                    batch=args.batch, directions=args.directions, horizon=args.horizon)
     T.write_json(args.out / "explore_study.json", summary)
     if summary["pairs"]:

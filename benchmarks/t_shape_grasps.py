@@ -66,7 +66,7 @@ def main(argv=None):
     robot = load_robot()
     env = make_environment(t_shape_primitives(tube=TUBE), (0.58, 0.0), 0.3, contact_seed=args.seed,
                            robot=robot, seed=args.seed)
-    cfg = ExploreConfig(grasps=args.grasps, controller="aware",
+    cfg = ExploreConfig(grasps=args.grasps, controller="aware", width=0.04, bias=0.04,
                         planner=PlannerConfig(n_directions=args.directions, horizon=args.horizon))
     corners, axes = corner_points(env), axis_points(env)
     records, snapshots = [], {}

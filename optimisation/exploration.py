@@ -49,6 +49,10 @@ class ExploreConfig:
       grasps: G, number of grasps.
       controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
       width, bias: GPISP covariance width and prior mean (metres); prior variance bias^2.
+        Width 0.03: at 0.04 (wider than the 3 cm radius of the small object) beliefs of
+        small objects grew with contacts (mean eps 0.82 -> 1.30 over 20 grasps, 100-pair
+        study); at 0.03 every kind's mean eps falls with contacts (12-pair CPU study,
+        ``benchmarks/results/explore_study_cpu_w03``).
       point_noise, normal_noise: GPISP noise variances of a contact's point and normal.
       sensor_point_noise: simulated contact position noise (std, m).
       sensor_normal_noise: simulated normal noise (angular std, rad).
@@ -60,7 +64,7 @@ class ExploreConfig:
 
     grasps: int = 20
     controller: str = "aware"
-    width: float = 0.04
+    width: float = 0.03
     bias: float = 0.04
     point_noise: float = 1e-6
     normal_noise: float = 0.01

@@ -65,7 +65,8 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     from optimisation.planner import PlannerConfig
 
     env = make_environment(t_shape_primitives(tube=0.02), (0.58, 0.0), 0.3, contact_seed=0, seed=0)
-    cfg = ExploreConfig(grasps=6, controller="aware", planner=PlannerConfig(n_directions=8, horizon=16))
+    cfg = ExploreConfig(grasps=6, controller="aware", width=0.04, bias=0.04,
+                        planner=PlannerConfig(n_directions=8, horizon=16))
     res = explore_sequences([env], cfg, seeds=[0])
     model = res.models[0]
     assert res.records[-1].eps < 0.8 < res.records[0].eps

@@ -30,7 +30,7 @@ import _timing as T  # noqa: E402  (XLA flags and x64 first)
 import numpy as np  # noqa: E402
 
 from gpjax_isp import surface  # noqa: E402
-from gpjax_isp.nonconvex_objects import _quat_mat, capsule_segments, t_shape_primitives  # noqa: E402
+from gpjax_isp.nonconvex_objects import axis_points, t_shape_corners, t_shape_primitives, to_world  # noqa: E402
 from gpjax_isp.robot import load_robot  # noqa: E402
 from gpjax_isp.tactile_world import make_environment  # noqa: E402
 from optimisation.exploration import ExploreConfig, explore_sequences  # noqa: E402
@@ -39,18 +39,9 @@ from optimisation.planner import PlannerConfig  # noqa: E402
 TUBE = 0.02
 
 
-def corner_points(env, tube: float = TUBE) -> np.ndarray:
-    """(2, 3) world points in the concave corners between bar and stem, about 1.1 tube
-    radii outside the T (object frame (-2.2 tube, +-2.2 tube, tube))."""
-    local = np.array([[-2.2 * tube, 2.2 * tube, tube], [-2.2 * tube, -2.2 * tube, tube]])
-    return local @ _quat_mat(env.quat).T + env.position
-
-
-def axis_points(env, n: int = 9) -> np.ndarray:
-    """Points along the capsules' axes (inside the T)."""
-    a, b, _ = capsule_segments(env.primitives, env)
-    t = np.linspace(0.0, 1.0, n)[:, None, None]
-    return (a[None] + t * (b - a)[None]).reshape(-1, 3)
+def corner_points(env) -> np.ndarray:
+    """(2, 3) world points in the T's concave corners (outside the T)."""
+    return to_world(t_shape_corners(TUBE), env)
 
 
 def main(argv=None):
@@ -68,7 +59,7 @@ def main(argv=None):
                            robot=robot, seed=args.seed)
     cfg = ExploreConfig(grasps=args.grasps, controller="aware", width=0.04, bias=0.04,
                         planner=PlannerConfig(n_directions=args.directions, horizon=args.horizon))
-    corners, axes = corner_points(env), axis_points(env)
+    corners, axes = corner_points(env), axis_points(env.primitives, env)
     records, snapshots = [], {}
 
     def on_grasp(rec, model, i):

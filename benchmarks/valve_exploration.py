@@ -33,8 +33,8 @@ import _timing  # noqa: E402  (XLA flags and x64 first)
 import numpy as np  # noqa: E402
 
 from gpjax_isp import surface  # noqa: E402
-from gpjax_isp.nonconvex_objects import (_quat_mat, capsule_segments, hole_centres,  # noqa: E402
-                                         t_shape_primitives, valve_primitives)
+from gpjax_isp.nonconvex_objects import (axis_points, hole_centres, t_shape_corners,  # noqa: E402
+                                         t_shape_primitives, to_world, valve_primitives)
 from gpjax_isp.robot import load_robot  # noqa: E402
 from optimisation.fingertip_exploration import (FingertipConfig, fingertip_environment,  # noqa: E402
                                                 run_fingertip_exploration)
@@ -50,14 +50,7 @@ def _environment(primitives, seed: int, robot):
 
 
 def _holes(env):
-    return hole_centres() @ _quat_mat(env.quat).T + env.position
-
-
-def _t_corners(env, tube=0.02):
-    """World points in the two concave corners between bar and stem (object frame
-    (-2.2 tube, +-2.2 tube, tube)), outside the T by about 1.1 tube."""
-    local = np.array([[-2.2 * tube, 2.2 * tube, tube], [-2.2 * tube, -2.2 * tube, tube]])
-    return local @ _quat_mat(env.quat).T + env.position
+    return to_world(hole_centres(), env)
 
 
 def _render(belief, env, path, title, resolution=56):
@@ -136,10 +129,7 @@ def main(argv=None):
             res = run_fingertip_exploration(env, cfg, seed=seed, robot=robot)
             wall = time.perf_counter() - t0
             hole_m = np.asarray(res.belief.mean(_holes(env))).tolist()
-            a, b, _ = capsule_segments(env.primitives, env)
-            t = np.linspace(0.0, 1.0, 9)[:, None, None]
-            axis_pts = (a[None] + t * (b - a)[None]).reshape(-1, 3)
-            covered = float(np.mean(np.asarray(res.belief.mean(axis_pts)) < 0))
+            covered = float(np.mean(np.asarray(res.belief.mean(axis_points(env.primitives, env))) < 0))
             run = {"object": "valve", "mode": mode, "seed": seed,
                    "position": env.position.tolist(), "yaw": env.yaw,
                    "records": [r._asdict() for r in res.records], "events": res.events,
@@ -185,7 +175,7 @@ def main(argv=None):
         env = fingertip_environment(t_shape_primitives(), (0.56, 0.02), 0.4, seed=3, robot=robot)
         cfg = FingertipConfig(max_contacts=15, max_steps=2250, bias=0.04, tau_far=0.02)
         res = run_fingertip_exploration(env, cfg, seed=0, robot=robot)
-        corners = np.asarray(res.belief.mean(_t_corners(env))).tolist()
+        corners = np.asarray(res.belief.mean(to_world(t_shape_corners(), env))).tolist()
         eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
         t_run = {"object": "t_shape", "records": [r._asdict() for r in res.records],
                  "events": res.events, "steps": res.steps, "corner_mean": corners,

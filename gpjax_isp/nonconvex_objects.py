@@ -25,11 +25,14 @@ import numpy as np
 from gpjax_isp.scene import Primitive
 
 __all__ = [
+    "axis_points",
     "capsule_segments",
     "capsule_signed_distance",
     "hole_centres",
     "surface_points",
+    "t_shape_corners",
     "t_shape_primitives",
+    "to_world",
     "union_signed_distance",
     "valve_primitives",
 ]
@@ -140,6 +143,25 @@ def capsule_segments(primitives: Sequence[Primitive], pose=None):
         b.append(c + h * rw[:, 2])
         r.append(float(p.size[0]))
     return np.array(a), np.array(b), np.array(r)
+
+
+def t_shape_corners(tube: float = 0.02) -> np.ndarray:
+    """(2, 3) object-frame points in the two concave corners between bar and stem of
+    :func:`t_shape_primitives`, about 1.1 tube radii outside the T."""
+    return np.array([[-2.2 * tube, 2.2 * tube, tube], [-2.2 * tube, -2.2 * tube, tube]])
+
+
+def to_world(local_points, pose) -> np.ndarray:
+    """Object-frame points (M, 3) in the world of a pose (an Environment or (position, quat))."""
+    pos, quat = (pose.position, pose.quat) if hasattr(pose, "position") else pose
+    return np.asarray(local_points, float) @ _quat_mat(quat).T + np.asarray(pos, float)
+
+
+def axis_points(primitives: Sequence[Primitive], pose=None, n: int = 9) -> np.ndarray:
+    """(n C, 3) points evenly along the capsules' axes (inside the object)."""
+    a, b, _ = capsule_segments(primitives, pose)
+    t = np.linspace(0.0, 1.0, n)[:, None, None]
+    return (a[None] + t * (b - a)[None]).reshape(-1, 3)
 
 
 def capsule_signed_distance(points, a, b, r) -> np.ndarray:

@@ -50,7 +50,7 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
-from gpjax_isp.nonconvex_objects import capsule_signed_distance
+from gpjax_isp.nonconvex_objects import capsule_segments, capsule_signed_distance, union_normal
 from gpjax_isp.robot import Robot, load_robot
 from gpjax_isp.scene import Primitive, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
@@ -162,15 +162,13 @@ class Environment(NamedTuple):
 
     def _distances(self, x: np.ndarray) -> np.ndarray:
         """(P, M) metric signed distance of (M, 3) points to each primitive."""
-        rot = _quat_mat(self.quat)
         out = []
         for prim, pot in zip(self.primitives, self.potentials):
             if pot is not None:
                 out.append(np.asarray(pot.distance(x)) / float(pot.scale))
                 continue
-            r, c = _world_pose(prim, rot, self.position)  # capsule along its local z
-            half = float(prim.size[1]) * r[:, 2]
-            out.append(capsule_signed_distance(x, c - half, c + half, float(prim.size[0])))
+            a, b, r = capsule_segments([prim], self)
+            out.append(capsule_signed_distance(x, a[0], b[0], r[0]))
         return np.stack(out)
 
     def signed_distance(self, x) -> np.ndarray:
@@ -187,13 +185,16 @@ class Environment(NamedTuple):
         out = np.min(self._distances(np.atleast_2d(x)), axis=0)
         return out[0] if x.ndim == 1 else out
 
+    def inside(self, x) -> np.ndarray:
+        """Occupancy of the true object, signed distance < 0; (M, 3) -> (M,) bool."""
+        return np.asarray(self.signed_distance(np.asarray(x, float))) < 0
+
     def outward_normal(self, x) -> np.ndarray:
         """Unit gradient of the nearest primitive's signed distance; (3,) or (M, 3)."""
         x = np.asarray(x, float)
         xb = np.atleast_2d(x)
         nearest = np.argmin(self._distances(xb), axis=0)
         g = np.zeros_like(xb)
-        rot = _quat_mat(self.quat)
         for k, (prim, pot) in enumerate(zip(self.primitives, self.potentials)):
             sel = nearest == k
             if not np.any(sel):
@@ -201,10 +202,7 @@ class Environment(NamedTuple):
             if pot is not None:
                 g[sel] = np.asarray(pot.gradient(xb[sel]))
             else:
-                r, c = _world_pose(prim, rot, self.position)
-                axis, half = r[:, 2], float(prim.size[1])
-                t = np.clip((xb[sel] - c) @ axis, -half, half)
-                g[sel] = xb[sel] - (c + t[:, None] * axis)
+                g[sel] = union_normal([prim], self, xb[sel])
         g = g / np.linalg.norm(g, axis=1, keepdims=True)
         return g[0] if x.ndim == 1 else g
 

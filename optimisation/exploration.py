@@ -36,7 +36,7 @@ from gpjax_isp.tactile_world import Environment, TactileWorld, sample_surface
 from optimisation.planner import PlannerConfig, make_planner
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
-           "CONTROLLERS"]
+           "belief_measures", "measure_grid", "CONTROLLERS"]
 
 CONTROLLERS = ("naive", "aware")
 
@@ -121,20 +121,30 @@ def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
                      point_noise=config.point_noise, normal_noise=config.normal_noise, capacity=config.capacity)
 
 
-def _truth_occupancy(env: Environment):
-    return lambda x: np.asarray(env.signed_distance(np.asarray(x))) < 0
+def belief_measures(model: GPISP, env: Environment, grid: measures.VoxelGrid, truth_points):
+    """eps, omega and omega' of one belief against the hidden object.
 
+    Args:
+      model: the belief (GPISP).
+      env: the environment (its true occupancy, :meth:`Environment.inside`).
+      grid: VoxelGrid of the eps and omega' measures.
+      truth_points: (P, 3) points on the true surface for omega.
 
-def _measure(model: GPISP, env: Environment, truth_points, config: ExploreConfig):
-    """eps, omega, omega' of one belief (reference for :class:`_BatchMeasures`)."""
-    bounds = env.bounds(margin=0.06)
-    sim = measures.similarity(model, _truth_occupancy(env), bounds, config.measure_resolution)
+    Returns:
+      (eps, omega, omega') floats; omega' is NaN without a belief surface in the grid.
+    """
+    sim = measures.similarity(model, env.inside, grid)
     omega = measures.surface_variance_true(model, truth_points)
     try:
-        omega_p = measures.surface_variance_estimated(model, bounds, config.measure_resolution)
+        omega_p = measures.surface_variance_estimated(model, grid)
     except ValueError:  # no estimated surface inside the grid
         omega_p = float("nan")
     return float(sim.error), float(omega), float(omega_p)
+
+
+def measure_grid(env: Environment, config: ExploreConfig) -> measures.VoxelGrid:
+    """The voxel grid of a sequence's measures: the object's box grown by 6 cm."""
+    return measures.VoxelGrid(env.bounds(margin=0.06), config.measure_resolution)
 
 
 def _mean_grids(models, axes):
@@ -162,7 +172,7 @@ _surface_variances_jit = jax.jit(_surface_variances, static_argnums=3)
 class _BatchMeasures:
     """eps, omega and omega' of B beliefs of equal capacity in few batched calls.
 
-    The same numbers as :func:`_measure` per environment: the true occupancy of each
+    The same numbers as :func:`belief_measures` per environment: the true occupancy of each
     environment's voxel grid is computed once; every grasp costs one ``vmap`` of
     :func:`gpjax_isp.measures.mean_on_grid` (eps and the belief's level set), the
     marching cubes on the host and one ``vmap`` of the variance at the true and the
@@ -170,10 +180,9 @@ class _BatchMeasures:
     """
 
     def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig):
-        self.grids = [measures.VoxelGrid(e.bounds(margin=0.06), config.measure_resolution) for e in envs]
+        self.grids = [measure_grid(e, config) for e in envs]
         self.axes = [jnp.stack([jnp.asarray(g.axes()[k]) for g in self.grids]) for k in range(3)]
-        self.truth_inside = jnp.stack([jnp.asarray(_truth_occupancy(e)(g.centres()))
-                                       for e, g in zip(envs, self.grids)])
+        self.truth_inside = jnp.stack([jnp.asarray(e.inside(g.centres())) for e, g in zip(envs, self.grids)])
         self.cell_volume = jnp.asarray([g.cell_volume for g in self.grids])
         tp = [np.asarray(t, float) for t in truth_points]
         self.truth_points, self.truth_weights = self._pad(tp, [np.ones(len(t)) for t in tp])

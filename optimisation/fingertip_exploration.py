@@ -86,6 +86,7 @@ from gpjax_isp import measures, posterior
 from gpjax_isp.model import GPISP
 from gpjax_isp.robot import Robot, load_robot
 from gpjax_isp.tactile_world import Environment, TactileWorld
+from optimisation.exploration import belief_measures
 
 __all__ = [
     "EXPLORE", "CLOSE", "BACK", "MODE_NAMES",
@@ -609,15 +610,6 @@ class _Probe:
 # --------------------------------------------------------------------------- measures
 
 
-def _truth(env: Environment):
-    from gpjax_isp.nonconvex_objects import capsule_segments, union_signed_distance
-
-    if all(p.type == "capsule" for p in env.primitives):
-        capsule_segments(env.primitives, env)  # validates
-        return lambda x: union_signed_distance(env.primitives, env, np.asarray(x)) < 0
-    return lambda x: np.asarray(env.signed_distance(np.asarray(x))) < 0
-
-
 def _measure_grid(env: Environment, config: FingertipConfig, table_top: float):
     b = env.bounds(margin=config.measure_margin)
     b[0, 2] = max(b[0, 2], table_top)  # the table is known: no belief below it counts
@@ -635,25 +627,7 @@ def _true_surface(env: Environment, n: int, seed: int):
     return sample_surface(env, n, seed)[0]
 
 
-def object_measures(belief: GPISP, env: Environment, grid, truth_points):
-    """eps, omega, omega' of a belief against the hidden object.
-
-    Args:
-        belief: the GPISP.
-        env: the environment (truth).
-        grid: VoxelGrid of the eps and omega' measures.
-        truth_points: (P, 3) points on the true surface for omega.
-
-    Returns:
-        (eps, omega, omega') floats; omega' is NaN without a belief surface in the grid.
-    """
-    sim = measures.similarity(belief, _truth(env), grid)
-    omega = measures.surface_variance_true(belief, truth_points)
-    try:
-        omega_p = measures.surface_variance_estimated(belief, grid)
-    except ValueError:
-        omega_p = float("nan")
-    return float(sim.error), float(omega), float(omega_p)
+object_measures = belief_measures  # (belief, env, grid, truth_points) -> (eps, omega, omega')
 
 
 # --------------------------------------------------------------------------- sequencer

@@ -32,7 +32,8 @@ def test_batched_measures_equal_the_per_environment_measures():
 
     from gpjax_isp.robot import load_robot
     from gpjax_isp.tactile_world import sample_environment, sample_surface
-    from optimisation.exploration import ExploreConfig, _BatchMeasures, _measure, _stack, initial_belief
+    from optimisation.exploration import (ExploreConfig, _BatchMeasures, _stack, belief_measures, initial_belief,
+                                          measure_grid)
 
     robot = load_robot()
     cfg = ExploreConfig(grasps=2, measure_resolution=20, surface_samples=100)
@@ -45,7 +46,7 @@ def test_batched_measures_equal_the_per_environment_measures():
         pts = np.asarray(e.contact_point) + 0.02 * rng.normal(size=(4, 3))
         models.append(m.add(pts, np.tile(np.asarray(e.contact_normal), (4, 1))))
     got = _BatchMeasures(envs, truth, cfg)(_stack(models))
-    want = np.array([_measure(m, e, t, cfg) for m, e, t in zip(models, envs, truth)])
+    want = np.array([belief_measures(m, e, measure_grid(e, cfg), t) for m, e, t in zip(models, envs, truth)])
     np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
 
 
@@ -53,13 +54,7 @@ def test_batched_measures_equal_the_per_environment_measures():
 def test_planned_grasps_capture_the_t_shape_concavity():
     """Thesis fig. 7.5: after a few planned explorative grasps the belief is a T, with the
     concave corners between bar and stem outside and the capsule axes inside."""
-    import sys
-    from pathlib import Path
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from t_shape_grasps import axis_points, corner_points
-
-    from gpjax_isp.nonconvex_objects import t_shape_primitives
+    from gpjax_isp.nonconvex_objects import axis_points, t_shape_corners, t_shape_primitives, to_world
     from gpjax_isp.tactile_world import make_environment
     from optimisation.exploration import ExploreConfig, explore_sequences
     from optimisation.planner import PlannerConfig
@@ -70,5 +65,5 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     res = explore_sequences([env], cfg, seeds=[0])
     model = res.models[0]
     assert res.records[-1].eps < 0.8 < res.records[0].eps
-    assert np.all(np.asarray(model.mean(corner_points(env))) > 0)
-    assert np.mean(np.asarray(model.mean(axis_points(env))) < 0) >= 0.8
+    assert np.all(np.asarray(model.mean(to_world(t_shape_corners(0.02), env))) > 0)
+    assert np.mean(np.asarray(model.mean(axis_points(env.primitives, env))) < 0) >= 0.8

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP
-from gpjax_isp.nonconvex_objects import (_quat_mat, capsule_segments, hole_centres,
+from gpjax_isp.nonconvex_objects import (axis_points, hole_centres, to_world,
                                          union_signed_distance,
                                          valve_primitives)
 from gpjax_isp.robot import load_robot
@@ -181,11 +181,8 @@ def test_valve_exploration_reduces_eps_and_finds_the_holes(robot):
     assert np.max(np.abs(d)) < 1e-3
     # the ring's holes are outside the belief, while much of the ring is inside it (far
     # from data the mean is the bias > 0, so the hole check alone would be empty)
-    holes = hole_centres() @ _quat_mat(env.quat).T + env.position
+    holes = to_world(hole_centres(), env)
     assert np.all(np.asarray(res.belief.mean(holes)) > 0)
-    a, b, _ = capsule_segments(env.primitives, env)
-    t = np.linspace(0.0, 1.0, 9)[:, None, None]
-    axis_pts = (a[None] + t * (b - a)[None]).reshape(-1, 3)
-    inside = float(np.mean(np.asarray(res.belief.mean(axis_pts)) < 0))
+    inside = float(np.mean(np.asarray(res.belief.mean(axis_points(env.primitives, env))) < 0))
     assert inside > 0.15  # 0.23 measured (seed 1, 15 contacts, 2-core CPU)
     assert res.step_seconds < 0.05

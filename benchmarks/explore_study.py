@@ -53,14 +53,15 @@ def load_done(path: Path):
 
 def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0,
               controllers=("naive", "aware"), time_limit=None, width=None, bias=None,
-              variance_precision=None):
+              variance_precision=None, variance_point=None):
     """Runs the missing sequences in batches; with ``time_limit`` (s) no new batch starts
     once the time a batch took so far would overrun it."""
     from tqdm import tqdm
 
     jsonl = out_dir / "explore_study.jsonl"
     done = load_done(jsonl)
-    extra = {} if variance_precision is None else {"variance_precision": variance_precision}
+    extra = {k: v for k, v in (("variance_precision", variance_precision), ("variance_point", variance_point))
+             if v is not None}
     planner = PlannerConfig(n_directions=directions, horizon=horizon, **extra)
     timings = {}
     start_time = time.perf_counter()
@@ -175,6 +176,8 @@ def main(argv=None):
     p.add_argument("--bias", type=float, default=None, help="GPISP bias (default ExploreConfig's)")
     p.add_argument("--variance-precision", type=float, default=None,
                    help="precision of the aware controller's fingertip variance task (default PlannerConfig's)")
+    p.add_argument("--variance-point", choices=["tips", "surface"], default=None,
+                   help="where the aware controller reads the variance (default PlannerConfig's)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="start no new batch that would end after this many seconds")
     args = p.parse_args(argv)
@@ -182,9 +185,11 @@ def main(argv=None):
     t0 = time.perf_counter()
     timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon,
                         controllers=args.controllers, time_limit=args.time_limit, width=args.width,
-                        bias=args.bias, variance_precision=args.variance_precision)
+                        bias=args.bias, variance_precision=args.variance_precision,
+                        variance_point=args.variance_point)
     summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
-    summary.update(width=args.width, bias=args.bias, variance_precision=args.variance_precision, environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
+    summary.update(width=args.width, bias=args.bias, variance_precision=args.variance_precision,
+                   variance_point=args.variance_point, environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
                    batch=args.batch, directions=args.directions, horizon=args.horizon)
     T.write_json(args.out / "explore_study.json", summary)
     if summary["pairs"]:

@@ -32,6 +32,18 @@ the variance at constant distance to the surface", i.e. the variance is optimise
 null space of the potential TVs. This Jacobian is a control law, not the derivative of
 y_V (it drops the normal part on purpose).
 
+Surface variance (an exact derivative with the same effect): evaluate v not at the tip
+but at its Newton projection onto the belief's zero level set,
+
+    p(x) = x - c m(x) n / (|n|^2 + eps^2),     c = min(1, s_max / |m n / (|n|^2 + eps^2)|),
+
+    y_S = (v(p(x_i)))_i.
+
+On the surface (m = 0) dp/dx = I - n n^T / (|n|^2 + eps^2), so dy_S/dx = dv_t(p): the
+derivative of y_S *is* the tangential control law there. Off the surface y_S still says
+"how uncertain is the surface patch this tip is about to touch", so an explore-grasp
+cannot raise it by lifting the tips into empty space (where v itself is highest).
+
 Everything is jit- and vmap-able over q, the model (a pytree) and numeric modes; string
 modes are parsed on the host.
 """
@@ -55,6 +67,9 @@ __all__ = [
     "VarianceLinearisation",
     "explore_mask",
     "linearise_variance_task",
+    "surface_projection",
+    "surface_variance",
+    "surface_variance_values",
     "tangential_variance_gradient",
     "variance_gradient_parts",
     "variance_targets",
@@ -149,6 +164,36 @@ def tangential_variance_gradient(model, x, *, eps: float = DEFAULT_EPS) -> jax.A
     return variance_gradient_parts(model, x, eps=eps).tangential
 
 
+def surface_projection(model, x, *, max_step: float = 0.05, eps: float = DEFAULT_EPS) -> jax.Array:
+    """One clipped Newton step of x onto the zero level set of the posterior mean.
+
+        p = x - c m n / (|n|^2 + eps^2),  n = dm(x),  c = min(1, max_step / |m n / (|n|^2 + eps^2)|)
+
+    The step is at most ``max_step`` long, so points where the mean is flat (far from the
+    data, n ~ 0) do not jump across the workspace.
+
+    Args:
+        model: a GPISP.
+        x: (d,) point or (M, d) points.
+        max_step: longest step (metres), > 0.
+        eps: floor of |dm|.
+
+    Returns:
+        p with the shape of x.
+    """
+    m, n = posterior.mean_and_gradient(model, x)
+    step = (m / (jnp.sum(n * n, -1) + eps * eps))[..., None] * n
+    length = jnp.sqrt(jnp.sum(step * step, -1, keepdims=True) + 1e-300)
+    return x - jnp.minimum(1.0, max_step / length) * step
+
+
+def surface_variance(model, x, *, max_step: float = 0.05, eps: float = DEFAULT_EPS) -> jax.Array:
+    """v(p(x)): the posterior variance at the projection of x onto the belief surface
+    (:func:`surface_projection`); () or (M,). Differentiable; on the surface its
+    gradient is the tangential variance gradient at p (module docstring)."""
+    return posterior.variance(model, surface_projection(model, x, max_step=max_step, eps=eps))
+
+
 # --------------------------------------------------------------------------- modes
 
 
@@ -221,6 +266,14 @@ def variance_values(robot: Robot, kin: Kinematics, model, sites: Sequence[str] |
     """
     rows = _site_rows(robot, kin, sites)
     return posterior.variance(model, kin.site_pos[rows])
+
+
+def surface_variance_values(robot: Robot, kin: Kinematics, model, sites: Sequence[str] | None = None, *,
+                            max_step: float = 0.05):
+    """y_S = (v(p(x_i)))_i, the variance at the sites' projections onto the belief
+    surface (:func:`surface_variance`); (K,). Arguments as :func:`variance_values`."""
+    rows = _site_rows(robot, kin, sites)
+    return surface_variance(model, kin.site_pos[rows], max_step=max_step)
 
 
 def variance_task(robot: Robot, kin: Kinematics, model, modes="explore", precision=1.0,

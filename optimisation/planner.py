@@ -44,7 +44,7 @@ from gpjax_isp.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.model import GPISP
 from gpjax_isp.potentials import ScaledPotential, unwrap
 from gpjax_isp.robot import Robot
-from gpjax_isp.variance_task import variance_values
+from gpjax_isp.variance_task import surface_variance_values, variance_values
 from optimisation.aico import AICOConfig, aico_solve
 from optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, GaussNewtonConfig, gauss_newton
 
@@ -57,6 +57,8 @@ __all__ = [
     "plan_grasp",
     "surface_point_along",
 ]
+
+VARIANCE_POINTS = ("tips", "surface")
 
 # Plan status codes (per plan and per candidate).
 OK = 0
@@ -86,6 +88,11 @@ class PlannerConfig:
       ray_length: metres searched along a ray for the surface point.
       variance_precision: precision of the fingertip variance task (on v / Vmax) when a
         target is given.
+      variance_point: where the fingertip variance is read: 'tips' (v(x_i), thesis eq. 6.4)
+        or 'surface' (v at the tips' projections onto the belief surface,
+        :func:`~gpjax_isp.variance_task.surface_variance`, whose derivative on the
+        surface is the tangential variance gradient: the explore bias moves the tips
+        along the surface instead of lifting them into free space).
       potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
         (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
         analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
@@ -110,6 +117,7 @@ class PlannerConfig:
     min_elevation: float = 0.15
     ray_length: float = 0.4
     variance_precision: float = 1.0
+    variance_point: str = "tips"
     potential_scale: float = 10.0
 
     def __post_init__(self):
@@ -121,6 +129,8 @@ class PlannerConfig:
             raise ValueError(f"n_random must be >= 0, got {self.n_random}")
         if self.mode not in tv.MODES:
             raise ValueError(f"mode must be one of {sorted(tv.MODES)}, got {self.mode!r}")
+        if self.variance_point not in VARIANCE_POINTS:
+            raise ValueError(f"variance_point must be one of {VARIANCE_POINTS}, got {self.variance_point!r}")
         if len(self.open_fingers) != 7:
             raise ValueError(f"open_fingers must have 7 entries, got {len(self.open_fingers)}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length"):
@@ -271,7 +281,8 @@ def _grasp_residual(robot, config, kin, q, potential, variance_target, collision
     parts.append(_sqrt_weighted(tv.joint_limit_task(robot, q, config.weights)))
     if variance_target is not None:
         belief = unwrap(potential)
-        v = variance_values(robot, kin, belief)
+        read = surface_variance_values if config.variance_point == "surface" else variance_values
+        v = read(robot, kin, belief)
         vmax = belief.max_variance
         parts.append(grasp_mask * jnp.sqrt(config.variance_precision) * (v - variance_target) / vmax)
     return jnp.concatenate(parts)

@@ -93,3 +93,30 @@ def test_bad_config_and_inputs(robot, sphere):
         P.plan_grasp(robot, sphere, np.zeros(5), config=CFG, n_directions=4, horizon=10)
     with pytest.raises(ValueError, match="variance"):
         P.plan_grasp(robot, sphere, robot.q_home, variance_target=0.0, config=CFG, n_directions=4, horizon=10)
+
+
+@pytest.mark.parametrize("point", P.VARIANCE_POINTS)
+def test_variance_residual_jvp_matches_finite_differences(robot, point):
+    """The fingertip variance residual (read at the tips or at their surface projections)
+    differentiates through the custom JVP like the grasp TVs."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.potentials import ScaledPotential
+
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(6, 3))
+    u[:, 2] = np.abs(u[:, 2])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    belief = GPISP.fit(np.array([0.55, 0.0, 0.045]) + 0.045 * u, u, width=0.03, bias=0.04)
+    cfg = P.PlannerConfig(n_directions=4, horizon=10, variance_point=point)
+    pot = ScaledPotential(belief, jnp.asarray(10.0))
+    vt = jnp.full((3,), float(belief.max_variance))
+    fn = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, cfg, kin, q, p, vt))
+    q = jnp.asarray(robot.q_home) + 0.05
+    jac = jax.jit(jax.jacfwd(fn))(q, pot)
+    h = 1e-6
+    steps = jnp.concatenate([jnp.eye(robot.n), -jnp.eye(robot.n)]) * h
+    vals = jax.jit(jax.vmap(lambda dq: fn(q + dq, pot)))(steps)
+    fd = np.asarray((vals[:robot.n] - vals[robot.n:]) / (2 * h)).T
+    np.testing.assert_allclose(jac[-3:], fd[-3:], rtol=1e-5, atol=1e-6 * float(np.abs(fd[-3:]).max()))
+    with pytest.raises(ValueError, match="variance_point"):
+        P.PlannerConfig(variance_point="palm")

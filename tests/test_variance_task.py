@@ -21,7 +21,8 @@ from gpjax_isp.task_variables import TaskValue
 from gpjax_isp.variance_task import (explore_mask, linearise_variance_task,
                                      tangential_variance_gradient, variance_gradient_parts,
                                      variance_targets, variance_task,
-                                     variance_task_jacobian)
+                                     variance_task_jacobian, surface_projection,
+                                     surface_variance)
 
 CENTRE = np.array([0.555, 0.0, 0.10])   # 3 cm below the fingertips at the home posture
 RADIUS = 0.05
@@ -206,3 +207,78 @@ def test_bad_input(robot, model, home):
         variance_task(robot, kin, model, sites=["tip9"])
     with pytest.raises(ValueError, match="q must have shape"):
         linearise_variance_task(robot, np.zeros(13), model)
+
+
+# ------------------------------------------------------------------ surface variance
+
+
+def _on_surface(model, x, steps=30):
+    for _ in range(steps):
+        m, n = posterior.mean_and_gradient(model, x)
+        x = x - (m / jnp.sum(n * n, -1))[:, None] * n
+    return x
+
+
+def test_surface_projection_is_a_clipped_newton_step(model):
+    rng = np.random.default_rng(7)
+    x = jnp.asarray(CENTRE + rng.uniform(-0.08, 0.08, size=(20, 3)))
+    p = surface_projection(model, x, max_step=0.05)
+    m, n = posterior.mean_and_gradient(model, x)
+    step = np.asarray(m / jnp.sum(n * n, -1))[:, None] * np.asarray(n)
+    length = np.linalg.norm(step, axis=1, keepdims=True)
+    expect = np.asarray(x) - np.minimum(1.0, 0.05 / length) * step
+    np.testing.assert_allclose(np.asarray(p), expect, rtol=1e-12, atol=1e-15)
+    assert np.all(np.linalg.norm(np.asarray(p - x), axis=1) <= 0.05 + 1e-12)
+    # far from the data the mean is flat: the step is clipped, not a jump across the room
+    far = jnp.asarray([[2.0, 2.0, 2.0]])
+    assert float(jnp.linalg.norm(surface_projection(model, far, max_step=0.05) - far)) <= 0.05 + 1e-12
+    # near the surface a Newton step lands on it to second order
+    near = _on_surface(model, x[:5]) + 0.002 * np.asarray(n[:5]) / np.linalg.norm(np.asarray(n[:5]), axis=1,
+                                                                                keepdims=True)
+    assert float(jnp.max(jnp.abs(model.mean(surface_projection(model, near))))) < 2e-4
+
+
+def test_surface_variance_gradient_is_tangential_on_the_surface(model):
+    """On m = 0, grad v(p(x)) = dv_t(x): the derivative of the surface variance is the
+    tangential control law of thesis 6.2.2.2."""
+    rng = np.random.default_rng(8)
+    u = rng.normal(size=(6, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    x = _on_surface(model, jnp.asarray(CENTRE + RADIUS * u))
+    assert float(jnp.max(jnp.abs(model.mean(x)))) < 1e-12
+    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
+    np.testing.assert_allclose(np.asarray(grad), np.asarray(tangential_variance_gradient(model, x)),
+                               rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(np.asarray(surface_variance(model, x)), np.asarray(model.variance(x)),
+                               rtol=1e-10)
+    # and it has no component along the normal
+    n = posterior.gradient(model, x)
+    assert float(jnp.max(jnp.abs(jnp.sum(grad * n, 1)))) < 1e-8 * float(jnp.max(jnp.abs(grad)))
+
+
+def test_surface_variance_gradient_matches_finite_differences(model):
+    rng = np.random.default_rng(9)
+    x = jnp.asarray(CENTRE + rng.uniform(-0.06, 0.06, size=(4, 3)))
+    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
+    h = 1e-6
+    fd = np.stack([(np.asarray(surface_variance(model, x + h * e)) - np.asarray(surface_variance(model, x - h * e)))
+                   / (2 * h) for e in np.eye(3)], 1)
+    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5, atol=1e-9 * float(model.max_variance))
+
+
+def test_surface_variance_values_on_tips_vmap_and_float32(robot, model):
+    from gpjax_isp.kinematics import forward_kinematics
+    from gpjax_isp.variance_task import surface_variance_values
+
+    qs = jnp.stack([jnp.asarray(robot.q_home), jnp.asarray(robot.q_home) + 0.05])
+    kin = jax.vmap(lambda q: forward_kinematics(robot, q))(qs)
+    vals = jax.vmap(lambda k: surface_variance_values(robot, k, model))(kin)
+    tips = np.asarray(kin.site_pos)[:, np.asarray(robot.tip_index)]
+    np.testing.assert_allclose(np.asarray(vals), np.stack([np.asarray(surface_variance(model, t)) for t in tips]),
+                               rtol=1e-12)
+    m32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a,
+                                 model)
+    v32 = surface_variance(m32, jnp.asarray(tips[0], jnp.float32))
+    assert v32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(v32)))
+    # float32 tolerance: the variance is a difference k(0,0) - k^T G^-1 k of O(Vmax) terms
+    np.testing.assert_allclose(np.asarray(v32), np.asarray(vals[0]), atol=2e-3 * float(model.max_variance))

@@ -284,6 +284,64 @@ def load_robot(xml_path: str | os.PathLike | None = None, *,
     return _load_robot(path, float(sphere_sag))
 
 
+class FingertipGeometry(NamedTuple):
+    """The distal capsule of one finger.
+
+    Attributes:
+        body: MuJoCo body id of the distal link.
+        end: (3,) centre of the capsule's outer end cap in the body frame.
+        radius: capsule radius (m).
+        geom_name: e.g. ``'hand_f1_dist'``.
+    """
+    body: int
+    end: np.ndarray
+    radius: float
+    geom_name: str
+
+
+def fingertip_geometry(robot: Robot, finger: int) -> FingertipGeometry:
+    """The distal capsule of finger 1, 2 or 3 (its outer end cap is the fingertip)."""
+    m = robot.mj_model
+    name = f"hand_f{finger}_dist"
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+    if g < 0:
+        raise ValueError(f"finger: the robot has no geom {name!r}")
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
+    axis = rot.reshape(3, 3)[:, 2] * m.geom_size[g, 1]
+    ends = (m.geom_pos[g] + axis, m.geom_pos[g] - axis)
+    end = max(ends, key=lambda e: float(np.linalg.norm(e)))  # away from the joint
+    return FingertipGeometry(int(m.geom_bodyid[g]), np.asarray(end), float(m.geom_size[g, 0]), name)
+
+
+def fingertip_centres(robot: Robot, qs) -> np.ndarray:
+    """World centres of the three fingertip end caps at each configuration (MuJoCo C,
+    on the host): every point within the cap radius of one is inside the finger.
+
+    Args:
+        robot: the robot.
+        qs: (n,) or (L, n) configurations.
+
+    Returns:
+        (L, 3, 3) centres (configuration, finger, xyz); (3, 3) for one configuration.
+    """
+    q = np.asarray(qs, dtype=np.float64)
+    single = q.ndim == 1
+    q = np.atleast_2d(q)
+    if q.shape[1] != robot.n:
+        raise ValueError(f"qs must have shape (L, {robot.n}), got {np.shape(qs)}")
+    tips = [fingertip_geometry(robot, f) for f in (1, 2, 3)]
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    out = np.empty((len(q), 3, 3))
+    for i, qi in enumerate(q):
+        d.qpos[:robot.nq] = robot.coupling @ qi
+        mujoco.mj_kinematics(m, d)
+        for k, t in enumerate(tips):
+            out[i, k] = d.xpos[t.body] + d.xmat[t.body].reshape(3, 3) @ t.end
+    return out[0] if single else out
+
+
 @functools.lru_cache(maxsize=8)
 def _load_robot(path: str, sphere_sag: float) -> Robot:
     m = mujoco.MjModel.from_xml_path(path)

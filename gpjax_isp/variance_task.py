@@ -32,17 +32,20 @@ the variance at constant distance to the surface", i.e. the variance is optimise
 null space of the potential TVs. This Jacobian is a control law, not the derivative of
 y_V (it drops the normal part on purpose).
 
-Surface variance (an exact derivative with the same effect): evaluate v not at the tip
-but at its Newton projection onto the belief's zero level set,
+Surface variance (an exact derivative with the same effect): read v not at the tip
+but at its Newton projection p onto the belief's zero level set, faded where the
+projection did not reach it,
 
-    p(x) = x - c m(x) n / (|n|^2 + eps^2),     c = min(1, s_max / |m n / (|n|^2 + eps^2)|),
+    p(x) = x - c m(x) n / (|n|^2 + eps^2),     c = min(1, s_max / |m(x) n / (|n|^2 + eps^2)|),
 
-    y_S = (v(p(x_i)))_i.
+    y_S = (v(p(x_i)) exp(-m(p(x_i))^2 / (2 b^2)))_i.
 
-On the surface (m = 0) dp/dx = I - n n^T / (|n|^2 + eps^2), so dy_S/dx = dv_t(p): the
-derivative of y_S *is* the tangential control law there. Off the surface y_S still says
-"how uncertain is the surface patch this tip is about to touch", so an explore-grasp
-cannot raise it by lifting the tips into empty space (where v itself is highest).
+On the surface (m = 0) dp/dx = I - n n^T / (|n|^2 + eps^2) and the fade has zero
+derivative, so dy_S/dx = dv_t(p): the derivative of y_S *is* the tangential control
+law there. Near the surface y_S is the uncertainty of the surface patch the tip is
+about to touch. Far from the data the mean is flat (m = mu0, n ~ 0), the clipped step
+stays off the surface and the fade sends y_S to 0, so an explore-grasp cannot raise it
+by lifting the tips into empty space, where v itself is largest.
 
 Everything is jit- and vmap-able over q, the model (a pytree) and numeric modes; string
 modes are parsed on the host.
@@ -187,11 +190,24 @@ def surface_projection(model, x, *, max_step: float = 0.05, eps: float = DEFAULT
     return x - jnp.minimum(1.0, max_step / length) * step
 
 
-def surface_variance(model, x, *, max_step: float = 0.05, eps: float = DEFAULT_EPS) -> jax.Array:
-    """v(p(x)): the posterior variance at the projection of x onto the belief surface
-    (:func:`surface_projection`); () or (M,). Differentiable; on the surface its
-    gradient is the tangential variance gradient at p (module docstring)."""
-    return posterior.variance(model, surface_projection(model, x, max_step=max_step, eps=eps))
+def surface_variance(model, x, *, max_step: float = 0.05, band: float = 0.01,
+                     eps: float = DEFAULT_EPS) -> jax.Array:
+    """y_S = v(p) exp(-m(p)^2 / (2 band^2)), p = :func:`surface_projection` (x); () or (M,).
+
+    The variance of the belief surface near x (module docstring). Differentiable; on
+    the surface its gradient is the tangential variance gradient at p.
+
+    Args:
+        model: a GPISP.
+        x: (d,) point or (M, d) points.
+        max_step: longest projection step (metres).
+        band: b, the mean value (potential units, metres for unit normals) at which the
+            projection counts as off the surface by one standard deviation.
+        eps: floor of |dm|.
+    """
+    p = surface_projection(model, x, max_step=max_step, eps=eps)
+    m = posterior.mean(model, p)
+    return posterior.variance(model, p) * jnp.exp(-0.5 * (m / band) ** 2)
 
 
 # --------------------------------------------------------------------------- modes
@@ -269,11 +285,11 @@ def variance_values(robot: Robot, kin: Kinematics, model, sites: Sequence[str] |
 
 
 def surface_variance_values(robot: Robot, kin: Kinematics, model, sites: Sequence[str] | None = None, *,
-                            max_step: float = 0.05):
-    """y_S = (v(p(x_i)))_i, the variance at the sites' projections onto the belief
-    surface (:func:`surface_variance`); (K,). Arguments as :func:`variance_values`."""
+                            max_step: float = 0.05, band: float = 0.01):
+    """y_S, the variance of the belief surface under the sites
+    (:func:`surface_variance`); (K,). Arguments as :func:`variance_values`."""
     rows = _site_rows(robot, kin, sites)
-    return surface_variance(model, kin.site_pos[rows], max_step=max_step)
+    return surface_variance(model, kin.site_pos[rows], max_step=max_step, band=band)
 
 
 def variance_task(robot: Robot, kin: Kinematics, model, modes="explore", precision=1.0,

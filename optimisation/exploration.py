@@ -12,7 +12,14 @@ Per grasp and environment:
 2. play the trajectory in the simulator until any robot part touches the hidden
    object; if nothing touched, close the fingers until contact or self-collision;
 3. every contact becomes a surface point with an outward normal; the GPISP is
-   extended incrementally (:meth:`gpjax_isp.GPISP.add`, no refactorisation);
+   extended incrementally (:meth:`gpjax_isp.GPISP.add`, no refactorisation). With
+   ``free_space=True`` (an extension of Algorithm 2, which updates only on contact) a
+   grasp that touched nothing adds *free-space* value observations instead: the
+   fingertip end caps passed through their positions at the end of the reach and of
+   the close without touching, so the object is at least the cap radius r away there;
+   wherever the belief says otherwise (m(x) < r) the value m(x) = r is observed.
+   Without it a grasp planned on a wrong part of the belief touches nothing, the
+   belief stays as it was and the next plan repeats the same grasp;
 4. retract along the executed path (the next plan starts from the start posture).
 
 After each grasp: eps = 1 - similarity against the true object on a voxel grid,
@@ -31,12 +38,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp import GPISP, measures
-from gpjax_isp.robot import Robot, load_robot
+from gpjax_isp.robot import Robot, fingertip_centres, fingertip_geometry, load_robot
 from gpjax_isp.tactile_world import Environment, TactileWorld, sample_surface
 from optimisation.planner import PlannerConfig, make_planner
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
-           "belief_measures", "measure_grid", "CONTROLLERS"]
+           "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
 
 CONTROLLERS = ("naive", "aware")
 
@@ -56,7 +63,11 @@ class ExploreConfig:
       point_noise, normal_noise: GPISP noise variances of a contact's point and normal.
       sensor_point_noise: simulated contact position noise (std, m).
       sensor_normal_noise: simulated normal noise (angular std, rad).
-      max_contacts: contacts kept per grasp (the deepest ones, one per robot geom first).
+      max_contacts: observations kept per grasp (contacts: one per robot geom first; or
+        free-space values).
+      free_space: after a grasp without object contact, add free-space value
+        observations m = r at the fingertip caps where the belief has m < r.
+      free_noise: noise variance of a free-space value.
       measure_resolution: voxels per axis of the eps / omega' grids.
       surface_samples: true-surface points for omega.
       planner: planner settings.
@@ -71,6 +82,8 @@ class ExploreConfig:
     sensor_point_noise: float = 0.0
     sensor_normal_noise: float = 0.0
     max_contacts: int = 6
+    free_space: bool = True
+    free_noise: float = 2.5e-5
     measure_resolution: int = 32
     surface_samples: int = 400
     planner: PlannerConfig = PlannerConfig(n_directions=8, horizon=16)
@@ -83,6 +96,8 @@ class ExploreConfig:
         for name in ("width", "bias"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.free_noise > 0:
+            raise ValueError(f"free_noise must be positive, got {self.free_noise}")
         if self.max_contacts < 1:
             raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
 
@@ -106,6 +121,7 @@ class GraspRecord(NamedTuple):
     planning_time: float
     task_cost: float
     plan_status: int
+    free_points: int = 0
 
 
 class ExploreResult(NamedTuple):
@@ -230,6 +246,30 @@ def _select_contacts(result, k: int):
     return pts[idx], nrm[idx]
 
 
+def free_space_points(robot: Robot, model: GPISP, qs, limit: int):
+    """Free-space value observations after a grasp that touched nothing.
+
+    The fingertip end-cap centres c at the configurations ``qs`` (the end of the reach
+    and of the close) had no object within the cap radius r. Those where the belief
+    says the object is nearer, m(c) < r, become value observations m(c) = r.
+
+    Args:
+      robot: the robot.
+      model: the belief.
+      qs: (L, n) configurations passed without contact.
+      limit: most observations returned.
+
+    Returns:
+      (points (k, 3), values (k,)) with k <= limit, lowest m first.
+    """
+    r = fingertip_geometry(robot, 1).radius
+    c = fingertip_centres(robot, np.atleast_2d(qs)).reshape(-1, 3)
+    m = np.asarray(model.mean(jnp.asarray(c)))
+    keep = np.argsort(m)[:limit]
+    keep = keep[m[keep] < r]
+    return c[keep], np.full(len(keep), r)
+
+
 def _stack(models):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
 
@@ -302,25 +342,33 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
-        new, reasons = [], []
+        new, free, reasons = [], [], []
         for i in range(b):
             played = worlds[i].play(trajs[i])
+            reach_end = played.q
             if not played.contact:
                 played = worlds[i].close_fingers(played.q)
-            n_new = 0
+            n_new = n_free = 0
             if played.contact and len(played.points):
                 pts, nrm = _select_contacts(played, config.max_contacts)
                 models[i] = models[i].add(pts, nrm, point_noise=config.point_noise,
                                           normal_noise=config.normal_noise)
                 n_new = len(pts)
+            elif config.free_space:
+                pts, vals = free_space_points(robot, models[i], np.stack([reach_end, played.q]),
+                                              config.max_contacts)
+                if len(pts):
+                    models[i] = models[i].add(pts, None, values=vals, point_noise=config.free_noise)
+                n_free = len(pts)
             totals[i] += n_new
             worlds[i].retract(played.path)
             new.append(n_new)
+            free.append(n_free)
             reasons.append(played.reason)
         metrics = measure(_stack(models))
         for i in range(b):
             rec = GraspRecord(run_ids[i], config.controller, g, *map(float, metrics[i]), new[i], totals[i],
-                              reasons[i], dt, float(task_cost[i]), int(status[i]))
+                              reasons[i], dt, float(task_cost[i]), int(status[i]), free[i])
             records.append(rec)
             if on_grasp:
                 on_grasp(rec, models[i], i)

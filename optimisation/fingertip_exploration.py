@@ -84,7 +84,7 @@ from mujoco import mjx
 
 from gpjax_isp import measures, posterior
 from gpjax_isp.model import GPISP
-from gpjax_isp.robot import Robot, load_robot
+from gpjax_isp.robot import Robot, fingertip_geometry, load_robot
 from gpjax_isp.tactile_world import Environment, TactileWorld
 from optimisation.exploration import belief_measures
 
@@ -327,21 +327,6 @@ def tip_state(q, mode: int = EXPLORE) -> TipState:
 # --------------------------------------------------------------------------- kinematics
 
 
-def _tip_geometry(robot: Robot, finger: int):
-    """Body id, end-cap centre in the body frame (3,), radius and geom name."""
-    m = robot.mj_model
-    name = f"hand_f{finger}_dist"
-    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
-    if g < 0:
-        raise ValueError(f"the robot has no geom {name!r}")
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, m.geom_quat[g])
-    axis = rot.reshape(3, 3)[:, 2] * m.geom_size[g, 1]
-    ends = (m.geom_pos[g] + axis, m.geom_pos[g] - axis)
-    end = max(ends, key=lambda e: float(np.linalg.norm(e)))  # away from the joint
-    return int(m.geom_bodyid[g]), end, float(m.geom_size[g, 0]), name
-
-
 def _fixed_hand(robot: Robot, finger: int) -> np.ndarray:
     """(n,) home posture with the knuckles at 0, the exploring finger straight and the
     others flexed to their upper limits."""
@@ -383,7 +368,7 @@ def make_tip_controller(robot: Robot, config: FingertipConfig) -> TipController:
     cached = robot._cache.get(key)
     if cached is not None:
         return cached
-    body, end, radius, geom_name = _tip_geometry(robot, config.finger)
+    body, end, radius, geom_name = fingertip_geometry(robot, config.finger)
     q_fixed = _fixed_hand(robot, config.finger)
     lo = jnp.asarray(robot.q_limits[:_ARM, 0])
     hi = jnp.asarray(robot.q_limits[:_ARM, 1])
@@ -765,7 +750,7 @@ def run_fingertip_exploration(env: Environment, config: FingertipConfig = Finger
     ctrl = make_tip_controller(robot, config)
     world = TactileWorld(env, robot=robot, point_noise=config.sensor_point_noise,
                          normal_noise=config.sensor_normal_noise, seed=seed)
-    _, end, _, _ = _tip_geometry(robot, config.finger)
+    _, end, _, _ = fingertip_geometry(robot, config.finger)
     probe = _Probe(world, ctrl.tip_geom_name, end, ctrl.tip_radius)
     belief = GPISP.fit(env.contact_point[None], env.contact_normal[None], width=config.width,
                        bias=config.bias, point_noise=config.point_noise,

@@ -129,7 +129,26 @@ def summarise(jsonl: Path, grasps: int):
             "omega_aware_curve": np.nanmean(arr[("aware", "omega")], 0).tolist(),
             "eps_min_aware": float(np.nanmin(np.nanmean(arr[("aware", "eps")], 0))),
         }
+        for key in ("eps", "omega"):
+            target = np.nanmean(arr[("naive", key)][:, -1])
+            below = np.flatnonzero(np.nanmean(arr[("aware", key)], 0) <= target)
+            ours[f"aware_grasp_reaching_naive_final_{key}"] = int(below[0]) if len(below) else None
         out["ours"] = ours
+    out["per_kind"] = {}
+    for k, kind in enumerate(KINDS):
+        rows = np.asarray([r % len(KINDS) == k for r in runs], bool)
+        out["per_kind"][kind] = {
+            f"{c}_{key}_mean": np.nanmean(arr[(c, key)][rows], 0)[[0, min(5, grasps), min(10, grasps), grasps]].tolist()
+            for c in ("naive", "aware") for key in ("eps", "omega")} | {"pairs": int(rows.sum()),
+                                                                          "grasps_listed": [0, 5, 10, grasps]}
+    out["outcomes"] = {c: {} for c in ("naive", "aware")}
+    for (r, c), recs in done.items():
+        if r in runs:
+            for g, rec in recs.items():
+                if 0 < g <= grasps:
+                    o = out["outcomes"][c]
+                    o[rec["reason"]] = o.get(rec["reason"], 0) + 1
+                    o["free_points"] = o.get("free_points", 0) + rec.get("free_points", 0)
     return out, arr
 
 
@@ -178,10 +197,25 @@ def main(argv=None):
                    help="precision of the aware controller's fingertip variance task (default PlannerConfig's)")
     p.add_argument("--variance-point", choices=["tips", "surface"], default=None,
                    help="where the aware controller reads the variance (default PlannerConfig's)")
+    p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON",
+                   help="run nothing: summarise the JSONL in --out; the given summary JSONs of the "
+                        "runs that wrote it (e.g. one per controller) lend their environment and times")
     p.add_argument("--time-limit", type=float, default=None,
                    help="start no new batch that would end after this many seconds")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.summarise is not None:
+        summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
+        sources = [json.loads(Path(f).read_text()) for f in args.summarise]
+        keep = ("width", "bias", "variance_precision", "variance_point", "environment", "wall_s",
+                "controller_wall_s", "batch", "directions", "horizon")
+        summary["sources"] = [{k: src.get(k) for k in keep} for src in sources]
+        T.write_json(args.out / "explore_study.json", summary)
+        if summary["pairs"]:
+            plot(arr, args.grasps, args.out / "explore_study.png")
+        print(json.dumps({k: v for k, v in summary.items() if k not in ("curves", "sources")}, indent=1,
+                         default=float))
+        return
     t0 = time.perf_counter()
     timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon,
                         controllers=args.controllers, time_limit=args.time_limit, width=args.width,

@@ -67,3 +67,33 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     assert res.records[-1].eps < 0.8 < res.records[0].eps
     assert np.all(np.asarray(model.mean(to_world(t_shape_corners(0.02), env))) > 0)
     assert np.mean(np.asarray(model.mean(axis_points(env.primitives, env))) < 0) >= 0.8
+
+
+def test_free_space_points_correct_the_belief_only_where_it_contradicts_the_miss():
+    """After a grasp that touched nothing, the fingertip caps' centres were at least the
+    cap radius r from the object: those the belief puts nearer (m < r) become values m = r."""
+    import jax.numpy as jnp
+
+    from gpjax_isp import GPISP
+    from gpjax_isp.robot import fingertip_centres, fingertip_geometry, load_robot
+    from optimisation.exploration import free_space_points
+
+    robot = load_robot()
+    qs = np.stack([robot.q_home, robot.q_home + 0.03])
+    caps = fingertip_centres(robot, qs).reshape(-1, 3)
+    r = fingertip_geometry(robot, 1).radius
+    u = np.random.default_rng(0).normal(size=(40, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    centre = caps.mean(0)
+    wrong = GPISP.fit(centre + 0.08 * u, u, width=0.04, bias=0.04, capacity=48)  # swallows the hand
+    m = np.asarray(wrong.mean(jnp.asarray(caps)))
+    assert np.all(m < r)
+    pts, vals = free_space_points(robot, wrong, qs, limit=4)
+    assert pts.shape == (4, 3) and np.all(vals == r)
+    np.testing.assert_allclose(pts, caps[np.argsort(m)[:4]])
+    corrected = wrong.add(pts, None, values=vals, point_noise=2.5e-5)
+    assert np.all(np.asarray(corrected.mean(jnp.asarray(pts))) > m[np.argsort(m)[:4]] + 0.5 * r)
+    far = GPISP.fit(centre[None] + np.array([[0.0, 0.0, -0.5]]), np.array([[0.0, 0.0, 1.0]]), width=0.04,
+                    bias=0.04)
+    pts, vals = free_space_points(robot, far, qs, limit=6)
+    assert pts.shape == (0, 3) and vals.shape == (0,)

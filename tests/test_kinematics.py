@@ -251,3 +251,32 @@ def test_bad_inputs(robot, kin):
     with pytest.raises(ValueError, match="'leg'"):
         robot.sphere_index("leg")
     assert robot.body_id("hand_palm") > 0
+
+
+def test_fingertip_centres_are_the_distal_capsule_end_caps(robot, configs):
+    import mujoco
+
+    from gpjax_isp.robot import fingertip_centres, fingertip_geometry
+
+    qs = np.stack([np.asarray(c) for c in configs[:3]])
+    got = fingertip_centres(robot, qs)
+    assert got.shape == (len(qs), 3, 3)
+    np.testing.assert_allclose(fingertip_centres(robot, qs[0]), got[0])
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    for q, centres in zip(qs, got):
+        d.qpos[:robot.nq] = robot.coupling @ q
+        mujoco.mj_kinematics(m, d)
+        for k in range(3):
+            g = fingertip_geometry(robot, k + 1)
+            gid = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, g.geom_name)
+            axis = d.geom_xmat[gid].reshape(3, 3)[:, 2] * m.geom_size[gid, 1]
+            ends = [d.geom_xpos[gid] + axis, d.geom_xpos[gid] - axis]
+            # the outer cap: the end farther from the distal joint (the body origin)
+            outer = max(ends, key=lambda e: np.linalg.norm(e - d.xpos[g.body]))
+            np.testing.assert_allclose(centres[k], outer, atol=1e-12)
+            assert g.radius == pytest.approx(float(m.geom_size[gid, 0]))
+    with pytest.raises(ValueError, match="qs"):
+        fingertip_centres(robot, np.zeros((2, 5)))
+    with pytest.raises(ValueError, match="finger"):
+        fingertip_geometry(robot, 4)

@@ -88,11 +88,14 @@ class PlannerConfig:
       ray_length: metres searched along a ray for the surface point.
       variance_precision: precision of the fingertip variance task (on v / Vmax) when a
         target is given.
-      variance_point: where the fingertip variance is read: 'tips' (v(x_i), thesis eq. 6.4)
-        or 'surface' (v at the tips' projections onto the belief surface,
+      variance_point: where the fingertip variance is read: 'surface' (the default: the
+        variance of the belief surface under each tip,
         :func:`~gpjax_isp.variance_task.surface_variance`, whose derivative on the
-        surface is the tangential variance gradient: the explore bias moves the tips
-        along the surface instead of lifting them into free space).
+        surface is the tangential variance gradient, so the explore bias slides the tips
+        along the surface) or 'tips' (v(x_i) itself, thesis eq. 6.4). With 'tips' an
+        explore-grasp lifts the tips off the belief into free space, where v is largest:
+        in a 12-pair CPU study 41 of 240 aware grasps touched nothing (4 naive), and
+        without a contact the next plan repeats the grasp.
       potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
         (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
         analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
@@ -117,7 +120,7 @@ class PlannerConfig:
     min_elevation: float = 0.15
     ray_length: float = 0.4
     variance_precision: float = 1.0
-    variance_point: str = "tips"
+    variance_point: str = "surface"
     potential_scale: float = 10.0
 
     def __post_init__(self):

@@ -120,3 +120,27 @@ def test_variance_residual_jvp_matches_finite_differences(robot, point):
     np.testing.assert_allclose(jac[-3:], fd[-3:], rtol=1e-5, atol=1e-6 * float(np.abs(fd[-3:]).max()))
     with pytest.raises(ValueError, match="variance_point"):
         P.PlannerConfig(variance_point="palm")
+
+
+def test_explore_grasp_touches_more_uncertain_surface_than_an_exploit_grasp(robot):
+    """Same belief, same compiled planner: the explore target (Vmax) puts the fingertips on
+    belief surface of higher variance than the exploit target (0), and both stay on it."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.variance_task import surface_variance
+
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(12, 3))
+    u[:, 2] = np.abs(u[:, 2])
+    u[:, 1] = np.abs(u[:, 1])               # only the +y half of the dome is observed
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    belief = GPISP.fit(np.array([0.55, 0.0, 0.04]) + 0.04 * u, u, width=0.03, bias=0.04)
+    planner = P.make_planner(robot, CFG)
+    vmax = float(belief.max_variance)
+    out = {}
+    for name, target in (("explore", vmax), ("exploit", 0.0)):
+        plan = planner(belief, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), jnp.full((3,), target))
+        assert int(plan.status) != P.FAILED
+        tips = forward_kinematics(robot, plan.final_posture).site_pos[np.asarray(robot.tip_index)]
+        assert float(jnp.max(jnp.abs(belief.mean(tips)))) < 0.01, name
+        out[name] = float(jnp.mean(surface_variance(belief, tips))) / vmax
+    assert out["explore"] > 1.5 * out["exploit"] and out["explore"] > out["exploit"] + 0.05, out

@@ -8,7 +8,8 @@ Per grasp and environment:
 1. plan a grasp on the current belief (:func:`optimisation.planner.make_planner`,
    batched with ``vmap`` over the B beliefs): the *naive* controller uses the grasp
    task variables only, the *aware* one adds the fingertip variance task with target
-   Vmax = k(0, 0) (explore-grasp, thesis 6.2);
+   Vmax = k(0, 0) (explore-grasp, thesis 6.2), read by default on the belief surface
+   under each tip (``PlannerConfig.variance_point``);
 2. play the trajectory in the simulator until any robot part touches the hidden
    object; if nothing touched, close the fingers until contact or self-collision;
 3. every contact becomes a surface point with an outward normal; the GPISP is

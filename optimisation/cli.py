@@ -64,7 +64,10 @@ def _picture(model, env, truth_points, path: Path, title: str, resolution: int) 
         pass
     ax.scatter(*truth_points.T, s=2, c="tab:red", alpha=0.35, label="hidden object")
     pts, nrm, _ = model.observed()
-    ax.scatter(*pts.T, s=14, c="tab:blue", label="contacts")
+    touched = np.all(np.isfinite(nrm), axis=1)  # free-space values carry no normal
+    ax.scatter(*pts[touched].T, s=14, c="tab:blue", label="contacts")
+    if not touched.all():
+        ax.scatter(*pts[~touched].T, s=14, c="tab:gray", marker="x", label="free space")
     ax.set_xlim(bounds[:, 0])
     ax.set_ylim(bounds[:, 1])
     ax.set_zlim(bounds[:, 2])

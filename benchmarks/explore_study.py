@@ -152,6 +152,31 @@ def summarise(jsonl: Path, grasps: int):
     return out, arr
 
 
+def claims_table(summary) -> str:
+    """A Markdown table of the thesis's claims beside this study's numbers."""
+    t, o, pairs = summary.get("paired_tests", {}), summary.get("ours", {}), summary["pairs"]
+
+    def test(key):
+        r = t.get(key)
+        return "n/a" if r is None else f"paired median {r['median_aware_minus_naive']:+.3g}, Wilcoxon p = {r['wilcoxon_p']:.2g}"
+
+    curve = summary["curves"]
+    rows = [
+        (CLAIMS[0], f"eps at grasp 5: {test('eps_grasp5')}"),
+        (CLAIMS[1], f"mean eps aware@10 {o.get('eps_aware_at_10', float('nan')):.3f} vs naive@last "
+                    f"{o.get('eps_naive_at_last', float('nan')):.3f}; aware reaches naive's final eps at grasp "
+                    f"{o.get('aware_grasp_reaching_naive_final_eps')}; at grasp 10: {test('eps_grasp10')}; "
+                    f"at grasp 20: {test('eps_grasp20')}"),
+        (CLAIMS[2], f"aware reaches naive's final omega {o.get('omega_naive_at_last', float('nan')):.3g} at grasp "
+                    f"{o.get('aware_grasp_reaching_naive_final_omega')}; at grasp 10: {test('omega_grasp10')}; "
+                    f"at grasp 20: {test('omega_grasp20')}"),
+        (CLAIMS[3], f"lowest mean eps: aware {min(curve['aware_eps_mean']):.3f}, naive {min(curve['naive_eps_mean']):.3f}"),
+    ]
+    lines = [f"{pairs} pairs x {summary['grasps']} grasps", "", "| thesis claim | this study |", "| --- | --- |"]
+    lines += [f"| {a} | {b} |" for a, b in rows]
+    return "\n".join(lines) + "\n"
+
+
 def plot(arr, grasps, path: Path):
     from matplotlib.figure import Figure
 
@@ -212,6 +237,7 @@ def main(argv=None):
         summary["sources"] = [{k: src.get(k) for k in keep} for src in sources]
         T.write_json(args.out / "explore_study.json", summary)
         if summary["pairs"]:
+            (args.out / "claims.md").write_text(claims_table(summary))
             plot(arr, args.grasps, args.out / "explore_study.png")
         print(json.dumps({k: v for k, v in summary.items() if k not in ("curves", "sources")}, indent=1,
                          default=float))
@@ -227,6 +253,7 @@ def main(argv=None):
                    batch=args.batch, directions=args.directions, horizon=args.horizon)
     T.write_json(args.out / "explore_study.json", summary)
     if summary["pairs"]:
+        (args.out / "claims.md").write_text(claims_table(summary))
         plot(arr, args.grasps, args.out / "explore_study.png")
     print(json.dumps({k: v for k, v in summary.items() if k != "curves"}, indent=1, default=float))
 

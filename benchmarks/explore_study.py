@@ -10,7 +10,7 @@ Usage:
 Writes ``explore_study.jsonl`` (records), ``explore_study.json`` (summary with the
 thesis's claims beside ours and Wilcoxon tests at grasp 10 and 20) and
 ``explore_study.png`` (mean eps and omega per grasp with standard errors, and the
-paired differences) into ``benchmarks/results/`` (or DIR).
+paired differences) and ``claims.md`` into ``benchmarks/results/explore_study/`` (or DIR).
 """
 
 from __future__ import annotations
@@ -214,7 +214,7 @@ def main(argv=None):
     p.add_argument("--batch", type=int, default=8)
     p.add_argument("--directions", type=int, default=8)
     p.add_argument("--horizon", type=int, default=16)
-    p.add_argument("--out", type=Path, default=T.RESULTS)
+    p.add_argument("--out", type=Path, default=T.RESULTS / "explore_study")
     p.add_argument("--controllers", nargs="+", default=["naive", "aware"], choices=["naive", "aware"])
     p.add_argument("--width", type=float, default=None, help="GPISP width (default ExploreConfig's)")
     p.add_argument("--bias", type=float, default=None, help="GPISP bias (default ExploreConfig's)")

@@ -236,6 +236,13 @@ def test_surface_projection_is_a_clipped_newton_step(model):
     near = _on_surface(model, x[:5]) + 0.002 * np.asarray(n[:5]) / np.linalg.norm(np.asarray(n[:5]), axis=1,
                                                                                 keepdims=True)
     assert float(jnp.max(jnp.abs(model.mean(surface_projection(model, near))))) < 2e-4
+    # the docstring's value: y_S = v(p) exp(-m(p)^2 / (2 b^2))
+    mp = np.asarray(model.mean(p))
+    np.testing.assert_allclose(np.asarray(surface_variance(model, x, max_step=0.05, band=0.01)),
+                               np.asarray(model.variance(p)) * np.exp(-0.5 * (mp / 0.01) ** 2), rtol=1e-12)
+    # far away the fade sends it to 0 although v itself is Vmax there
+    assert float(model.variance(far)[0]) > 0.99 * float(model.max_variance)
+    assert float(surface_variance(model, far)[0]) < 1e-3 * float(model.max_variance)
 
 
 def test_surface_variance_gradient_is_tangential_on_the_surface(model):

@@ -7,6 +7,10 @@ a JSONL file, so an interrupted study resumes where it stopped.
 
 Usage:
   python benchmarks/explore_study.py [--pairs 200] [--grasps 20] [--batch 8] [--out DIR]
+  python benchmarks/explore_study.py --out DIR --summarise naive.json aware.json
+The second form runs nothing: it summarises a JSONL that runs of one controller each
+(e.g. one per device call, ``--controllers naive``) appended to, keeping their
+summaries' devices and times.
 Writes ``explore_study.jsonl`` (records), ``explore_study.json`` (summary with the
 thesis's claims beside ours and Wilcoxon tests at grasp 10 and 20) and
 ``explore_study.png`` (mean eps and omega per grasp with standard errors, and the

@@ -83,6 +83,9 @@ __all__ = [
 
 MODES = {"exploit": 0.0, "explore": 1.0}
 DEFAULT_EPS = 1e-12
+# The projection divides by |n|^2 + eps^2 and its derivative by the square of that: with
+# eps = 1e-6 neither under- nor overflows in float32 where the mean is flat (n = 0).
+PROJECTION_EPS = 1e-6
 
 
 class VarianceGradient(NamedTuple):
@@ -167,7 +170,7 @@ def tangential_variance_gradient(model, x, *, eps: float = DEFAULT_EPS) -> jax.A
     return variance_gradient_parts(model, x, eps=eps).tangential
 
 
-def surface_projection(model, x, *, max_step: float = 0.05, eps: float = DEFAULT_EPS) -> jax.Array:
+def surface_projection(model, x, *, max_step: float = 0.05, eps: float = PROJECTION_EPS) -> jax.Array:
     """One clipped Newton step of x onto the zero level set of the posterior mean.
 
         p = x - c m n / (|n|^2 + eps^2),  n = dm(x),  c = min(1, max_step / |m n / (|n|^2 + eps^2)|)
@@ -186,12 +189,13 @@ def surface_projection(model, x, *, max_step: float = 0.05, eps: float = DEFAULT
     """
     m, n = posterior.mean_and_gradient(model, x)
     step = (m / (jnp.sum(n * n, -1) + eps * eps))[..., None] * n
-    length = jnp.sqrt(jnp.sum(step * step, -1, keepdims=True) + 1e-300)
+    tiny = jnp.finfo(step.dtype).tiny  # keeps the norm's derivative finite at a zero step
+    length = jnp.sqrt(jnp.maximum(jnp.sum(step * step, -1, keepdims=True), tiny))
     return x - jnp.minimum(1.0, max_step / length) * step
 
 
 def surface_variance(model, x, *, max_step: float = 0.05, band: float = 0.01,
-                     eps: float = DEFAULT_EPS) -> jax.Array:
+                     eps: float = PROJECTION_EPS) -> jax.Array:
     """y_S = v(p) exp(-m(p)^2 / (2 band^2)), p = :func:`surface_projection` (x); () or (M,).
 
     The variance of the belief surface near x (module docstring). Differentiable; on

@@ -22,7 +22,7 @@ from gpjax_isp.variance_task import (explore_mask, linearise_variance_task,
                                      tangential_variance_gradient, variance_gradient_parts,
                                      variance_targets, variance_task,
                                      variance_task_jacobian, surface_projection,
-                                     surface_variance)
+                                     surface_variance, PROJECTION_EPS)
 
 CENTRE = np.array([0.555, 0.0, 0.10])   # 3 cm below the fingertips at the home posture
 RADIUS = 0.05
@@ -224,7 +224,7 @@ def test_surface_projection_is_a_clipped_newton_step(model):
     x = jnp.asarray(CENTRE + rng.uniform(-0.08, 0.08, size=(20, 3)))
     p = surface_projection(model, x, max_step=0.05)
     m, n = posterior.mean_and_gradient(model, x)
-    step = np.asarray(m / jnp.sum(n * n, -1))[:, None] * np.asarray(n)
+    step = np.asarray(m / (jnp.sum(n * n, -1) + PROJECTION_EPS ** 2))[:, None] * np.asarray(n)
     length = np.linalg.norm(step, axis=1, keepdims=True)
     expect = np.asarray(x) - np.minimum(1.0, 0.05 / length) * step
     np.testing.assert_allclose(np.asarray(p), expect, rtol=1e-12, atol=1e-15)
@@ -287,5 +287,8 @@ def test_surface_variance_values_on_tips_vmap_and_float32(robot, model):
                                  model)
     v32 = surface_variance(m32, jnp.asarray(tips[0], jnp.float32))
     assert v32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(v32)))
+    # its gradient stays finite in float32, also where the mean is flat (n = 0 far away)
+    for x32 in (jnp.asarray(tips[0, 0], jnp.float32), jnp.asarray([2.0, 2.0, 2.0], jnp.float32)):
+        assert bool(jnp.all(jnp.isfinite(jax.grad(lambda y: surface_variance(m32, y))(x32))))
     # float32 tolerance: the variance is a difference k(0,0) - k^T G^-1 k of O(Vmax) terms
     np.testing.assert_allclose(np.asarray(v32), np.asarray(vals[0]), atol=2e-3 * float(model.max_variance))

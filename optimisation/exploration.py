@@ -41,6 +41,7 @@ import numpy as np
 from gpjax_isp import GPISP, measures
 from gpjax_isp.robot import Robot, fingertip_centres, fingertip_geometry, load_robot
 from gpjax_isp.tactile_world import Environment, TactileWorld, sample_surface
+from gpjax_isp.variance_task import surface_projection
 from optimisation.planner import PlannerConfig, make_planner
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
@@ -170,12 +171,11 @@ def _mean_grids(models, axes):
 
 def _surface_variances(models, points, weights, newton_steps):
     """Weighted mean variance on padded surface points (B, K, 3), weights (B, K) (0 = pad),
-    after Newton steps onto m = 0 as in :func:`gpjax_isp.measures.surface_points`."""
+    after unclipped Newton steps onto m = 0 as in :func:`gpjax_isp.measures.surface_points`."""
 
     def one(model, x, w):
         for _ in range(newton_steps):
-            f, g = model.mean(x), model.gradient(x)
-            x = x - (f / jnp.maximum(jnp.sum(g * g, 1), 1e-300))[:, None] * g
+            x = surface_projection(model, x, max_step=jnp.inf)
         v = model.variance(x)
         return jnp.sum(w * v) / jnp.maximum(jnp.sum(w), 1e-300)
 
@@ -263,7 +263,7 @@ def free_space_points(robot: Robot, model: GPISP, qs, limit: int):
     Returns:
       (points (k, 3), values (k,)) with k <= limit, lowest m first.
     """
-    r = fingertip_geometry(robot, 1).radius
+    r = min(fingertip_geometry(robot, f).radius for f in (1, 2, 3))
     c = fingertip_centres(robot, np.atleast_2d(qs)).reshape(-1, 3)
     m = np.asarray(model.mean(jnp.asarray(c)))
     keep = np.argsort(m)[:limit]

@@ -211,6 +211,16 @@ def plot(arr, grasps, path: Path):
     fig.savefig(path, dpi=100)
 
 
+def write_results(summary, arr, out: Path):
+    """explore_study.json, and with finished pairs claims.md and explore_study.png."""
+    T.write_json(out / "explore_study.json", summary)
+    if summary["pairs"]:
+        (out / "claims.md").write_text(claims_table(summary))
+        plot(arr, summary["grasps"], out / "explore_study.png")
+    print(json.dumps({k: v for k, v in summary.items() if k not in ("curves", "sources")}, indent=1,
+                     default=float))
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--pairs", type=int, default=200)
@@ -239,12 +249,7 @@ def main(argv=None):
         keep = ("width", "bias", "variance_precision", "variance_point", "environment", "wall_s",
                 "controller_wall_s", "batch", "directions", "horizon")
         summary["sources"] = [{k: src.get(k) for k in keep} for src in sources]
-        T.write_json(args.out / "explore_study.json", summary)
-        if summary["pairs"]:
-            (args.out / "claims.md").write_text(claims_table(summary))
-            plot(arr, args.grasps, args.out / "explore_study.png")
-        print(json.dumps({k: v for k, v in summary.items() if k not in ("curves", "sources")}, indent=1,
-                         default=float))
+        write_results(summary, arr, args.out)
         return
     t0 = time.perf_counter()
     timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon,
@@ -255,11 +260,7 @@ def main(argv=None):
     summary.update(width=args.width, bias=args.bias, variance_precision=args.variance_precision,
                    variance_point=args.variance_point, environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
                    batch=args.batch, directions=args.directions, horizon=args.horizon)
-    T.write_json(args.out / "explore_study.json", summary)
-    if summary["pairs"]:
-        (args.out / "claims.md").write_text(claims_table(summary))
-        plot(arr, args.grasps, args.out / "explore_study.png")
-    print(json.dumps({k: v for k, v in summary.items() if k != "curves"}, indent=1, default=float))
+    write_results(summary, arr, args.out)
 
 
 if __name__ == "__main__":

@@ -6,8 +6,8 @@ planner call per grasp for a whole batch) and every finished grasp is appended t
 a JSONL file, so an interrupted study resumes where it stopped.
 
 Usage:
-  python benchmarks/explore_study.py [--pairs 200] [--grasps 20] [--batch 8] [--out DIR]
-  python benchmarks/explore_study.py --out DIR --summarise naive.json aware.json
+  python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 8] [--out DIR]
+  python -m benchmarks.explore_study --out DIR --summarise naive.json aware.json
 The second form runs nothing: it summarises a JSONL that runs of one controller each
 (e.g. one per device call, ``--controllers naive``) appended to, keeping their
 summaries' devices and times.
@@ -21,20 +21,17 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import _timing as T  # noqa: E402
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp.tactile_world import KINDS, sample_environment  # noqa: E402
-from optimisation.exploration import ExploreConfig, explore_sequences  # noqa: E402
-from optimisation.planner import PlannerConfig  # noqa: E402
+from gpjax_isp.robot.tactile_world import KINDS, sample_environment  # noqa: E402
+from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences  # noqa: E402
+from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 
 CLAIMS = [
     "error curves agree for the first 4-5 grasps",

@@ -5,9 +5,9 @@ A sphere (radius 4.5 cm), an upright cylinder (radius 4 cm, height 12 cm) and a 
 positions) stand, one at a time, at a 5 x 3 grid of table positions (x 0.40..0.80 m,
 y -0.25..0.25 m). The analytic shape is the potential (as in the thesis'
 experiment, where a fitted parametric shape bypassed the GP). The controller
-(Algorithm 1, :mod:`optimisation.feedback`) runs from the home posture, batched with
+(Algorithm 1, :mod:`gpjax_isp.optimisation.control.feedback`) runs from the home posture, batched with
 ``jax.vmap`` over the positions of one shape. Each final posture is scored by the
-success criterion of :mod:`optimisation.grasp_check` against the true shape and by a
+success criterion of :mod:`gpjax_isp.robot.grasp_check` against the true shape and by a
 MuJoCo physics check (squeeze, lift the hand 10 cm: does the object follow?). An
 ablation runs the same controller with the palm site as grasp centre (a power grasp).
 
@@ -15,36 +15,34 @@ Outputs: ``benchmarks/results/feedback_validation.json`` (settings, per-position
 results, success and hold rates, timings) and ``feedback_validation_<shape>.png`` (the
 final grasps rendered with ``mujoco.Renderer``).
 
-Run: ``python benchmarks/feedback_validation.py [--quick] [--no-physics] [--no-render]``
+Run: ``python -m benchmarks.feedback_validation [--quick] [--no-physics] [--no-render]``
 """
+
+from benchmarks import common as T  # noqa: F401  (configures JAX first)
 
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 import jax  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
 import dataclasses  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from gpjax_isp.robot import load_robot  # noqa: E402
+from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere  # noqa: E402
-from optimisation.feedback import (STATUS_NAMES, FeedbackConfig,  # noqa: E402
+from gpjax_isp.optimisation.control.feedback import (STATUS_NAMES, FeedbackConfig,  # noqa: E402
                                    run_feedback_batch)
-from optimisation.grasp_check import (check_grasp, physics_check,  # noqa: E402
+from gpjax_isp.robot.grasp_check import (check_grasp, physics_check,  # noqa: E402
                                       render_grasp, shape_scene)
 
 RESULTS = Path(__file__).resolve().parent / "results"

@@ -9,21 +9,18 @@ implementation of the same posterior, and GPyTorch's ``RBFKernelGrad`` exact GP
 where torch and gpytorch are installed.
 
 Usage:
-  python benchmarks/gp_throughput.py [--sizes 16 64 256 1024 2048] [--out PATH]
+  python -m benchmarks.gp_throughput [--sizes 16 64 256 1024 2048] [--out PATH]
 Writes ``benchmarks/results/gp_throughput_<cpu|gpu>.json`` and a PNG beside it.
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import _timing as T  # noqa: E402  (sets XLA flags and x64 first)
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402

@@ -13,35 +13,30 @@ sets in voxels, relative area difference), and a brick-size sweep is run at the
 largest resolution.
 
 Usage:
-  python benchmarks/narrow_band.py [--sizes 64 128 256] [--points 200] [--repeats 3]
+  python -m benchmarks.narrow_band [--sizes 64 128 256] [--points 200] [--repeats 3]
 Writes ``benchmarks/results/narrow_band.json`` and ``narrow_band.png``.
 """
 
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
 import statistics  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 import skimage  # noqa: E402
 import trimesh  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-import _timing as T  # noqa: E402  (environment record, atomic JSON)
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 from gpjax_isp import GPISP  # noqa: E402
-from gpjax_isp import surface as S  # noqa: E402
+from gpjax_isp.geometry import surface as S  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 RADIUS = 0.05

@@ -3,36 +3,31 @@
 A GPISP is fitted to a few points and normals on one half of a unit circle (2-D,
 default) or of a unit sphere (``--dim 3``). Particles from uniformly random starts
 descend the potential while maximising (explore) or minimising (exploit) the variance
-along the surface (:mod:`gpjax_isp.particles`); their paths are drawn and the final
+along the surface (:mod:`gpjax_isp.geometry.particles`); their paths are drawn and the final
 variances written.
 
 Usage:
-  python benchmarks/particles_demo.py [--particles 32] [--steps 400] [--seed 0] [--dim 2]
+  python -m benchmarks.particles_demo [--particles 32] [--steps 400] [--seed 0] [--dim 2]
 Writes ``benchmarks/results/particles_explore.png``, ``particles_exploit.png`` and
 ``particles_demo.json`` (``--dim 3``: ``particles_3d_*.png``, ``particles_3d_demo.json``).
 """
 
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 import numpy as np  # noqa: E402
 
-import _timing as T  # noqa: E402  (environment record, atomic JSON)
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 from gpjax_isp import GPISP  # noqa: E402
-from gpjax_isp.particles import (ParticleSettings, descend_particles,  # noqa: E402
+from gpjax_isp.geometry.particles import (ParticleSettings, descend_particles,  # noqa: E402
                                  plot_particles, sample_starts)
 
 RESULTS = Path(__file__).resolve().parent / "results"

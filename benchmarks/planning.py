@@ -7,7 +7,7 @@ Measures, on a GPISP belief of a 10 cm sphere on the table (30 contacts):
   same grasp residual (cost reached and time), the benchmark that picks the solver.
 
 Usage:
-  python benchmarks/planning.py [--ks 1 8 64 256] [--batch 64] [--horizon 24] [--out PATH]
+  python -m benchmarks.planning [--ks 1 8 64 256] [--batch 64] [--horizon 24] [--out PATH]
 Writes ``benchmarks/results/planning_<cpu|gpu>.json`` (after every measurement) and a PNG.
 """
 
@@ -15,22 +15,19 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import _timing as T  # noqa: E402  (XLA flags and x64 first)
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gpjax_isp import GPISP  # noqa: E402
-from gpjax_isp.robot import load_robot  # noqa: E402
-from optimisation import planner as P  # noqa: E402
+from gpjax_isp.robot.model import load_robot  # noqa: E402
+from gpjax_isp.optimisation.planning import planner as P  # noqa: E402
 
 CENTRE = np.array([0.55, 0.0, 0.05])
 
@@ -49,7 +46,7 @@ def optimiser_comparison(robot, model, config, iters_adam=300):
     planner's stage 1a pre-grasps (the starts stage 1b really gets)."""
     import optax
 
-    from optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
+    from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
     # exactly the planner's stage 1b objective: grasp-time collision margins, posture metric
     r = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, config, kin, q, p, None,

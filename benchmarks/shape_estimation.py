@@ -2,7 +2,7 @@
 random surface observations.
 
 Each configuration (width w, prior standard deviation, sensing noise) draws
-``--objects`` random objects from a GP prior (gpjax_isp.random_objects: a pathwise
+``--objects`` random objects from a GP prior (gpjax_isp.geometry.random_objects: a pathwise
 posterior sample conditioned on an anchor value -mu and +mu on the box boundary),
 samples 40 points uniformly on each surface with outward normals, perturbs them
 with the sensing noise, and estimates each object by a GPISP with the same
@@ -16,9 +16,9 @@ above 0.8; with 30 the estimate is practically the object.
 
 Usage::
 
-    python benchmarks/shape_estimation.py            # full 2-D run (~10 min, 2 CPU cores)
-    python benchmarks/shape_estimation.py --quick    # smoke run
-    python benchmarks/shape_estimation.py --dim 3    # 3-D variant, fewer objects
+    python -m benchmarks.shape_estimation            # full 2-D run (~10 min, 2 CPU cores)
+    python -m benchmarks.shape_estimation --quick    # smoke run
+    python -m benchmarks.shape_estimation --dim 3    # 3-D variant, fewer objects
 
 Results: benchmarks/results/shape_estimation[_3d][_quick].json and .png, written after
 every configuration; a rerun resumes from the JSON (``--fresh`` starts over).
@@ -26,18 +26,17 @@ every configuration; a rerun resumes from the JSON (``--fresh`` starts over).
 
 from __future__ import annotations
 
+from benchmarks import common as T  # noqa: F401  (configures JAX first)
+
 import os
 
-os.environ.setdefault("XLA_FLAGS", "--xla_cpu_use_fusion_emitters=false")
 
 import jax  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
 
 import argparse  # noqa: E402
 import json  # noqa: E402
 import platform  # noqa: E402
-import sys  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
@@ -46,10 +45,9 @@ import numpy as np  # noqa: E402
 from tqdm import tqdm  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT))
 
-from gpjax_isp import measures  # noqa: E402
-from gpjax_isp import random_objects as ro  # noqa: E402
+from gpjax_isp.geometry import measures  # noqa: E402
+from gpjax_isp.geometry import random_objects as ro  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 QUANTILES = {"q05": 0.05, "q25": 0.25, "median": 0.5, "q75": 0.75, "q95": 0.95}

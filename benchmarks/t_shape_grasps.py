@@ -1,7 +1,7 @@
 """Planned explorative grasps of a hidden T-shape (thesis 7.2, fig. 7.5).
 
-The T (two capsules lying on the table, :func:`gpjax_isp.nonconvex_objects.t_shape_primitives`)
-is explored by the grasp-level loop of Algorithm 2 (:func:`optimisation.exploration.explore_sequences`,
+The T (two capsules lying on the table, :func:`gpjax_isp.robot.objects.t_shape_primitives`)
+is explored by the grasp-level loop of Algorithm 2 (:func:`gpjax_isp.optimisation.exploration.grasp_sequences.explore_sequences`,
 uncertainty-aware controller): plan a grasp on the belief, play it in MuJoCo until the robot
 touches the T, add the contacts, retract. After every grasp the script records eps, omega and
 whether the belief has the concavity: the mean at the two concave corners between bar and stem
@@ -12,29 +12,26 @@ together with the axis coverage.
 Writes ``results/t_shape_grasps.json`` (per-grasp records, corner means, axis coverage) and
 ``t_shape_grasps.png`` (the belief, coloured by variance, after selected grasps).
 
-    python benchmarks/t_shape_grasps.py [--grasps 12] [--seed 0]
+    python -m benchmarks.t_shape_grasps [--grasps 12] [--seed 0]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import _timing as T  # noqa: E402  (XLA flags and x64 first)
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp import surface  # noqa: E402
-from gpjax_isp.nonconvex_objects import axis_points, t_shape_corners, t_shape_primitives, to_world  # noqa: E402
-from gpjax_isp.robot import load_robot  # noqa: E402
-from gpjax_isp.tactile_world import make_environment  # noqa: E402
-from optimisation.exploration import ExploreConfig, explore_sequences  # noqa: E402
-from optimisation.planner import PlannerConfig  # noqa: E402
+from gpjax_isp.geometry import surface  # noqa: E402
+from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world  # noqa: E402
+from gpjax_isp.robot.model import load_robot  # noqa: E402
+from gpjax_isp.robot.tactile_world import make_environment  # noqa: E402
+from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences  # noqa: E402
+from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 
 TUBE = 0.02
 

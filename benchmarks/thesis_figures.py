@@ -1,10 +1,10 @@
 """Thesis figures 3.7, 3.8, 4.1 and 4.2 as PNGs, one command each.
 
-  python benchmarks/thesis_figures.py 3.7   # prior variance vs bias: can the data pull the mean to zero?
-  python benchmarks/thesis_figures.py 3.8   # random 2-D shapes from the GP prior, width rising left to right
-  python benchmarks/thesis_figures.py 4.1   # 2-D estimate from points only vs points with normals
-  python benchmarks/thesis_figures.py 4.2   # zero level and +-1 sd contours of a 2-D estimate
-  python benchmarks/thesis_figures.py all
+  python -m benchmarks.thesis_figures 3.7   # prior variance vs bias: can the data pull the mean to zero?
+  python -m benchmarks.thesis_figures 3.8   # random 2-D shapes from the GP prior, width rising left to right
+  python -m benchmarks.thesis_figures 4.1   # 2-D estimate from points only vs points with normals
+  python -m benchmarks.thesis_figures 4.2   # zero level and +-1 sd contours of a 2-D estimate
+  python -m benchmarks.thesis_figures all
 
 Each writes ``benchmarks/results/fig_<n>.png`` (or into ``--out``).
 """
@@ -12,19 +12,18 @@ Each writes ``benchmarks/results/fig_<n>.png`` (or into ``--out``).
 from __future__ import annotations
 
 import argparse
-import sys
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import _timing as T  # noqa: E402
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from gpjax_isp import GPISP, random_objects, surface  # noqa: E402
+from gpjax_isp import GPISP
+from gpjax_isp.geometry import random_objects  # noqa: E402
+from gpjax_isp.geometry import surface
 
 BIAS = 0.2
 
@@ -133,5 +132,4 @@ def main(argv=None):
 
 
 if __name__ == "__main__":
-    jax.config.update("jax_enable_x64", True)
     main()

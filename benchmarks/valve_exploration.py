@@ -1,7 +1,7 @@
 """Single-fingertip exploration of non-convex hidden objects (thesis 7.2-7.3, Algorithm 3).
 
 Valve handle (hexagonal capsule ring with three spokes, lying on the table): the
-sequencer of :mod:`optimisation.fingertip_exploration` runs for several seeds (object
+sequencer of :mod:`gpjax_isp.optimisation.exploration.fingertip` runs for several seeds (object
 yaw, table position and fictive contact drawn per seed) in explore mode and, for
 comparison, exploit mode. Per belief update it records eps, omega, omega' and the
 contact count; the belief's mean at the three hole centres tells whether the ring's
@@ -15,28 +15,25 @@ only and never reached the bar: the concavity is not captured).
 Writes ``results/valve_exploration.json``, ``valve_exploration.png`` (eps and omega
 against contacts), ``valve_beliefs.png`` and ``t_shape_belief.png``.
 
-    python benchmarks/valve_exploration.py [--seeds 4] [--contacts 20] [--quick]
+    python -m benchmarks.valve_exploration [--seeds 4] [--contacts 20] [--quick]
 """
 
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import _timing  # noqa: E402  (XLA flags and x64 first)
+from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp import surface  # noqa: E402
-from gpjax_isp.nonconvex_objects import (axis_points, hole_centres, t_shape_corners,  # noqa: E402
+from gpjax_isp.geometry import surface  # noqa: E402
+from gpjax_isp.robot.objects import (axis_points, hole_centres, t_shape_corners,  # noqa: E402
                                          t_shape_primitives, to_world, valve_primitives)
-from gpjax_isp.robot import load_robot  # noqa: E402
-from optimisation.fingertip_exploration import (FingertipConfig, fingertip_environment,  # noqa: E402
+from gpjax_isp.robot.model import load_robot  # noqa: E402
+from gpjax_isp.optimisation.exploration.fingertip import (FingertipConfig, fingertip_environment,  # noqa: E402
                                                 run_fingertip_exploration)
 
 PICTURE_CONTACTS = (1, 3, 7, 15)
@@ -115,7 +112,7 @@ def main(argv=None):
     args = ap.parse_args(argv)
     if args.quick:
         args.seeds, args.contacts, args.exploit_seeds = 2, 8, 1
-    out = _timing.RESULTS
+    out = T.RESULTS
     out.mkdir(parents=True, exist_ok=True)
     robot = load_robot()
     runs = []
@@ -187,8 +184,8 @@ def main(argv=None):
                 f"T-shape after {len(eps)} observations (dark = high variance)")
 
     _plot_curves(runs, out / "valve_exploration.png")
-    _timing.write_json(out / "valve_exploration.json", {
-        "benchmark": "valve_exploration", "environment": _timing.environment(),
+    T.write_json(out / "valve_exploration.json", {
+        "benchmark": "valve_exploration", "environment": T.environment(),
         "config": {k: v for k, v in FingertipConfig().__dict__.items()},
         "contacts": args.contacts, "summary": summary, "runs": runs, "t_shape": t_run,
         "wall_seconds": time.perf_counter() - t_all})

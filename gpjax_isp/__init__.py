@@ -1,30 +1,34 @@
 """gpjax_isp: Gaussian process implicit surface potentials for touch-based shape
 estimation, grasp planning and exploration, in JAX.
 
-The library never changes global JAX configuration; enable float64 in your entry
-point (``jax.config.update("jax_enable_x64", True)``) for GP solves.
+This top-level package is the GP layer (model, posterior, shape potentials); importing it never imports MuJoCo. The layers above live in
+subpackages, each importing only those below it:
 
-The robot modules (``gpjax_isp.robot``, ``kinematics``, ``scene``, ``task_variables``,
-``tactile_world``) import MuJoCo/MJX and are imported explicitly.
+* ``gpjax_isp.kernels``: the squared-exponential kernel and its derivative blocks;
+* ``gpjax_isp.geometry``, ``gpjax_isp.io``: grids, meshes, measures; contact files;
+* ``gpjax_isp.robot``: robot model, MJX kinematics, scenes, objects, tactile world;
+* ``gpjax_isp.tasks``: grasp and variance task variables;
+* ``gpjax_isp.optimisation``: generic solvers (Gauss-Newton, AICO), then
+  ``.control``, ``.planning``, ``.exploration`` and the ``gpisp`` command line.
+
+The library never changes global JAX configuration on import; entry points call
+:func:`gpjax_isp.runtime.configure` (float64, CPU XLA flags) before JAX starts.
 """
 
-from gpjax_isp import measures, posterior, random_objects, surface
-from gpjax_isp.potentials import ScaledPotential
+from gpjax_isp import posterior
 from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
+from gpjax_isp.potentials import ScaledPotential
 from gpjax_isp.shapes import Box, FiniteCylinder, InfiniteCylinder, Sphere, phi
 
 __all__ = [
     "Box",
     "FiniteCylinder",
     "GPISP",
-    "InfiniteCylinder",
-    "Sphere",
-    "phi",
     "Hyperparameters",
-    "default_hyperparameters",
+    "InfiniteCylinder",
     "ScaledPotential",
-    "measures",
+    "Sphere",
+    "default_hyperparameters",
+    "phi",
     "posterior",
-    "random_objects",
-    "surface",
 ]

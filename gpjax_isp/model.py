@@ -42,7 +42,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from kernels import SquaredExponential, gram
+from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
 
 __all__ = ["GPISP", "default_hyperparameters", "Hyperparameters"]
@@ -271,7 +271,10 @@ class GPISP:
         if n == 0 or d == 0:
             raise ValueError(f"points must have shape (N, d) with N, d >= 1, got {tuple(pts.shape)}")
         traced = V.is_traced(points, width, prior_variance, bias, point_noise, normal_noise)
-        defaults = None if V.is_traced(points) else default_hyperparameters(pts)
+        # The extent rule reads the points on the host, and only when a value is missing, so
+        # fit runs under jit (closed-over or traced points) once every hyperparameter is given.
+        needs_rule = width is None or bias is None
+        defaults = default_hyperparameters(points) if needs_rule and not V.is_traced(points) else None
 
         def resolve(name, given, default_of):
             if given is not None:
@@ -365,7 +368,7 @@ class GPISP:
 
         return posterior.prior_mean(self, x)
 
-    def mean(self, x, *, autodiff: bool = False):
+    def mean(self, x):
         """Posterior mean m(x); x (d,) -> () or (M, d) -> (M,)."""
         from gpjax_isp import posterior
 

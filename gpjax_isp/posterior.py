@@ -30,9 +30,10 @@ from functools import partial
 import jax
 import jax.numpy as jnp
 
-from kernels import cross_covariance
+from gpjax_isp.kernels import cross_covariance
 
 __all__ = [
+    "map_chunks",
     "prior_mean",
     "mean",
     "gradient",
@@ -67,7 +68,7 @@ def _as_batch(model, x):
     return x.ndim == 1, jnp.atleast_2d(x)
 
 
-def _chunked(fn, x, chunk):
+def map_chunks(fn, x, chunk):
     """Applies fn (M', d) -> pytree of (M', ...) over x (M, d) in chunks of ``chunk`` rows."""
     m = x.shape[0]
     if m <= chunk:
@@ -82,7 +83,7 @@ def _chunked(fn, x, chunk):
 def _query(model, x, fn, chunk):
     single, xb = _as_batch(model, x)
     chunk = _default_chunk(chunk, 1024, 8192)
-    out = _chunked(partial(fn, model), xb, chunk)
+    out = map_chunks(partial(fn, model), xb, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
 
 
@@ -233,7 +234,7 @@ def variance_gradient_autodiff(model, x):
 def posterior_covariance(model, x):
     """Joint posterior mean (M,) and covariance (M, M) of the values f(x_m), x (M, d)."""
     _, xb = _as_batch(model, x)
-    from kernels import gram
+    from gpjax_isp.kernels import gram
 
     kxx = gram(model.kernel, xb, jnp.zeros((xb.shape[0], model.dim + 1), bool).at[:, 0].set(True))
     kxx = kxx.reshape(xb.shape[0], model.dim + 1, xb.shape[0], model.dim + 1)[:, 0, :, 0]

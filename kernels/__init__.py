@@ -3,8 +3,8 @@
 This package depends on nothing else in the project.
 """
 
-from kernels.gram import cross_covariance, cross_covariance_gradient, gram, rows_per_point
-from kernels.squared_exponential import SquaredExponential
+from gpjax_isp.kernels.gram import cross_covariance, cross_covariance_gradient, gram, rows_per_point
+from gpjax_isp.kernels.squared_exponential import SquaredExponential
 
 __all__ = [
     "SquaredExponential",

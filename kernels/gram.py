@@ -15,7 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
-from kernels.squared_exponential import SquaredExponential
+from gpjax_isp.kernels.squared_exponential import SquaredExponential
 
 __all__ = ["gram", "cross_covariance", "cross_covariance_gradient", "rows_per_point"]
 

@@ -1,8 +1,13 @@
-"""Optimisation: single-posture Gauss-Newton, kinematic AICO trajectory optimisation,
-the potential-field feedback controller, the batched grasp planner and the
-single-fingertip exploration sequencer."""
+"""Generic solvers, importable as ``gpjax_isp.optimisation``: damped Gauss-Newton for one
+posture (:mod:`.gauss_newton`) and AICO trajectory optimisation (:mod:`.aico`). They take
+residual functions and import nothing of the robot.
 
-from optimisation.aico import (
+The layers above them live in subpackages: :mod:`.control` (the feedback controller),
+:mod:`.planning` (the batched grasp planner), :mod:`.exploration` (explorative grasp
+sequences and single-fingertip exploration) and :mod:`.cli` (the ``gpisp`` command).
+"""
+
+from gpjax_isp.optimisation.aico import (
     AICOConfig,
     AICOResult,
     AICOState,
@@ -13,19 +18,7 @@ from optimisation.aico import (
     reverse_trajectory,
     trajectory_cost,
 )
-from optimisation.exploration import ExploreConfig, ExploreResult, GraspRecord, explore_sequences
-from optimisation.feedback import FeedbackConfig, FeedbackResult, run_feedback
-from optimisation.fingertip_exploration import (
-    ContactRecord,
-    FingertipConfig,
-    FingertipResult,
-    TipState,
-    fingertip_environment,
-    make_tip_controller,
-    run_fingertip_exploration,
-)
-from optimisation.planner import GraspPlan, PlannerConfig, approach_directions, make_planner, plan_grasp
-from optimisation.gauss_newton import (
+from gpjax_isp.optimisation.gauss_newton import (
     GaussNewtonConfig,
     GaussNewtonResult,
     GaussNewtonState,
@@ -35,25 +28,6 @@ from optimisation.gauss_newton import (
 )
 
 __all__ = [
-    "ContactRecord",
-    "FingertipConfig",
-    "FingertipResult",
-    "TipState",
-    "fingertip_environment",
-    "make_tip_controller",
-    "run_fingertip_exploration",
-    "ExploreConfig",
-    "ExploreResult",
-    "FeedbackConfig",
-    "FeedbackResult",
-    "GraspPlan",
-    "GraspRecord",
-    "PlannerConfig",
-    "approach_directions",
-    "explore_sequences",
-    "make_planner",
-    "plan_grasp",
-    "run_feedback",
     "AICOConfig",
     "AICOResult",
     "AICOState",

@@ -74,7 +74,7 @@ trajectory and raises lambda to ``max(lambda * damping_increase, damping_floor)`
 Convergence (status ``CONVERGED``): an accepted sweep with relative decrease
 ``C - C_new <= tolerance * C``, or a finite proposal with
 ``max |q_new - \\hat q| <= step_tolerance * (1 + max |\\hat q|)``. Status codes are
-those of :mod:`optimisation.gauss_newton` (``CONVERGED``, ``MAX_ITER`` (sweep
+those of :mod:`gpjax_isp.optimisation.gauss_newton` (``CONVERGED``, ``MAX_ITER`` (sweep
 budget spent), ``NON_FINITE`` (cost or Jacobian non-finite at the initial
 trajectory, which is returned unchanged), and ``RUNNING`` inside a state).
 
@@ -101,18 +101,8 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-from optimisation.gauss_newton import (
-    CONVERGED,
-    MAX_ITER,
-    NON_FINITE,
-    RUNNING,
-    _all_finite,
-    _as_metric,
-    _as_vector,
-    _check_number,
-    _float_dtype,
-    _is_traced,
-)
+from gpjax_isp.optimisation.checks import all_finite, as_metric, as_vector, check_number, float_dtype, is_traced
+from gpjax_isp.optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, RUNNING
 
 __all__ = [
     "CONVERGED",
@@ -165,16 +155,16 @@ class AICOConfig:
     reverse: bool = False
 
     def __post_init__(self):
-        _check_number("horizon", self.horizon, low=1, integer=True)
-        _check_number("sweeps", self.sweeps, low=1, integer=True)
-        _check_number("tolerance", self.tolerance, low=0.0)
-        _check_number("step_tolerance", self.step_tolerance, low=0.0)
-        _check_number("step_size", self.step_size, low=0.0, high=1.0, low_open=True)
-        _check_number("damping", self.damping, low=0.0)
-        _check_number("damping_increase", self.damping_increase, low=1.0, low_open=True)
-        _check_number("damping_decrease", self.damping_decrease, low=0.0, high=1.0, low_open=True)
-        _check_number("damping_floor", self.damping_floor, low=0.0, low_open=True)
-        _check_number("damping_max", self.damping_max, low=self.damping_floor, low_open=True)
+        check_number("horizon", self.horizon, low=1, integer=True)
+        check_number("sweeps", self.sweeps, low=1, integer=True)
+        check_number("tolerance", self.tolerance, low=0.0)
+        check_number("step_tolerance", self.step_tolerance, low=0.0)
+        check_number("step_size", self.step_size, low=0.0, high=1.0, low_open=True)
+        check_number("damping", self.damping, low=0.0)
+        check_number("damping_increase", self.damping_increase, low=1.0, low_open=True)
+        check_number("damping_decrease", self.damping_decrease, low=0.0, high=1.0, low_open=True)
+        check_number("damping_floor", self.damping_floor, low=0.0, low_open=True)
+        check_number("damping_max", self.damping_max, low=self.damping_floor, low_open=True)
         if not isinstance(self.reverse, bool):
             raise ValueError(f"reverse must be a bool, got {self.reverse!r}")
 
@@ -334,10 +324,10 @@ def trajectory_cost(task: Task, trajectory, W, *, q_bias=None, W_bias=None) -> T
       ``TrajectoryCost(cost, task_cost, control_cost, bias_cost)``.
     """
     trajectory = jnp.asarray(trajectory)
-    dtype = _float_dtype(trajectory, W, q_bias, W_bias)
+    dtype = float_dtype(trajectory, W, q_bias, W_bias)
     trajectory = trajectory.astype(dtype)
     n = trajectory.shape[-1]
-    W = _as_metric("W", W, n, dtype, definite=False)
+    W = as_metric("W", W, n, dtype, definite=False)
     q_bias, W_bias = _bias(q_bias, W_bias, W, n, dtype)
     ts = jnp.arange(1, trajectory.shape[0], dtype=jnp.int32)
     residuals = jax.vmap(lambda t, q: jnp.asarray(task(t, q), dtype))(ts, trajectory[1:])
@@ -350,8 +340,8 @@ def _bias(q_bias, W_bias, W, n, dtype):
         if W_bias is not None:
             raise ValueError("W_bias was given without q_bias")
         return jnp.zeros((n,), dtype), jnp.zeros((n, n), dtype)
-    q_bias = _as_vector("q_bias", q_bias, n, dtype)
-    W_bias = W if W_bias is None else _as_metric("W_bias", W_bias, n, dtype, definite=False)
+    q_bias = as_vector("q_bias", q_bias, n, dtype)
+    W_bias = W if W_bias is None else as_metric("W_bias", W_bias, n, dtype, definite=False)
     return q_bias, W_bias
 
 
@@ -422,10 +412,10 @@ def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None
     if not isinstance(config, AICOConfig):
         raise ValueError(f"config must be an AICOConfig, got {type(config).__name__}")
     T = config.horizon
-    dtype = _float_dtype(q0, W, q_bias, W_bias, init)
-    q0 = _as_vector("q0", q0, None, dtype)
+    dtype = float_dtype(q0, W, q_bias, W_bias, init)
+    q0 = as_vector("q0", q0, None, dtype)
     n = q0.shape[0]
-    W = _as_metric("W", W, n, dtype, definite=True)
+    W = as_metric("W", W, n, dtype, definite=True)
     has_bias = q_bias is not None
     q_bias, W_bias = _bias(q_bias, W_bias, W, n, dtype)
     if init is not None:
@@ -451,7 +441,7 @@ def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None
 
     residuals, jacobians = _linearise_all(task, trajectory)
     c = _costs(residuals, trajectory, W, q_bias, W_bias)
-    finite = _all_finite(c.cost, jacobians)
+    finite = all_finite(c.cost, jacobians)
     S = config.sweeps
     return AICOState(
         trajectory=trajectory,
@@ -499,7 +489,7 @@ def aico_step(config: AICOConfig, task: Task, state: AICOState) -> AICOState:
 
     residuals, jacobians = _linearise_all(task, new_traj)
     c = _costs(residuals, new_traj, W, state.q_bias, state.W_bias)
-    finite = _all_finite(new_traj, c.cost, jacobians)
+    finite = all_finite(new_traj, c.cost, jacobians)
     accept = finite & (c.cost <= state.cost)
 
     # Predicted cost of the quadratic model (tasks linearised at the old trajectory).

@@ -1,58 +1,154 @@
-"""The ``gpisp`` console script: ``demo`` and ``fit`` (from :mod:`gpjax_isp.cli`) and
-``explore``, one explorative grasp sequence on the embedded default scene.
+"""The ``gpisp`` console script, the one command line of the project.
 
-``gpisp explore --out DIR`` writes into DIR:
+* ``gpisp fit CONTACTS --out DIR``: fits a GPISP to a contact file (columns in the README)
+  and writes the belief mesh (3-D) or contour plot (2-D), a PNG and ``summary.json``;
+* ``gpisp demo --out DIR``: the same on contacts drawn from an embedded default object;
+* ``gpisp explore --out DIR``: one explorative grasp sequence on the embedded default
+  scene. It writes ``metrics.csv`` (one row per grasp, appended as each grasp ends, so an
+  interrupted run keeps what it did), ``belief_XX.ply`` meshes with variance colours,
+  ``belief_XX.png`` pictures of the belief against the hidden object (thesis fig. 7.2),
+  ``metrics.png`` and ``summary.json``.
 
-* ``metrics.csv``: one row per grasp (eps, omega, omega', contacts, planning time, ...),
-  appended as each grasp ends, so an interrupted run keeps what it did;
-* ``belief_XX.ply``: the belief mesh after grasp XX with variance colours;
-* ``belief_XX.png``: the belief against the hidden object after selected grasps
-  (thesis fig. 7.2);
-* ``metrics.png``: eps, omega and omega' against the grasp count;
-* ``summary.json``: the settings, the environment and the final numbers.
+Commands configure JAX through :func:`gpjax_isp.runtime.configure` (they are entry
+points; the library never does) and import only what they need: ``fit``, ``demo`` and
+every ``--help`` load no MuJoCo. Every file goes through :mod:`gpjax_isp.io.files`.
 """
 
 from __future__ import annotations
 
 import argparse
 import csv
-import json
+import sys
 import time
 from pathlib import Path
 
-from gpjax_isp import cli as base_cli
+from gpjax_isp.io.files import save_figure, write_json
+from gpjax_isp.runtime import configure
 
-__all__ = ["build_parser", "main", "cmd_explore"]
+__all__ = ["build_parser", "cmd_demo", "cmd_explore", "cmd_fit", "main"]
 
 PICTURE_GRASPS = (0, 1, 3, 5, 10, 15, 20)
 
 
-def _plot_metrics(records, path: Path) -> None:
+# ------------------------------------------------------------------ fit, demo
+def fit_from_args(args, points, normals, point_noise=None, normal_noise=None):
+    """A GPISP from the command line's hyperparameter flags (None: the model's default)."""
+    from gpjax_isp import GPISP
+
+    return GPISP.fit(
+        points, normals, width=args.width, bias=args.bias, prior_variance=args.prior_variance,
+        point_noise=point_noise if point_noise is not None else args.point_noise,
+        normal_noise=normal_noise if normal_noise is not None else args.normal_noise,
+    )
+
+
+def model_summary(model, extra=None) -> dict:
+    """The fitted model's size and hyperparameters, plus ``extra``."""
+    import numpy as np
+
+    summary = {
+        "dimension": model.dim,
+        "observations": int(model.count),
+        "with_normals": int(np.asarray(model.mask[: int(model.count), 1:]).any(axis=1).sum()),
+        "width": float(model.width),
+        "bias": float(model.bias),
+        "prior_variance": float(model.prior_variance),
+        "point_noise_default": float(model.default_point_noise),
+        "normal_noise_default": float(model.default_normal_noise),
+    }
+    summary.update(extra or {})
+    return summary
+
+
+def surface_outputs(model, out: Path, resolution: int, stem: str, observations=True) -> dict:
+    """Mesh (3-D) or contour plot (2-D) with variance, and omega' (mean variance on the
+    estimated surface)."""
+    import numpy as np
+
+    from gpjax_isp.geometry import surface
+
+    if model.dim == 2:
+        contours = surface.contours_2d(model, resolution=max(resolution, 100))
+        surface.plot_2d(model, out / f"{stem}.png", contours=contours)
+        zero = list(contours.zero) if hasattr(contours, "zero") else []
+        pts = np.concatenate(zero) if zero else np.zeros((0, 2))
+        omega_prime = float(np.mean(np.asarray(model.variance(pts)))) if len(pts) else float("nan")
+        return {"png": f"{stem}.png", "omega_prime": omega_prime}
+    mesh = surface.marching_cubes(model, resolution=resolution)
+    files = {}
+    for suffix in (".ply", ".glb", ".obj"):
+        surface.export_mesh(mesh, out / f"{stem}{suffix}")
+        files[suffix[1:]] = f"{stem}{suffix}"
+    surface.render_mesh_png(mesh, out / f"{stem}.png", observations=model if observations else None)
+    files["png"] = f"{stem}.png"
+    return {"files": files, "vertices": int(len(mesh.vertices)), "faces": int(len(mesh.faces)),
+            "omega_prime": float(np.mean(mesh.variance))}
+
+
+def cmd_fit(args) -> int:
+    configure()
+    from gpjax_isp.io.contacts import load_contacts
+
+    contacts = load_contacts(args.contacts)  # raises naming the line before anything is written
+    model = fit_from_args(args, contacts.points, contacts.normals, contacts.point_noise, contacts.normal_noise)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    result = surface_outputs(model, out, args.resolution, "belief")
+    write_json(out / "summary.json", model_summary(model, {"source": str(args.contacts), **result}))
+    print(f"fitted {int(model.count)} contacts in {model.dim}-D; wrote {out}")
+    return 0
+
+
+def cmd_demo(args) -> int:
+    configure()
+    import numpy as np
+
+    from gpjax_isp import demo
+    from gpjax_isp.geometry import measures
+    from gpjax_isp.io.contacts import save_contacts
+
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    truth = demo.default_object()
+    points, normals = demo.sample_contacts(truth, args.contacts, seed=args.seed)
+    model = fit_from_args(args, points, normals)
+    result = surface_outputs(model, out, args.resolution, "belief")
+    sim = measures.similarity(model, truth, demo.default_bounds(), args.resolution)
+    extra = {"object": "finite cylinder r=4 cm, h=12 cm (embedded default)", "contacts": args.contacts,
+             "seed": args.seed, "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
+    write_json(out / "summary.json", model_summary(model, extra))
+    save_contacts(out / "contacts.csv", np.asarray(points), np.asarray(normals))
+    print(f"demo: {args.contacts} contacts on the default object, similarity {float(sim.similarity):.3f}; "
+          f"wrote {out}")
+    return 0
+
+
+# --------------------------------------------------------------------- explore
+def plot_metrics(records, path: Path) -> None:
+    """eps, omega and omega' against the grasp count."""
     from matplotlib.figure import Figure
 
     g = [r.grasp for r in records]
     fig = Figure(figsize=(11, 3.4))
     for ax, key, label in zip(fig.subplots(1, 3), ("eps", "omega", "omega_prime"),
-                              ("error eps", "omega (true surface)", "omega' (belief surface)")):
+                              ("error eps", "omega (true surface, m²)", "omega' (belief surface, m²)")):
         ax.plot(g, [getattr(r, key) for r in records], "o-")
         ax.set_xlabel("grasps")
         ax.set_title(label)
         ax.grid(alpha=0.3)
     fig.suptitle(f"explorative grasp sequence ({records[0].controller})")
     fig.tight_layout()
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=110)
-    tmp.replace(path)
+    save_figure(fig, path, dpi=110)
 
 
-def _picture(model, env, truth_points, path: Path, title: str, resolution: int) -> None:
+def plot_belief(model, bounds, truth_points, path: Path, title: str, resolution: int) -> None:
+    """The belief's zero level set (variance colours) against points of the hidden object."""
     import numpy as np
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from gpjax_isp import surface
+    from gpjax_isp.geometry import surface
 
-    bounds = env.bounds(margin=0.08)
     fig = Figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     try:
@@ -61,33 +157,33 @@ def _picture(model, env, truth_points, path: Path, title: str, resolution: int) 
         colours = mesh.colors[mesh.faces].mean(axis=1) / 255.0
         ax.add_collection3d(Poly3DCollection(tri, facecolors=colours, edgecolor="none", alpha=0.85))
     except ValueError:
-        pass
+        pass  # no zero level set yet
     ax.scatter(*truth_points.T, s=2, c="tab:red", alpha=0.35, label="hidden object")
     pts, nrm, _ = model.observed()
     touched = np.all(np.isfinite(nrm), axis=1)  # free-space values carry no normal
     ax.scatter(*pts[touched].T, s=14, c="tab:blue", label="contacts")
     if not touched.all():
         ax.scatter(*pts[~touched].T, s=14, c="tab:gray", marker="x", label="free space")
-    ax.set_xlim(bounds[:, 0])
-    ax.set_ylim(bounds[:, 1])
-    ax.set_zlim(bounds[:, 2])
+    for setter, lim in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), bounds.T):
+        setter(lim)
+    ax.set_xlabel("x (m)")
+    ax.set_ylabel("y (m)")
+    ax.set_zlabel("z (m)")
     ax.set_box_aspect(np.ptp(bounds, axis=0))
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
-    tmp = path.with_suffix(".tmp.png")
-    fig.savefig(tmp, dpi=100)
-    tmp.replace(path)
+    save_figure(fig, path, dpi=100)
 
 
 def cmd_explore(args) -> int:
-    base_cli._setup_jax()
+    configure()
     import numpy as np
     from tqdm import tqdm
 
-    from gpjax_isp import surface
-    from gpjax_isp.tactile_world import sample_environment, sample_surface
-    from optimisation.exploration import ExploreConfig, GraspRecord, explore_sequences
-    from optimisation.planner import PlannerConfig
+    from gpjax_isp.geometry import surface
+    from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
+    from gpjax_isp.optimisation.planning.planner import PlannerConfig
+    from gpjax_isp.robot.tactile_world import sample_environment, sample_surface
 
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
     config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner,
@@ -96,6 +192,7 @@ def cmd_explore(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     truth_points = sample_surface(env, 600, args.seed + 7)[0]
+    bounds = env.bounds(margin=0.08)
     csv_path = out / "metrics.csv"
     with csv_path.open("w", newline="") as f:
         csv.writer(f).writerow(GraspRecord._fields)
@@ -106,18 +203,18 @@ def cmd_explore(args) -> int:
         with csv_path.open("a", newline="") as f:
             csv.writer(f).writerow(rec)
         try:
-            mesh = surface.marching_cubes(model, bounds=env.bounds(margin=0.08), resolution=args.resolution)
+            mesh = surface.marching_cubes(model, bounds=bounds, resolution=args.resolution)
             surface.export_mesh(mesh, out / f"belief_{rec.grasp:02d}.ply")
         except ValueError:
-            pass
+            pass  # no zero level set yet
         if rec.grasp in PICTURE_GRASPS or rec.grasp == args.grasps:
-            _picture(model, env, truth_points, out / f"belief_{rec.grasp:02d}.png",
-                     f"after {rec.grasp} grasps: eps {rec.eps:.2f}", args.resolution)
+            plot_belief(model, bounds, truth_points, out / f"belief_{rec.grasp:02d}.png",
+                        f"after {rec.grasp} grasps: eps {rec.eps:.2f}", args.resolution)
 
     t0 = time.perf_counter()
     with tqdm(total=args.grasps, desc=f"explore ({args.controller}, {env.kind})") as bar:
         explore_sequences([env], config, seeds=[args.seed], on_grasp=on_grasp, progress=bar)
-    _plot_metrics(records, out / "metrics.png")
+    plot_metrics(records, out / "metrics.png")
     last = records[-1]
     summary = {
         "object": env.kind, "position": np.asarray(env.position).tolist(), "yaw": float(env.yaw),
@@ -127,15 +224,36 @@ def cmd_explore(args) -> int:
                   "contacts": last.total_contacts},
         "wall_time_s": time.perf_counter() - t0,
     }
-    base_cli._write_json(out / "summary.json", summary)
+    write_json(out / "summary.json", summary)
     print(f"explore: {args.grasps} grasps on a {env.kind} object, eps {last.eps:.3f}, "
           f"{last.total_contacts} contacts; wrote {out}")
     return 0
 
 
+# ---------------------------------------------------------------------- parser
+def add_fit_flags(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--width", type=float, default=None, help="covariance width (default: extent / 3)")
+    p.add_argument("--bias", type=float, default=None, help="prior mean far from data (default: extent / 3)")
+    p.add_argument("--prior-variance", type=float, default=None, help="default: bias^2")
+    p.add_argument("--point-noise", type=float, default=None, help="value noise variance (default (0.03 bias)^2)")
+    p.add_argument("--normal-noise", type=float, default=None, help="normal noise variance (default 0.01)")
+    p.add_argument("--resolution", type=int, default=64, help="grid points per axis for the surface")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = base_cli.build_parser()
-    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    parser = argparse.ArgumentParser(prog="gpisp", description="GP implicit surface potentials")
+    sub = parser.add_subparsers(dest="command", required=True)
+    p = sub.add_parser("fit", help="fit a GPISP to a contact file and write mesh, PNG and summary")
+    p.add_argument("contacts", help=".csv, .txt or .npz contact file (columns in the README)")
+    p.add_argument("--out", required=True, help="output folder")
+    add_fit_flags(p)
+    p.set_defaults(func=cmd_fit)
+    p = sub.add_parser("demo", help="fit contacts on the embedded default object; mesh, PNG, summary")
+    p.add_argument("--out", default="gpisp_demo")
+    p.add_argument("--contacts", type=int, default=30)
+    p.add_argument("--seed", type=int, default=0)
+    add_fit_flags(p)
+    p.set_defaults(func=cmd_demo)
     p = sub.add_parser("explore", help="one explorative grasp sequence on the embedded default scene")
     p.add_argument("--out", default="gpisp_explore")
     p.add_argument("--object", choices=("small", "lengthy", "big"), default="small")
@@ -151,8 +269,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv=None) -> int:
-    return base_cli.run(build_parser(), argv)
+    """Parses and runs a command; a ValueError becomes a message and exit code 2."""
+    args = build_parser().parse_args(argv)
+    try:
+        return args.func(args)
+    except ValueError as err:
+        print(f"gpisp {args.command}: error: {err}", file=sys.stderr)
+        return 2
 
 
 if __name__ == "__main__":
-    raise SystemExit(main())
+    sys.exit(main())

@@ -62,6 +62,8 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
+from gpjax_isp.optimisation.checks import all_finite, as_metric, as_vector, check_number, float_dtype, is_traced
+
 __all__ = [
     "CONVERGED",
     "MAX_ITER",
@@ -85,79 +87,6 @@ Residual = Callable[[jax.Array], jax.Array]
 
 
 # --------------------------------------------------------------------------- helpers
-# (shared with optimisation.aico; the optimisation package stays free of robot code)
-
-
-def _is_traced(*xs) -> bool:
-    """True when any leaf of ``xs`` is a JAX tracer (values unknown on the host)."""
-    return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(xs))
-
-
-def _float_dtype(*xs):
-    """float32 only when every array input is float32, else the default float."""
-    dtypes = [jnp.asarray(x).dtype for x in xs if x is not None and hasattr(x, "dtype")]
-    if dtypes and all(dt == jnp.float32 for dt in dtypes):
-        return jnp.dtype(jnp.float32)
-    return jnp.dtype(jnp.result_type(float))
-
-
-def _as_vector(name: str, x, n: int | None, dtype) -> jax.Array:
-    """``x`` as a float vector (n,), raising ``ValueError`` naming ``name``."""
-    arr = jnp.asarray(x, dtype=dtype)
-    if arr.ndim != 1 or (n is not None and arr.shape[0] != n) or arr.shape[0] < 1:
-        want = f"({n},)" if n is not None else "(n,) with n >= 1"
-        raise ValueError(f"{name} must have shape {want}, got {tuple(arr.shape)}")
-    return arr
-
-
-def _as_metric(name: str, W, n: int, dtype, *, definite: bool) -> jax.Array:
-    """A metric given as a scalar, a diagonal (n,) or a matrix (n, n), as (n, n).
-
-    Concrete values are checked on the host: symmetric and positive definite
-    (``definite``) or positive semi-definite. Traced values are checked for shape only.
-    """
-    traced = _is_traced(W)
-    xp = jnp if traced else np  # concrete input: shape and check on the host first
-    arr = jnp.asarray(W, dtype=dtype) if traced else np.asarray(W, dtype=np.float64)
-    if arr.ndim == 0:
-        arr = arr * xp.eye(n)
-    elif arr.ndim == 1 and arr.shape[0] == n:
-        arr = xp.diag(arr)
-    elif arr.shape != (n, n):
-        raise ValueError(f"{name} must be a scalar, ({n},) or ({n}, {n}), got shape {tuple(arr.shape)}")
-    if not traced:
-        m = arr
-        if not np.all(np.isfinite(m)):
-            raise ValueError(f"{name} contains NaN or inf")
-        scale = max(1.0, float(np.max(np.abs(m))))
-        if np.max(np.abs(m - m.T)) > 1e-6 * scale:
-            raise ValueError(f"{name} must be symmetric")
-        low = float(np.min(np.linalg.eigvalsh(0.5 * (m + m.T))))
-        if definite and not low > 0.0:
-            raise ValueError(f"{name} must be positive definite (smallest eigenvalue {low:.3g})")
-        if not definite and low < -1e-10 * scale:
-            raise ValueError(f"{name} must be positive semi-definite (smallest eigenvalue {low:.3g})")
-    arr = jnp.asarray(arr, dtype=dtype)
-    return 0.5 * (arr + arr.T)
-
-
-def _check_number(name: str, value, *, low=None, high=None, low_open=False, high_open=False,
-                  integer=False) -> None:
-    """Host check of a static setting, ``ValueError`` naming it."""
-    if integer and (isinstance(value, bool) or not isinstance(value, (int, np.integer))):
-        raise ValueError(f"{name} must be an int, got {value!r}")
-    if not integer and not isinstance(value, (int, float, np.integer, np.floating)):
-        raise ValueError(f"{name} must be a number, got {value!r}")
-    if not np.isfinite(value):
-        raise ValueError(f"{name} must be finite, got {value!r}")
-    if low is not None and (value <= low if low_open else value < low):
-        raise ValueError(f"{name} must be {'>' if low_open else '>='} {low}, got {value!r}")
-    if high is not None and (value >= high if high_open else value > high):
-        raise ValueError(f"{name} must be {'<' if high_open else '<='} {high}, got {value!r}")
-
-
-def _all_finite(*xs) -> jax.Array:
-    return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in xs]))
 
 
 def _linearise(residual: Residual, q: jax.Array, dtype):
@@ -200,14 +129,14 @@ class GaussNewtonConfig:
     damping_max: float = 1e12
 
     def __post_init__(self):
-        _check_number("max_iter", self.max_iter, low=1, integer=True)
-        _check_number("tol", self.tol, low=0.0)
-        _check_number("step_tol", self.step_tol, low=0.0)
-        _check_number("damping", self.damping, low=0.0)
-        _check_number("damping_increase", self.damping_increase, low=1.0, low_open=True)
-        _check_number("damping_decrease", self.damping_decrease, low=0.0, high=1.0, low_open=True)
-        _check_number("damping_floor", self.damping_floor, low=0.0, low_open=True)
-        _check_number("damping_max", self.damping_max, low=self.damping_floor, low_open=True)
+        check_number("max_iter", self.max_iter, low=1, integer=True)
+        check_number("tol", self.tol, low=0.0)
+        check_number("step_tol", self.step_tol, low=0.0)
+        check_number("damping", self.damping, low=0.0)
+        check_number("damping_increase", self.damping_increase, low=1.0, low_open=True)
+        check_number("damping_decrease", self.damping_decrease, low=0.0, high=1.0, low_open=True)
+        check_number("damping_floor", self.damping_floor, low=0.0, low_open=True)
+        check_number("damping_max", self.damping_max, low=self.damping_floor, low_open=True)
 
 
 class GaussNewtonState(NamedTuple):
@@ -307,14 +236,14 @@ def gauss_newton_init(
     """
     if not isinstance(config, GaussNewtonConfig):
         raise ValueError(f"config must be a GaussNewtonConfig, got {type(config).__name__}")
-    dtype = _float_dtype(q_init, q_ref, W, lower, upper)
-    q = _as_vector("q_init", q_init, None, dtype)
+    dtype = float_dtype(q_init, q_ref, W, lower, upper)
+    q = as_vector("q_init", q_init, None, dtype)
     n = q.shape[0]
-    q_ref = q if q_ref is None else _as_vector("q_ref", q_ref, n, dtype)
-    W = jnp.zeros((n, n), dtype) if W is None else _as_metric("W", W, n, dtype, definite=False)
+    q_ref = q if q_ref is None else as_vector("q_ref", q_ref, n, dtype)
+    W = jnp.zeros((n, n), dtype) if W is None else as_metric("W", W, n, dtype, definite=False)
     lo = jnp.full((n,), -jnp.inf, dtype) if lower is None else jnp.broadcast_to(jnp.asarray(lower, dtype), (n,))
     hi = jnp.full((n,), jnp.inf, dtype) if upper is None else jnp.broadcast_to(jnp.asarray(upper, dtype), (n,))
-    if lower is not None and upper is not None and not _is_traced(lower, upper) and np.any(
+    if lower is not None and upper is not None and not is_traced(lower, upper) and np.any(
         np.asarray(lower, dtype=np.float64) > np.asarray(upper, dtype=np.float64)
     ):
         raise ValueError("lower must be <= upper in every joint")
@@ -325,7 +254,7 @@ def gauss_newton_init(
     q = jnp.clip(q, lo, hi)
     r, J = _linearise(residual, q, dtype)
     cost = least_squares_cost(r, q, q_ref, W)
-    finite = _all_finite(cost, J)
+    finite = all_finite(cost, J)
     return GaussNewtonState(
         q=q,
         cost=cost,
@@ -373,7 +302,7 @@ def gauss_newton_step(
 
     r_new, J_new = _linearise(residual, q_new, dtype)
     cost_new = least_squares_cost(r_new, q_new, state.q_ref, W)
-    finite = _all_finite(q_new, cost_new, J_new)
+    finite = all_finite(q_new, cost_new, J_new)
     accept = finite & (cost_new <= state.cost)
 
     step = jnp.max(jnp.abs(q_new - q))

@@ -350,3 +350,44 @@ def test_add_reuses_the_noises_given_to_fit():
     inc = GPISP.fit(pts[:4], nrm[:4], point_noise=3e-5, normal_noise=0.05, capacity=10).add(pts[4:], nrm[4:])
     np.testing.assert_allclose(inc.alpha, full.alpha, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(inc.default_point_noise, 3e-5)
+
+
+def _sphere_contacts(n=12, radius=0.05, seed=0):
+    rng = np.random.default_rng(seed)
+    nrm = rng.normal(size=(n, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    return radius * nrm, nrm
+
+
+GIVEN = dict(bias=0.03, prior_variance=0.03**2, point_noise=1e-6, normal_noise=1e-2)
+
+
+def test_fit_under_jit_with_closed_over_or_traced_points():
+    pts, nrm = _sphere_contacts()
+    x = jnp.array([0.01, 0.0, 0.02])
+    eager = GPISP.fit(pts, nrm, width=0.03, **GIVEN).mean(x)
+
+    def closed_over(width):
+        return GPISP.fit(pts, nrm, width=width, **GIVEN).mean(x)
+
+    def traced(points):
+        return GPISP.fit(points, nrm, width=0.03, **GIVEN).mean(x)
+
+    np.testing.assert_allclose(jax.jit(closed_over)(0.03), eager, rtol=1e-12)
+    np.testing.assert_allclose(jax.jit(traced)(jnp.asarray(pts)), eager, rtol=1e-12)
+    h = 1e-6
+    fd = (closed_over(0.03 + h) - closed_over(0.03 - h)) / (2 * h)
+    np.testing.assert_allclose(jax.grad(closed_over)(0.03), fd, rtol=1e-5)
+
+
+def test_fit_with_traced_points_and_no_width_names_the_argument():
+    pts, nrm = _sphere_contacts()
+    with pytest.raises(ValueError, match="width must be given"):
+        jax.jit(lambda p: GPISP.fit(p, nrm, **GIVEN).mean(jnp.zeros(3)))(jnp.asarray(pts))
+
+
+def test_mean_takes_no_autodiff_flag():
+    pts, nrm = _sphere_contacts()
+    model = GPISP.fit(pts, nrm)
+    with pytest.raises(TypeError):
+        model.mean(jnp.zeros(3), autodiff=True)

@@ -1,0 +1,2 @@
+"""Speed and reproduction benchmarks; run from the repository root as
+``python -m benchmarks.NAME`` (results in ``benchmarks/results/``)."""

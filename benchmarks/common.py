@@ -1,0 +1,90 @@
+"""Shared benchmark helpers: environment record, compile-apart timing, medians.
+
+Import this module first in a benchmark script: it calls :func:`gpjax_isp.runtime.configure`
+(float64, the CPU XLA flag) before JAX starts. Run a benchmark from the repository root
+as ``python -m benchmarks.NAME``.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import statistics
+import time
+from pathlib import Path
+
+from gpjax_isp.runtime import configure
+
+configure()
+
+import jax  # noqa: E402
+
+RESULTS = Path(__file__).resolve().parent / "results"
+
+
+def block(x):
+    """Blocks until every array leaf of x (JAX or torch) is computed."""
+    for leaf in jax.tree_util.tree_leaves(x):
+        if hasattr(leaf, "block_until_ready"):
+            leaf.block_until_ready()
+    try:  # torch on the GPU
+        import torch
+
+        if torch.cuda.is_available():
+            torch.cuda.synchronize()
+    except ImportError:
+        pass
+    return x
+
+
+def time_call(fn, *args, repeats: int = 5, warmup: bool = True):
+    """Returns (first-call seconds, median seconds of ``repeats`` later calls, output).
+
+    The first call includes tracing and compilation for a jitted ``fn``; the
+    median is over calls after it, each ended with ``block_until_ready``.
+    """
+    t0 = time.perf_counter()
+    out = block(fn(*args))
+    first = time.perf_counter() - t0
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        out = block(fn(*args))
+        times.append(time.perf_counter() - t0)
+    return first, statistics.median(times), out
+
+
+def environment() -> dict:
+    dev = jax.devices()[0]
+    env = {
+        "jax_version": jax.__version__,
+        "backend": jax.default_backend(),
+        "device": getattr(dev, "device_kind", str(dev)),
+        "device_count": jax.device_count(),
+        "platform": platform.platform(),
+        "processor": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+        "xla_flags": os.environ.get("XLA_FLAGS", ""),
+        "x64": bool(jax.config.jax_enable_x64),
+        "date": time.strftime("%Y-%m-%d %H:%M:%S"),
+    }
+    try:
+        import numpy
+
+        env["numpy_version"] = numpy.__version__
+    except ImportError:  # pragma: no cover
+        pass
+    return env
+
+
+def device_tag() -> str:
+    return "gpu" if jax.default_backend() == "gpu" else "cpu"
+
+
+def write_json(path: Path, data: dict) -> None:
+    """Writes JSON atomically (temp file, then rename), so an interrupted run keeps the last good file."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=float))
+    tmp.replace(path)

@@ -1,0 +1,1 @@
+"""Reading and writing: contact files (:mod:`.contacts`) and atomic writes (:mod:`.files`)."""

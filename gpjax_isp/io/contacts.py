@@ -1,0 +1,185 @@
+"""Reading contact files: points, normals and optional per-point noise.
+
+Formats (the README documents them):
+
+* ``.csv`` / ``.txt``: one contact per line, fields separated by commas,
+  semicolons, tabs or spaces; ``#`` starts a comment. Without a header the
+  column count decides:
+
+  ====  ====================================================
+  2     x y                      (2-D points, value observations)
+  3     x y z                    (3-D points)
+  4     x y nx ny                (2-D with normals)
+  5     x y nx ny point_noise
+  6     x y z nx ny nz           (3-D with normals)
+  7     x y z nx ny nz point_noise
+  8     x y z nx ny nz point_noise normal_noise
+  ====  ====================================================
+
+  An optional first line of names from ``x y z nx ny nz point_noise
+  normal_noise`` (any order) overrides the count, e.g. for 2-D with both noises.
+* ``.npz``: arrays ``points`` (N, d), optional ``normals`` (N, d),
+  ``point_noise`` (N,) or (), ``normal_noise`` (N,) or ().
+
+Normals of any non-zero length are accepted (the model normalises them).
+A bad row raises ``ValueError`` naming the file and the line number.
+"""
+
+from __future__ import annotations
+
+import re
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+
+from gpjax_isp.io.files import atomic_path
+
+__all__ = ["Contacts", "load_contacts", "save_contacts"]
+
+_NAMES = ("x", "y", "z", "nx", "ny", "nz", "point_noise", "normal_noise")
+_BY_COUNT = {
+    2: ("x", "y"),
+    3: ("x", "y", "z"),
+    4: ("x", "y", "nx", "ny"),
+    5: ("x", "y", "nx", "ny", "point_noise"),
+    6: ("x", "y", "z", "nx", "ny", "nz"),
+    7: ("x", "y", "z", "nx", "ny", "nz", "point_noise"),
+    8: ("x", "y", "z", "nx", "ny", "nz", "point_noise", "normal_noise"),
+}
+
+
+class Contacts(NamedTuple):
+    """Observations read from a file.
+
+    Attributes:
+      points: (N, d) contact points.
+      normals: (N, d) outward normals (not normalised) or None.
+      point_noise: (N,) value noise variances or None.
+      normal_noise: (N,) normal noise variances or None.
+    """
+
+    points: np.ndarray
+    normals: np.ndarray | None
+    point_noise: np.ndarray | None
+    normal_noise: np.ndarray | None
+
+
+_SPLIT = re.compile(r"[,;\s]+")
+
+
+def _columns_from_header(fields, path, lineno):
+    names = tuple(f.strip().lower() for f in fields)
+    unknown = [n for n in names if n not in _NAMES]
+    if unknown:
+        raise ValueError(f"{path}:{lineno}: unknown column name(s) {unknown}; expected names from {_NAMES}")
+    return names
+
+
+def _parse_text(path: Path):
+    columns = None
+    rows = []
+    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+        line = raw.split("#", 1)[0].strip()
+        if not line:
+            continue
+        fields = [f for f in _SPLIT.split(line) if f]
+        try:
+            values = [float(f) for f in fields]
+        except ValueError:
+            if columns is None and not rows:
+                columns = _columns_from_header(fields, path, lineno)
+                continue
+            raise ValueError(f"{path}:{lineno}: cannot read numbers from {raw.strip()!r}") from None
+        if columns is None:
+            if len(values) not in _BY_COUNT:
+                raise ValueError(f"{path}:{lineno}: {len(values)} columns; expected 2-8 (see the README)")
+            columns = _BY_COUNT[len(values)]
+        if len(values) != len(columns):
+            raise ValueError(f"{path}:{lineno}: {len(values)} columns, expected {len(columns)} like the first row")
+        if not np.all(np.isfinite(values)):
+            raise ValueError(f"{path}:{lineno}: NaN or inf in {raw.strip()!r}")
+        rows.append((lineno, values))
+    if not rows:
+        raise ValueError(f"{path}: no contacts found")
+    data = np.asarray([v for _, v in rows], float)
+    return columns, data, [ln for ln, _ in rows]
+
+
+def load_contacts(path) -> Contacts:
+    """Reads contacts from ``.csv``, ``.txt`` or ``.npz`` (formats in the module docstring)."""
+    path = Path(path)
+    if not path.exists():
+        raise ValueError(f"contacts file {path} does not exist")
+    suffix = path.suffix.lower()
+    if suffix == ".npz":
+        with np.load(path) as f:
+            if "points" not in f:
+                raise ValueError(f"{path}: an .npz needs an array 'points'")
+            pts = np.asarray(f["points"], float)
+            nrm = np.asarray(f["normals"], float) if "normals" in f else None
+            n = pts.shape[0] if pts.ndim == 2 else 0
+            pn = np.broadcast_to(np.asarray(f["point_noise"], float), (n,)).copy() if "point_noise" in f else None
+            nn = np.broadcast_to(np.asarray(f["normal_noise"], float), (n,)).copy() if "normal_noise" in f else None
+        if pts.ndim != 2 or pts.shape[1] not in (2, 3):
+            raise ValueError(f"{path}: points must have shape (N, 2) or (N, 3), got {pts.shape}")
+        lines = list(range(pts.shape[0]))
+        for name, arr in (("points", pts), ("normals", nrm)):
+            if arr is not None and not np.all(np.isfinite(arr)):
+                raise ValueError(f"{path}: {name} row {int(np.argwhere(~np.isfinite(arr))[0, 0])} has NaN or inf")
+    elif suffix in (".csv", ".txt"):
+        columns, data, lines = _parse_text(path)
+        col = {name: data[:, i] for i, name in enumerate(columns)}
+        if "x" not in col or "y" not in col:
+            raise ValueError(f"{path}: columns x and y are required")
+        dims = ["x", "y"] + (["z"] if "z" in col else [])
+        pts = np.stack([col[c] for c in dims], axis=1)
+        nnames = ["n" + c for c in dims]
+        have = [c in col for c in nnames]
+        if any(have) and not all(have):
+            raise ValueError(f"{path}: normal columns must be all of {nnames}")
+        nrm = np.stack([col[c] for c in nnames], axis=1) if all(have) else None
+        pn = col.get("point_noise")
+        nn = col.get("normal_noise")
+    else:
+        raise ValueError(f"contacts file {path}: unsupported suffix {suffix!r}; use .csv, .txt or .npz")
+    if nrm is not None:
+        if nrm.shape != pts.shape:
+            raise ValueError(f"{path}: normals shape {nrm.shape} differs from points {pts.shape}")
+        zero = np.linalg.norm(nrm, axis=1) <= 1e-12
+        if np.any(zero):
+            i = int(np.argmax(zero))
+            where = f"line {lines[i]}" if suffix != ".npz" else f"row {i}"
+            raise ValueError(f"{path}: {where} has a zero-length normal")
+    for name, arr in (("point_noise", pn), ("normal_noise", nn)):
+        if arr is not None and np.any(arr < 0):
+            i = int(np.argmax(arr < 0))
+            where = f"line {lines[i]}" if suffix != ".npz" else f"row {i}"
+            raise ValueError(f"{path}: {where} has a negative {name}")
+    return Contacts(points=pts, normals=nrm, point_noise=pn, normal_noise=nn)
+
+
+def save_contacts(path, points, normals=None, point_noise=None, normal_noise=None) -> None:
+    """Writes contacts as ``.csv``/``.txt`` (with a header) or ``.npz``, atomically."""
+    path = Path(path)
+    pts = np.asarray(points, float)
+    d = pts.shape[1]
+    if path.suffix.lower() == ".npz":
+        arrays = {"points": pts}
+        for name, arr in (("normals", normals), ("point_noise", point_noise), ("normal_noise", normal_noise)):
+            if arr is not None:
+                arrays[name] = np.asarray(arr, float)
+        with atomic_path(path) as tmp:
+            np.savez(tmp, **arrays)
+        return
+    names = list(_NAMES[:d]) if d == 3 else ["x", "y"]
+    cols = [pts]
+    if normals is not None:
+        names += ["n" + c for c in names[:d]]
+        cols.append(np.asarray(normals, float))
+    for name, arr in (("point_noise", point_noise), ("normal_noise", normal_noise)):
+        if arr is not None:
+            names.append(name)
+            cols.append(np.broadcast_to(np.asarray(arr, float), (len(pts),))[:, None])
+    with atomic_path(path) as tmp:
+        np.savetxt(tmp, np.concatenate(cols, axis=1), delimiter=",", header=",".join(names), comments="")

@@ -1,0 +1,61 @@
+"""The one way this project writes a file: through a temporary name in the destination's
+folder, renamed over the destination when complete, so an interrupted run never leaves a
+half-written file (a reader sees the old file or the new one).
+
+    with atomic_path("out/belief.png") as tmp:   # tmp: a path beside it, same suffix
+        fig.savefig(tmp)
+    write_json("out/summary.json", summary)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import os
+import tempfile
+from pathlib import Path
+
+__all__ = ["atomic_path", "save_figure", "write_bytes", "write_json", "write_text"]
+
+
+@contextlib.contextmanager
+def atomic_path(path):
+    """Yields a temporary path beside ``path`` (same suffix); renames it onto ``path`` when
+    the block ends without an exception, else removes it."""
+    path = Path(path)
+    fd, tmp = tempfile.mkstemp(prefix=".tmp-", suffix=path.suffix, dir=path.parent.resolve())
+    os.close(fd)
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        with contextlib.suppress(FileNotFoundError):
+            os.unlink(tmp)
+        raise
+
+
+def write_bytes(path, data: bytes) -> Path:
+    """Writes ``data`` to ``path`` atomically; returns the path."""
+    with atomic_path(path) as tmp:
+        Path(tmp).write_bytes(data)
+    return Path(path)
+
+
+def write_text(path, text: str) -> Path:
+    """Writes ``text`` (UTF-8) to ``path`` atomically; returns the path."""
+    return write_bytes(path, text.encode("utf-8"))
+
+
+def write_json(path, data, *, indent: int = 2) -> Path:
+    """Writes ``data`` as JSON atomically (NumPy scalars become floats); returns the path."""
+    return write_text(path, json.dumps(data, indent=indent, default=float) + "\n")
+
+
+def save_figure(fig, path, **savefig_kwargs) -> Path:
+    """Saves a Matplotlib figure atomically (format from the suffix, PNG if none)."""
+    path = Path(path)
+    if not path.suffix:
+        path = path.with_suffix(".png")
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, **savefig_kwargs)
+    return path

@@ -1,0 +1,440 @@
+"""Success criterion of a grasp posture, a physics hold test, and pictures.
+
+The criterion (shared by later benchmarks) checks a final posture q against the TRUE
+object, not the belief the controller used:
+
+1. every fingertip site lies within ``tip_tol`` (5 mm) of the true surface: the metric
+   distance ``|shape.distance(x_tip) / shape.scale|`` for an analytic shape, or the
+   smallest ``mujoco.mj_geomDistance`` between the fingertip's distal geom and the
+   object's geoms when no analytic shape is given;
+2. the fingers oppose: ``|sum_tips z_i| < oppose_tol`` (0.5);
+3. the palm faces the object: ``<z_palm, n(x_palm)> < axis_tol`` (-0.5), n the unit
+   outward normal direction (gradient) of the true shape at the palm site (or, without
+   an analytic shape, the unit vector from the palm site to the nearest object point);
+4. nothing penetrates the table or the object by more than ``penetration_tol`` (5 mm):
+   MuJoCo's own collision detection on the scene (``mj_forward``, ``d.contact[i].dist``)
+   over contacts between a robot geom and the table or an object geom.
+
+:func:`physics_check` then simulates the grasp with MuJoCo: the object as a free body
+with friction, the fingers' position targets flexed further by ``close_delta``, the arm
+moved along a short joint trajectory (Jacobian steps of the palm site, orientation
+kept) that lifts the palm by ``lift`` (10 cm); the grasp *holds* when the object rose
+with the hand.
+
+:func:`render_grasp` draws a posture with ``mujoco.Renderer`` (``MUJOCO_GL=egl`` or
+``osmesa`` on a headless machine; set it before ``mujoco`` is first imported), falling
+back to a matplotlib 3-D view of the collision spheres.
+
+Notation:
+    n = 14 robot configuration q; nq = 15 robot qpos; the scene's qpos adds the object's
+    free joint (7) when it has one. Distances in metres.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import mujoco
+import numpy as np
+
+from gpjax_isp.robot.model import Robot
+from gpjax_isp.robot.scene import Primitive, Scene, build_scene
+from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
+
+__all__ = [
+    "GraspCheck",
+    "HoldCheck",
+    "check_grasp",
+    "physics_check",
+    "render_grasp",
+    "shape_primitive",
+    "shape_scene",
+]
+
+_TIP_GEOMS = ("hand_f1_dist", "hand_f2_dist", "hand_f3_dist")
+_FLEX_JOINTS = ("f1_prox", "f1_dist", "f2_prox", "f2_dist", "f3_prox", "f3_dist")
+
+
+class GraspCheck(NamedTuple):
+    """Outcome of :func:`check_grasp`.
+
+    Attributes:
+        tip_distance: (3,) signed distance (m) of each fingertip to the true surface.
+        tips_on_surface: every |tip_distance| <= tip_tol.
+        oppose: |sum_tips z_i|.
+        fingers_oppose: oppose < oppose_tol.
+        hand_axis: <z_palm, n> at the palm site.
+        palm_faces: hand_axis < axis_tol.
+        table_penetration: deepest robot-table penetration (m, >= 0).
+        object_penetration: deepest robot-object penetration (m, >= 0).
+        no_penetration: both at most penetration_tol.
+        success: all four criteria.
+    """
+    tip_distance: np.ndarray
+    tips_on_surface: bool
+    oppose: float
+    fingers_oppose: bool
+    hand_axis: float
+    palm_faces: bool
+    table_penetration: float
+    object_penetration: float
+    no_penetration: bool
+    success: bool
+
+
+class HoldCheck(NamedTuple):
+    """Outcome of :func:`physics_check`.
+
+    Attributes:
+        holds: the object rose with the hand (``object_rise >= hold_fraction * lift``
+            and it stayed within ``slip_tol`` of its place relative to the palm).
+        object_rise: rise (m) of the object's centre from the start of the lift.
+        palm_rise: rise (m) of the palm site over the same time.
+        slip: change (m) of the object's position relative to the palm site.
+        initial_penetration: deepest robot-object penetration (m) at the start.
+    """
+    holds: bool
+    object_rise: float
+    palm_rise: float
+    slip: float
+    initial_penetration: float
+
+
+# --------------------------------------------------------------------------- scenes
+
+
+def _quat_from_mat(mat: np.ndarray) -> np.ndarray:
+    quat = np.zeros(4)
+    mujoco.mju_mat2Quat(quat, np.asarray(mat, float).ravel())
+    return quat
+
+
+def _z_to_axis_quat(axis: np.ndarray) -> np.ndarray:
+    """Quaternion rotating the z-axis onto ``axis``."""
+    quat = np.zeros(4)
+    mujoco.mju_quatZ2Vec(quat, np.asarray(axis, float))
+    return quat
+
+
+def shape_primitive(shape) -> tuple[Primitive, np.ndarray]:
+    """A MuJoCo primitive for an analytic shape, in the world frame.
+
+    Args:
+        shape: a :class:`~gpjax_isp.shapes.Sphere`, :class:`FiniteCylinder` or
+            :class:`Box` in 3-D (concrete values, no batch axis).
+
+    Returns:
+        (primitive centred at the object frame origin, (3,) world position of the centre).
+
+    Raises:
+        ValueError: for other shapes (an infinite cylinder has no primitive).
+    """
+    c = np.asarray(shape.center, float)
+    if c.shape != (3,):
+        raise ValueError(f"shape must be a single 3-D shape, centre shape {c.shape}")
+    if isinstance(shape, Sphere):
+        return Primitive("sphere", (float(shape.radius),)), c
+    if isinstance(shape, FiniteCylinder):
+        quat = _z_to_axis_quat(np.asarray(shape.axis, float))
+        return Primitive("cylinder", (float(shape.radius), 0.5 * float(shape.height)),
+                         quat=tuple(quat)), c
+    if isinstance(shape, Box):
+        quat = _quat_from_mat(np.asarray(shape.rotation, float))
+        return Primitive("box", tuple(np.asarray(shape.half_extents, float)),
+                         quat=tuple(quat)), c
+    raise ValueError(f"no MuJoCo primitive for {type(shape).__name__}")
+
+
+def shape_scene(robot: Robot, shape, *, free_joint: bool = False,
+                density: float = 500.0) -> Scene:
+    """:func:`~gpjax_isp.robot.scene.build_scene` for an analytic shape (see shape_primitive)."""
+    prim, centre = shape_primitive(shape)
+    return build_scene(prim, centre, robot=robot, free_joint=free_joint, density=density)
+
+
+# --------------------------------------------------------------------------- criterion
+
+
+def _data(scene: Scene, q) -> mujoco.MjData:
+    d = mujoco.MjData(scene.model)
+    d.qpos[:] = scene.qpos(q)
+    mujoco.mj_forward(scene.model, d)
+    return d
+
+
+def _site(model, name: str) -> int:
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_SITE, name)
+
+
+def _geom(model, name: str) -> int:
+    return mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, name)
+
+
+def _penetrations(scene: Scene, d: mujoco.MjData) -> tuple[float, float]:
+    robot = set(int(g) for g in scene.robot_geom_ids)
+    obj = set(int(g) for g in scene.object_geom_ids)
+    table = scene.table_geom_id
+    pen_table = pen_obj = 0.0
+    for i in range(d.ncon):
+        c = d.contact[i]
+        g1, g2 = int(c.geom1), int(c.geom2)
+        if not ((g1 in robot) ^ (g2 in robot)):
+            continue
+        other = g2 if g1 in robot else g1
+        depth = max(0.0, -float(c.dist))
+        if other == table:
+            pen_table = max(pen_table, depth)
+        elif other in obj:
+            pen_obj = max(pen_obj, depth)
+    return pen_table, pen_obj
+
+
+def _geom_distance(model, d, g1: int, g2: int, distmax: float = 0.1) -> tuple[float, np.ndarray]:
+    fromto = np.zeros(6)
+    dist = mujoco.mj_geomDistance(model, d, g1, g2, distmax, fromto)
+    return float(dist), fromto
+
+
+def check_grasp(robot: Robot, q, scene: Scene, shape=None, *, tip_tol: float = 0.005,
+                oppose_tol: float = 0.5, axis_tol: float = -0.5,
+                penetration_tol: float = 0.005) -> GraspCheck:
+    """The grasp success criterion at one posture (host code, MuJoCo C).
+
+    Args:
+        robot: the robot.
+        q: (n,) final configuration.
+        scene: the scene with the TRUE object (:func:`shape_scene` or build_scene).
+        shape: the true analytic shape (tip distance and normal), or None to use
+            ``mj_geomDistance`` on the scene's object geoms.
+        tip_tol: largest |tip distance| (m).
+        oppose_tol: largest |sum of tip z-axes|.
+        axis_tol: largest <z_palm, n>.
+        penetration_tol: largest penetration depth (m).
+
+    Returns:
+        GraspCheck.
+
+    Raises:
+        ValueError: for q of the wrong shape or not finite.
+    """
+    q = robot.check_q(q)
+    m = scene.model
+    d = _data(scene, q)
+    tips = [_site(m, f"tip{i}") for i in (1, 2, 3)]
+    palm = _site(m, "palm")
+    x_tips = d.site_xpos[tips].copy()
+    z_tips = d.site_xmat[tips].reshape(3, 3, 3)[:, :, 2]
+    x_palm = d.site_xpos[palm].copy()
+    z_palm = d.site_xmat[palm].reshape(3, 3)[:, 2]
+    if shape is not None:
+        scale = float(shape.scale)
+        tip_dist = np.asarray(shape.distance(x_tips), float) / scale
+        g = np.asarray(shape.gradient(x_palm), float)
+        normal = g / max(np.linalg.norm(g), 1e-300)
+    else:
+        tip_dist = np.empty(3)
+        for k, name in enumerate(_TIP_GEOMS):
+            tip_dist[k] = min(_geom_distance(m, d, _geom(m, name), int(o))[0]
+                              for o in scene.object_geom_ids)
+        best = min((_geom_distance(m, d, _geom(m, "hand_palm"), int(o))
+                    for o in scene.object_geom_ids), key=lambda t: t[0])
+        normal = x_palm - best[1][3:]
+        normal = normal / max(np.linalg.norm(normal), 1e-300)
+    oppose = float(np.linalg.norm(z_tips.sum(axis=0)))
+    axis = float(z_palm @ normal)
+    pen_table, pen_obj = _penetrations(scene, d)
+    tips_ok = bool(np.all(np.abs(tip_dist) <= tip_tol))
+    opp_ok = oppose < oppose_tol
+    axis_ok = axis < axis_tol
+    pen_ok = pen_table <= penetration_tol and pen_obj <= penetration_tol
+    return GraspCheck(tip_distance=tip_dist, tips_on_surface=tips_ok, oppose=oppose,
+                      fingers_oppose=opp_ok, hand_axis=axis, palm_faces=axis_ok,
+                      table_penetration=pen_table, object_penetration=pen_obj,
+                      no_penetration=pen_ok,
+                      success=bool(tips_ok and opp_ok and axis_ok and pen_ok))
+
+
+# --------------------------------------------------------------------------- physics
+
+
+def _lift_trajectory(robot: Robot, q: np.ndarray, lift: float, steps: int,
+                     rot_weight: float = 0.3, damping: float = 1e-3,
+                     max_step: float = 0.05) -> np.ndarray:
+    """(steps + 1, n) postures raising the palm site by ``lift``, orientation kept.
+
+    Damped least-squares steps on the arm joints with MuJoCo's site Jacobian,
+
+        dq = J^T (J J^T + lambda I)^-1 e,   J = [J_pos; w J_rot] (6, 7),
+        e = [x_goal - x; w 0.5 sum_k (r_k x r*_k)]  (position and orientation error),
+
+    at most ``max_step`` rad per iteration (so that the arm does not flip through a
+    singularity near the edge of the workspace).
+    """
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    palm = int(robot.site_ids[robot.site_index("palm")])
+    arm_dof = np.asarray([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT,
+                                                         f"arm_j{i}")] for i in range(1, 8)])
+    cur = q.copy()
+    d.qpos[:] = robot.coupling @ cur
+    mujoco.mj_kinematics(m, d)
+    start = d.site_xpos[palm].copy()
+    rot0 = d.site_xmat[palm].reshape(3, 3).copy()
+    lo, hi = robot.q_limits[:7].T
+    out = [q.copy()]
+    for k in range(1, steps + 1):
+        goal = start + np.array([0.0, 0.0, lift * k / steps])
+        for _ in range(3):
+            d.qpos[:] = robot.coupling @ cur
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+            mujoco.mj_jacSite(m, d, jp, jr, palm)
+            jac = np.vstack([jp[:, arm_dof], rot_weight * jr[:, arm_dof]])
+            rot = d.site_xmat[palm].reshape(3, 3)
+            rot_err = 0.5 * np.sum(np.cross(rot.T, rot0.T), axis=0)
+            err = np.concatenate([goal - d.site_xpos[palm], rot_weight * rot_err])
+            dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
+            dq *= min(1.0, max_step / max(np.linalg.norm(dq), 1e-12))
+            cur[:7] = np.clip(cur[:7] + dq, lo, hi)
+        out.append(cur.copy())
+    return np.asarray(out)
+
+
+def physics_check(robot: Robot, q, scene: Scene, *, close_delta: float = 0.3,
+                  lift: float = 0.10, settle_time: float = 0.3, lift_time: float = 1.0,
+                  hold_time: float = 0.5, hold_fraction: float = 0.7,
+                  slip_tol: float = 0.03) -> HoldCheck:
+    """Simulates closing the fingers further and lifting the hand; does the object follow?
+
+    The scene must give the object a free joint (``shape_scene(..., free_joint=True)``).
+    The position actuators (ctrl = qpos targets) hold the arm at q, the six flexion
+    joints get targets ``q + close_delta`` (squeeze); after ``settle_time`` the arm
+    targets follow :func:`_lift_trajectory` (palm up by ``lift``) over ``lift_time``,
+    then hold for ``hold_time``; ``mujoco.mj_step`` throughout.
+
+    Args:
+        robot: the robot.
+        q: (n,) grasp configuration.
+        scene: scene with a free object.
+        close_delta: extra flexion (rad) of the finger targets.
+        lift: palm rise (m).
+        settle_time, lift_time, hold_time: durations (s).
+        hold_fraction: fraction of ``lift`` the object must rise.
+        slip_tol: largest change (m) of the object position relative to the palm.
+
+    Returns:
+        HoldCheck.
+
+    Raises:
+        ValueError: if the object has no free joint or q is bad.
+    """
+    q = robot.check_q(q)
+    if scene.object_qpos_adr < 0:
+        raise ValueError("physics_check needs a scene whose object has a free joint")
+    m = scene.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene.qpos(q)
+    mujoco.mj_forward(m, d)
+    _, pen0 = _penetrations(scene, d)
+    # Actuators are named like the robot joints; ctrl is a qpos target.
+    act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
+    qpos_names = robot.joint_names
+
+    def set_ctrl(qq):
+        target = robot.coupling @ qq
+        for j, name in enumerate(qpos_names):
+            v = target[j]
+            if name in _FLEX_JOINTS:
+                v = v + close_delta
+            lo, hi = m.actuator_ctrlrange[act[name]]
+            d.ctrl[act[name]] = np.clip(v, lo, hi) if m.actuator_ctrllimited[act[name]] else v
+
+    palm = _site(m, "palm")
+    body = scene.object_body_id
+    dt = m.opt.timestep
+    set_ctrl(q)
+    for _ in range(int(round(settle_time / dt))):
+        mujoco.mj_step(m, d)
+    obj0 = d.xpos[body].copy()
+    palm0 = d.site_xpos[palm].copy()
+    traj = _lift_trajectory(robot, q, lift, 40)
+    n_lift = int(round(lift_time / dt))
+    for k in range(n_lift):
+        u = (k + 1) / n_lift * (len(traj) - 1)
+        i = min(int(u), len(traj) - 2)
+        qq = traj[i] + (u - i) * (traj[i + 1] - traj[i])
+        set_ctrl(qq)
+        mujoco.mj_step(m, d)
+    for _ in range(int(round(hold_time / dt))):
+        mujoco.mj_step(m, d)
+    obj1 = d.xpos[body].copy()
+    palm1 = d.site_xpos[palm].copy()
+    rise = float(obj1[2] - obj0[2])
+    slip = float(np.linalg.norm((obj1 - palm1) - (obj0 - palm0)))
+    ok = bool(np.all(np.isfinite(d.qpos))) and rise >= hold_fraction * lift and slip <= slip_tol
+    return HoldCheck(holds=ok, object_rise=rise, palm_rise=float(palm1[2] - palm0[2]),
+                     slip=slip, initial_penetration=pen0)
+
+
+# --------------------------------------------------------------------------- pictures
+
+
+def render_grasp(scene: Scene, q, *, width: int = 480, height: int = 360,
+                 lookat: Sequence[float] | None = None, distance: float = 0.55,
+                 azimuth: float = 135.0, elevation: float = -25.0) -> np.ndarray:
+    """An RGB picture (height, width, 3) uint8 of the scene at posture q.
+
+    Uses ``mujoco.Renderer`` (needs an OpenGL back end: ``MUJOCO_GL=egl`` or ``osmesa``
+    set before ``mujoco`` is imported); on failure falls back to a matplotlib 3-D view
+    of the robot's collision spheres and the object's geom centres.
+
+    Args:
+        scene: the scene.
+        q: (n,) configuration.
+        width, height: image size (pixels).
+        lookat: (3,) camera target; default the object body's position.
+        distance, azimuth, elevation: free camera placement (m, degrees).
+
+    Sets the headlight of ``scene.model`` brighter (a scene is built per object).
+    """
+    m = scene.model
+    d = _data(scene, q)
+    target = np.asarray(lookat if lookat is not None else d.xpos[scene.object_body_id])
+    m.vis.headlight.ambient[:] = 0.35      # the scene's one light leaves the hand dark
+    m.vis.headlight.diffuse[:] = 0.5
+    try:
+        with mujoco.Renderer(m, height=height, width=width) as renderer:
+            cam = mujoco.MjvCamera()
+            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
+            cam.lookat[:] = target
+            cam.distance, cam.azimuth, cam.elevation = distance, azimuth, elevation
+            renderer.update_scene(d, camera=cam)
+            return renderer.render().copy()
+    except Exception:  # no GL context: a plain 3-D scatter instead
+        return _render_matplotlib(scene, d, target, width, height)
+
+
+def _render_matplotlib(scene: Scene, d, target, width, height) -> np.ndarray:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    robot = scene.robot
+    s = robot.spheres
+    # Robot bodies have the same ids in the scene (the object is added after them).
+    xmat = d.xmat[s.body].reshape(-1, 3, 3)
+    centres = d.xpos[s.body] + np.einsum("pij,pj->pi", xmat, s.offset)
+    fig = plt.figure(figsize=(width / 100, height / 100), dpi=100)
+    ax = fig.add_subplot(projection="3d")
+    ax.scatter(*centres.T, s=(s.radius * 900) ** 2 / 30, c=np.where(s.group == 1, "C0", "C7"))
+    obj = d.geom_xpos[scene.object_geom_ids]
+    ax.scatter(*obj.T, s=400, c="C3", alpha=0.5)
+    r = 0.2
+    ax.set_xlim(target[0] - r, target[0] + r)
+    ax.set_ylim(target[1] - r, target[1] + r)
+    ax.set_zlim(max(target[2] - r, -0.05), target[2] + r)
+    fig.canvas.draw()
+    img = np.asarray(fig.canvas.buffer_rgba())[..., :3].copy()
+    plt.close(fig)
+    return img

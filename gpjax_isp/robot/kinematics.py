@@ -1,0 +1,280 @@
+"""Forward kinematics and Jacobians of the robot through MuJoCo MJX.
+
+Functions take the :class:`~gpjax_isp.robot.model.Robot` first and a configuration q; they
+are pure, jit- and vmap-able, and close over the MJX model (passing the model as a jit
+argument was about 7x slower, measured on the CPU). For repeated calls use
+:func:`make_kinematics`, which jits them once per robot and site selection.
+
+Notation:
+    n = 14   configuration q (see :mod:`gpjax_isp.robot.model`); nq = 15 MuJoCo qpos.
+    S        selected sites (default all: palm, precision, tip1, tip2, tip3).
+    P        collision spheres (``Robot.spheres``); 0 when spheres are not asked for.
+    B        batch.
+
+Jacobians are with respect to q, so they include the hand coupling d qpos / d q =
+``Robot.coupling``: by ``jax.jacfwd`` (default) or from the joint axes (``method=
+"geometric"``, same numbers, about 3x faster to compile and to run; see
+:func:`kinematics_jacobian`).
+
+Example:
+    >>> robot = load_robot()
+    >>> kin = make_kinematics(robot)
+    >>> k = kin.fk(robot.q_home)              # k.site_pos (5, 3)
+    >>> k, jac = kin.jacobian(robot.q_home)   # jac.site_pos (5, 3, 14)
+"""
+
+from __future__ import annotations
+
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpjax_isp.runtime import quiet_mjx_import
+
+mjx = quiet_mjx_import()
+
+from gpjax_isp.robot.model import Robot
+
+__all__ = [
+    "METHODS",
+    "Kinematics",
+    "KinematicsFns",
+    "KinematicsJacobian",
+    "SiteJacobian",
+    "forward_kinematics",
+    "kinematics_jacobian",
+    "make_kinematics",
+    "site_jacobian",
+]
+
+METHODS = ("jacfwd", "geometric")  # Jacobian methods
+
+
+class Kinematics(NamedTuple):
+    """Kinematic quantities at one configuration (trailing (n,) axis in Jacobians).
+
+    Attributes:
+        site_pos: (S, 3) site positions in the world frame.
+        site_z: (S, 3) site z-axes (third column of the site rotation).
+        sphere_pos: (P, 3) collision sphere centres.
+    """
+    site_pos: jax.Array
+    site_z: jax.Array
+    sphere_pos: jax.Array
+
+
+class SiteJacobian(NamedTuple):
+    """Jacobians of the sites with respect to q.
+
+    Attributes:
+        pos: (S, 3, n) of the site positions.
+        z: (S, 3, n) of the site z-axes.
+    """
+    pos: jax.Array
+    z: jax.Array
+
+
+class KinematicsJacobian(NamedTuple):
+    """Kinematics and their Jacobians with respect to q.
+
+    Attributes:
+        value: Kinematics at q.
+        jac: Kinematics whose fields have a trailing (n,) axis: site_pos (S, 3, n),
+            site_z (S, 3, n), sphere_pos (P, 3, n).
+    """
+    value: Kinematics
+    jac: Kinematics
+
+
+class KinematicsFns(NamedTuple):
+    """Jitted kinematics of one robot (compiled at the first call per input shape).
+
+    Attributes:
+        fk: q (n,) -> Kinematics.
+        jacobian: q (n,) -> KinematicsJacobian.
+        fk_batch: q (B, n) -> Kinematics with a leading (B,) axis.
+        jacobian_batch: q (B, n) -> batched ``jacobian``.
+    """
+    fk: Callable
+    jacobian: Callable
+    fk_batch: Callable
+    jacobian_batch: Callable
+
+
+def forward_kinematics(robot: Robot, q: jax.Array, sites: Sequence[str] | None = None,
+                       spheres: bool = True) -> Kinematics:
+    """Site frames and collision sphere centres at one configuration.
+
+    Args:
+        robot: the robot.
+        q: (n,) configuration.
+        sites: site names to return, in this order; None for ``robot.site_names``.
+        spheres: False to leave ``sphere_pos`` empty, shape (0, 3).
+
+    Returns:
+        Kinematics with site_pos (S, 3), site_z (S, 3), sphere_pos (P, 3).
+
+    Raises:
+        ValueError: for an unknown site or q of the wrong shape (at trace time).
+    """
+    return _forward(robot, q, sites, spheres)[0]
+
+
+def kinematics_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None = None,
+                        spheres: bool = True,
+                        method: str = "jacfwd") -> KinematicsJacobian:
+    """Kinematics and their Jacobians with respect to q.
+
+    Both methods agree with MuJoCo's ``mj_jacSite`` to rounding; both include the hand
+    coupling. ``"jacfwd"`` differentiates :func:`forward_kinematics` in forward mode.
+    ``"geometric"`` builds the columns from the joint axes and anchors MJX already
+    computes (for a hinge j moving point x: axis_j x (x - anchor_j); for an axis z:
+    axis_j x z), chained with ``robot.coupling`` (all robot joints are hinges). On a
+    2-core CPU it compiled in 4.4 s against 14.5 s and ran in 0.20 ms against 0.58 ms
+    (batch of 32: 0.76 ms against 3.1 ms).
+
+    Args:
+        robot: the robot.
+        q: (n,) configuration.
+        sites: as in :func:`forward_kinematics`.
+        spheres: as in :func:`forward_kinematics`.
+        method: ``"jacfwd"`` or ``"geometric"``.
+
+    Returns:
+        KinematicsJacobian (value, jac); jac.site_pos (S, 3, n), jac.sphere_pos (P, 3, n).
+
+    Raises:
+        ValueError: for an unknown method, an unknown site or q of the wrong shape.
+    """
+    if method == "jacfwd":
+        def f(q):
+            k = forward_kinematics(robot, q, sites, spheres)
+            return k, k
+        jac, value = jax.jacfwd(f, has_aux=True)(q)
+        return KinematicsJacobian(value, jac)
+    _check_method(method)
+    value, d, site_ids = _forward(robot, q, sites, spheres)
+    m = robot.mj_model
+    ancestor = _joint_ancestor(robot)                # (nbody, njnt) static 0/1
+    dqpos_dq = robot.coupling[m.jnt_qposadr]         # (njnt, n); hinges: 1 qpos each
+
+    def axes(bodies):                                # (K, njnt, 3) axes moving K bodies
+        return d.xaxis[None] * ancestor[bodies][..., None]
+
+    def chain(columns):                              # (K, njnt, 3) -> (K, 3, n)
+        return jnp.einsum("kjc,jn->kcn", columns, dqpos_dq)
+
+    def point_jacobian(x, bodies):                   # x (K, 3)
+        return chain(jnp.cross(axes(bodies), x[:, None] - d.xanchor[None]))
+
+    site_body = m.site_bodyid[site_ids]
+    jac = Kinematics(
+        site_pos=point_jacobian(value.site_pos, site_body),
+        site_z=chain(jnp.cross(axes(site_body), value.site_z[:, None])),
+        sphere_pos=(point_jacobian(value.sphere_pos, robot.spheres.body) if spheres
+                    else jnp.zeros((0, 3, robot.n), value.site_pos.dtype)))
+    return KinematicsJacobian(value, jac)
+
+
+def site_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None = None,
+                  method: str = "jacfwd") -> SiteJacobian:
+    """Jacobians of site positions and z-axes with respect to q (no spheres).
+
+    Args:
+        robot: the robot.
+        q: (n,) configuration.
+        sites: as in :func:`forward_kinematics`.
+        method: as in :func:`kinematics_jacobian`.
+
+    Returns:
+        SiteJacobian with pos (S, 3, n) and z (S, 3, n).
+    """
+    _, jac = kinematics_jacobian(robot, q, sites, spheres=False, method=method)
+    return SiteJacobian(jac.site_pos, jac.site_z)
+
+
+def make_kinematics(robot: Robot, sites: Sequence[str] | None = None,
+                    spheres: bool = True, method: str = "jacfwd") -> KinematicsFns:
+    """Jitted kinematics for one robot, cached: equal arguments return the same functions.
+
+    Each function compiles at its first call and again only for a new input shape (fix
+    batch sizes). The functions close over the robot's MJX model.
+
+    Args:
+        robot: the robot (see :func:`gpjax_isp.robot.model.load_robot`, itself cached).
+        sites: site names, None for all.
+        spheres: whether to compute the collision spheres.
+        method: Jacobian method, see :func:`kinematics_jacobian`.
+
+    Returns:
+        KinematicsFns.
+
+    Raises:
+        ValueError: for an unknown site name or method.
+    """
+    key = ("kinematics", None if sites is None else tuple(sites), bool(spheres), method)
+    fns = robot._cache.get(key)
+    if fns is None:
+        _site_index(robot, sites)  # fail early, on the host
+        _check_method(method)
+
+        def fk(q):
+            return forward_kinematics(robot, q, sites, spheres)
+
+        def jacobian(q):
+            return kinematics_jacobian(robot, q, sites, spheres, method)
+
+        fns = KinematicsFns(fk=jax.jit(fk), jacobian=jax.jit(jacobian),
+                            fk_batch=jax.jit(jax.vmap(fk)),
+                            jacobian_batch=jax.jit(jax.vmap(jacobian)))
+        robot._cache[key] = fns
+    return fns
+
+
+def _forward(robot: Robot, q, sites, spheres):
+    """Kinematics, the MJX data they came from and the MuJoCo ids of the sites."""
+    if jnp.ndim(q) != 1:
+        raise ValueError(f"q must have shape ({robot.n},), got {jnp.shape(q)}; "
+                         "use jax.vmap or make_kinematics(...).fk_batch for batches")
+    site_ids = robot.site_ids[_site_index(robot, sites)]
+    qpos = robot.q_to_qpos(q)
+    d = mjx.kinematics(robot.mjx_model, robot.mjx_data.replace(qpos=qpos))
+    site_pos = d.site_xpos[site_ids]
+    site_z = d.site_xmat[site_ids, :, 2]
+    if spheres:
+        body = robot.spheres.body
+        sphere_pos = d.xpos[body] + jnp.einsum("pij,pj->pi", d.xmat[body],
+                                               robot.spheres.offset)
+    else:
+        sphere_pos = jnp.zeros((0, 3), site_pos.dtype)
+    return Kinematics(site_pos, site_z, sphere_pos), d, site_ids
+
+
+def _joint_ancestor(robot: Robot) -> np.ndarray:
+    """(nbody, njnt) 1 where joint j moves body b (j sits on b or an ancestor)."""
+    out = robot._cache.get("joint_ancestor")
+    if out is None:
+        m = robot.mj_model
+        out = np.zeros((m.nbody, m.njnt))
+        for b in range(m.nbody):
+            c = b
+            while c > 0:
+                out[b, m.body_jntadr[c]:m.body_jntadr[c] + m.body_jntnum[c]] = 1.0
+                c = m.body_parentid[c]
+        robot._cache["joint_ancestor"] = out
+    return out
+
+
+def _check_method(method: str) -> None:
+    if method not in METHODS:
+        raise ValueError(f"unknown Jacobian method {method!r}; known: {METHODS}")
+
+
+def _site_index(robot: Robot, sites: Sequence[str] | None):
+    if sites is None:
+        return slice(None)
+    if isinstance(sites, str):
+        raise ValueError(f"sites must be a sequence of names, got the string {sites!r}")
+    return robot.site_index(list(sites))

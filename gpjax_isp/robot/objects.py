@@ -1,0 +1,254 @@
+"""Non-convex hidden objects made of capsules (thesis 7.2 T-shape, 7.3 valve handle).
+
+Objects are tuples of MuJoCo capsule :class:`~gpjax_isp.robot.scene.Primitive` s in the object
+frame (origin on the table top under the object's centre, z up; a capsule's size is
+(radius, half-length) along its local z). They plug into
+:func:`gpjax_isp.robot.tactile_world.make_environment` as a custom primitive list.
+
+The analytic truth for measures is the metric signed distance of the capsule union,
+
+    d_c(x) = |x - proj_[a,b](x)| - r,        d(x) = min_c d_c(x),
+
+exact outside the union and on its surface; inside it is the (negative) distance to the
+nearest capsule's surface, a bound on the union's. The sign (occupancy) is exact.
+
+Notation: M query points (M, 3); C capsules; a, b (3,) the segment end points.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import numpy as np
+
+from gpjax_isp.robot.scene import Primitive
+
+__all__ = [
+    "axis_points",
+    "capsule_segments",
+    "capsule_signed_distance",
+    "hole_centres",
+    "surface_points",
+    "t_shape_corners",
+    "t_shape_primitives",
+    "to_world",
+    "union_signed_distance",
+    "valve_primitives",
+]
+
+
+def _axis_quat(direction) -> tuple:
+    """(w, x, y, z) of the rotation taking local z to a unit direction."""
+    d = np.asarray(direction, float)
+    d = d / np.linalg.norm(d)
+    z = np.array([0.0, 0.0, 1.0])
+    c = float(np.dot(z, d))
+    if c > 1 - 1e-12:
+        return (1.0, 0.0, 0.0, 0.0)
+    if c < -1 + 1e-12:
+        return (0.0, 1.0, 0.0, 0.0)
+    axis = np.cross(z, d)
+    axis /= np.linalg.norm(axis)
+    half = 0.5 * math.acos(c)
+    s = math.sin(half)
+    return (math.cos(half), float(axis[0] * s), float(axis[1] * s), float(axis[2] * s))
+
+
+def _capsule(a, b, r) -> Primitive:
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return Primitive("capsule", (float(r), float(np.linalg.norm(b - a) / 2)),
+                     tuple(float(v) for v in (a + b) / 2), _axis_quat(b - a))
+
+
+def valve_primitives(radius: float = 0.08, tube: float = 0.012,
+                     height: float | None = None) -> tuple[Primitive, ...]:
+    """A valve handle: a hexagonal ring of 6 capsules and 3 spokes, all in one plane.
+
+    Args:
+        radius: circumradius of the hexagon (m): distance centre - vertex.
+        tube: capsule radius (m).
+        height: height of the ring plane above the table (m); default ``tube`` (the ring
+            lies on the table). Higher values float it (kinematic simulation: no support
+            needed).
+
+    Returns:
+        9 capsules: sides 0-1, ..., 5-0 of the vertices at angles 0, 60, ..., 300 degrees,
+        then spokes from the centre to vertices 0, 2 and 4.
+    """
+    if not (radius > 0 and tube > 0 and tube < radius / 2):
+        raise ValueError(f"need 0 < tube < radius / 2, got radius={radius}, tube={tube}")
+    h = tube if height is None else float(height)
+    if h < tube:
+        raise ValueError(f"height must be >= tube, got {h}")
+    ang = np.arange(6) * np.pi / 3
+    v = np.stack([radius * np.cos(ang), radius * np.sin(ang), np.full(6, h)], 1)
+    c = np.array([0.0, 0.0, h])
+    prims = [_capsule(v[k], v[(k + 1) % 6], tube) for k in range(6)]
+    prims += [_capsule(c, v[k], tube) for k in (0, 2, 4)]
+    return tuple(prims)
+
+
+def hole_centres(radius: float = 0.08, height: float | None = None, tube: float = 0.012):
+    """(3, 3) centres of the three free cells of the valve (object frame): radius / 2 at
+    angles 60, 180, 300 degrees, in the ring plane (clearance radius sin60 / 2 - tube)."""
+    h = tube if height is None else float(height)
+    ang = np.array([1, 3, 5]) * np.pi / 3
+    return np.stack([0.5 * radius * np.cos(ang), 0.5 * radius * np.sin(ang),
+                     np.full(3, h)], 1)
+
+
+def t_shape_primitives(length: float = 0.2, stem: float = 0.16,
+                       tube: float = 0.02) -> tuple[Primitive, ...]:
+    """A T of two capsules lying on the table: a bar along y (``length``) and a stem
+    along -x (``stem``) from the bar's centre; radius ``tube``."""
+    z = tube
+    bar = _capsule((0.0, -length / 2, z), (0.0, length / 2, z), tube)
+    st = _capsule((0.0, 0.0, z), (-stem, 0.0, z), tube)
+    return (bar, st)
+
+
+def _quat_mat(q) -> np.ndarray:
+    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
+    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
+
+
+def capsule_segments(primitives: Sequence[Primitive], pose=None):
+    """World segment ends and radii of capsules.
+
+    Args:
+        primitives: capsule Primitives (object frame).
+        pose: None (object frame = world) or (position (3,), quat (4,)); an
+            :class:`~gpjax_isp.robot.tactile_world.Environment` works too.
+
+    Returns:
+        a (C, 3), b (C, 3), r (C,).
+    """
+    if pose is None:
+        pos, rot = np.zeros(3), np.eye(3)
+    elif hasattr(pose, "position"):
+        pos, rot = np.asarray(pose.position, float), _quat_mat(pose.quat)
+    else:
+        pos, rot = np.asarray(pose[0], float), _quat_mat(pose[1])
+    a, b, r = [], [], []
+    for p in primitives:
+        if p.type != "capsule":
+            raise ValueError(f"only capsules are supported, got {p.type!r}")
+        rw = rot @ _quat_mat(p.quat)
+        c = rot @ np.asarray(p.pos, float) + pos
+        h = float(p.size[1])
+        a.append(c - h * rw[:, 2])
+        b.append(c + h * rw[:, 2])
+        r.append(float(p.size[0]))
+    return np.array(a), np.array(b), np.array(r)
+
+
+def t_shape_corners(tube: float = 0.02) -> np.ndarray:
+    """(2, 3) object-frame points in the two concave corners between bar and stem of
+    :func:`t_shape_primitives`, about 1.1 tube radii outside the T."""
+    return np.array([[-2.2 * tube, 2.2 * tube, tube], [-2.2 * tube, -2.2 * tube, tube]])
+
+
+def to_world(local_points, pose) -> np.ndarray:
+    """Object-frame points (M, 3) in the world of a pose (an Environment or (position, quat))."""
+    pos, quat = (pose.position, pose.quat) if hasattr(pose, "position") else pose
+    return np.asarray(local_points, float) @ _quat_mat(quat).T + np.asarray(pos, float)
+
+
+def axis_points(primitives: Sequence[Primitive], pose=None, n: int = 9) -> np.ndarray:
+    """(n C, 3) points evenly along the capsules' axes (inside the object)."""
+    a, b, _ = capsule_segments(primitives, pose)
+    t = np.linspace(0.0, 1.0, n)[:, None, None]
+    return (a[None] + t * (b - a)[None]).reshape(-1, 3)
+
+
+def capsule_signed_distance(points, a, b, r) -> np.ndarray:
+    """Metric signed distance (m, < 0 inside) to the capsule of segment [a, b], radius r.
+
+    Args:
+        points: (3,) or (M, 3).
+        a, b: (3,) segment ends.
+        r: radius.
+
+    Returns:
+        () or (M,).
+    """
+    x = np.asarray(points, float)
+    xb = np.atleast_2d(x)
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    ab = b - a
+    t = np.clip(((xb - a) @ ab) / max(float(ab @ ab), 1e-300), 0.0, 1.0)
+    d = np.linalg.norm(xb - (a + t[:, None] * ab), axis=1) - float(r)
+    return d[0] if x.ndim == 1 else d
+
+
+def union_signed_distance(primitives: Sequence[Primitive], pose, points) -> np.ndarray:
+    """min over capsules of :func:`capsule_signed_distance`; () or (M,) (m)."""
+    a, b, r = capsule_segments(primitives, pose)
+    x = np.asarray(points, float)
+    d = np.stack([capsule_signed_distance(np.atleast_2d(x), a[i], b[i], r[i])
+                  for i in range(len(r))])
+    out = d.min(axis=0)
+    return out[0] if x.ndim == 1 else out
+
+
+def union_normal(primitives: Sequence[Primitive], pose, points) -> np.ndarray:
+    """(M, 3) outward unit normal of the nearest capsule at points."""
+    a, b, r = capsule_segments(primitives, pose)
+    xb = np.atleast_2d(np.asarray(points, float))
+    ab = b - a                                                  # (C, 3)
+    t = np.clip(np.einsum("mcd,cd->mc", xb[:, None] - a, ab) / np.sum(ab * ab, 1), 0, 1)
+    foot = a + t[..., None] * ab                                # (M, C, 3)
+    diff = xb[:, None] - foot
+    dist = np.linalg.norm(diff, axis=2) - r
+    k = np.argmin(dist, axis=1)
+    g = diff[np.arange(len(xb)), k]
+    return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
+
+
+def surface_points(primitives: Sequence[Primitive], pose, n: int, rng=0, *,
+                   table_top: float = 0.0, hidden: float = 0.005):
+    """Points and outward normals on the visible surface of a capsule union.
+
+    Uniform on the cylinder parts (by area; the hemispherical caps are left out), without
+    points inside another capsule or lower than ``hidden`` above the table top.
+
+    Args:
+        primitives: capsules; pose: as in :func:`capsule_segments`.
+        n: number of points.
+        rng: seed or numpy Generator.
+
+    Returns:
+        points (n, 3), normals (n, 3) in the world.
+    """
+    rng = np.random.default_rng(rng)
+    a, b, r = capsule_segments(primitives, pose)
+    lengths = np.linalg.norm(b - a, axis=1)
+    w = lengths * r
+    out_p, out_n = [], []
+    have = 0
+    for _ in range(200):
+        k = rng.choice(len(r), size=4 * n, p=w / w.sum())
+        t = rng.uniform(size=4 * n)
+        th = rng.uniform(0, 2 * np.pi, size=4 * n)
+        ax = (b - a)[k] / lengths[k, None]
+        ref = np.where(np.abs(ax[:, 2:3]) < 0.9, np.array([0.0, 0.0, 1.0]),
+                       np.array([1.0, 0.0, 0.0]))
+        u = np.cross(ax, ref)
+        u /= np.linalg.norm(u, axis=1, keepdims=True)
+        v = np.cross(ax, u)
+        nrm = np.cos(th)[:, None] * u + np.sin(th)[:, None] * v
+        pts = a[k] + t[:, None] * (b - a)[k] + r[k, None] * nrm
+        keep = pts[:, 2] > table_top + hidden
+        keep &= union_signed_distance(primitives, pose, pts) > -1e-9
+        out_p.append(pts[keep])
+        out_n.append(nrm[keep])
+        have += int(keep.sum())
+        if have >= n:
+            break
+    if have < n:
+        raise ValueError("could not sample enough visible surface points")
+    pts, nrm = np.concatenate(out_p)[:n], np.concatenate(out_n)[:n]
+    return pts, nrm

@@ -1,0 +1,264 @@
+"""Scenes for MuJoCo C: the robot and its table plus one object, built with MjSpec.
+
+A scene is for checks in the simulator (contacts, signed distances, a physics roll-out
+with the position actuators), not for the MJX kinematics, which use the robot alone.
+The object is a list of primitives (sphere, capsule, cylinder, box) or a triangle mesh
+(e.g. from trimesh), placed at a pose in the world; its geoms are named ``object_<k>``
+and it may get a free joint. MuJoCo collides a mesh through its convex hull: build a
+non-convex object from several primitives or convex pieces.
+
+Notation:
+    nq = 15  robot qpos (see :mod:`gpjax_isp.robot.model`); the scene's qpos is the robot's
+             followed by the object's free joint (7: position, quaternion w-first), if any.
+    n = 14   robot configuration q.
+    G        geoms.
+
+Sizes follow MuJoCo: sphere (r,), capsule and cylinder (r, half_length) along the local
+z-axis, box (half_x, half_y, half_z); quaternions are (w, x, y, z).
+
+Example:
+    >>> robot = load_robot()
+    >>> scene = build_scene([Primitive("cylinder", (0.04, 0.08), pos=(0, 0, 0.08))],
+    ...                     pos=(0.6, 0.1, 0.0), robot=robot)
+    >>> data = mujoco.MjData(scene.model)
+    >>> data.qpos[:] = scene.qpos(robot.q_home)
+    >>> mujoco.mj_forward(scene.model, data)
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple, Sequence
+
+import mujoco
+import numpy as np
+
+from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot
+
+__all__ = ["MeshShape", "Primitive", "Scene", "build_scene", "OBJECT_PREFIX"]
+
+OBJECT_PREFIX = "object"
+OBJECT_GROUP = 0  # shown by default renderers, like the table
+_TYPES = {
+    "sphere": (mujoco.mjtGeom.mjGEOM_SPHERE, 1),
+    "capsule": (mujoco.mjtGeom.mjGEOM_CAPSULE, 2),
+    "cylinder": (mujoco.mjtGeom.mjGEOM_CYLINDER, 2),
+    "box": (mujoco.mjtGeom.mjGEOM_BOX, 3),
+}
+
+
+class Primitive(NamedTuple):
+    """One primitive of an object, posed in the object frame.
+
+    Attributes:
+        type: 'sphere', 'capsule', 'cylinder' or 'box'.
+        size: MuJoCo size, see the module docstring.
+        pos: (3,) position in the object frame.
+        quat: (4,) orientation (w, x, y, z) in the object frame.
+    """
+    type: str
+    size: Sequence[float]
+    pos: Sequence[float] = (0.0, 0.0, 0.0)
+    quat: Sequence[float] = (1.0, 0.0, 0.0, 0.0)
+
+
+class MeshShape(NamedTuple):
+    """A triangle mesh in the object frame (a ``trimesh.Trimesh`` works as well).
+
+    Attributes:
+        vertices: (V, 3) vertex positions.
+        faces: (F, 3) vertex indices, counter-clockwise seen from outside.
+    """
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+class Scene(NamedTuple):
+    """A compiled scene and the ids a contact check needs.
+
+    Attributes:
+        model: the MuJoCo model.
+        robot: the robot it was built from.
+        arm_geom_ids: (Ga,) ids of the arm collision geoms.
+        hand_geom_ids: (Gh,) ids of the hand collision geoms.
+        object_geom_ids: (Go,) ids of the object geoms.
+        table_geom_id: id of the table geom.
+        object_body_id: id of the object body.
+        robot_qpos_adr: (nq,) qpos addresses of the robot joints, in robot qpos order.
+        object_qpos_adr: address of the object's free joint (7 entries), or -1.
+    """
+    model: mujoco.MjModel
+    robot: Robot
+    arm_geom_ids: np.ndarray
+    hand_geom_ids: np.ndarray
+    object_geom_ids: np.ndarray
+    table_geom_id: int
+    object_body_id: int
+    robot_qpos_adr: np.ndarray
+    object_qpos_adr: int
+
+    @property
+    def robot_geom_ids(self) -> np.ndarray:
+        """(Ga + Gh,) ids of all robot collision geoms."""
+        return np.concatenate([self.arm_geom_ids, self.hand_geom_ids])
+
+    def qpos(self, q, object_pose: Sequence[float] | None = None) -> np.ndarray:
+        """Full scene qpos for a robot configuration.
+
+        Args:
+            q: (n,) robot configuration.
+            object_pose: (7,) position and quaternion of a free object; None keeps the
+                pose the scene was built with.
+
+        Returns:
+            (model.nq,) qpos.
+        """
+        qpos = self.model.qpos0.copy()
+        qpos[self.robot_qpos_adr] = self.robot.coupling @ self.robot.check_q(q)
+        if object_pose is not None:
+            if self.object_qpos_adr < 0:
+                raise ValueError("the object has no free joint")
+            qpos[self.object_qpos_adr:self.object_qpos_adr + 7] = object_pose
+        return qpos
+
+
+def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
+                pos: Sequence[float],
+                quat: Sequence[float] = (1.0, 0.0, 0.0, 0.0), *,
+                robot: Robot | None = None,
+                free_joint: bool = False,
+                density: float = 500.0,
+                table_tolerance: float = 1e-3,
+                rgba: Sequence[float] = (0.6, 0.6, 0.65, 1.0)) -> Scene:
+    """Robot, table and one object at a pose, compiled to a MuJoCo model.
+
+    The object must lie in the workspace: no point below the table top by more than
+    ``table_tolerance``, and some point within ``robot.reach`` of the shoulder.
+
+    Args:
+        shape: a Primitive, a sequence of them, a MeshShape, or anything with
+            ``vertices`` (V, 3) and ``faces`` (F, 3) (a trimesh.Trimesh).
+        pos: (3,) object frame position in the world.
+        quat: (4,) object frame orientation (w, x, y, z).
+        robot: the robot; defaults to :func:`gpjax_isp.robot.model.load_robot`.
+        free_joint: give the object a free joint (for physics); else it is fixed.
+        density: kg / m^3 for the object's inertia.
+        table_tolerance: allowed depth (m) of the object below the table top.
+        rgba: object colour.
+
+    Returns:
+        The Scene.
+
+    Raises:
+        ValueError: for an unknown primitive type, a bad size or mesh, or an object
+            outside the workspace.
+    """
+    robot = load_robot() if robot is None else robot
+    pos = _vector(pos, 3, "pos")
+    quat = _vector(quat, 4, "quat")
+    if not np.linalg.norm(quat) > 0:
+        raise ValueError("quat must be non-zero")
+    quat = quat / np.linalg.norm(quat)
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, quat)
+    rot = rot.reshape(3, 3)
+
+    if hasattr(shape, "vertices") and hasattr(shape, "faces"):
+        mesh = MeshShape(np.asarray(shape.vertices, float), np.asarray(shape.faces, int))
+        if mesh.vertices.ndim != 2 or mesh.vertices.shape[1] != 3 or len(mesh.vertices) < 4:
+            raise ValueError("mesh vertices must have shape (V >= 4, 3)")
+        if mesh.faces.ndim != 2 or mesh.faces.shape[1] != 3 or len(mesh.faces) < 4:
+            raise ValueError("mesh faces must have shape (F >= 4, 3)")
+        if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):
+            raise ValueError("mesh faces index vertices that do not exist")
+        world = mesh.vertices @ rot.T + pos
+        lowest = float(world[:, 2].min())
+        nearest = float(np.linalg.norm(world - robot.shoulder, axis=1).min())
+        primitives = None
+    else:
+        primitives = [shape] if isinstance(shape, Primitive) else list(shape)
+        if not primitives:
+            raise ValueError("the object needs at least one primitive")
+        lows, nears = zip(*(_primitive_extent(p, rot, pos, robot.shoulder)
+                            for p in primitives))
+        lowest, nearest = min(lows), min(nears)
+
+    top = robot.table.top
+    if lowest < top - table_tolerance:
+        raise ValueError(f"object reaches {top - lowest:.3f} m below the table top "
+                         f"(z = {top:.3f}); it must stand on or above the table")
+    if nearest > robot.reach:
+        raise ValueError(f"object is {nearest:.3f} m from the shoulder, beyond the "
+                         f"robot's reach of {robot.reach:.3f} m")
+
+    spec = mujoco.MjSpec.from_file(robot.xml_path)
+    body = spec.worldbody.add_body(name=OBJECT_PREFIX, pos=pos.tolist(),
+                                   quat=quat.tolist())
+    if free_joint:
+        body.add_freejoint(name=f"{OBJECT_PREFIX}_free")
+    common = dict(density=density, rgba=list(rgba), group=OBJECT_GROUP,
+                  contype=1, conaffinity=1)
+    if primitives is None:
+        spec.add_mesh(name=f"{OBJECT_PREFIX}_mesh",
+                      uservert=mesh.vertices.ravel().tolist(),
+                      userface=mesh.faces.ravel().tolist())
+        body.add_geom(name=f"{OBJECT_PREFIX}_0", type=mujoco.mjtGeom.mjGEOM_MESH,
+                      meshname=f"{OBJECT_PREFIX}_mesh", **common)
+    else:
+        for k, p in enumerate(primitives):
+            gtype, nsize = _TYPES[p.type]
+            body.add_geom(name=f"{OBJECT_PREFIX}_{k}", type=gtype,
+                          size=list(p.size) + [0.0] * (3 - nsize),
+                          pos=list(p.pos), quat=list(p.quat), **common)
+    model = spec.compile()
+
+    names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
+             for g in range(model.ngeom)]
+    robot_body = model.geom_bodyid != 0
+    by_group = {grp: np.asarray([g for g, nm in enumerate(names) if robot_body[g]
+                                 and nm.startswith(grp + "_")], dtype=np.int32)
+                for grp in GROUPS}
+    obj_body = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_BODY, OBJECT_PREFIX)
+    jadr = [mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, j)
+            for j in robot.joint_names]
+    free_id = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_JOINT, f"{OBJECT_PREFIX}_free")
+    return Scene(
+        model=model, robot=robot,
+        arm_geom_ids=by_group["arm"], hand_geom_ids=by_group["hand"],
+        object_geom_ids=np.flatnonzero(model.geom_bodyid == obj_body).astype(np.int32),
+        table_geom_id=mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_GEOM, TABLE_GEOM),
+        object_body_id=obj_body,
+        robot_qpos_adr=model.jnt_qposadr[jadr].astype(np.int32),
+        object_qpos_adr=int(model.jnt_qposadr[free_id]) if free_id >= 0 else -1)
+
+
+def _primitive_extent(p: Primitive, rot: np.ndarray, pos: np.ndarray,
+                      shoulder: np.ndarray) -> tuple[float, float]:
+    """Lowest world z of a primitive and a lower bound on its distance to the shoulder."""
+    if p.type not in _TYPES:
+        raise ValueError(f"unknown primitive type {p.type!r}; known: {tuple(_TYPES)}")
+    nsize = _TYPES[p.type][1]
+    size = _vector(p.size, nsize, f"{p.type} size")
+    if np.any(size <= 0):
+        raise ValueError(f"{p.type} size must be positive, got {tuple(size)}")
+    local = np.zeros(9)
+    mujoco.mju_quat2Mat(local, _vector(p.quat, 4, "primitive quat"))
+    r = rot @ local.reshape(3, 3)                  # primitive axes in the world
+    c = rot @ _vector(p.pos, 3, "primitive pos") + pos
+    down = np.abs(r[2])                            # |z-components| of the axes
+    if p.type == "sphere":
+        depth, bound = size[0], size[0]
+    elif p.type == "capsule":
+        depth, bound = size[1] * down[2] + size[0], size[1] + size[0]
+    elif p.type == "cylinder":
+        disc = size[0] * np.sqrt(max(0.0, 1.0 - down[2] ** 2))
+        depth, bound = size[1] * down[2] + disc, np.hypot(size[0], size[1])
+    else:  # box
+        depth, bound = down @ size, np.linalg.norm(size)
+    return float(c[2] - depth), float(np.linalg.norm(c - shoulder) - bound)
+
+
+def _vector(x, size: int, what: str) -> np.ndarray:
+    x = np.asarray(x, dtype=float)
+    if x.shape != (size,) or not np.all(np.isfinite(x)):
+        raise ValueError(f"{what} must be {size} finite numbers, got {x!r}")
+    return x

@@ -1,0 +1,2 @@
+"""Task variables on the robot: grasp task variables over the potential (:mod:`.grasp`) and
+the fingertip variance task (:mod:`.variance`)."""

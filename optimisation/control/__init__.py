@@ -1,0 +1,1 @@
+"""Feedback control on the potential (thesis Algorithm 1)."""

@@ -1,0 +1,379 @@
+"""Explorative grasp sequences (thesis Algorithm 2, 7.1): plan on the belief, play until
+contact, update the GPISP, retract; naive and uncertainty-aware controllers.
+
+Notation: B environments run in lockstep, G grasps, n = 14 joints, N contacts.
+
+Per grasp and environment:
+
+1. plan a grasp on the current belief (:func:`gpjax_isp.optimisation.planning.planner.make_planner`,
+   batched with ``vmap`` over the B beliefs): the *naive* controller uses the grasp
+   task variables only, the *aware* one adds the fingertip variance task with target
+   Vmax = k(0, 0) (explore-grasp, thesis 6.2), read by default on the belief surface
+   under each tip (``PlannerConfig.variance_point``);
+2. play the trajectory in the simulator until any robot part touches the hidden
+   object; if nothing touched, close the fingers until contact or self-collision;
+3. every contact becomes a surface point with an outward normal; the GPISP is
+   extended incrementally (:meth:`gpjax_isp.GPISP.add`, no refactorisation). With
+   ``free_space=True`` (an extension of Algorithm 2, which updates only on contact) a
+   grasp that touched nothing adds *free-space* value observations instead: the
+   fingertip end caps passed through their positions at the end of the reach and of
+   the close without touching, so the object is at least the cap radius r away there;
+   wherever the belief says otherwise (m(x) < r) the value m(x) = r is observed.
+   Without it a grasp planned on a wrong part of the belief touches nothing, the
+   belief stays as it was and the next plan repeats the same grasp;
+4. retract along the executed path (the next plan starts from the start posture).
+
+After each grasp: eps = 1 - similarity against the true object on a voxel grid,
+omega = mean variance on the true surface, omega' = mean variance on the belief's
+surface, the contact count and the planning time (:class:`GraspRecord`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Callable, NamedTuple, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpjax_isp import GPISP
+from gpjax_isp.geometry import measures
+from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, load_robot
+from gpjax_isp.robot.tactile_world import Environment, TactileWorld, sample_surface
+from gpjax_isp.tasks.variance import surface_projection
+from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
+
+__all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
+           "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
+
+CONTROLLERS = ("naive", "aware")
+
+
+@dataclasses.dataclass(frozen=True)
+class ExploreConfig:
+    """Settings of an explorative grasp sequence.
+
+    Attributes:
+      grasps: G, number of grasps.
+      controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
+      width, bias: GPISP covariance width and prior mean (metres); prior variance bias^2.
+        Width 0.03: at 0.04 (wider than the 3 cm radius of the small object) beliefs of
+        small objects grew with contacts (mean eps 0.82 -> 1.30 over 20 grasps, 100-pair
+        study); at 0.03 every kind's mean eps falls with contacts (12-pair CPU study,
+        ``benchmarks/results/explore_study_cpu_w03``).
+      point_noise, normal_noise: GPISP noise variances of a contact's point and normal.
+      sensor_point_noise: simulated contact position noise (std, m).
+      sensor_normal_noise: simulated normal noise (angular std, rad).
+      max_contacts: observations kept per grasp (contacts: one per robot geom first; or
+        free-space values).
+      free_space: after a grasp without object contact, add free-space value
+        observations m = r at the fingertip caps where the belief has m < r.
+      free_noise: noise variance of a free-space value.
+      measure_resolution: voxels per axis of the eps / omega' grids.
+      surface_samples: true-surface points for omega.
+      planner: planner settings.
+    """
+
+    grasps: int = 20
+    controller: str = "aware"
+    width: float = 0.03
+    bias: float = 0.04
+    point_noise: float = 1e-6
+    normal_noise: float = 0.01
+    sensor_point_noise: float = 0.0
+    sensor_normal_noise: float = 0.0
+    max_contacts: int = 6
+    free_space: bool = True
+    free_noise: float = 2.5e-5
+    measure_resolution: int = 32
+    surface_samples: int = 400
+    planner: PlannerConfig = PlannerConfig(n_directions=8, horizon=16)
+
+    def __post_init__(self):
+        if self.controller not in CONTROLLERS:
+            raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if not isinstance(self.grasps, int) or self.grasps < 1:
+            raise ValueError(f"grasps must be a positive int, got {self.grasps!r}")
+        for name in ("width", "bias"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
+        if not self.free_noise > 0:
+            raise ValueError(f"free_noise must be positive, got {self.free_noise}")
+        if self.max_contacts < 1:
+            raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
+
+    @property
+    def capacity(self) -> int:
+        return 1 + self.grasps * self.max_contacts
+
+
+class GraspRecord(NamedTuple):
+    """One grasp of one sequence (plain Python values, for JSON/CSV)."""
+
+    run: int
+    controller: str
+    grasp: int
+    eps: float
+    omega: float
+    omega_prime: float
+    contacts: int
+    total_contacts: int
+    reason: str
+    planning_time: float
+    task_cost: float
+    plan_status: int
+    free_points: int = 0
+
+
+class ExploreResult(NamedTuple):
+    """Result of :func:`explore_sequences`: per-grasp records and the final beliefs."""
+
+    records: list
+    models: list
+
+
+def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
+    """The belief from the one fictive initial contact, with the sequence's capacity."""
+    return GPISP.fit(env.contact_point[None], env.contact_normal[None], width=config.width, bias=config.bias,
+                     point_noise=config.point_noise, normal_noise=config.normal_noise, capacity=config.capacity)
+
+
+def belief_measures(model: GPISP, env: Environment, grid: measures.VoxelGrid, truth_points):
+    """eps, omega and omega' of one belief against the hidden object.
+
+    Args:
+      model: the belief (GPISP).
+      env: the environment (its true occupancy, :meth:`Environment.inside`).
+      grid: VoxelGrid of the eps and omega' measures.
+      truth_points: (P, 3) points on the true surface for omega.
+
+    Returns:
+      (eps, omega, omega') floats; omega' is NaN without a belief surface in the grid.
+    """
+    sim = measures.similarity(model, env.inside, grid)
+    omega = measures.surface_variance_true(model, truth_points)
+    try:
+        omega_p = measures.surface_variance_estimated(model, grid)
+    except ValueError:  # no estimated surface inside the grid
+        omega_p = float("nan")
+    return float(sim.error), float(omega), float(omega_p)
+
+
+def measure_grid(env: Environment, config: ExploreConfig) -> measures.VoxelGrid:
+    """The voxel grid of a sequence's measures: the object's box grown by 6 cm."""
+    return measures.VoxelGrid(env.bounds(margin=0.06), config.measure_resolution)
+
+
+def _mean_grids(models, axes):
+    return jax.vmap(measures.mean_on_grid)(models, axes)
+
+
+def _surface_variances(models, points, weights, newton_steps):
+    """Weighted mean variance on padded surface points (B, K, 3), weights (B, K) (0 = pad),
+    after unclipped Newton steps onto m = 0 as in :func:`gpjax_isp.geometry.measures.surface_points`."""
+
+    def one(model, x, w):
+        for _ in range(newton_steps):
+            x = surface_projection(model, x, max_step=jnp.inf)
+        v = model.variance(x)
+        return jnp.sum(w * v) / jnp.maximum(jnp.sum(w), 1e-300)
+
+    return jax.vmap(one)(models, points, weights)
+
+
+_mean_grids_jit = jax.jit(_mean_grids)
+_surface_variances_jit = jax.jit(_surface_variances, static_argnums=3)
+
+
+class _BatchMeasures:
+    """eps, omega and omega' of B beliefs of equal capacity in few batched calls.
+
+    The same numbers as :func:`belief_measures` per environment: the true occupancy of each
+    environment's voxel grid is computed once; every grasp costs one ``vmap`` of
+    :func:`gpjax_isp.geometry.measures.mean_on_grid` (eps and the belief's level set), the
+    marching cubes on the host and one ``vmap`` of the variance at the true and the
+    estimated surface points (padded to a power of two, zero weights).
+    """
+
+    def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig):
+        self.grids = [measure_grid(e, config) for e in envs]
+        self.axes = [jnp.stack([jnp.asarray(g.axes()[k]) for g in self.grids]) for k in range(3)]
+        self.truth_inside = jnp.stack([jnp.asarray(e.inside(g.centres())) for e, g in zip(envs, self.grids)])
+        self.cell_volume = jnp.asarray([g.cell_volume for g in self.grids])
+        tp = [np.asarray(t, float) for t in truth_points]
+        self.truth_points, self.truth_weights = self._pad(tp, [np.ones(len(t)) for t in tp])
+        self.newton_steps = 2
+
+    @staticmethod
+    def _pad(points, weights):
+        k = max(1, max(len(p) for p in points))
+        k = 1 << (k - 1).bit_length()
+        pts = np.zeros((len(points), k, 3))
+        wts = np.zeros((len(points), k))
+        for i, (p, w) in enumerate(zip(points, weights)):
+            if len(p):
+                pts[i, :len(p)] = p
+                wts[i, :len(p)] = w
+                pts[i, len(p):] = p[0]
+        return jnp.asarray(pts), jnp.asarray(wts)
+
+    def __call__(self, models: GPISP) -> np.ndarray:
+        """(B, 3) eps, omega, omega' of the stacked beliefs (omega' NaN without a surface)."""
+        vals = _mean_grids_jit(models, self.axes)
+        b = vals.shape[0]
+        sim = measures.similarity_from_occupancy((vals < 0).reshape(b, -1), self.truth_inside, self.cell_volume)
+        omega = _surface_variances_jit(models, self.truth_points, self.truth_weights, 0)
+        vals = np.asarray(vals).reshape(b, -1)
+        surfaces = [measures.level_set(v, g) for v, g in zip(vals, self.grids)]
+        pts, wts = self._pad([s.points for s in surfaces], [s.weights for s in surfaces])
+        omega_p = np.array(_surface_variances_jit(models, pts, wts, self.newton_steps))
+        omega_p[[len(s.points) == 0 for s in surfaces]] = np.nan
+        return np.stack([np.asarray(sim.error), np.asarray(omega), omega_p], 1)
+
+
+def _select_contacts(result, k: int):
+    """At most k contacts, spread over distinct robot geoms."""
+    pts, nrm, geoms = result.points, result.normals, np.asarray(result.geoms)
+    if len(pts) <= k:
+        return pts, nrm
+    order, seen = [], set()
+    for i, g in enumerate(geoms):
+        if g not in seen:
+            seen.add(g)
+            order.append(i)
+    order += [i for i in range(len(pts)) if i not in order]
+    idx = np.asarray(order[:k])
+    return pts[idx], nrm[idx]
+
+
+def free_space_points(robot: Robot, model: GPISP, qs, limit: int):
+    """Free-space value observations after a grasp that touched nothing.
+
+    The fingertip end-cap centres c at the configurations ``qs`` (the end of the reach
+    and of the close) had no object within the cap radius r. Those where the belief
+    says the object is nearer, m(c) < r, become value observations m(c) = r.
+
+    Args:
+      robot: the robot.
+      model: the belief.
+      qs: (L, n) configurations passed without contact.
+      limit: most observations returned.
+
+    Returns:
+      (points (k, 3), values (k,)) with k <= limit, lowest m first.
+    """
+    r = min(fingertip_geometry(robot, f).radius for f in (1, 2, 3))
+    c = fingertip_centres(robot, np.atleast_2d(qs)).reshape(-1, 3)
+    m = np.asarray(model.mean(jnp.asarray(c)))
+    keep = np.argsort(m)[:limit]
+    keep = keep[m[keep] < r]
+    return c[keep], np.full(len(keep), r)
+
+
+def _stack(models):
+    return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
+
+
+def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, robot: Robot | None = None,
+                      seeds: Sequence[int] | None = None, run_ids: Sequence[int] | None = None,
+                      on_grasp: Callable[[GraspRecord, GPISP, int], None] | None = None,
+                      progress=None, batched: bool | None = None) -> ExploreResult:
+    """Runs B explorative grasp sequences in lockstep, planning all B beliefs in one
+    batched call per grasp.
+
+    Args:
+      envs: B environments (hidden objects).
+      config: sequence settings (the controller decides the variance task).
+      robot: the robot (default :func:`load_robot`).
+      seeds: per-environment sensor-noise seeds (default 0..B-1).
+      run_ids: labels of the runs in the records (default 0..B-1).
+      on_grasp: called as ``on_grasp(record, model, b)`` after every grasp (e.g. to
+        append to a JSONL file or write a mesh).
+      progress: optional tqdm-like object with ``update(n)``.
+      batched: plan all B beliefs in one ``vmap`` call (None: on accelerators only;
+        on the CPU the B plans run one after another through the same compiled
+        planner, which XLA:CPU runs faster than the batched while loops).
+
+    Returns:
+      ExploreResult(records, models): B x G records (grasp 0 is the initial belief).
+    """
+    robot = robot or load_robot()
+    envs = list(envs)
+    b = len(envs)
+    if b == 0:
+        raise ValueError("envs must hold at least one environment")
+    seeds = list(range(b)) if seeds is None else list(seeds)
+    run_ids = list(range(b)) if run_ids is None else list(run_ids)
+    worlds = [TactileWorld(e, robot=robot, point_noise=config.sensor_point_noise,
+                           normal_noise=config.sensor_normal_noise, seed=s) for e, s in zip(envs, seeds)]
+    truth = [sample_surface(e, config.surface_samples, 1000 + s, robot=robot)[0] for e, s in zip(envs, seeds)]
+    models = [initial_belief(e, config) for e in envs]
+    if batched is None:
+        batched = jax.default_backend() != "cpu"
+    single = make_planner(robot, config.planner)
+    aware = config.controller == "aware"
+    vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
+
+    def planner(batch, q0, key, vt):
+        if batched:
+            return vmapped(batch, q0, key, vt)
+        plans = [single(jax.tree_util.tree_map(lambda a: a[i], batch), q0, key,
+                        None if vt is None else vt[i]) for i in range(b)]
+        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *plans)
+
+    q0 = jnp.asarray(robot.q_home)
+    key = jax.random.PRNGKey(0)
+    measure = _BatchMeasures(envs, truth, config)
+    records = []
+    totals = [1] * b
+    metrics = measure(_stack(models))
+    for i in range(b):
+        rec = GraspRecord(run_ids[i], config.controller, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0,
+                          float("nan"), 0)
+        records.append(rec)
+        if on_grasp:
+            on_grasp(rec, models[i], i)
+    for g in range(1, config.grasps + 1):
+        batch = _stack(models)
+        vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
+              if config.controller == "aware" else None)
+        t0 = time.perf_counter()
+        plans = jax.block_until_ready(planner(batch, q0, key, vt))
+        dt = (time.perf_counter() - t0) / b
+        trajs = np.asarray(plans.trajectory)
+        task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
+        new, free, reasons = [], [], []
+        for i in range(b):
+            played = worlds[i].play(trajs[i])
+            reach_end = played.q
+            if not played.contact:
+                played = worlds[i].close_fingers(played.q)
+            n_new = n_free = 0
+            if played.contact and len(played.points):
+                pts, nrm = _select_contacts(played, config.max_contacts)
+                models[i] = models[i].add(pts, nrm, point_noise=config.point_noise,
+                                          normal_noise=config.normal_noise)
+                n_new = len(pts)
+            elif config.free_space:
+                pts, vals = free_space_points(robot, models[i], np.stack([reach_end, played.q]),
+                                              config.max_contacts)
+                if len(pts):
+                    models[i] = models[i].add(pts, None, values=vals, point_noise=config.free_noise)
+                n_free = len(pts)
+            totals[i] += n_new
+            worlds[i].retract(played.path)
+            new.append(n_new)
+            free.append(n_free)
+            reasons.append(played.reason)
+        metrics = measure(_stack(models))
+        for i in range(b):
+            rec = GraspRecord(run_ids[i], config.controller, g, *map(float, metrics[i]), new[i], totals[i],
+                              reasons[i], dt, float(task_cost[i]), int(status[i]), free[i])
+            records.append(rec)
+            if on_grasp:
+                on_grasp(rec, models[i], i)
+        if progress is not None:
+            progress.update(b)
+    return ExploreResult(records, models)

@@ -1,0 +1,1 @@
+"""The batched grasp planner (thesis 5.5.3)."""

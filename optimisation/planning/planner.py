@@ -1,0 +1,429 @@
+"""Batched grasp planning on a potential (thesis 5.5.3, 7.1.2-7.1.3).
+
+Notation: n = 14 joints, K approach directions, T horizon, q_t (n,) for t = 0..T,
+a (3,) an approach direction (unit, pointing from the object towards the hand).
+
+The planner samples K approach directions and, for all of them at once (``vmap``):
+
+1a. optimises a pre-grasp: the grasp centre at a stand-off ``s`` outside the
+    surface point p_a where the ray from the object centre along a leaves the
+    belief (x_c = p_a + s a), the palm z-axis against the approach direction
+    (z_palm = -a), fingers open, joint limits and the arm's collisions;
+1b. from it, optimises the full grasp criterion (all grasp task variables of
+    :mod:`gpjax_isp.tasks.grasp`, optionally a fingertip variance task);
+1c. keeps the candidate of lowest task cost.
+
+Then (2) kinematic AICO from the start posture q_0 to it, the final posture as
+an end bias, collision and joint-limit TVs along the trajectory (with the margin
+profile of :func:`~gpjax_isp.tasks.grasp.collision_profile`) and the grasp
+TVs at t = T; (3) optionally the reversed trajectory is optimised as well.
+
+Both posture stages are damped Gauss-Newton (:mod:`gpjax_isp.optimisation.gauss_newton`) on
+the least-squares task variables. ``benchmarks/planning.py`` (``stage_1b_solvers``)
+decides against optax Adam on the planner's exact stage 1b objective: from the stage 1a
+pre-grasps of K = 8 directions, 30 GN iterations reach a lower best candidate (1c keeps
+only the lowest: 7.4e-4 against 1.3e-3 for 300 Adam steps) in about half the time,
+though GN leaves some candidates in poor local minima (median 1.2e-2 against 1.8e-3);
+from the home posture Adam is far more robust (median 3.5e-3 against 7.5). So GN stays,
+tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian through a
+``jax.custom_jvp`` rule, so MJX itself is never differentiated.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpjax_isp.tasks import grasp as tv
+from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
+from gpjax_isp.model import GPISP
+from gpjax_isp.potentials import ScaledPotential, unwrap
+from gpjax_isp.robot.model import Robot
+from gpjax_isp.tasks.variance import surface_variance_values, variance_values
+from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
+from gpjax_isp.optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, GaussNewtonConfig, gauss_newton
+
+__all__ = [
+    "GraspPlan",
+    "PlannerConfig",
+    "approach_directions",
+    "kinematic_residual",
+    "make_planner",
+    "plan_grasp",
+    "surface_point_along",
+]
+
+VARIANCE_POINTS = ("tips", "surface")
+
+# Plan status codes (per plan and per candidate).
+OK = 0
+NOT_CONVERGED = 1
+FAILED = 2
+
+
+@dataclasses.dataclass(frozen=True)
+class PlannerConfig:
+    """Static planner settings (hashable: a new config compiles a new planner).
+
+    Attributes:
+      n_directions: K, number of approach directions (quasi-uniform on the upper half-sphere).
+      n_random: extra random directions drawn from the key.
+      horizon: T, number of AICO steps.
+      mode: grasp centre, 'power' (palm) or 'precision'.
+      standoff: metres between the surface and the pre-grasp grasp centre.
+      pregrasp_iterations, grasp_iterations: Gauss-Newton budgets of stages 1a and 1b.
+      aico_sweeps: AICO sweep budget.
+      reverse: also optimise the reversed trajectory (step 3).
+      weights: grasp task precisions (:class:`~gpjax_isp.tasks.grasp.GraspWeights`).
+      posture_metric: diagonal of W in stage 1b (keeps it near the pre-grasp).
+      transition_metric: diagonal of the AICO transition metric W (per joint).
+      bias_metric: precision of the AICO end bias towards the chosen posture.
+      open_fingers: (7,) hand posture of the pre-grasp (coupled, f1p, f1d, f2p, f2d, f3p, f3d).
+      min_elevation: lowest elevation (radians) of sampled directions above the table plane.
+      ray_length: metres searched along a ray for the surface point.
+      variance_precision: precision of the fingertip variance task (on v / Vmax) when a
+        target is given.
+      variance_point: where the fingertip variance is read: 'surface' (the default: the
+        variance of the belief surface under each tip,
+        :func:`~gpjax_isp.tasks.variance.surface_variance`, whose derivative on the
+        surface is the tangential variance gradient, so the explore bias slides the tips
+        along the surface) or 'tips' (v(x_i) itself, thesis eq. 6.4). With 'tips' an
+        explore-grasp lifts the tips off the belief into free space, where v is largest:
+        in a 12-pair CPU study 41 of 240 aware grasps touched nothing (4 naive), and
+        without a contact the next plan repeats the grasp.
+      potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
+        (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
+        analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
+        values near the surface are about 10 x the metric distance, while a GPISP mean
+        with unit normals is about the distance itself.
+    """
+
+    n_directions: int = 16
+    n_random: int = 0
+    horizon: int = 24
+    mode: str = "precision"
+    standoff: float = 0.03
+    pregrasp_iterations: int = 25
+    grasp_iterations: int = 30
+    aico_sweeps: int = 12
+    reverse: bool = False
+    weights: tv.GraspWeights = tv.GraspWeights(centre_offset=-0.06)
+    posture_metric: float = 1e-3
+    transition_metric: float = 1.0
+    bias_metric: float = 10.0
+    open_fingers: tuple = (1.0472, -0.3, 0.3, -0.3, 0.3, -0.3, 0.3)
+    min_elevation: float = 0.15
+    ray_length: float = 0.4
+    variance_precision: float = 1.0
+    variance_point: str = "surface"
+    potential_scale: float = 10.0
+
+    def __post_init__(self):
+        for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps"):
+            v = getattr(self, name)
+            if not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive int, got {v!r}")
+        if self.n_random < 0:
+            raise ValueError(f"n_random must be >= 0, got {self.n_random}")
+        if self.mode not in tv.MODES:
+            raise ValueError(f"mode must be one of {sorted(tv.MODES)}, got {self.mode!r}")
+        if self.variance_point not in VARIANCE_POINTS:
+            raise ValueError(f"variance_point must be one of {VARIANCE_POINTS}, got {self.variance_point!r}")
+        if len(self.open_fingers) != 7:
+            raise ValueError(f"open_fingers must have 7 entries, got {len(self.open_fingers)}")
+        for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+
+
+class GraspPlan(NamedTuple):
+    """Result of :func:`plan_grasp` (a leading batch axis when vmapped).
+
+    Attributes:
+      trajectory: (T+1, n) joint trajectory from q_0 to the grasp.
+      final_posture: (n,) the chosen grasp posture (end of stage 1b).
+      approach_direction: (3,) the chosen direction a.
+      task_cost: () grasp task cost of the trajectory's final posture.
+      total_cost: () AICO cost of the trajectory (transitions + tasks + end bias).
+      tv_costs: dict name -> () cost of each TV at the trajectory's end.
+      candidate_costs: (K,) grasp task cost of every candidate posture (inf where failed).
+      candidate_status: (K,) per-candidate status: 0 ok, 1 not converged, 2 failed.
+      candidate_postures: (K, n) the candidate postures.
+      directions: (K, 3) the approach directions tried.
+      pregrasp: (n,) the chosen candidate's pre-grasp posture.
+      candidate_pregrasps: (K, n) every candidate's pre-grasp posture (stage 1a).
+      aico_cost_history: (sweeps,) accepted AICO cost per sweep.
+      status: () 0 ok, 1 AICO did not converge, 2 no finite candidate or a non-finite plan.
+    """
+
+    trajectory: jax.Array
+    final_posture: jax.Array
+    approach_direction: jax.Array
+    task_cost: jax.Array
+    total_cost: jax.Array
+    tv_costs: dict
+    candidate_costs: jax.Array
+    candidate_status: jax.Array
+    candidate_postures: jax.Array
+    directions: jax.Array
+    pregrasp: jax.Array
+    candidate_pregrasps: jax.Array
+    aico_cost_history: jax.Array
+    status: jax.Array
+
+
+# ------------------------------------------------------------------ directions
+def approach_directions(n: int, key=None, n_random: int = 0, min_elevation: float = 0.15) -> jax.Array:
+    """Quasi-uniform unit directions on the half-sphere above the table plane.
+
+    A Fibonacci spiral over the cap ``z >= sin(min_elevation)`` (equal-area spacing),
+    plus ``n_random`` directions drawn uniformly on the same cap from ``key``.
+
+    Returns:
+      (n + n_random, 3) unit vectors with z >= sin(min_elevation).
+    """
+    if n < 1:
+        raise ValueError(f"n must be >= 1, got {n}")
+    z0 = float(np.sin(min_elevation))
+    i = np.arange(n) + 0.5
+    z = 1.0 - (1.0 - z0) * i / n
+    phi = np.pi * (3.0 - np.sqrt(5.0)) * np.arange(n)
+    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
+    dirs = jnp.asarray(np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1))
+    if n_random:
+        if key is None:
+            raise ValueError("key must be given when n_random > 0")
+        k1, k2 = jax.random.split(key)
+        zr = jax.random.uniform(k1, (n_random,), minval=z0, maxval=1.0)
+        pr = jax.random.uniform(k2, (n_random,), maxval=2 * jnp.pi)
+        rr = jnp.sqrt(jnp.maximum(1.0 - zr * zr, 0.0))
+        dirs = jnp.concatenate([dirs, jnp.stack([rr * jnp.cos(pr), rr * jnp.sin(pr), zr], 1).astype(dirs.dtype)])
+    return dirs
+
+
+def potential_centre(potential) -> jax.Array:
+    """A point inside the object: a shape's centre or the mean of a GPISP's observed points."""
+    potential = unwrap(potential)
+    if hasattr(potential, "center"):
+        return jnp.asarray(potential.center)
+    w = potential.mask[:, 0].astype(potential.points.dtype)
+    return jnp.sum(potential.points * w[:, None], 0) / jnp.maximum(jnp.sum(w), 1.0)
+
+
+def surface_point_along(potential, centre, direction, length: float, samples: int = 48, refine: int = 20):
+    """The outermost zero crossing of the potential on the ray centre + t a, t in [0, length].
+
+    Samples the ray, takes the last sample inside (f <= 0) and bisects between it and
+    the next; returns the centre itself when no sample is inside.
+
+    Returns:
+      (3,) the surface point.
+    """
+    t = jnp.linspace(0.0, length, samples, dtype=centre.dtype)
+    f = potential.mean(centre[None] + t[:, None] * direction[None])
+    inside = f <= 0
+    last = jnp.max(jnp.where(inside, jnp.arange(samples), -1))
+    lo = t[jnp.maximum(last, 0)]
+    hi = t[jnp.clip(last + 1, 0, samples - 1)]
+
+    def bisect(_, bounds):
+        lo, hi = bounds
+        mid = 0.5 * (lo + hi)
+        inner = potential.mean(centre + mid * direction) <= 0
+        return jnp.where(inner, mid, lo), jnp.where(inner, hi, mid)
+
+    lo, hi = jax.lax.fori_loop(0, refine, bisect, (lo, hi))
+    return centre + jnp.where(last >= 0, 0.5 * (lo + hi), 0.0) * direction
+
+
+# ------------------------------------------------------------------ residuals
+def kinematic_residual(robot: Robot, fn):
+    """Wraps ``fn(kin, q, params) -> (K,)`` into ``r(q, params)`` whose JVP uses the
+    geometric kinematic Jacobian (so ``jax.jacfwd`` never differentiates MJX).
+
+    Args:
+      robot: the robot (static).
+      fn: pure function of Kinematics, q (n,) and a params pytree.
+
+    Returns:
+      r(q, params) -> (K,), differentiable in q (params are treated as constants).
+    """
+
+    @jax.custom_jvp
+    def r(q, params):
+        return fn(forward_kinematics(robot, q), q, params)
+
+    @r.defjvp
+    def r_jvp(primals, tangents):
+        q, params = primals
+        dq = tangents[0]
+        kin, kjac = kinematics_jacobian(robot, q, method="geometric")
+        y, lin = jax.linearize(lambda k, qq: fn(k, qq, params), kin, q)
+        dkin = jax.tree_util.tree_map(lambda jac: jac @ dq, kjac)
+        return y, lin(dkin, dq)
+
+    return r
+
+
+def _sqrt_weighted(t: tv.TaskValue):
+    return jnp.sqrt(t.precision) * (t.value - t.target)
+
+
+def _grasp_residual(robot, config, kin, q, potential, variance_target, collision_scale=None, grasp_mask=1.0):
+    """Stacked residual of all grasp TVs (+ fingertip variance), joint limits, collisions."""
+    tvs = tv.grasp_task(robot, kin, potential, config.weights, config.mode, collision_scale=collision_scale)
+    parts = []
+    for name in tv.TV_NAMES[:-1]:
+        r = _sqrt_weighted(tvs[name])
+        parts.append(r if name == "collision" else grasp_mask * r)
+    parts.append(_sqrt_weighted(tv.joint_limit_task(robot, q, config.weights)))
+    if variance_target is not None:
+        belief = unwrap(potential)
+        read = surface_variance_values if config.variance_point == "surface" else variance_values
+        v = read(robot, kin, belief)
+        vmax = belief.max_variance
+        parts.append(grasp_mask * jnp.sqrt(config.variance_precision) * (v - variance_target) / vmax)
+    return jnp.concatenate(parts)
+
+
+def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
+    c = tv.grasp_centre_index(robot, config.mode)
+    palm = robot.site_names.index("palm")
+    w = config.weights
+    collision = tv.collision_values(robot, kin, potential, w)
+    parts = [
+        jnp.sqrt(1e4) * (kin.site_pos[c] - target),
+        jnp.sqrt(10.0) * (kin.site_z[palm] + direction),
+        jnp.sqrt(10.0) * (q[7:] - jnp.asarray(config.open_fingers, q.dtype)),
+        jnp.sqrt(jnp.asarray(w.collision, q.dtype)[:3]) * collision[:3],
+        _sqrt_weighted(tv.joint_limit_task(robot, q, w)),
+    ]
+    return jnp.concatenate(parts)
+
+
+# ------------------------------------------------------------------ planner
+def _grasp_scale(config):
+    """Collision margins of the grasp itself: the trajectory profile at t = T (the hand
+    may touch the target)."""
+    return tv.collision_profile(config.horizon, config.horizon)
+
+
+def _final_costs(robot, config, q, potential, variance_target):
+    """Task cost () and per-TV costs at q from one forward-kinematics pass."""
+    kin = forward_kinematics(robot, q)
+    scale = _grasp_scale(config)
+    r = _grasp_residual(robot, config, kin, q, potential, variance_target, scale)
+    tvs = tv.task_values(robot, q, potential, config.weights, config.mode, kin=kin, collision_scale=scale)
+    return jnp.dot(r, r), tv.tv_costs(tvs)
+
+
+def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
+    """Builds a jitted planner ``fn(potential, q0, key, variance_target) -> GraspPlan``.
+
+    The robot and config are static (closed over); the potential (GPISP or analytic
+    shape), q0 (n,), the key and an optional variance target (3,) are arguments, so
+    ``jax.vmap`` over potentials, start postures or keys works.
+    """
+    return _make_planner(robot, config)
+
+
+@functools.lru_cache(maxsize=16)
+def _make_planner(robot: Robot, config: PlannerConfig):
+    lower = jnp.asarray(robot.q_limits[:, 0])
+    upper = jnp.asarray(robot.q_limits[:, 1])
+    n = robot.n
+    gn_pre = GaussNewtonConfig(max_iter=config.pregrasp_iterations, tol=1e-6)
+    gn_grasp = GaussNewtonConfig(max_iter=config.grasp_iterations, tol=1e-6)
+    aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4)
+
+    pre_r = kinematic_residual(robot, lambda kin, q, p: _pregrasp_residual(robot, config, kin, q, *p))
+    grasp_r = kinematic_residual(
+        robot, lambda kin, q, p: _grasp_residual(robot, config, kin, q, *p, _grasp_scale(config)))
+
+    def traj_fn(kin, q, p):
+        potential, variance_target, t = p
+        scale = tv.collision_profile(t, config.horizon)
+        mask = (t == config.horizon).astype(q.dtype)
+        return _grasp_residual(robot, config, kin, q, potential, variance_target, scale, mask)
+
+    traj_r = kinematic_residual(robot, traj_fn)
+
+    def plan(potential, q0, key, variance_target=None):
+        if isinstance(potential, GPISP):
+            potential = ScaledPotential(potential, jnp.asarray(config.potential_scale, q0.dtype))
+        dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
+        centre = potential_centre(potential).astype(q0.dtype)
+
+        def candidate(a):
+            p_a = surface_point_along(potential, centre, a, config.ray_length)
+            target = p_a + config.standoff * a
+            pre = gauss_newton(lambda q: pre_r(q, (target, a, potential)), q0, gn_pre,
+                               lower=lower, upper=upper)
+            grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target)), pre.q, gn_grasp,
+                                 q_ref=pre.q, W=config.posture_metric, lower=lower, upper=upper)
+            cost = grasp.cost  # task cost plus the (small) posture metric term
+            failed = (grasp.status == NON_FINITE) | (pre.status == NON_FINITE) | ~jnp.isfinite(cost)
+            status = jnp.where(failed, FAILED, jnp.where(grasp.status == CONVERGED, OK, NOT_CONVERGED))
+            return pre.q, grasp.q, jnp.where(failed, jnp.inf, cost), status
+
+        pre_q, cand_q, cand_cost, cand_status = jax.vmap(candidate)(dirs)
+        best = jnp.argmin(cand_cost)
+        q_goal = cand_q[best]
+        w = jnp.full((n,), config.transition_metric, q0.dtype)
+        task = lambda t, q: traj_r(q, (potential, variance_target, t))  # noqa: E731
+        res = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal, W_bias=jnp.full((n,), config.bias_metric, q0.dtype))
+        traj = res.trajectory
+        if config.reverse:
+            rev = aico_solve(dataclasses.replace(aico_cfg, reverse=True), task, q0, w, q_bias=q_goal,
+                             W_bias=jnp.full((n,), config.bias_metric, q0.dtype), init=traj)
+            fwd = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal,
+                             W_bias=jnp.full((n,), config.bias_metric, q0.dtype), init=rev.trajectory)
+            better = fwd.cost < res.cost
+            traj = jnp.where(better, fwd.trajectory, traj)
+            res = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), fwd, res)
+        q_end = traj[-1]
+        task_cost, costs = _final_costs(robot, config, q_end, potential, variance_target)
+        finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
+        status = jnp.where(~finite, FAILED, jnp.where(res.status == CONVERGED, OK, NOT_CONVERGED))
+        traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
+        return GraspPlan(
+            trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
+            total_cost=res.cost, tv_costs=costs,
+            candidate_costs=cand_cost, candidate_status=cand_status, candidate_postures=cand_q,
+            directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history, status=status,
+        )
+
+    return jax.jit(plan)
+
+
+def plan_grasp(robot: Robot, potential, q0, *, n_directions: int = 16, horizon: int = 24,
+               variance_target=None, key=None, config: PlannerConfig | None = None) -> GraspPlan:
+    """Plans a reach-and-grasp trajectory on a potential (GPISP or analytic shape).
+
+    Args:
+      robot: the robot (``gpjax_isp.robot.model.load_robot()``).
+      potential: the belief: a GPISP or an analytic shape potential.
+      q0: (n,) start posture.
+      n_directions: K approach directions tried in parallel.
+      horizon: T trajectory steps.
+      variance_target: None, or (3,) / scalar fingertip variance targets: 0 for an
+        exploit-grasp, ``potential.max_variance`` for an explore-grasp (needs a GPISP).
+      key: PRNG key for random extra directions (``config.n_random``); default key 0.
+      config: full settings; ``n_directions`` and ``horizon`` override its fields.
+
+    Returns:
+      :class:`GraspPlan`. Failures are status codes, never NaN.
+    """
+    cfg = dataclasses.replace(config or PlannerConfig(), n_directions=n_directions, horizon=horizon)
+    q0 = jnp.asarray(robot.check_q(q0))
+    if variance_target is not None:
+        if not hasattr(potential, "variance"):
+            raise ValueError("variance_target needs a potential with a variance (a GPISP)")
+        variance_target = jnp.broadcast_to(jnp.asarray(variance_target, q0.dtype), (len(robot.tip_index),))
+    key = jax.random.PRNGKey(0) if key is None else key
+    return make_planner(robot, cfg)(potential, q0, key, variance_target)

@@ -1,0 +1,99 @@
+"""Explorative grasp sequences end to end: the short version of ``gpisp explore``."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from gpjax_isp.optimisation import cli
+
+
+def test_gpisp_explore_short_run_writes_the_report(tmp_path):
+    out = tmp_path / "report"
+    rc = cli.main(["explore", "--out", str(out), "--grasps", "2", "--directions", "2", "--horizon", "8",
+                   "--resolution", "16", "--seed", "3"])
+    assert rc == 0
+    rows = list(csv.DictReader((out / "metrics.csv").open()))
+    assert [int(r["grasp"]) for r in rows] == [0, 1, 2]
+    assert int(rows[-1]["total_contacts"]) >= 1
+    for r in rows:
+        assert np.isfinite(float(r["eps"])) and float(r["omega"]) > 0
+    # contacts make the belief more certain on the true surface
+    assert float(rows[-1]["omega"]) <= float(rows[0]["omega"]) * 1.05
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["grasps"] == 2 and summary["controller"] == "aware"
+    for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply"):
+        assert (out / name).stat().st_size > 0, name
+
+
+def test_batched_measures_equal_the_per_environment_measures():
+    import numpy as np
+
+    from gpjax_isp.robot.model import load_robot
+    from gpjax_isp.robot.tactile_world import sample_environment, sample_surface
+    from gpjax_isp.optimisation.exploration.grasp_sequences import (ExploreConfig, _BatchMeasures, _stack, belief_measures, initial_belief,
+                                          measure_grid)
+
+    robot = load_robot()
+    cfg = ExploreConfig(grasps=2, measure_resolution=20, surface_samples=100)
+    envs = [sample_environment(s, k, robot=robot) for s, k in ((0, "small"), (1, "lengthy"), (2, "big"))]
+    truth = [sample_surface(e, cfg.surface_samples, 10 + i, robot=robot)[0] for i, e in enumerate(envs)]
+    rng = np.random.default_rng(0)
+    models = []
+    for e in envs:
+        m = initial_belief(e, cfg)
+        pts = np.asarray(e.contact_point) + 0.02 * rng.normal(size=(4, 3))
+        models.append(m.add(pts, np.tile(np.asarray(e.contact_normal), (4, 1))))
+    got = _BatchMeasures(envs, truth, cfg)(_stack(models))
+    want = np.array([belief_measures(m, e, measure_grid(e, cfg), t) for m, e, t in zip(models, envs, truth)])
+    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+
+
+@pytest.mark.slow
+def test_planned_grasps_capture_the_t_shape_concavity():
+    """Thesis fig. 7.5: after a few planned explorative grasps the belief is a T, with the
+    concave corners between bar and stem outside and the capsule axes inside."""
+    from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world
+    from gpjax_isp.robot.tactile_world import make_environment
+    from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences
+    from gpjax_isp.optimisation.planning.planner import PlannerConfig
+
+    env = make_environment(t_shape_primitives(tube=0.02), (0.58, 0.0), 0.3, contact_seed=0, seed=0)
+    cfg = ExploreConfig(grasps=6, controller="aware", width=0.04, bias=0.04,
+                        planner=PlannerConfig(n_directions=8, horizon=16))
+    res = explore_sequences([env], cfg, seeds=[0])
+    model = res.models[0]
+    assert res.records[-1].eps < 0.8 < res.records[0].eps
+    assert np.all(np.asarray(model.mean(to_world(t_shape_corners(0.02), env))) > 0)
+    assert np.mean(np.asarray(model.mean(axis_points(env.primitives, env))) < 0) >= 0.8
+
+
+def test_free_space_points_correct_the_belief_only_where_it_contradicts_the_miss():
+    """After a grasp that touched nothing, the fingertip caps' centres were at least the
+    cap radius r from the object: those the belief puts nearer (m < r) become values m = r."""
+    import jax.numpy as jnp
+
+    from gpjax_isp import GPISP
+    from gpjax_isp.robot.model import fingertip_centres, fingertip_geometry, load_robot
+    from gpjax_isp.optimisation.exploration.grasp_sequences import free_space_points
+
+    robot = load_robot()
+    qs = np.stack([robot.q_home, robot.q_home + 0.03])
+    caps = fingertip_centres(robot, qs).reshape(-1, 3)
+    r = fingertip_geometry(robot, 1).radius
+    u = np.random.default_rng(0).normal(size=(40, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    centre = caps.mean(0)
+    wrong = GPISP.fit(centre + 0.08 * u, u, width=0.04, bias=0.04, capacity=48)  # swallows the hand
+    m = np.asarray(wrong.mean(jnp.asarray(caps)))
+    assert np.all(m < r)
+    pts, vals = free_space_points(robot, wrong, qs, limit=4)
+    assert pts.shape == (4, 3) and np.all(vals == r)
+    np.testing.assert_allclose(pts, caps[np.argsort(m)[:4]])
+    corrected = wrong.add(pts, None, values=vals, point_noise=2.5e-5)
+    assert np.all(np.asarray(corrected.mean(jnp.asarray(pts))) > m[np.argsort(m)[:4]] + 0.5 * r)
+    far = GPISP.fit(centre[None] + np.array([[0.0, 0.0, -0.5]]), np.array([[0.0, 0.0, 1.0]]), width=0.04,
+                    bias=0.04)
+    pts, vals = free_space_points(robot, far, qs, limit=6)
+    assert pts.shape == (0, 3) and vals.shape == (0,)

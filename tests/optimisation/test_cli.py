@@ -1,0 +1,46 @@
+"""The console script: demo and fit end to end, and a bad contact file."""
+
+import json
+
+import numpy as np
+import pytest
+
+from gpjax_isp.optimisation import cli
+from gpjax_isp.io.contacts import save_contacts
+
+
+def test_demo_writes_mesh_png_and_summary(tmp_path):
+    out = tmp_path / "demo"
+    assert cli.main(["demo", "--out", str(out), "--contacts", "25", "--resolution", "32"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    for name in ("belief.ply", "belief.glb", "belief.obj", "belief.png", "contacts.csv"):
+        assert (out / name).stat().st_size > 0
+    assert summary["observations"] == 25
+    assert 0.5 < summary["similarity"] <= 1.0
+    assert summary["omega_prime"] > 0
+
+
+def test_fit_3d_and_2d(tmp_path):
+    rng = np.random.default_rng(0)
+    nrm = rng.normal(size=(20, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    save_contacts(tmp_path / "c3.csv", 0.05 * nrm, 2.5 * nrm)  # normals of any length
+    assert cli.main(["fit", str(tmp_path / "c3.csv"), "--out", str(tmp_path / "o3"), "--resolution", "32"]) == 0
+    s3 = json.loads((tmp_path / "o3" / "summary.json").read_text())
+    assert s3["dimension"] == 3 and s3["observations"] == 20 and (tmp_path / "o3" / "belief.ply").exists()
+    ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
+    circle = np.stack([np.cos(ang), np.sin(ang)], 1)
+    np.savez(tmp_path / "c2.npz", points=0.05 * circle, normals=circle, point_noise=1e-6)
+    assert cli.main(["fit", str(tmp_path / "c2.npz"), "--out", str(tmp_path / "o2"), "--width", "0.03"]) == 0
+    s2 = json.loads((tmp_path / "o2" / "summary.json").read_text())
+    assert s2["dimension"] == 2 and s2["width"] == pytest.approx(0.03)
+    assert (tmp_path / "o2" / "belief.png").stat().st_size > 0
+
+
+def test_fit_bad_row_names_line_and_writes_nothing(tmp_path, capsys):
+    path = tmp_path / "bad.csv"
+    path.write_text("0,0,0,1,0,0\n0,0,0,0,0,0\n")
+    out = tmp_path / "never"
+    assert cli.main(["fit", str(path), "--out", str(out)]) == 2
+    assert "line 2" in capsys.readouterr().err
+    assert not out.exists()

@@ -1,0 +1,138 @@
+"""Scenes built with MjSpec: compile, object placement, contacts in MuJoCo C, workspace."""
+
+import mujoco
+import numpy as np
+import pytest
+import trimesh
+
+from gpjax_isp.robot.model import load_robot
+from gpjax_isp.robot.scene import MeshShape, Primitive, Scene, build_scene
+
+FAR = (0.75, -0.45, 0.0)  # table corner, away from the hand at home
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def tip(robot):
+    """Position and pad normal of fingertip 1 at the home posture (MuJoCo C)."""
+    d = mujoco.MjData(robot.mj_model)
+    d.qpos[:] = robot.coupling @ robot.q_home
+    mujoco.mj_kinematics(robot.mj_model, d)
+    sid = robot.site_ids[robot.site_index("tip1")]
+    return d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3)[:, 2].copy()
+
+
+def robot_object_contacts(scene: Scene, q) -> list[tuple[int, int]]:
+    """(robot geom, object geom) pairs in contact at configuration q."""
+    d = mujoco.MjData(scene.model)
+    d.qpos[:] = scene.qpos(q)
+    mujoco.mj_forward(scene.model, d)
+    robot_geoms, obj = set(scene.robot_geom_ids.tolist()), set(scene.object_geom_ids)
+    out = []
+    for c in d.contact[:d.ncon]:
+        g1, g2 = int(c.geom1), int(c.geom2)
+        if g1 in obj:
+            g1, g2 = g2, g1
+        if g1 in robot_geoms and g2 in obj:
+            out.append((g1, g2))
+    return out
+
+
+def box_mesh(half):
+    return trimesh.creation.box(extents=2 * np.asarray(half))
+
+
+def test_scene_ids(robot):
+    scene = build_scene([Primitive("box", (0.03, 0.03, 0.05), pos=(0, 0, 0.05)),
+                         Primitive("capsule", (0.02, 0.04), pos=(0, 0, 0.16))],
+                        pos=FAR, robot=robot, free_joint=True)
+    m = scene.model
+    names = [mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_GEOM, g) for g in range(m.ngeom)]
+    assert [names[g] for g in scene.object_geom_ids] == ["object_0", "object_1"]
+    assert names[scene.table_geom_id] == "table"
+    assert all(names[g].startswith("arm_") for g in scene.arm_geom_ids)
+    assert all(names[g].startswith("hand_") for g in scene.hand_geom_ids)
+    assert len(scene.robot_geom_ids) == len(set(robot.spheres.geom.tolist()))
+    assert m.nq == robot.nq + 7 and scene.object_qpos_adr == robot.nq
+    np.testing.assert_array_equal(scene.robot_qpos_adr, np.arange(robot.nq))
+    np.testing.assert_allclose(m.qpos0[scene.object_qpos_adr:][:3], FAR)
+    assert m.nkey == 1 and m.key_qpos.shape == (1, m.nq)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "mesh"])
+def test_contact_at_fingertip_and_none_far(robot, tip, kind):
+    pos, normal = tip
+    ball = trimesh.creation.icosphere(subdivisions=2, radius=0.015)
+    shape = (Primitive("sphere", (0.015,)) if kind == "sphere"
+             else MeshShape(ball.vertices, ball.faces))
+    near = build_scene(shape, pos + 0.012 * normal, robot=robot)
+    contacts = robot_object_contacts(near, robot.q_home)
+    names = {mujoco.mj_id2name(near.model, mujoco.mjtObj.mjOBJ_GEOM, g)
+             for g, _ in contacts}
+    assert "hand_f1_dist" in names
+    far = build_scene(shape, np.asarray(FAR) + [0, 0, 0.015], robot=robot)
+    assert robot_object_contacts(far, robot.q_home) == []
+
+
+def test_mesh_placement(robot):
+    """A mesh with an off-centre vertex set lands where the pose puts its vertices."""
+    tm = box_mesh((0.04, 0.02, 0.03))
+    vertices = tm.vertices + [0.02, 0.0, 0.03]
+    quat = np.array([np.cos(0.3), 0.0, 0.0, np.sin(0.3)])  # 0.6 rad about z
+    scene = build_scene(trimesh.Trimesh(vertices, tm.faces), (0.6, 0.1, 0.0), quat,
+                        robot=robot)
+    m, d = scene.model, mujoco.MjData(scene.model)
+    mujoco.mj_kinematics(m, d)
+    g = scene.object_geom_ids[0]
+    placed = m.mesh_vert @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+    rot = np.zeros(9)
+    mujoco.mju_quat2Mat(rot, quat)
+    expected = vertices @ rot.reshape(3, 3).T + [0.6, 0.1, 0.0]
+    np.testing.assert_allclose(np.sort(placed, axis=0), np.sort(expected, axis=0),
+                               atol=1e-9)
+
+
+def test_free_object_rests_on_table(robot):
+    """Physics check: a free box dropped 1 cm settles on the table; the arm holds home."""
+    scene = build_scene(Primitive("box", (0.03, 0.03, 0.03)), (0.7, -0.3, 0.04),
+                        robot=robot, free_joint=True)
+    m, d = scene.model, mujoco.MjData(scene.model)
+    d.qpos[:] = scene.qpos(robot.q_home)
+    d.ctrl[:] = robot.coupling @ robot.q_home
+    for _ in range(500):
+        mujoco.mj_step(m, d)
+    z = d.qpos[scene.object_qpos_adr + 2]
+    assert abs(z - (robot.table.top + 0.03)) < 2e-3
+    np.testing.assert_allclose(d.qpos[scene.robot_qpos_adr],
+                               robot.coupling @ robot.q_home, atol=1e-3)
+
+
+@pytest.mark.parametrize("shape, pos, match", [
+    (Primitive("sphere", (0.03,)), (0.6, 0.0, 0.0), "below the table"),
+    (Primitive("cylinder", (0.03, 0.1)), (0.6, 0.0, 0.05), "below the table"),
+    (Primitive("sphere", (0.03,)), (1.5, 0.0, 0.03), "reach"),
+    (box_mesh((0.02, 0.02, 0.02)), (0.5, 0.0, -0.05), "below the table"),
+    (Primitive("torus", (0.03,)), (0.6, 0.0, 0.1), "unknown primitive"),
+    (Primitive("box", (0.03, 0.03)), (0.6, 0.0, 0.1), "size"),
+    ([], (0.6, 0.0, 0.1), "at least one"),
+])
+def test_rejects_bad_objects(robot, shape, pos, match):
+    with pytest.raises(ValueError, match=match):
+        build_scene(shape, pos, robot=robot)
+
+
+def test_rejects_bad_pose(robot):
+    with pytest.raises(ValueError, match="pos"):
+        build_scene(Primitive("sphere", (0.03,)), (0.6, 0.0), robot=robot)
+    with pytest.raises(ValueError, match="quat"):
+        build_scene(Primitive("sphere", (0.03,)), (0.6, 0.0, 0.1), (0, 0, 0, 0),
+                    robot=robot)
+    scene = build_scene(Primitive("sphere", (0.03,)), (0.6, 0.0, 0.1), robot=robot)
+    with pytest.raises(ValueError, match="free joint"):
+        scene.qpos(robot.q_home, object_pose=np.r_[0.6, 0, 0.1, 1, 0, 0, 0])
+    with pytest.raises(ValueError, match="shape"):
+        scene.qpos(np.zeros(15))

@@ -1,0 +1,251 @@
+"""Simulated tactile world: hidden objects, contacts when playing trajectories in MuJoCo C,
+table contacts apart, closing the fingers, noise, determinism.
+
+Scripted motions move the palm straight down from the home posture at fixed orientation
+(a small damped IK on MuJoCo C Jacobians), so the fingertips, which hang lowest, meet
+what lies below them.
+"""
+
+import jax
+import mujoco
+import numpy as np
+import pytest
+
+from gpjax_isp.robot.model import load_robot
+from gpjax_isp.robot.scene import build_scene
+from gpjax_isp.robot.tactile_world import (KINDS, Environment, PlayResult, TactileWorld,
+                                     make_environment, object_primitives,
+                                     sample_environment, sample_surface)
+
+SURFACE_TOL = 2e-3      # m, contact point to the true surface, no noise
+COS_TOL = 0.95
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+def move_palm(robot, q, delta, steps=20):
+    """(steps + 1, n) joint path moving the palm site by delta (3,) at fixed orientation."""
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    sid = robot.site_ids[robot.site_index("palm")]
+    q = np.array(q, float)
+    d.qpos[:] = robot.coupling @ q
+    mujoco.mj_kinematics(m, d)
+    start, rot0 = d.site_xpos[sid].copy(), d.site_xmat[sid].reshape(3, 3).copy()
+    path = [q.copy()]
+    jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+    for k in range(1, steps + 1):
+        goal = start + np.asarray(delta) * k / steps
+        for _ in range(5):
+            d.qpos[:] = robot.coupling @ q
+            mujoco.mj_kinematics(m, d)
+            mujoco.mj_comPos(m, d)
+            mujoco.mj_jacSite(m, d, jp, jr, sid)
+            rot = d.site_xmat[sid].reshape(3, 3)
+            err = np.concatenate([goal - d.site_xpos[sid],
+                                  0.5 * sum(np.cross(rot[:, i], rot0[:, i]) for i in range(3))])
+            q[:7] += np.linalg.lstsq(np.vstack([jp, jr])[:, :7], err, rcond=None)[0]
+        path.append(q.copy())
+    return np.asarray(path)
+
+
+@pytest.fixture(scope="module")
+def down(robot):
+    """The palm 20 cm straight down from the home posture."""
+    return move_palm(robot, robot.q_home, (0.0, 0.0, -0.2))
+
+
+# object placements whose first contact with a fingertip lies inside a face
+PLACEMENTS = {
+    "small": ((0.587, 0.0), np.pi / 2),    # axis along y, under the thumb: its side
+    "lengthy": ((0.55, 0.0), 0.3),         # side, near the middle of the cylinder
+    "big": ((0.55, 0.0), 0.3),             # the top face
+}
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_contact_on_true_surface(robot, down, kind):
+    pos, yaw = PLACEMENTS[kind]
+    env = make_environment(kind, pos, yaw, robot=robot)
+    world = TactileWorld(env, robot=robot)
+    res = world.play(down, substeps=5)
+    assert isinstance(res, PlayResult)
+    assert res.contact and res.reason == "object"
+    assert len(res.points) >= 1 and res.points.shape == res.normals.shape
+    assert all(name.startswith("hand_f") and name.endswith("_dist") for name in res.geom_names)
+    np.testing.assert_array_equal(res.points, res.true_points)      # no noise configured
+    dist = env.signed_distance(res.points)
+    assert np.max(np.abs(dist)) < SURFACE_TOL
+    g = np.asarray(env.potential.gradient(res.points))
+    cos = np.sum(g * res.normals, 1) / np.linalg.norm(g, axis=1)
+    assert np.min(cos) > COS_TOL
+    np.testing.assert_allclose(np.linalg.norm(res.normals, axis=1), 1.0, rtol=1e-12)
+    # stopped on the way, refined to the contact moment; the path ends there
+    assert 0 < res.time < len(down) - 1
+    assert res.step == len(res.path) - 1 and np.array_equal(res.q, res.path[-1])
+    np.testing.assert_array_equal(res.path[0], down[0])
+    t = int(np.floor(res.time))
+    np.testing.assert_allclose(res.q, down[t] + (res.time - t) * (down[t + 1] - down[t]),
+                               atol=1e-12)
+    c = world.contacts(res.q)
+    assert np.max(c.depth) < 1e-6
+    # retract: the executed path backwards
+    back = world.retract(res.path)
+    np.testing.assert_array_equal(back, res.path[::-1])
+    assert world.play(back[1:], substeps=2).reason == "end"
+
+
+def test_object_as_geom1(robot, down):
+    """A sphere sorts before the capsules in MuJoCo's pairs: the object is geom1 and its
+    outward normal is +frame (the other branch of the sign rule)."""
+    from gpjax_isp.robot.scene import Primitive
+
+    env = make_environment([Primitive("sphere", (0.03,), (0.0, 0.0, 0.03))], (0.587, 0.0),
+                           robot=robot)
+    world = TactileWorld(env, robot=robot)
+    res = world.play(down, substeps=5)
+    assert res.contact and env.kind == "custom"
+    d = world.data                       # left at the stop by the last contact query
+    obj = set(world.scene.object_geom_ids.tolist())
+    assert any(int(c.geom1) in obj for c in d.contact[:d.ncon])
+    assert np.max(np.abs(env.signed_distance(res.points))) < SURFACE_TOL
+    np.testing.assert_allclose(res.normals, env.outward_normal(res.points), atol=1e-3)
+
+
+def test_no_contact_far_away(robot, robot_path_far):
+    env = make_environment("lengthy", (0.45, -0.3), 0.0, robot=robot)
+    world = TactileWorld(env, robot=robot)
+    res = world.play(robot_path_far, substeps=4)
+    assert not res.contact and res.reason == "end"
+    assert len(res.points) == 0 and len(res.table_points) == 0
+    assert res.path.shape == (4 * (len(robot_path_far) - 1) + 1, robot.n)
+    assert res.time == len(robot_path_far) - 1
+    np.testing.assert_allclose(res.q, robot_path_far[-1])
+
+
+@pytest.fixture(scope="module")
+def robot_path_far(robot):
+    """The palm 8 cm up and 5 cm sideways: nothing in the way."""
+    return move_palm(robot, robot.q_home, (0.0, 0.05, 0.08), steps=8)
+
+
+def test_table_contact_reported_apart(robot, down):
+    env = make_environment("big", (0.5, -0.38), 0.0, robot=robot)
+    world = TactileWorld(env, robot=robot)
+    res = world.play(down, substeps=5)
+    assert not res.contact and res.reason == "table"
+    assert len(res.points) == 0 and len(res.table_points) >= 1
+    assert set(res.table_geoms) <= set(world.scene.hand_geom_ids.tolist())
+    np.testing.assert_allclose(res.table_points[:, 2], robot.table.top, atol=1e-6)
+    # without stopping at the table the motion goes on to the end
+    res2 = world.play(down, substeps=5, stop_on_table=False)
+    assert res2.reason == "end" and not res2.contact and len(res2.table_points) >= 1
+
+
+def test_close_fingers(robot, down):
+    env = make_environment("lengthy", (0.45, -0.3), 0.0, robot=robot)
+    world = TactileWorld(env, robot=robot)
+    res = world.close_fingers(robot.q_home, steps=40)
+    assert res.reason == "self" and not res.contact          # the fingers meet
+    assert np.all(res.q[8:] >= robot.q_home[8:] - 1e-12)
+    np.testing.assert_array_equal(res.q[:8], robot.q_home[:8])
+    assert len(world.contacts(res.q).self_pairs) >= 1
+    # around an object: the open hand lowered over the small cylinder, fingers closing
+    env = make_environment("small", (0.5575, 0.0), np.pi / 2, robot=robot)
+    world = TactileWorld(env, robot=robot)
+    q_open = robot.q_home.copy()
+    q_open[[8, 10, 12]], q_open[[9, 11, 13]] = -0.7, 0.3
+    first = world.play(move_palm(robot, q_open, (0.0, 0.0, -0.14)), substeps=5)
+    assert first.reason == "end"                              # the fingers straddle it
+    res = world.close_fingers(first.q, steps=60)
+    assert res.contact and res.reason == "object"
+    assert np.max(np.abs(env.signed_distance(res.points))) < SURFACE_TOL
+    assert 0 < res.time < 1
+    with pytest.raises(ValueError, match="steps"):
+        world.close_fingers(robot.q_home, steps=0)
+
+
+def test_noise_and_determinism(robot, down):
+    pos, yaw = PLACEMENTS["big"]
+    env = make_environment("big", pos, yaw, robot=robot)
+    sp, sn = 3e-3, 0.05
+    world = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=7)
+    dp, ang = [], []
+    for _ in range(40):
+        res = world.play(down, substeps=5)
+        dp.append(res.points - res.true_points)
+        cos = np.clip(np.sum(res.normals * res.true_normals, 1), -1, 1)
+        ang.append(np.arccos(cos))
+        np.testing.assert_allclose(np.linalg.norm(res.normals, axis=1), 1.0, rtol=1e-12)
+        assert np.max(np.abs(env.signed_distance(res.true_points))) < SURFACE_TOL
+    dp, ang = np.concatenate(dp), np.concatenate(ang)
+    assert np.std(dp, axis=0) == pytest.approx([sp] * 3, rel=0.3)
+    assert np.sqrt(np.mean(ang ** 2)) == pytest.approx(np.sqrt(2) * sn, rel=0.3)
+    a = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=3).play(down)
+    b = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=3).play(down)
+    c = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=4).play(down)
+    np.testing.assert_array_equal(a.points, b.points)
+    np.testing.assert_array_equal(a.normals, b.normals)
+    assert not np.allclose(a.points, c.points)
+    np.testing.assert_array_equal(a.true_points, c.true_points)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_sample_environment(robot, kind):
+    top = robot.table.top
+    for seed in range(4):
+        env = sample_environment(seed, kind, robot=robot)
+        assert isinstance(env, Environment) and env.kind == kind and env.seed == seed
+        build_scene(env.primitives, env.position, env.quat, robot=robot)  # within reach
+        assert 0.42 <= env.position[0] <= 0.72 and -0.25 <= env.position[1] <= 0.25
+        assert env.position[2] == top
+        lo, hi = env.bounds()
+        assert lo[2] == pytest.approx(top, abs=1e-9)                     # stands on the table
+        # the fictive contact: on the visible surface, outward normal = true gradient
+        p, n = env.contact_point, env.contact_normal
+        assert abs(env.signed_distance(p)) < 1e-9 and p[2] > top + 1e-3
+        np.testing.assert_allclose(n, env.outward_normal(p), atol=1e-9)
+        # the robot at home keeps clear of it
+        assert TactileWorld(env, robot=robot).play(robot.q_home[None]).reason == "end"
+    again = sample_environment(2, kind, robot=robot)
+    ref = sample_environment(2, kind, robot=robot)
+    np.testing.assert_array_equal(again.position, ref.position)
+    np.testing.assert_array_equal(again.contact_point, ref.contact_point)
+    assert again.yaw == ref.yaw
+    assert not np.allclose(sample_environment(3, kind, robot=robot).position, ref.position)
+
+
+def test_environment_sizes_and_keys(robot):
+    small, lengthy, big = (object_primitives(k)[0] for k in KINDS)
+    assert small.size[0] == lengthy.size[0]                            # same cross-section
+    assert 3 <= lengthy.size[1] / small.size[1] <= 4                   # 24 cm vs 7 cm
+    assert 2 * max(big.size) >= 0.15
+    env = sample_environment(jax.random.PRNGKey(5), robot=robot)
+    assert env.kind in KINDS
+    env2 = sample_environment(jax.random.PRNGKey(5), robot=robot)
+    np.testing.assert_array_equal(env.position, env2.position)
+    pts, nrm = sample_surface(env, 200, 0, robot=robot)
+    assert np.max(np.abs(env.signed_distance(pts))) < 1e-9
+    assert np.min(pts[:, 2]) > robot.table.top
+    np.testing.assert_allclose(nrm, env.outward_normal(pts + 1e-4 * nrm), atol=1e-6)
+
+
+def test_bad_input(robot, down):
+    with pytest.raises(ValueError, match="unknown object kind"):
+        sample_environment(0, "huge", robot=robot)
+    with pytest.raises(ValueError, match="unknown object kind"):
+        make_environment("huge", (0.5, 0.0), robot=robot)
+    with pytest.raises(ValueError, match="position"):
+        make_environment("small", (0.5,), robot=robot)
+    world = TactileWorld(make_environment("small", (0.45, -0.3), robot=robot), robot=robot)
+    with pytest.raises(ValueError, match="trajectory must have shape"):
+        world.play(down[:, :13])
+    with pytest.raises(ValueError, match="trajectory must have shape"):
+        world.play(down[0])
+    with pytest.raises(ValueError, match="substeps"):
+        world.play(down, substeps=0)
+    with pytest.raises(ValueError, match="noise"):
+        TactileWorld(world.env, robot=robot, point_noise=-1.0)

@@ -215,22 +215,21 @@ def make_kinematics(robot: Robot, sites: Sequence[str] | None = None,
         ValueError: for an unknown site name or method.
     """
     key = ("kinematics", None if sites is None else tuple(sites), bool(spheres), method)
-    fns = robot._cache.get(key)
-    if fns is None:
-        _site_index(robot, sites)  # fail early, on the host
-        _check_method(method)
+    _site_index(robot, sites)  # fail early, on the host
+    _check_method(method)
 
+    def build():
         def fk(q):
             return forward_kinematics(robot, q, sites, spheres)
 
         def jacobian(q):
             return kinematics_jacobian(robot, q, sites, spheres, method)
 
-        fns = KinematicsFns(fk=jax.jit(fk), jacobian=jax.jit(jacobian),
-                            fk_batch=jax.jit(jax.vmap(fk)),
-                            jacobian_batch=jax.jit(jax.vmap(jacobian)))
-        robot._cache[key] = fns
-    return fns
+        return KinematicsFns(fk=jax.jit(fk), jacobian=jax.jit(jacobian),
+                             fk_batch=jax.jit(jax.vmap(fk)),
+                             jacobian_batch=jax.jit(jax.vmap(jacobian)))
+
+    return robot.cached(key, build)
 
 
 def _forward(robot: Robot, q, sites, spheres):
@@ -254,8 +253,7 @@ def _forward(robot: Robot, q, sites, spheres):
 
 def _joint_ancestor(robot: Robot) -> np.ndarray:
     """(nbody, njnt) 1 where joint j moves body b (j sits on b or an ancestor)."""
-    out = robot._cache.get("joint_ancestor")
-    if out is None:
+    def build():
         m = robot.mj_model
         out = np.zeros((m.nbody, m.njnt))
         for b in range(m.nbody):
@@ -263,8 +261,9 @@ def _joint_ancestor(robot: Robot) -> np.ndarray:
             while c > 0:
                 out[b, m.body_jntadr[c]:m.body_jntadr[c] + m.body_jntnum[c]] = 1.0
                 c = m.body_parentid[c]
-        robot._cache["joint_ancestor"] = out
-    return out
+        return out
+
+    return robot.cached("joint_ancestor", build)
 
 
 def _check_method(method: str) -> None:

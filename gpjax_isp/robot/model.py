@@ -49,6 +49,44 @@ GROUPS = ("arm", "hand")  # sphere group codes 0, 1 (= geom name prefixes)
 TABLE_GEOM = "table"
 HOME_KEY = "home"
 
+
+
+class JointLayout(NamedTuple):
+    """Where each part of the robot sits in the configuration q (n = 14); the one place
+    that knows the layout, so no module indexes q by numbers.
+
+    Attributes:
+        arm: slice of the 7 arm joints, q[0:7].
+        hand: slice of the hand's 7 entries, q[7:14] (coupled spread, then flexion).
+        coupled: index of the coupled spread of fingers 1 and 2 (7).
+        flexion: slice of the 6 finger flexion entries, q[8:14] (prox, dist per finger).
+    """
+
+    arm: slice
+    hand: slice
+    coupled: int
+    flexion: slice
+
+    def proximal(self, finger: int) -> int:
+        """Index of the proximal flexion of finger 1, 2 or 3."""
+        return self.flexion.start + 2 * (_check_finger(finger) - 1)
+
+    def distal(self, finger: int) -> int:
+        """Index of the distal flexion of finger 1, 2 or 3."""
+        return self.proximal(finger) + 1
+
+
+def _check_finger(finger) -> int:
+    if isinstance(finger, bool) or not isinstance(finger, (int, np.integer)) or not 1 <= finger <= 3:
+        raise ValueError(f"finger must be 1, 2 or 3, got {finger!r}")
+    return int(finger)
+
+
+_ARM_END = len(ARM_JOINTS)
+LAYOUT = JointLayout(arm=slice(0, _ARM_END), hand=slice(_ARM_END, len(Q_NAMES)), coupled=_ARM_END,
+                     flexion=slice(_ARM_END + 1, len(Q_NAMES)))
+assert Q_NAMES[LAYOUT.coupled] == "coupled" and Q_NAMES[LAYOUT.proximal(1)] == "f1_prox"
+
 # Column of q -> list of (qpos joint name, sign).
 _COUPLING = {name: ((name, 1.0),) for name in Q_NAMES if name != "coupled"}
 _COUPLING["coupled"] = (("f1_base", 1.0), ("f2_base", -1.0))
@@ -124,6 +162,7 @@ class Robot:
         shoulder: (3,) shoulder (arm_j2 axis) position; it does not move with q.
         reach: largest distance from the shoulder to any robot surface point (arm
             stretched); objects farther away are out of the workspace.
+        compiled: per-robot cache behind :meth:`cached`.
     """
     mj_model: mujoco.MjModel
     mjx_model: Any
@@ -144,7 +183,21 @@ class Robot:
     table: Box
     shoulder: np.ndarray
     reach: float
-    _cache: dict = dataclasses.field(default_factory=dict, repr=False)
+    compiled: dict = dataclasses.field(default_factory=dict, repr=False)
+
+    @property
+    def layout(self) -> JointLayout:
+        """Named slices of q (:class:`JointLayout`)."""
+        return LAYOUT
+
+    def cached(self, key, build):
+        """The value stored under ``key`` for this robot, built by ``build()`` the first
+        time: the one cache of compiled kinematics, controllers and other per-robot
+        functions, so that code sharing a Robot compiles once. ``key`` must be hashable
+        and name its owner, e.g. ``("kinematics", sites, spheres, method)``."""
+        if key not in self.compiled:
+            self.compiled[key] = build()
+        return self.compiled[key]
 
     @property
     def n(self) -> int:

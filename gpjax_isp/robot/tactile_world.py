@@ -74,7 +74,6 @@ BIG_HALF = (0.09, 0.075, 0.07)
 X_RANGE, Y_RANGE = (0.42, 0.72), (-0.25, 0.25)   # table region of the object centre
 HIDDEN = 0.005                       # surface closer than this to the table is hidden
 _LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z (cylinder axis) -> x
-FLEX = slice(8, 14)                  # finger flexion entries of q (prox, dist per finger)
 
 
 # --------------------------------------------------------------------------- geometry
@@ -736,7 +735,8 @@ class TactileWorld:
     def closed_configuration(self, q) -> np.ndarray:
         """q with every finger flexion (prox and dist) at its upper limit."""
         q = self.robot.check_q(q).copy()
-        q[FLEX] = self.robot.q_limits[FLEX, 1]
+        flexion = self.robot.layout.flexion
+        q[flexion] = self.robot.q_limits[flexion, 1]
         return q
 
     def close_fingers(self, q, *, steps: int = 60, stop_on_table: bool = True

@@ -89,7 +89,6 @@ STATUS_NAMES = {RUNNING: "running", CONVERGED: "converged", CONTACT: "contact",
                 NON_FINITE: "non_finite"}
 
 _REACH, _CLOSE, _DONE = 0, 1, 2
-_FLEX = (8, 9, 10, 11, 12, 13)  # f1_prox .. f3_dist in q
 
 
 @dataclasses.dataclass(frozen=True)
@@ -354,7 +353,7 @@ def feedback_step(robot: Robot, potential, state: FeedbackState,
                     lin.precision)
     target = jnp.where(in_close & (tips > 0), config.close_target, lin.target)
     flex = np.zeros(n, bool)
-    flex[list(_FLEX)] = True
+    flex[robot.layout.flexion] = True
     metric = jnp.where(in_close, jnp.where(jnp.asarray(flex), config.close_metric, 1e12),
                        jnp.asarray(config.metric_vector(n), dtype))
     sr = jnp.sqrt(rho)

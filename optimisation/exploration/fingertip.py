@@ -88,7 +88,7 @@ mjx = quiet_mjx_import()
 from gpjax_isp.geometry import measures
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP
-from gpjax_isp.robot.model import Robot, fingertip_geometry, load_robot
+from gpjax_isp.robot.model import LAYOUT, Robot, fingertip_geometry, load_robot
 from gpjax_isp.robot.tactile_world import Environment, TactileWorld
 from gpjax_isp.optimisation.exploration.grasp_sequences import belief_measures
 
@@ -107,7 +107,7 @@ NONE, NEAR, STALL, FAR, TIMEOUT, CONTACT, COLLISION = 0, 1, 2, 3, 4, 5, 6
 EVENT_NAMES = {NONE: "none", NEAR: "near", STALL: "stall", FAR: "far", TIMEOUT: "timeout",
                CONTACT: "contact", COLLISION: "collision"}
 GRASP_MODES = ("explore", "exploit")
-_ARM = 7
+_ARM = LAYOUT.arm.stop  # the arm joints q[:7]; the hand stays fixed
 
 
 # --------------------------------------------------------------------------- config
@@ -335,9 +335,9 @@ def _fixed_hand(robot: Robot, finger: int) -> np.ndarray:
     """(n,) home posture with the knuckles at 0, the exploring finger straight and the
     others flexed to their upper limits."""
     q = np.array(robot.q_home, float)
-    q[7] = 0.0
+    q[LAYOUT.coupled] = 0.0
     for f in (1, 2, 3):
-        prox, dist = 8 + 2 * (f - 1), 9 + 2 * (f - 1)
+        prox, dist = LAYOUT.proximal(f), LAYOUT.distal(f)
         if f == finger:
             q[prox] = q[dist] = 0.0
         else:
@@ -369,9 +369,8 @@ def make_tip_controller(robot: Robot, config: FingertipConfig) -> TipController:
     if not isinstance(config, FingertipConfig):
         raise ValueError(f"config must be a FingertipConfig, got {type(config).__name__}")
     key = ("fingertip_controller", config)
-    cached = robot._cache.get(key)
-    if cached is not None:
-        return cached
+    if key in robot.compiled:
+        return robot.compiled[key]
     body, end, radius, geom_name = fingertip_geometry(robot, config.finger)
     q_fixed = _fixed_hand(robot, config.finger)
     lo = jnp.asarray(robot.q_limits[:_ARM, 0])
@@ -518,7 +517,7 @@ def make_tip_controller(robot: Robot, config: FingertipConfig) -> TipController:
     out = TipController(step=jax.jit(step), segment=jax.jit(segment), reach=jax.jit(reach),
                         tip=jax.jit(tip), q_fixed=q_fixed, tip_radius=radius,
                         tip_geom_name=geom_name)
-    robot._cache[key] = out
+    robot.compiled[key] = out
     return out
 
 

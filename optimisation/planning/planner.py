@@ -299,7 +299,7 @@ def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
     parts = [
         jnp.sqrt(1e4) * (kin.site_pos[c] - target),
         jnp.sqrt(10.0) * (kin.site_z[palm] + direction),
-        jnp.sqrt(10.0) * (q[7:] - jnp.asarray(config.open_fingers, q.dtype)),
+        jnp.sqrt(10.0) * (q[robot.layout.hand] - jnp.asarray(config.open_fingers, q.dtype)),
         jnp.sqrt(jnp.asarray(w.collision, q.dtype)[:3]) * collision[:3],
         _sqrt_weighted(tv.joint_limit_task(robot, q, w)),
     ]

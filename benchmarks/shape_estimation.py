@@ -46,8 +46,9 @@ from tqdm import tqdm  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
-from gpjax_isp.geometry import measures  # noqa: E402
+from gpjax_isp.geometry.grid import Grid  # noqa: E402
 from gpjax_isp.geometry import random_objects as ro  # noqa: E402
+from gpjax_isp.io.files import save_figure  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 QUANTILES = {"q05": 0.05, "q25": 0.25, "median": 0.5, "q75": 0.75, "q95": 0.95}
@@ -146,7 +147,7 @@ def summarise(sims: np.ndarray) -> dict:
 
 def object_set(a, width, sd, key):
     """Objects, exact surface samples and true occupancy for one (width, sd), in batches."""
-    grid = measures.VoxelGrid([[-a.half_side] * a.dim, [a.half_side] * a.dim], a.resolution)
+    grid = Grid([[-a.half_side] * a.dim, [a.half_side] * a.dim], a.resolution)
     axes = [jnp.asarray(ax) for ax in grid.axes()]
     values = jax.jit(jax.vmap(lambda o: o.mean_on_grid(axes).reshape(-1)))
     sample = jax.jit(jax.vmap(lambda o, k, f: ro.sample_surface(o, k, a.max_obs, resolution=a.resolution,
@@ -239,7 +240,7 @@ def plot(data: dict, path: Path):
                  f"median and 5%-95% quantiles (mu = {s['bias']:g}, box [-{s['half_side']:g}, {s['half_side']:g}]^{s['dim']})",
                  fontsize=10)
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
     plt.close(fig)
 
 

@@ -1,8 +1,8 @@
 """Model quality measures: similarity to a true object and aggregated variance.
 
 Notation: d dimension, B the box ``bounds`` (2, d) (row 0 lower, row 1 upper corner),
-r_e cells along axis e, M = prod r_e cells of a :class:`VoxelGrid`, h_e = (B_1e -
-B_0e) / r_e the cell size, |B| the box volume, K surface elements.
+r_e cells along axis e, M = prod r_e cells of a :class:`~gpjax_isp.geometry.grid.Grid`,
+h_e = (B_1e - B_0e) / r_e the cell size, |B| the box volume, K surface elements.
 
 **Objects.** A true or estimated object is any of
 
@@ -35,26 +35,29 @@ exact to O(h) times the surface measure, much better for smooth surfaces.
 * ``surface_variance_estimated``: omega', the same on the estimated surface, the zero
   level set of the model mean on a grid: needs no ground truth (6.5).
 
-Level sets of a potential on a grid (2-D: ``skimage.measure.find_contours``, 3-D:
-``marching_cubes``) become K elements (segment or triangle centroids, weighted by
-length or area) that a few Newton steps along the gradient move onto the zero set.
+Level sets of a potential on the cell centres (2-D: ``skimage.measure.find_contours``,
+3-D: ``marching_cubes``) become K elements (segment or triangle
+centroids, weighted by length or area) that a few unclipped Newton steps
+(:func:`gpjax_isp.geometry.projection.project_to_surface`) move onto the zero set.
 
-Evaluations go through the objects' own batched queries (GPISP chunks them), in
-host chunks of ``EVAL_CHUNK`` points, jitted for pytree objects.
+Evaluations go through the one host evaluator
+:func:`gpjax_isp.geometry.evaluate.evaluate` (bucketed jitted chunks); the mean of a GPISP
+on a whole grid through :func:`mean_on_grid` (separable sums).
 """
 
 from __future__ import annotations
 
-import dataclasses
-from functools import partial
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpjax_isp.geometry.evaluate import evaluate
+from gpjax_isp.geometry.grid import Grid, as_grid
+from gpjax_isp.geometry.projection import project_to_surface
+
 __all__ = [
-    "VoxelGrid",
     "SimilarityResult",
     "Surface",
     "occupancy",
@@ -70,108 +73,7 @@ __all__ = [
     "surface_variance_estimated",
 ]
 
-EVAL_CHUNK = 32768
-
-
-# ----------------------------------------------------------------------- grid
-@dataclasses.dataclass(frozen=True)
-class VoxelGrid:
-    """A regular grid of cells over a box, in any dimension d >= 1.
-
-    Args:
-      bounds: (2, d) lower and upper corner.
-      resolution: cells per axis, an int (all axes) or d ints.
-
-    Attributes (host NumPy): ``bounds`` (2, d), ``resolution`` (d,) tuple,
-    ``spacing`` (d,) cell sizes h, ``cell_volume`` prod h (an area in 2-D),
-    ``box_volume`` |B|, ``shape`` = resolution, ``size`` M.
-    """
-
-    bounds: np.ndarray
-    resolution: tuple
-
-    def __post_init__(self):
-        b = np.array(self.bounds, dtype=float)
-        if b.ndim != 2 or b.shape[0] != 2 or b.shape[1] < 1:
-            raise ValueError(f"bounds must have shape (2, d), got {b.shape}")
-        if not np.all(np.isfinite(b)) or not np.all(b[1] > b[0]):
-            raise ValueError(f"bounds must be finite with upper > lower, got {b.tolist()}")
-        d = b.shape[1]
-        res = np.broadcast_to(np.asarray(self.resolution), (d,))
-        if not np.issubdtype(res.dtype, np.integer) or np.any(res < 1):
-            raise ValueError(f"resolution must be a positive int or {d} positive ints, got {self.resolution!r}")
-        b.setflags(write=False)
-        object.__setattr__(self, "bounds", b)
-        object.__setattr__(self, "resolution", tuple(int(r) for r in res))
-
-    @property
-    def dim(self) -> int:
-        return self.bounds.shape[1]
-
-    @property
-    def shape(self) -> tuple:
-        return self.resolution
-
-    @property
-    def size(self) -> int:
-        return int(np.prod(self.resolution))
-
-    @property
-    def spacing(self) -> np.ndarray:
-        return (self.bounds[1] - self.bounds[0]) / np.asarray(self.resolution)
-
-    @property
-    def cell_volume(self) -> float:
-        return float(np.prod(self.spacing))
-
-    @property
-    def box_volume(self) -> float:
-        return float(np.prod(self.bounds[1] - self.bounds[0]))
-
-    def axes(self) -> list[np.ndarray]:
-        """Cell-centre coordinates along each axis, d arrays (r_e,)."""
-        return [self.bounds[0, e] + (np.arange(r) + 0.5) * self.spacing[e] for e, r in enumerate(self.resolution)]
-
-    def centres(self) -> np.ndarray:
-        """(M, d) cell centres, in C order: ``values.reshape(grid.shape)`` is the grid."""
-        mesh = np.meshgrid(*self.axes(), indexing="ij")
-        return np.stack(mesh, -1).reshape(-1, self.dim)
-
-
-def _grid(bounds, resolution) -> VoxelGrid:
-    if isinstance(bounds, VoxelGrid):
-        return bounds
-    if resolution is None:
-        raise ValueError("resolution must be given with bounds (or pass a VoxelGrid as bounds)")
-    return VoxelGrid(bounds, resolution)
-
-
-# ----------------------------------------------------------------- evaluation
-@partial(jax.jit, static_argnames="method")
-def _jit_method(obj, x, method):
-    return getattr(obj, method)(x)
-
-
-def _is_pytree(obj) -> bool:
-    """True when obj flattens into array leaves (so it can be a jit argument)."""
-    leaves = jax.tree_util.tree_leaves(obj)
-    return bool(leaves) and leaves[0] is not obj and all(isinstance(a, (jax.Array, np.ndarray)) for a in leaves)
-
-
-def _evaluate(obj, method: str, points, chunk: int = EVAL_CHUNK) -> np.ndarray:
-    """obj.method on (M, d) points in host chunks of equal shape; NumPy result."""
-    pts = np.asarray(points, dtype=float)
-    m = pts.shape[0]
-    if m == 0:
-        return np.asarray(getattr(obj, method)(jnp.asarray(pts)))
-    fn = partial(_jit_method, method=method) if _is_pytree(obj) else (lambda o, x: getattr(o, method)(x))
-    size = min(m, chunk)
-    n_chunks = -(-m // size)
-    padded = np.concatenate([pts, np.broadcast_to(pts[-1:], (n_chunks * size - m, pts.shape[1]))])
-    out = [np.asarray(fn(obj, jnp.asarray(padded[i * size:(i + 1) * size]))) for i in range(n_chunks)]
-    return np.concatenate(out)[:m]
-
-
+# ------------------------------------------------------------------ grid values
 def separable_sum(factors, weights) -> jax.Array:
     """sum_z w_z prod_e F_e[i_e, z] for d factors F_e (r_e, Z) and weights (Z,) ->
     (r_1, ..., r_d): a function of separable terms on all cells of a grid."""
@@ -198,10 +100,10 @@ def mean_on_grid(model, axes) -> jax.Array:
     Args:
       model: a GPISP (constant bias, or a shape prior: evaluated at the centres, or
         by its own ``mean_on_grid(axes)`` when it has one).
-      axes: d arrays (r_e,) of cell-centre coordinates (``VoxelGrid.axes()``).
+      axes: d arrays (r_e,) of cell-centre coordinates (``Grid.axes()``).
 
     Returns:
-      (r_1, ..., r_d) mean values; ``.reshape(-1)`` is in ``VoxelGrid.centres`` order.
+      (r_1, ..., r_d) mean values; ``.reshape(-1)`` is in ``Grid.centres`` order.
     """
     d = model.dim
     axes = [jnp.asarray(ax, model.dtype) for ax in axes]
@@ -229,7 +131,7 @@ def mean_on_grid(model, axes) -> jax.Array:
 _mean_on_grid_jit = jax.jit(mean_on_grid)
 
 
-def grid_values(obj, grid: "VoxelGrid") -> np.ndarray:
+def grid_values(obj, grid: Grid) -> np.ndarray:
     """Potential values at the cell centres (M,), host NumPy; a GPISP (or an object
     whose ``potential`` is one, like a random object) through :func:`mean_on_grid`."""
     from gpjax_isp.model import GPISP
@@ -237,7 +139,7 @@ def grid_values(obj, grid: "VoxelGrid") -> np.ndarray:
     model = getattr(obj, "potential", obj)
     if isinstance(model, GPISP):
         return np.asarray(_mean_on_grid_jit(model, [jnp.asarray(ax) for ax in grid.axes()])).reshape(-1)
-    return _evaluate(obj, "mean", grid.centres())
+    return evaluate(obj, grid.centres(), "mean")
 
 
 def _is_mesh(obj) -> bool:
@@ -273,7 +175,7 @@ def occupancy(obj, points) -> np.ndarray:
             inside[near] = obj.contains(pts[near])
         return inside
     if _is_potential(obj):
-        return _evaluate(obj, "mean", pts) < 0
+        return evaluate(obj, pts, "mean") < 0
     if callable(obj):
         inside = np.asarray(obj(pts))
         if inside.shape != (pts.shape[0],):
@@ -282,7 +184,7 @@ def occupancy(obj, points) -> np.ndarray:
     raise TypeError(f"object must be a potential (.mean), a trimesh.Trimesh or a callable, got {type(obj).__name__}")
 
 
-def _grid_occupancy(obj, grid: VoxelGrid) -> np.ndarray:
+def _grid_occupancy(obj, grid: Grid) -> np.ndarray:
     return grid_values(obj, grid) < 0 if _is_potential(obj) and not _is_mesh(obj) else occupancy(obj, grid.centres())
 
 
@@ -336,13 +238,13 @@ def similarity(belief, truth, bounds, resolution=None) -> SimilarityResult:
     Args:
       belief: the estimated object (potential, mesh or occupancy callable).
       truth: the true object (same kinds).
-      bounds: (2, d) box, or a :class:`VoxelGrid` (then ``resolution`` is ignored).
+      bounds: (2, d) box, or a :class:`~gpjax_isp.geometry.grid.Grid` (then ``resolution`` is ignored).
       resolution: cells per axis (int or d ints).
 
     Returns:
       :class:`SimilarityResult` of floats; volumes in the units of ``bounds``^d.
     """
-    grid = _grid(bounds, resolution)
+    grid = as_grid(bounds, resolution)
     res = similarity_from_occupancy(_grid_occupancy(belief, grid), _grid_occupancy(truth, grid), grid.cell_volume)
     return SimilarityResult(*(float(v) for v in res))
 
@@ -353,15 +255,15 @@ def total_variance(model, bounds, resolution=None) -> float:
 
     Args:
       model: anything with ``variance(x)`` on (M, d) (a GPISP).
-      bounds: (2, d) box or a :class:`VoxelGrid`.
+      bounds: (2, d) box or a :class:`~gpjax_isp.geometry.grid.Grid`.
       resolution: cells per axis.
 
     Returns:
       omega_T (variance units; ``model.max_variance`` without data). Multiply by
-      ``VoxelGrid(bounds, resolution).box_volume`` for the integral.
+      ``Grid(bounds, resolution).box_volume`` for the integral.
     """
-    grid = _grid(bounds, resolution)
-    return float(np.mean(_evaluate(model, "variance", grid.centres())))
+    grid = as_grid(bounds, resolution)
+    return float(np.mean(evaluate(model, grid.centres(), "variance")))
 
 
 # ------------------------------------------------------------------ surfaces
@@ -373,20 +275,20 @@ class Surface(NamedTuple):
     weights: np.ndarray
 
 
-def level_set(values: np.ndarray, grid: VoxelGrid) -> Surface:
+def level_set(values: np.ndarray, grid: Grid) -> Surface:
     """Zero level set of cell-centre values (M,) as segment / triangle centroids."""
     from skimage import measure
 
     d = grid.dim
     vol = values.reshape(grid.shape)
-    origin = grid.bounds[0] + 0.5 * grid.spacing
+    origin = grid.bounds[0] + 0.5 * grid.cell_size
     empty = Surface(np.zeros((0, d)), np.zeros((0,)))
     if not (np.min(vol) < 0 < np.max(vol)):
         return empty
     if d == 2:
         pts, wts = [], []
         for c in measure.find_contours(vol, 0.0):
-            xy = origin + c * grid.spacing
+            xy = origin + c * grid.cell_size
             seg = np.diff(xy, axis=0)
             pts.append(0.5 * (xy[1:] + xy[:-1]))
             wts.append(np.linalg.norm(seg, axis=1))
@@ -394,22 +296,11 @@ def level_set(values: np.ndarray, grid: VoxelGrid) -> Surface:
             return empty
         return Surface(np.concatenate(pts), np.concatenate(wts))
     if d == 3:
-        verts, faces, _, _ = measure.marching_cubes(vol, level=0.0, spacing=tuple(grid.spacing))
+        verts, faces, _, _ = measure.marching_cubes(vol, level=0.0, spacing=tuple(grid.cell_size))
         tri = origin + verts[faces]  # (K, 3, 3)
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         return Surface(tri.mean(axis=1), area)
     raise ValueError(f"level sets are implemented for d = 2 and 3, got d = {d}")
-
-
-def _project(obj, points: np.ndarray, steps: int) -> np.ndarray:
-    """Newton steps x <- x - f grad f / |grad f|^2 onto the zero set of a potential."""
-    x = points
-    for _ in range(steps):
-        f = _evaluate(obj, "mean", x)
-        g = _evaluate(obj, "gradient", x)
-        g2 = np.maximum(np.sum(g * g, axis=1), 1e-300)
-        x = x - (f / g2)[:, None] * g
-    return x
 
 
 def surface_points(obj, bounds=None, resolution=None, *, count: int = 4096, seed=0,
@@ -432,11 +323,11 @@ def surface_points(obj, bounds=None, resolution=None, *, count: int = 4096, seed
 
         pts, _ = trimesh.sample.sample_surface(obj, count, seed=seed)
         return Surface(np.asarray(pts, float), np.full((count,), obj.area / count))
-    grid = _grid(bounds, resolution)
+    grid = as_grid(bounds, resolution)
     if _is_potential(obj):
         surf = level_set(grid_values(obj, grid), grid)
         if newton_steps and surf.points.shape[0] and callable(getattr(obj, "gradient", None)):
-            surf = Surface(_project(obj, surf.points, newton_steps), surf.weights)
+            surf = Surface(project_to_surface(obj, surf.points, steps=newton_steps, max_step=np.inf).points, surf.weights)
         return surf
     return level_set(np.where(occupancy(obj, grid.centres()), -1.0, 1.0), grid)
 
@@ -449,7 +340,7 @@ def _weighted_mean_variance(model, surface) -> float:
         w = np.ones(pts.shape[:1])
     if pts.shape[0] == 0:
         return float("nan")
-    v = _evaluate(model, "variance", pts)
+    v = evaluate(model, pts, "variance")
     return float(np.sum(w * v) / np.sum(w))
 
 

@@ -70,6 +70,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp.geometry import measures
+from gpjax_isp.geometry.grid import Grid
+from gpjax_isp.geometry.projection import newton_step
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP
 
@@ -335,7 +337,7 @@ def _draw(key, cfg: _Config) -> RandomObject:
 
 def _check_axes(cfg: _Config, resolution: int):
     """Cell-centre axes of a coarse grid over the bounds, for the non-empty check."""
-    return [jnp.asarray(ax) for ax in measures.VoxelGrid(cfg.bounds, resolution).axes()]
+    return [jnp.asarray(ax) for ax in Grid(cfg.bounds, resolution).axes()]
 
 
 class _Static:
@@ -464,7 +466,8 @@ def sample_surface(obj: RandomObject, key, n: int, *, resolution: int | None = N
        uniform in a thin band of constant thickness, so their projections are
        uniform by surface measure to first order in the band width;
     3. project the kept points onto f = 0 by ``newton_steps`` Newton steps along the
-       gradient, ``x <- x - f grad f / |grad f|^2`` (each step clipped to one cell);
+       gradient, ``x <- x - f grad f / |grad f|^2`` (each step clipped to one cell,
+       :func:`gpjax_isp.geometry.projection.newton_step`);
     4. pick n of them at random without replacement (Gumbel top-k); where fewer than n
        qualify, the rest are drawn with replacement among those that do. A point is
        valid if ``|f| <= tol * mu`` after the steps and it lies inside the bounds.
@@ -478,7 +481,7 @@ def sample_surface(obj: RandomObject, key, n: int, *, resolution: int | None = N
       newton_steps: projection steps (quadratic convergence from half a cell).
       tol: convergence tolerance on |f|, relative to the bias.
       grid_values: optional (resolution^d,) values of f at the cell centres of that
-        grid over ``obj.bounds`` (C order, as ``measures.VoxelGrid.centres``), when
+        grid over ``obj.bounds`` (C order, as :meth:`gpjax_isp.geometry.grid.Grid.centres`), when
         the caller has them already (e.g. for the true occupancy).
 
     Returns:
@@ -510,10 +513,8 @@ def sample_surface(obj: RandomObject, key, n: int, *, resolution: int | None = N
     cell = jnp.min(h)
 
     def newton(x, _):
-        f, g = obj.mean_and_gradient(x)
-        step = (f / jnp.maximum(jnp.sum(g * g, -1), 1e-300))[:, None] * g
-        size = jnp.linalg.norm(step, axis=-1, keepdims=True)
-        return x - step * jnp.minimum(1.0, cell / jnp.maximum(size, 1e-300)), size[:, 0]
+        step = newton_step(obj, x, max_step=cell)
+        return step.points, step.distance
 
     x, sizes = jax.lax.scan(newton, x, None, length=newton_steps)
     # the first step's length is the first-order distance |f| / |grad f|
@@ -577,7 +578,7 @@ def similarity_curves(objects: RandomObject, observations: SurfaceSample, grid, 
     Args:
       objects: stacked :class:`RandomObject` (B objects), or None when ``truth`` is given.
       observations: :class:`SurfaceSample` with points / normals (B, K, d).
-      grid: :class:`gpjax_isp.geometry.measures.VoxelGrid` of the similarity.
+      grid: :class:`gpjax_isp.geometry.grid.Grid` of the similarity.
       width, bias, prior_variance: the estimator's prior (None variance: bias^2).
       point_noise, normal_noise: its noise variances.
       truth: (B, M) bool occupancy of the objects on the grid cells; None: computed.

@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 
 from gpjax_isp import posterior
+from gpjax_isp.geometry.projection import PROJECTION_EPS, newton_step
 
 __all__ = [
     "MODES",
@@ -49,9 +50,6 @@ __all__ = [
 
 MODES = {"exploit": 0.0, "explore": 1.0}
 DEFAULT_EPS = 1e-12
-# The projection divides by |n|^2 + eps^2 and its derivative by the square of that: with
-# eps = 1e-6 neither under- nor overflows in float32 where the mean is flat (n = 0).
-PROJECTION_EPS = 1e-6
 
 
 class VarianceGradient(NamedTuple):
@@ -74,7 +72,7 @@ class VarianceGradient(NamedTuple):
 # --------------------------------------------------------------------------- gradients
 
 
-def _project(dv, n, eps):
+def _split_at_normal(dv, n, eps):
     coef = jnp.sum(n * dv, axis=-1, keepdims=True) / (
         jnp.sum(n * n, axis=-1, keepdims=True) + eps * eps)
     normal = coef * n
@@ -98,7 +96,7 @@ def variance_gradient_parts(model, x, *, eps: float = DEFAULT_EPS) -> VarianceGr
     """
     v, dv = posterior.variance_and_gradient(model, x)
     n = posterior.gradient(model, x)
-    normal, tangential = _project(dv, n, eps)
+    normal, tangential = _split_at_normal(dv, n, eps)
     return VarianceGradient(v, dv, normal, tangential, n)
 
 
@@ -125,7 +123,9 @@ def surface_projection(model, x, *, max_step: float = 0.05, eps: float = PROJECT
         p = x - c m n / (|n|^2 + eps^2),  n = dm(x),  c = min(1, max_step / |m n / (|n|^2 + eps^2)|)
 
     The step is at most ``max_step`` long, so points where the mean is flat (far from the
-    data, n ~ 0) do not jump across the workspace.
+    data, n ~ 0) do not jump across the workspace. The step of
+    :func:`gpjax_isp.geometry.projection.newton_step` (the one projection; its eps floor
+    keeps the value and the gradient finite in float32 where the mean is flat).
 
     Args:
         model: a GPISP.
@@ -136,11 +136,7 @@ def surface_projection(model, x, *, max_step: float = 0.05, eps: float = PROJECT
     Returns:
         p with the shape of x.
     """
-    m, n = posterior.mean_and_gradient(model, x)
-    step = (m / (jnp.sum(n * n, -1) + eps * eps))[..., None] * n
-    tiny = jnp.finfo(step.dtype).tiny  # keeps the norm's derivative finite at a zero step
-    length = jnp.sqrt(jnp.maximum(jnp.sum(step * step, -1, keepdims=True), tiny))
-    return x - jnp.minimum(1.0, max_step / length) * step
+    return newton_step(model, x, max_step=max_step, eps=eps).points
 
 
 def surface_variance(model, x, *, max_step: float = 0.05, band: float = 0.01,

@@ -85,7 +85,7 @@ from gpjax_isp.runtime import quiet_mjx_import
 
 mjx = quiet_mjx_import()
 
-from gpjax_isp.geometry import measures
+from gpjax_isp.geometry.grid import Grid
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP
 from gpjax_isp.robot.model import LAYOUT, Robot, fingertip_geometry, load_robot
@@ -603,7 +603,7 @@ def _measure_grid(env: Environment, config: FingertipConfig, table_top: float):
     b[0, 2] = max(b[0, 2], table_top)  # the table is known: no belief below it counts
     res = tuple(int(max(2, math.ceil((b[1, e] - b[0, e]) / config.measure_resolution)))
                 for e in range(3))
-    return measures.VoxelGrid(b, res)
+    return Grid(b, res)
 
 
 def _true_surface(env: Environment, n: int, seed: int):

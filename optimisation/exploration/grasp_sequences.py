@@ -40,6 +40,7 @@ import numpy as np
 
 from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures
+from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, load_robot
 from gpjax_isp.robot.tactile_world import Environment, TactileWorld, sample_surface
 from gpjax_isp.tasks.variance import surface_projection
@@ -140,13 +141,13 @@ def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
                      point_noise=config.point_noise, normal_noise=config.normal_noise, capacity=config.capacity)
 
 
-def belief_measures(model: GPISP, env: Environment, grid: measures.VoxelGrid, truth_points):
+def belief_measures(model: GPISP, env: Environment, grid: Grid, truth_points):
     """eps, omega and omega' of one belief against the hidden object.
 
     Args:
       model: the belief (GPISP).
       env: the environment (its true occupancy, :meth:`Environment.inside`).
-      grid: VoxelGrid of the eps and omega' measures.
+      grid: Grid of the eps and omega' measures.
       truth_points: (P, 3) points on the true surface for omega.
 
     Returns:
@@ -161,9 +162,9 @@ def belief_measures(model: GPISP, env: Environment, grid: measures.VoxelGrid, tr
     return float(sim.error), float(omega), float(omega_p)
 
 
-def measure_grid(env: Environment, config: ExploreConfig) -> measures.VoxelGrid:
+def measure_grid(env: Environment, config: ExploreConfig) -> Grid:
     """The voxel grid of a sequence's measures: the object's box grown by 6 cm."""
-    return measures.VoxelGrid(env.bounds(margin=0.06), config.measure_resolution)
+    return Grid(env.bounds(margin=0.06), config.measure_resolution)
 
 
 def _mean_grids(models, axes):

@@ -11,6 +11,7 @@ import trimesh
 
 from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures as M
+from gpjax_isp.geometry.grid import Grid
 
 
 @jax.tree_util.register_dataclass
@@ -71,28 +72,6 @@ def volume_tolerance(d, radius):
     h = 3.0 / RES[d]
     surface = {2: 2 * np.pi * radius, 3: 4 * np.pi * radius**2}[d]
     return 0.1 * surface * h
-
-
-# ------------------------------------------------------------------ grid
-def test_voxel_grid_centres_and_volumes():
-    g = M.VoxelGrid([[0.0, -1.0], [2.0, 1.0]], (4, 2))
-    assert g.shape == (4, 2) and g.size == 8 and g.dim == 2
-    np.testing.assert_allclose(g.spacing, [0.5, 1.0])
-    assert g.cell_volume == pytest.approx(0.5) and g.box_volume == pytest.approx(4.0)
-    c = g.centres()
-    assert c.shape == (8, 2)
-    np.testing.assert_allclose(c[:3], [[0.25, -0.5], [0.25, 0.5], [0.75, -0.5]])
-    assert g.cell_volume * g.size == pytest.approx(g.box_volume)
-    g1 = M.VoxelGrid([[0.0], [1.0]], 10)  # any d
-    np.testing.assert_allclose(g1.centres()[:, 0], np.arange(10) / 10 + 0.05)
-
-
-@pytest.mark.parametrize("bounds, res", [([0.0, 1.0], 4), ([[1, 0], [0, 1]], 4), ([[0, 0], [1, 1]], 0),
-                                         ([[0, 0], [1, 1]], 2.5), ([[0, 0], [1, np.nan]], 4),
-                                         ([[0, 0], [1, 1]], (2, 3, 4))])
-def test_voxel_grid_rejects_bad_input(bounds, res):
-    with pytest.raises(ValueError):
-        M.VoxelGrid(bounds, res)
 
 
 # ------------------------------------------------------------- occupancy
@@ -176,9 +155,9 @@ def test_mesh_truth_vs_analytic_ball():
     r = 0.8
     mesh = trimesh.creation.icosphere(subdivisions=1, radius=r)  # inscribed: 13% smaller
     ball = Ball.make(np.zeros(3), r)
-    grid = M.VoxelGrid([[-0.9] * 3, [0.9] * 3], 40)  # ray tests are slow: a small grid around the ball
+    grid = Grid([[-0.9] * 3, [0.9] * 3], 40)  # ray tests are slow: a small grid around the ball
     res = M.similarity(ball, mesh, grid)
-    tol = 0.1 * 4 * np.pi * r**2 * grid.spacing[0]
+    tol = 0.1 * 4 * np.pi * r**2 * grid.cell_size[0]
     assert res.vt == pytest.approx(mesh.volume, abs=tol)
     assert res.vc == pytest.approx(mesh.volume, abs=tol)
     assert res.vo == pytest.approx(ball_volume(r, 3) - mesh.volume, abs=tol)
@@ -188,8 +167,8 @@ def test_mesh_truth_vs_analytic_ball():
     assert back.similarity == pytest.approx(mesh.volume / ball_volume(r, 3), abs=3 * tol / mesh.volume)
 
 
-def test_similarity_accepts_voxel_grid_and_occupancy_callable():
-    grid = M.VoxelGrid(BOUNDS[2], 120)  # the square's edges fall on cell faces
+def test_similarity_accepts_a_grid_and_occupancy_callable():
+    grid = Grid(BOUNDS[2], 120)  # the square's edges fall on cell faces
     truth = Ball.make([0.0, 0.0], 0.6)
     square = lambda p: np.all(np.abs(p) < 0.5, axis=1)  # noqa: E731
     res = M.similarity(square, truth, grid)

@@ -10,6 +10,7 @@ import pytest
 
 from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures
+from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.geometry import random_objects as ro
 
 BOUNDS = np.array([[-1.0, -1.0], [1.0, 1.0]])
@@ -56,7 +57,7 @@ def test_fourier_prior_derivatives_and_grid():
     np.testing.assert_allclose(prior.gradient(x), grad(x), rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(prior.hessian(x), hess(x), rtol=1e-10, atol=1e-10)
     assert prior.mean(x[0]).shape == () and prior.gradient(x[0]).shape == (2,)
-    grid = measures.VoxelGrid(BOUNDS, (7, 5))
+    grid = Grid(BOUNDS, (7, 5))
     np.testing.assert_allclose(np.asarray(prior.mean_on_grid(grid.axes())).reshape(-1),
                                prior.mean(jnp.asarray(grid.centres())), atol=1e-12)
     xl = jax.random.uniform(jax.random.PRNGKey(4), (3000, 2))  # chunked path
@@ -92,7 +93,7 @@ def test_object_gradient_matches_autodiff_and_finite_differences(objects):
 
 
 def test_mean_on_grid_matches_pointwise(objects):
-    grid = measures.VoxelGrid(BOUNDS, (16, 12))
+    grid = Grid(BOUNDS, (16, 12))
     obj = one(objects, 2)
     np.testing.assert_allclose(np.asarray(obj.mean_on_grid(grid.axes())).reshape(-1),
                                obj.mean(jnp.asarray(grid.centres())), atol=1e-11)
@@ -101,7 +102,7 @@ def test_mean_on_grid_matches_pointwise(objects):
 
 
 def test_objects_are_non_empty_and_inside_the_box(objects):
-    grid = measures.VoxelGrid(BOUNDS, 64)
+    grid = Grid(BOUNDS, 64)
     axes = [jnp.asarray(a) for a in grid.axes()]
     values = np.asarray(jax.vmap(lambda o: o.mean_on_grid(axes))(objects))
     inside = values < 0
@@ -127,7 +128,7 @@ def test_random_objects_reproducible_and_validated():
 
 def test_redraws_objects_below_min_fraction():
     objs = ro.random_objects(jax.random.PRNGKey(3), 6, 2, min_fraction=0.08, **STUDY)  # fixture's compiled shape
-    grid = measures.VoxelGrid(BOUNDS, 32)
+    grid = Grid(BOUNDS, 32)
     frac = np.asarray(jax.vmap(lambda o: jnp.mean(o.mean_on_grid(grid.axes()) < 0))(objs))
     assert np.all(frac > 0.08)
     with pytest.raises(RuntimeError):
@@ -190,7 +191,7 @@ def test_observe_adds_noise_and_renormalises(objects):
 def test_similarity_curves_match_direct_fits_and_compile_once(objects):
     keys = jax.random.split(jax.random.PRNGKey(14), 6)
     sample = jax.vmap(lambda o, k: ro.sample_surface(o, k, 12))(objects, keys)
-    grid = measures.VoxelGrid(BOUNDS, 48)
+    grid = Grid(BOUNDS, 48)
     noise = dict(point_noise=1e-6, normal_noise=1e-4)
     curves = np.asarray(ro.similarity_curves(objects, sample, grid, **STUDY, **noise))
     assert curves.shape == (6, 12)
@@ -207,7 +208,7 @@ def study(n_objects, counts, seed=0):
     objs = ro.random_objects(jax.random.PRNGKey(seed), n_objects, 2, **STUDY)
     keys = jax.random.split(jax.random.PRNGKey(seed + 1), n_objects)
     sample = jax.jit(jax.vmap(lambda o, k: ro.sample_surface(o, k, max(counts))))(objs, keys)
-    grid = measures.VoxelGrid(BOUNDS, 64)
+    grid = Grid(BOUNDS, 64)
     sims = np.asarray(ro.similarity_curves(objs, sample, grid, point_noise=0.002**2, normal_noise=0.01**2, **STUDY))
     return {n: float(np.median(sims[:, n - 1])) for n in counts}
 

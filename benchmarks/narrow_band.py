@@ -1,8 +1,8 @@
 """Narrow-band surface extraction against full-grid marching cubes (thesis 4.6).
 
 On one GPISP fitted to points and normals on a 10 cm sphere (default 200 points),
-for each grid resolution: full marching cubes (``surface.marching_cubes``, which
-evaluates res^3 means) and the narrow band (``surface.narrow_band``, seeded from
+for each grid resolution: full marching cubes (``meshing.marching_cubes``, which
+evaluates res^3 means) and the narrow band (``narrow_band.narrow_band``, seeded from
 the observations, evaluating only the corner grids of bricks on the surface),
 both on the same bounds. Compile time is kept apart (the first call of each, a
 warm-up); run times are the median of ``--repeats`` later calls, each ended with
@@ -17,26 +17,24 @@ Usage:
 Writes ``benchmarks/results/narrow_band.json`` and ``narrow_band.png``.
 """
 
-import os
-
-
-import jax  # noqa: E402
-
+from benchmarks import common as T  # (configures JAX first)
 
 import argparse  # noqa: E402
+import os  # noqa: E402
 import statistics  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
-
 
 import numpy as np  # noqa: E402
 import skimage  # noqa: E402
 import trimesh  # noqa: E402
 from scipy.spatial import cKDTree  # noqa: E402
 
-from benchmarks import common as T  # noqa: E402  (configures JAX first)
 from gpjax_isp import GPISP  # noqa: E402
-from gpjax_isp.geometry import surface as S  # noqa: E402
+from gpjax_isp.geometry import narrow_band as NB  # noqa: E402
+from gpjax_isp.geometry.grid import infer_bounds  # noqa: E402
+from gpjax_isp.geometry.meshing import marching_cubes  # noqa: E402
+from gpjax_isp.io.files import save_figure  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 RADIUS = 0.05
@@ -118,13 +116,13 @@ def main():
 
     pts, nrm = sphere_observations(args.points)
     model = GPISP.fit(pts, nrm)
-    bounds = S.infer_bounds(model)
+    bounds = infer_bounds(model)
     print(f"GPISP: {args.points} points, width {float(model.width):.4f}, bounds {bounds.tolist()}", flush=True)
     rows = []
     for res in args.sizes:
         spacing = (bounds[1] - bounds[0]) / (res - 1)
-        t = timed_pair(lambda: S.marching_cubes(model, bounds, res, with_variance=False),
-                       lambda: S.narrow_band(model, res, bounds, with_variance=False), args.repeats)
+        t = timed_pair(lambda: marching_cubes(model, bounds, res, with_variance=False),
+                       lambda: NB.narrow_band(model, res, bounds, with_variance=False), args.repeats)
         f_first, f_med, f_times, full = t["first_a"], t["median_a"], t["times_a"], t["out_a"]
         b_first, b_med, b_times, band = t["first_b"], t["median_b"], t["times_b"], t["out_b"]
         row = {
@@ -145,7 +143,7 @@ def main():
 
     top = args.sizes[-1]
     # with the vertex variance (colours): the same per-vertex cost is added to both
-    t = timed_pair(lambda: S.marching_cubes(model, bounds, top), lambda: S.narrow_band(model, top, bounds),
+    t = timed_pair(lambda: marching_cubes(model, bounds, top), lambda: NB.narrow_band(model, top, bounds),
                    args.repeats)
     fv_med, fv_times, full_v = t["median_a"], t["times_a"], t["out_a"]
     bv_med, bv_times, band_v = t["median_b"], t["times_b"], t["out_b"]
@@ -162,7 +160,7 @@ def main():
 
     sweep = []
     for brick in args.bricks:
-        _, med, times, mesh = timed(lambda: S.narrow_band(model, top, bounds, brick=brick, with_variance=False),
+        _, med, times, mesh = timed(lambda: NB.narrow_band(model, top, bounds, brick=brick, with_variance=False),
                                     args.repeats)
         sweep.append({"brick": brick, "band_s": med, "times_s": times, "values": int(mesh.evaluated),
                       "vertices": int(len(mesh.vertices))})
@@ -181,7 +179,7 @@ def main():
         "model": {"points": args.points, "capacity": int(model.capacity), "width": float(model.width),
                   "bias": float(model.bias), "radius": RADIUS, "bounds": bounds.tolist()},
         "repeats": args.repeats,
-        "default_brick": S.BRICK,
+        "default_brick": NB.BRICK,
         "results": rows,
         "with_variance": with_variance,
         "brick_sweep": sweep,
@@ -234,9 +232,7 @@ def plot(result, path):
     fig.suptitle(f"GPISP {result['model']['points']} points; {env['device']} ({env['cpu_count']} cores), "
                  f"jax {env['jax_version']}", fontsize=9)
     fig.tight_layout()
-    tmp = path.with_name(".tmp-" + path.name)
-    fig.savefig(tmp, dpi=120, format="png")
-    tmp.replace(path)
+    save_figure(fig, path, dpi=120)
 
 
 if __name__ == "__main__":

@@ -26,7 +26,8 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp.geometry import surface  # noqa: E402
+from gpjax_isp.geometry.meshing import marching_cubes  # noqa: E402
+from gpjax_isp.plots import render_mesh_png  # noqa: E402
 from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.robot.tactile_world import make_environment  # noqa: E402
@@ -81,11 +82,11 @@ def main(argv=None):
     for g in sorted(snapshots):
         path = args.out / f"_t_shape_grasp_{g}.png"
         try:
-            mesh = surface.marching_cubes(snapshots[g], bounds, 56)
+            mesh = marching_cubes(snapshots[g], bounds, 56)
         except ValueError:
             continue
         title = f"after {g} grasp{'s' if g > 1 else ''}"
-        surface.render_mesh_png(mesh, path, observations=snapshots[g], elev=60.0, title=title)
+        render_mesh_png(mesh, path, observations=snapshots[g], elev=60.0, title=title)
         paths.append(path)
         titles.append(title)
     if paths:

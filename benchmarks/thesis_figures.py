@@ -17,13 +17,13 @@ from pathlib import Path
 
 from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
-import jax  # noqa: E402
 import numpy as np  # noqa: E402
 from matplotlib.figure import Figure  # noqa: E402
 
-from gpjax_isp import GPISP
-from gpjax_isp.geometry import random_objects  # noqa: E402
-from gpjax_isp.geometry import surface
+from gpjax_isp import GPISP  # noqa: E402
+from gpjax_isp.geometry.contours import contours_2d  # noqa: E402
+from gpjax_isp.io.files import save_figure  # noqa: E402
+from gpjax_isp.plots import plot_2d  # noqa: E402
 
 BIAS = 0.2
 
@@ -45,7 +45,7 @@ def fig_3_7(path: Path):
         ax.set_xlabel("x")
     fig.suptitle("fig. 3.7: the prior variance must let the data pull the mean to zero")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def fig_3_8(path: Path):
@@ -73,7 +73,7 @@ def fig_3_8(path: Path):
                 ax.set_title(f"width {w}")
     fig.suptitle("fig. 3.8: implicit shape prior (dark = inside), same observations per row")
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, path, dpi=100)
 
 
 def _circle_data(n, seed=0, arc=(0.0, 1.5 * np.pi)):
@@ -90,9 +90,8 @@ def fig_4_1(path: Path):
     fig = Figure(figsize=(10, 4.6))
     for ax, (title, normals) in zip(fig.subplots(1, 2), (("points only", None), ("points and normals", nrm))):
         m = GPISP.fit(pts, normals, width=0.3, bias=0.3, point_noise=1e-6)
-        c = surface.contours_2d(m, bounds=bounds, resolution=160)
-        g = c.grid
-        ax.imshow(np.asarray(g.values).T, origin="lower", extent=(-1, 1, -1, 1), cmap="RdBu_r")
+        c = contours_2d(m, bounds=bounds, resolution=160)
+        ax.imshow(np.asarray(c.mean.values).T, origin="lower", extent=(-1, 1, -1, 1), cmap="RdBu_r")
         for line in c.zero:
             ax.plot(line[:, 0], line[:, 1], "k", lw=2)
         t = np.linspace(0, 2 * np.pi, 200)
@@ -104,14 +103,14 @@ def fig_4_1(path: Path):
         ax.legend(loc="lower right", fontsize=8)
     fig.suptitle("fig. 4.1: shape estimation in 2-D (zero level set in black)")
     fig.tight_layout()
-    fig.savefig(path, dpi=110)
+    save_figure(fig, path, dpi=110)
 
 
 def fig_4_2(path: Path):
     """Zero level and m = +-1 sd contours of a 2-D estimate from contacts on 3/4 of a circle."""
     pts, nrm = _circle_data(10, seed=3)
     m = GPISP.fit(pts, nrm, width=0.3, bias=0.3, point_noise=1e-5, normal_noise=0.01)
-    surface.plot_2d(m, path, bounds=np.array([[-1.0, -1.0], [1.0, 1.0]]), resolution=200,
+    plot_2d(m, path, bounds=np.array([[-1.0, -1.0], [1.0, 1.0]]), resolution=200,
                     title="fig. 4.2: zero level (solid) and +-1 sd contours")
 
 

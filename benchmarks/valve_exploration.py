@@ -29,7 +29,8 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp.geometry import surface  # noqa: E402
+from gpjax_isp.geometry.meshing import marching_cubes  # noqa: E402
+from gpjax_isp.plots import render_mesh_png  # noqa: E402
 from gpjax_isp.robot.objects import (axis_points, hole_centres, t_shape_corners,  # noqa: E402
                                          t_shape_primitives, to_world, valve_primitives)
 from gpjax_isp.robot.model import load_robot  # noqa: E402
@@ -54,10 +55,10 @@ def _render(belief, env, path, title, resolution=56):
     b = env.bounds(margin=0.03)
     b[0, 2] = 0.0
     try:
-        mesh = surface.marching_cubes(belief, b, resolution)
+        mesh = marching_cubes(belief, b, resolution)
     except ValueError:
         return None
-    return surface.render_mesh_png(mesh, path, observations=belief, elev=55.0, title=title)
+    return render_mesh_png(mesh, path, observations=belief, elev=55.0, title=title)
 
 
 def _tile(paths, out, titles):

@@ -65,21 +65,24 @@ def surface_outputs(model, out: Path, resolution: int, stem: str, observations=T
     estimated surface)."""
     import numpy as np
 
-    from gpjax_isp.geometry import surface
+    from gpjax_isp.geometry.contours import contours_2d
+    from gpjax_isp.geometry.meshing import marching_cubes
+    from gpjax_isp.io.meshes import export_mesh
+    from gpjax_isp.plots import plot_2d, render_mesh_png
 
     if model.dim == 2:
-        contours = surface.contours_2d(model, resolution=max(resolution, 100))
-        surface.plot_2d(model, out / f"{stem}.png", contours=contours)
+        contours = contours_2d(model, resolution=max(resolution, 100))
+        plot_2d(model, out / f"{stem}.png", contours=contours)
         zero = list(contours.zero) if hasattr(contours, "zero") else []
         pts = np.concatenate(zero) if zero else np.zeros((0, 2))
         omega_prime = float(np.mean(np.asarray(model.variance(pts)))) if len(pts) else float("nan")
         return {"png": f"{stem}.png", "omega_prime": omega_prime}
-    mesh = surface.marching_cubes(model, resolution=resolution)
+    mesh = marching_cubes(model, resolution=resolution)
     files = {}
     for suffix in (".ply", ".glb", ".obj"):
-        surface.export_mesh(mesh, out / f"{stem}{suffix}")
+        export_mesh(mesh, out / f"{stem}{suffix}")
         files[suffix[1:]] = f"{stem}{suffix}"
-    surface.render_mesh_png(mesh, out / f"{stem}.png", observations=model if observations else None)
+    render_mesh_png(mesh, out / f"{stem}.png", observations=model if observations else None)
     files["png"] = f"{stem}.png"
     return {"files": files, "vertices": int(len(mesh.vertices)), "faces": int(len(mesh.faces)),
             "omega_prime": float(np.mean(mesh.variance))}
@@ -147,12 +150,12 @@ def plot_belief(model, bounds, truth_points, path: Path, title: str, resolution:
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
-    from gpjax_isp.geometry import surface
+    from gpjax_isp.geometry.meshing import marching_cubes
 
     fig = Figure(figsize=(6, 6))
     ax = fig.add_subplot(projection="3d")
     try:
-        mesh = surface.marching_cubes(model, bounds=bounds, resolution=resolution)
+        mesh = marching_cubes(model, bounds=bounds, resolution=resolution)
         tri = mesh.vertices[mesh.faces]
         colours = mesh.colors[mesh.faces].mean(axis=1) / 255.0
         ax.add_collection3d(Poly3DCollection(tri, facecolors=colours, edgecolor="none", alpha=0.85))
@@ -180,7 +183,8 @@ def cmd_explore(args) -> int:
     import numpy as np
     from tqdm import tqdm
 
-    from gpjax_isp.geometry import surface
+    from gpjax_isp.geometry.meshing import marching_cubes
+    from gpjax_isp.io.meshes import export_mesh
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
     from gpjax_isp.robot.tactile_world import sample_environment, sample_surface
@@ -203,8 +207,8 @@ def cmd_explore(args) -> int:
         with csv_path.open("a", newline="") as f:
             csv.writer(f).writerow(rec)
         try:
-            mesh = surface.marching_cubes(model, bounds=bounds, resolution=args.resolution)
-            surface.export_mesh(mesh, out / f"belief_{rec.grasp:02d}.ply")
+            mesh = marching_cubes(model, bounds=bounds, resolution=args.resolution)
+            export_mesh(mesh, out / f"belief_{rec.grasp:02d}.ply")
         except ValueError:
             pass  # no zero level set yet
         if rec.grasp in PICTURE_GRASPS or rec.grasp == args.grasps:

@@ -108,8 +108,8 @@ def run_python(code: str, *extra_path: Path):
 
 LIGHT = ["gpjax_isp", "gpjax_isp.kernels", "gpjax_isp.model", "gpjax_isp.posterior",
          "gpjax_isp.optimisation", "gpjax_isp.optimisation.gauss_newton", "gpjax_isp.optimisation.aico",
-         "gpjax_isp.geometry.surface", "gpjax_isp.geometry.measures", "gpjax_isp.geometry.particles",
-         "gpjax_isp.io.contacts", "gpjax_isp.optimisation.cli"]
+         "gpjax_isp.geometry.narrow_band", "gpjax_isp.geometry.measures", "gpjax_isp.geometry.particles",
+         "gpjax_isp.io.contacts", "gpjax_isp.io.meshes", "gpjax_isp.plots", "gpjax_isp.optimisation.cli"]
 
 
 @pytest.mark.parametrize("module", LIGHT)

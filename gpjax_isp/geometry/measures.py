@@ -35,8 +35,9 @@ exact to O(h) times the surface measure, much better for smooth surfaces.
 * ``surface_variance_estimated``: omega', the same on the estimated surface, the zero
   level set of the model mean on a grid: needs no ground truth (6.5).
 
-Level sets of a potential on the cell centres (2-D: ``skimage.measure.find_contours``,
-3-D: ``marching_cubes``) become K elements (segment or triangle
+Level sets of a potential on the cell centres (2-D:
+:func:`gpjax_isp.geometry.contours.zero_contours`, 3-D:
+:func:`gpjax_isp.geometry.meshing.lewiner`) become K elements (segment or triangle
 centroids, weighted by length or area) that a few unclipped Newton steps
 (:func:`gpjax_isp.geometry.projection.project_to_surface`) move onto the zero set.
 
@@ -53,8 +54,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpjax_isp.geometry.contours import zero_contours
 from gpjax_isp.geometry.evaluate import evaluate
 from gpjax_isp.geometry.grid import Grid, as_grid
+from gpjax_isp.geometry.meshing import lewiner
 from gpjax_isp.geometry.projection import project_to_surface
 
 __all__ = [
@@ -277,8 +280,6 @@ class Surface(NamedTuple):
 
 def level_set(values: np.ndarray, grid: Grid) -> Surface:
     """Zero level set of cell-centre values (M,) as segment / triangle centroids."""
-    from skimage import measure
-
     d = grid.dim
     vol = values.reshape(grid.shape)
     origin = grid.bounds[0] + 0.5 * grid.cell_size
@@ -287,8 +288,7 @@ def level_set(values: np.ndarray, grid: Grid) -> Surface:
         return empty
     if d == 2:
         pts, wts = [], []
-        for c in measure.find_contours(vol, 0.0):
-            xy = origin + c * grid.cell_size
+        for xy in zero_contours(vol, origin, grid.cell_size):
             seg = np.diff(xy, axis=0)
             pts.append(0.5 * (xy[1:] + xy[:-1]))
             wts.append(np.linalg.norm(seg, axis=1))
@@ -296,8 +296,11 @@ def level_set(values: np.ndarray, grid: Grid) -> Surface:
             return empty
         return Surface(np.concatenate(pts), np.concatenate(wts))
     if d == 3:
-        verts, faces, _, _ = measure.marching_cubes(vol, level=0.0, spacing=tuple(grid.cell_size))
-        tri = origin + verts[faces]  # (K, 3, 3)
+        out = lewiner(vol)
+        if out is None:
+            return empty
+        verts, faces = out
+        tri = origin + (verts * grid.cell_size)[faces]  # (K, 3, 3)
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
         return Surface(tri.mean(axis=1), area)
     raise ValueError(f"level sets are implemented for d = 2 and 3, got d = {d}")

@@ -8,8 +8,11 @@ import functools
 
 import jax.numpy as jnp
 import numpy as np
+from scipy.spatial import cKDTree
 
 from gpjax_isp import GPISP
+from gpjax_isp.geometry.meshing import marching_cubes
+from gpjax_isp.geometry.narrow_band import narrow_band
 
 R = 0.05
 BOX = np.array([[-0.1, -0.1, -0.1], [0.1, 0.1, 0.1]])
@@ -66,3 +69,14 @@ def circle_model():
     ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
     pts = R * np.stack([np.cos(ang), np.sin(ang)], 1)
     return GPISP.fit(pts, pts / R)
+
+
+@functools.cache
+def sphere_meshes():
+    """(full marching cubes, narrow band) of the sphere model at 32 nodes per axis."""
+    model = sphere_model()
+    return marching_cubes(model, resolution=32), narrow_band(model, 32)
+
+
+def hausdorff(a, b):
+    return max(cKDTree(a).query(b)[0].max(), cKDTree(b).query(a)[0].max())

@@ -1,10 +1,13 @@
-"""The one grid: cell centres and nodes, volumes, bounds inference and the argument checks."""
+"""The one grid: cell centres and nodes, volumes, bounds inference and the argument checks
+of every function that takes bounds and a resolution."""
 
 import numpy as np
 import pytest
 
 from gpjax_isp.geometry.evaluate import evaluate_grid
 from gpjax_isp.geometry.grid import Grid, as_grid, infer_bounds, node_grid
+from gpjax_isp.geometry.meshing import marching_cubes
+from gpjax_isp.geometry.narrow_band import narrow_band
 from tests.geometry.examples import BOX, R, SignedDistanceBlobs, sphere_model
 
 
@@ -78,3 +81,31 @@ def test_bounds_inferred_from_observations():
     np.testing.assert_allclose(g.grid.bounds[0], b[0])
     with pytest.raises(ValueError, match="bounds must be given"):
         evaluate_grid(SignedDistanceBlobs([[0, 0, 0]], R), None, 8)
+
+
+@pytest.mark.parametrize("resolution", [1, 0, -3, 2.5, True, "32", None])
+def test_bad_resolution(resolution):
+    blob = SignedDistanceBlobs([[0, 0, 0]], R)
+    for fn in (lambda: evaluate_grid(blob, BOX, resolution),
+               lambda: marching_cubes(blob, BOX, resolution),
+               lambda: narrow_band(blob, resolution, BOX, seeds=[[R, 0, 0]])):
+        with pytest.raises(ValueError, match="resolution"):
+            fn()
+
+
+@pytest.mark.parametrize("bounds", [
+    [[0, 0, 0], [1, 1]],                      # ragged
+    [[0, 0, 0]],                              # one row
+    [[0, 0, 0], [1, 0, 1]],                   # hi == lo on an axis
+    [[1, 1, 1], [0, 2, 2]],                   # hi < lo
+    [[0, 0, np.nan], [1, 1, 1]],              # NaN
+    [[0, 0], [1, 1]],                         # 2-D box for a 3-D potential
+    "box",
+])
+def test_bad_bounds(bounds):
+    blob = SignedDistanceBlobs([[0, 0, 0]], R)
+    for fn in (lambda: evaluate_grid(blob, bounds, 8),
+               lambda: marching_cubes(blob, bounds, 8),
+               lambda: narrow_band(blob, 8, bounds, seeds=[[R, 0, 0]])):
+        with pytest.raises(ValueError, match="bounds"):
+            fn()

@@ -12,23 +12,17 @@ Writes ``benchmarks/results/particles_explore.png``, ``particles_exploit.png`` a
 ``particles_demo.json`` (``--dim 3``: ``particles_3d_*.png``, ``particles_3d_demo.json``).
 """
 
-import os
-
-
-import jax  # noqa: E402
-
+from benchmarks import common as T  # (configures JAX first)
 
 import argparse  # noqa: E402
 import time  # noqa: E402
 from pathlib import Path  # noqa: E402
 
-
 import numpy as np  # noqa: E402
 
-from benchmarks import common as T  # noqa: E402  (configures JAX first)
 from gpjax_isp import GPISP  # noqa: E402
-from gpjax_isp.geometry.particles import (ParticleSettings, descend_particles,  # noqa: E402
-                                 plot_particles, sample_starts)
+from gpjax_isp.geometry.particles import ParticleSettings, clusters, descend_particles, sample_starts  # noqa: E402
+from gpjax_isp.plots import plot_particles  # noqa: E402
 
 RESULTS = Path(__file__).resolve().parent / "results"
 WIDTH = 0.6
@@ -45,18 +39,6 @@ def observations(dim: int, n: int):
         u[:, 0] = np.abs(u[:, 0])
         u /= np.linalg.norm(u, axis=1, keepdims=True)
     return u
-
-
-def clusters(points, tol):
-    out = []
-    for i, p in enumerate(points):
-        for c in out:
-            if np.linalg.norm(points[c[0]] - p) < tol:
-                c.append(i)
-                break
-        else:
-            out.append([i])
-    return out
 
 
 def main(argv=None):

@@ -1,4 +1,4 @@
-"""Pictures of potentials, meshes and scales, for people to read.
+"""Pictures of potentials, meshes, scales and particles, for people to read.
 
 Every figure has axes in metres, a colour bar for what the colours mean (posterior
 variance, or the mean in 2-D) and a legend for the marks. Figures use matplotlib's
@@ -10,7 +10,8 @@ Functions:
 * :func:`render_mesh_png` - a 3-D view of a :class:`~gpjax_isp.geometry.meshing.SurfaceMesh`
   in its variance greys (dark = unsure, thesis fig. 6.1);
 * :func:`render_scales_png` - :class:`~gpjax_isp.geometry.scales.Scales` as grey discs;
-* :func:`plot_2d` - a 2-D model's mean with the zero and +-1 sd contours (thesis fig. 4.2).
+* :func:`plot_2d` - a 2-D model's mean with the zero and +-1 sd contours (thesis fig. 4.2);
+* :func:`plot_particles` - particle paths over the model (thesis fig. 6.3).
 """
 
 from __future__ import annotations
@@ -20,11 +21,14 @@ import os
 import numpy as np
 
 from gpjax_isp.geometry.contours import Contours2D, contours_2d
+from gpjax_isp.geometry.evaluate import evaluate_grid
+from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.geometry.meshing import LIGHT, SurfaceMesh, variance_colors
+from gpjax_isp.geometry.particles import ParticleResult
 from gpjax_isp.geometry.scales import Scales, disc_polygons
 from gpjax_isp.io.files import save_figure
 
-__all__ = ["plot_2d", "render_mesh_png", "render_scales_png"]
+__all__ = ["plot_2d", "plot_particles", "render_mesh_png", "render_scales_png"]
 
 AXIS_LABELS = ("x (m)", "y (m)", "z (m)")
 
@@ -242,3 +246,100 @@ def plot_2d(model, path, bounds=None, resolution: int = 200, *, contours: Contou
     ax.legend(loc="upper right", fontsize=7)
     ax.set_title(title or "GPISP mean with zero and +-1 sd contours")
     return _save(fig, path, dpi)
+
+
+# -------------------------------------------------------------- particles
+def _particle_bounds(traj, pts, bounds):
+    """(2, d) drawing box: given, or the box of the paths and observations with a 10% margin."""
+    if bounds is not None:
+        return np.asarray(bounds, float)
+    d = traj.shape[-1]
+    allp = np.concatenate([traj.reshape(-1, d), pts])
+    lo, hi = allp.min(0), allp.max(0)
+    pad = 0.1 * (hi - lo).max()
+    return np.stack([lo - pad, hi + pad])
+
+
+def _particles_2d(fig, model, traj, pts, bounds, resolution):
+    """Variance (filled contours), surface m = 0, observations, paths, starts and ends."""
+    ax = fig.add_subplot(111)
+    grid = Grid(bounds, resolution - 1)
+    gx, gy = np.meshgrid(*grid.node_axes(), indexing="ij")
+    mean = evaluate_grid(model, grid).values
+    var = evaluate_grid(model, grid, quantity="variance").values / float(model.max_variance)
+    cf = ax.contourf(gx, gy, var, levels=20, cmap="viridis", vmin=0.0, vmax=1.0)
+    fig.colorbar(cf, ax=ax, label="posterior variance / Vmax")
+    ax.contour(gx, gy, mean, levels=[0.0], colors="k", linewidths=2)
+    ax.plot([], [], "k-", lw=2, label="surface m = 0")
+    for p in traj:
+        ax.plot(p[:, 0], p[:, 1], "-", color="white", lw=0.8, alpha=0.8)
+    ax.plot(traj[:, 0, 0], traj[:, 0, 1], "D", color="limegreen", ms=5, mec="k", mew=0.5, label="starts")
+    ax.plot(traj[:, -1, 0], traj[:, -1, 1], "D", color="yellow", ms=7, mec="k", mew=0.8, label="ends")
+    if len(pts):
+        ax.plot(pts[:, 0], pts[:, 1], "o", color="red", ms=4, label="observations")
+    ax.set_xlim(bounds[:, 0])
+    ax.set_ylim(bounds[:, 1])
+    ax.set_aspect("equal")
+    return ax
+
+
+def _particles_3d(fig, model, result, traj, pts, bounds):
+    """Observations, paths, starts and the ends coloured by their variance."""
+    import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
+
+    ax = fig.add_subplot(111, projection="3d")
+    if len(pts):
+        ax.scatter(*pts.T, color="red", s=12, label="observations")
+    for p in traj:
+        ax.plot(*p.T, "-", color="0.4", lw=0.6, alpha=0.7)
+    ax.scatter(*traj[:, 0].T, marker="D", color="limegreen", s=12, label="starts")
+    sc = ax.scatter(*traj[:, -1].T, marker="D", s=30, c=np.asarray(result.variance) / float(model.max_variance),
+                    cmap="viridis", vmin=0.0, vmax=1.0, edgecolors="k", label="ends")
+    fig.colorbar(sc, ax=ax, label="final posterior variance / Vmax", shrink=0.7)
+    ax.set_xlim(bounds[:, 0])
+    ax.set_ylim(bounds[:, 1])
+    ax.set_zlim(bounds[:, 2])
+    return ax
+
+
+def plot_particles(model, result: ParticleResult, path=None, *, bounds=None,
+                   resolution: int = 200, title: str | None = None, observations=True):
+    """Draws the particle paths over the model (thesis fig. 6.3).
+
+    2-D: the variance as filled contours, the estimated surface m = 0 as a black curve,
+    the observed points, the paths, the starts (green diamonds) and the ends (yellow
+    diamonds). 3-D: a matplotlib 3-D view of the observed points, the paths and the ends
+    coloured by their variance.
+
+    Args:
+        model: the GPISP the particles ran on (d = 2 or 3).
+        result: :class:`~gpjax_isp.geometry.particles.ParticleResult`.
+        path: file to write (PNG by its suffix, atomically) or None.
+        bounds: (2, d) drawing box; default the box of the trajectories and observations
+            with a margin.
+        resolution: grid nodes per axis for the 2-D contours.
+        title: figure title.
+        observations: draw the model's observed points.
+
+    Returns:
+        The matplotlib Figure (a bare ``matplotlib.figure.Figure``: no pyplot state, no
+        backend switch).
+    """
+    traj = np.asarray(result.trajectories)
+    d = traj.shape[-1]
+    if d not in (2, 3):
+        raise ValueError(f"can draw 2-D or 3-D models only, got d = {d}")
+    pts = model.observed()[0] if observations else np.zeros((0, d))
+    bounds = _particle_bounds(traj, pts, bounds)
+    label = "explore" if float(result.sign) > 0 else "exploit"
+    fig = _figure((6.4, 5.6))
+    if d == 2:
+        ax = _particles_2d(fig, model, traj, pts, bounds, resolution)
+    else:
+        ax = _particles_3d(fig, model, result, traj, pts, bounds)
+    _label_axes(ax, d)
+    ax.legend(loc="upper right", fontsize=8)
+    ax.set_title(title or f"{label}: {traj.shape[0]} particles, {traj.shape[1] - 1} steps")
+    if path is not None:
+        _save(fig, path, 120, bbox_inches="tight")
+    return fig

@@ -4,7 +4,7 @@
 A particle x in the field of a GPISP has two tasks: reach the surface (m(x) = 0) and
 move, along the surface, towards high variance (explore) or low variance (exploit). One
 gradient step on each, with the variance gradient projected on the tangent of the level
-set (:func:`gpjax_isp.tasks.variance.tangential_variance_gradient`), so that the variance
+set (:func:`gpjax_isp.geometry.variance_field.tangential_variance_gradient`), so that the variance
 moves the particle along the surface and the potential step alone sets its distance:
 
     x <- x - a m(x) dm(x) / (|dm(x)|^2 + eps^2) + b s dv_t(x),     s = +1 explore,
@@ -33,7 +33,8 @@ Notation:
     m, dm    posterior mean and gradient; v, dv posterior variance and gradient.
     w, Vmax  kernel width and prior variance (``model.max_variance``).
 
-The descent is one jitted ``lax.scan`` of T steps over a ``vmap`` of the particles; the
+The paths are drawn by :func:`gpjax_isp.plots.plot_particles`; :func:`clusters` groups the
+end points. The descent is one jitted ``lax.scan`` of T steps over a ``vmap`` of the particles; the
 model is a traced argument and s too, so explore and exploit runs share the compile for
 equal P and T.
 """
@@ -53,9 +54,9 @@ from gpjax_isp.geometry.variance_field import MODES
 __all__ = [
     "ParticleResult",
     "ParticleSettings",
+    "clusters",
     "descend_particles",
     "particle_step",
-    "plot_particles",
     "sample_starts",
     "mode_sign",
 ]
@@ -199,92 +200,27 @@ def sample_starts(key, n: int, bounds) -> jax.Array:
     return jnp.asarray(b[0]) + u * jnp.asarray(b[1] - b[0])
 
 
-# --------------------------------------------------------------------------- drawing
+# --------------------------------------------------------------------------- clusters
 
 
-def plot_particles(model, result: ParticleResult, path=None, *, bounds=None,
-                   resolution: int = 200, title: str | None = None, observations=True):
-    """Draws the particle paths over the model (thesis fig. 6.3).
-
-    2-D: the variance as filled contours, the estimated surface m = 0 as a black curve,
-    the observed points, the paths, the starts (green diamonds) and the ends (yellow
-    diamonds). 3-D: a matplotlib 3-D view of the observed points, the paths and the ends
-    coloured by their variance.
+def clusters(points, tol: float) -> list[list[int]]:
+    """Greedy clusters of end points: each point joins the first cluster whose first point
+    lies within ``tol`` of it, else starts a new one.
 
     Args:
-        model: the GPISP the particles ran on (d = 2 or 3).
-        result: ParticleResult.
-        path: file to write (PNG by its suffix) or None.
-        bounds: (2, d) drawing box; default the box of the trajectories and observations
-            with a margin.
-        resolution: grid cells per axis for the 2-D contours.
-        title: figure title.
-        observations: draw the model's observed points.
+        points: (P, d) points (e.g. ``ParticleResult.final``).
+        tol: distance (units of the points).
 
     Returns:
-        The matplotlib Figure (a bare ``matplotlib.figure.Figure``: no pyplot state, no
-        backend switch).
+        Lists of point indices, in order of their first point.
     """
-    from matplotlib.figure import Figure
-
-    traj = np.asarray(result.trajectories)
-    d = traj.shape[-1]
-    if d not in (2, 3):
-        raise ValueError(f"can draw 2-D or 3-D models only, got d = {d}")
-    pts = model.observed()[0] if observations else np.zeros((0, d))
-    if bounds is None:
-        allp = np.concatenate([traj.reshape(-1, d), pts])
-        lo, hi = allp.min(0), allp.max(0)
-        pad = 0.1 * (hi - lo).max()
-        bounds = np.stack([lo - pad, hi + pad])
-    bounds = np.asarray(bounds, float)
-    sign = float(result.sign)
-    label = "explore" if sign > 0 else "exploit"
-    fig = Figure(figsize=(6.4, 5.6))
-    if d == 2:
-        ax = fig.add_subplot(111)
-        xs = np.linspace(bounds[0, 0], bounds[1, 0], resolution)
-        ys = np.linspace(bounds[0, 1], bounds[1, 1], resolution)
-        gx, gy = np.meshgrid(xs, ys)
-        grid = np.stack([gx.ravel(), gy.ravel()], 1)
-        mean_, var_ = jax.jit(lambda mdl, g: (posterior.mean(mdl, g),
-                                              posterior.variance(mdl, g)))(model, grid)
-        var_ = np.asarray(var_).reshape(gx.shape) / float(model.max_variance)
-        cf = ax.contourf(gx, gy, var_, levels=20, cmap="viridis", vmin=0.0, vmax=1.0)
-        fig.colorbar(cf, ax=ax, label="variance / Vmax")
-        ax.contour(gx, gy, np.asarray(mean_).reshape(gx.shape), levels=[0.0],
-                   colors="k", linewidths=2)
-        ax.plot([], [], "k-", lw=2, label="surface m = 0")
-        for p in traj:
-            ax.plot(p[:, 0], p[:, 1], "-", color="white", lw=0.8, alpha=0.8)
-        ax.plot(traj[:, 0, 0], traj[:, 0, 1], "D", color="limegreen", ms=5, mec="k",
-                mew=0.5, label="starts")
-        ax.plot(traj[:, -1, 0], traj[:, -1, 1], "D", color="yellow", ms=7, mec="k",
-                mew=0.8, label="ends")
-        if len(pts):
-            ax.plot(pts[:, 0], pts[:, 1], "o", color="red", ms=4, label="observations")
-        ax.set_xlim(bounds[:, 0])
-        ax.set_ylim(bounds[:, 1])
-        ax.set_aspect("equal")
-        ax.legend(loc="upper right", fontsize=8)
-    else:
-        import mpl_toolkits.mplot3d  # noqa: F401  (registers the 3-D projection)
-
-        ax = fig.add_subplot(111, projection="3d")
-        if len(pts):
-            ax.scatter(*pts.T, color="red", s=12, label="observations")
-        for p in traj:
-            ax.plot(*p.T, "-", color="0.4", lw=0.6, alpha=0.7)
-        ax.scatter(*traj[:, 0].T, marker="D", color="limegreen", s=12, label="starts")
-        sc = ax.scatter(*traj[:, -1].T, marker="D", s=30, c=np.asarray(result.variance)
-                        / float(model.max_variance), cmap="viridis", vmin=0.0, vmax=1.0,
-                        edgecolors="k", label="ends")
-        fig.colorbar(sc, ax=ax, label="final variance / Vmax", shrink=0.7)
-        ax.set_xlim(bounds[:, 0])
-        ax.set_ylim(bounds[:, 1])
-        ax.set_zlim(bounds[:, 2])
-        ax.legend(loc="upper right", fontsize=8)
-    ax.set_title(title or f"{label}: {traj.shape[0]} particles, {traj.shape[1] - 1} steps")
-    if path is not None:
-        fig.savefig(path, dpi=120, bbox_inches="tight")
-    return fig
+    points = np.asarray(points)
+    out: list[list[int]] = []
+    for i, p in enumerate(points):
+        for c in out:
+            if np.linalg.norm(points[c[0]] - p) < tol:
+                c.append(i)
+                break
+        else:
+            out.append([i])
+    return out

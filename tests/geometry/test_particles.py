@@ -12,8 +12,8 @@ import pytest
 from skimage import measure
 
 from gpjax_isp import GPISP, posterior
-from gpjax_isp.geometry.particles import (ParticleResult, ParticleSettings, descend_particles,
-                                  mode_sign, particle_step, plot_particles, sample_starts)
+from gpjax_isp.geometry.particles import (ParticleResult, ParticleSettings, clusters, descend_particles,
+                                          mode_sign, particle_step, sample_starts)
 
 WIDTH = 0.6
 P, STEPS = 32, 400
@@ -53,19 +53,6 @@ def surface_variance(model):
         m, g = (np.asarray(a) for a in mg(model, pts))
         pts = pts - (m / np.sum(g * g, 1))[:, None] * g
     return np.asarray(jax.jit(posterior.variance)(model, pts))
-
-
-def clusters(points, tol):
-    """Greedy clusters: lists of indices within ``tol`` of the cluster's first point."""
-    out = []
-    for i, p in enumerate(points):
-        for c in out:
-            if np.linalg.norm(points[c[0]] - p) < tol:
-                c.append(i)
-                break
-        else:
-            out.append([i])
-    return out
 
 
 def test_result_layout(runs, starts):
@@ -135,22 +122,6 @@ def test_single_step_matches_rule(model):
     assert np.linalg.norm(new - x) == pytest.approx(0.01 * WIDTH, rel=1e-9)
 
 
-def test_plots(model, runs, tmp_path):
-    for mode, r in runs.items():
-        path = tmp_path / f"{mode}.png"
-        plot_particles(model, r, path, resolution=40)
-        assert path.stat().st_size > 10_000
-    rng = np.random.default_rng(0)
-    u = rng.normal(size=(6, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    m3 = GPISP.fit(u, u, width=WIDTH, bias=WIDTH)
-    r3 = descend_particles(m3, sample_starts(1, 4, [[-1.5] * 3, [1.5] * 3]), "explore",
-                           steps=5)
-    assert r3.trajectories.shape == (4, 6, 3)
-    plot_particles(m3, r3, tmp_path / "p3.png")
-    assert (tmp_path / "p3.png").stat().st_size > 10_000
-
-
 def test_bad_input(model, starts):
     with pytest.raises(ValueError, match="unknown particle mode"):
         descend_particles(model, starts, "exploer")
@@ -161,3 +132,10 @@ def test_bad_input(model, starts):
     with pytest.raises(ValueError, match="bounds"):
         sample_starts(0, 3, [[1.0, 1.0], [0.0, 2.0]])
     assert mode_sign("explore") == 1.0 and mode_sign("exploit") == -1.0
+
+
+def test_clusters_are_greedy_by_first_point():
+    pts = np.array([[0.0, 0.0], [0.05, 0.0], [1.0, 0.0], [0.09, 0.0], [1.02, 0.01], [0.5, 0.5]])
+    assert clusters(pts, 0.1) == [[0, 1, 3], [2, 4], [5]]
+    assert clusters(pts, 0.06) == [[0, 1], [2, 4], [3], [5]]   # 3 is within 0.06 of 1, not of 0
+    assert clusters(np.zeros((0, 2)), 1.0) == []

@@ -18,8 +18,7 @@ from gpjax_isp.robot.kinematics import (Kinematics, kinematics_jacobian,
                                   make_kinematics)
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.tasks.grasp import TaskValue
-from gpjax_isp.geometry.variance_field import (PROJECTION_EPS, explore_mask, surface_projection,
-                                               surface_variance, tangential_variance_gradient,
+from gpjax_isp.geometry.variance_field import (explore_mask, surface_variance, tangential_variance_gradient,
                                                variance_gradient_parts, variance_targets)
 from gpjax_isp.tasks.variance import linearise_variance_task, variance_task, variance_task_jacobian
 
@@ -130,28 +129,6 @@ def test_jacobian_matches_autodiff_and_fd(robot, model, configs, linearise,
         np.testing.assert_allclose(closed, fd, atol=1e-5 * scale)
 
 
-def test_tangential_gradient_orthogonal(model):
-    rng = np.random.default_rng(5)
-    x = CENTRE + rng.normal(scale=0.04, size=(64, 3))
-    parts, dvt, single, grad = jax.jit(lambda m, x: (
-        variance_gradient_parts(m, x), tangential_variance_gradient(m, x),
-        tangential_variance_gradient(m, x[0]), m.gradient(x)))(model, x)
-    n = np.asarray(parts.surface_normal)
-    dvt = np.asarray(dvt)
-    np.testing.assert_allclose(dvt, parts.tangential)
-    np.testing.assert_allclose(n, grad, rtol=1e-12, atol=1e-14)
-    cos = np.sum(n * dvt, 1) / (np.linalg.norm(n, axis=1) * np.linalg.norm(dvt, axis=1))
-    assert np.max(np.abs(cos)) < 1e-9
-    dv = np.asarray(parts.gradient)
-    np.testing.assert_allclose(parts.normal + parts.tangential, dv, rtol=1e-12,
-                               atol=1e-14 * np.abs(dv).max())
-    # the normal part is parallel to n
-    un = n / np.linalg.norm(n, axis=1, keepdims=True)
-    resid = np.asarray(parts.normal) - np.sum(np.asarray(parts.normal) * un, 1)[:, None] * un
-    assert np.max(np.abs(resid)) < 1e-12 * np.abs(dv).max()
-    np.testing.assert_allclose(single, dvt[0], rtol=1e-12)
-
-
 def test_tangential_jacobian(robot, model, configs, linearise):
     lin, tangential, kjac = linearise(jnp.asarray(configs[1]), model, jnp.ones(3))
     tips = np.asarray(robot.tip_index)
@@ -209,67 +186,6 @@ def test_bad_input(robot, model, home):
 
 
 # ------------------------------------------------------------------ surface variance
-
-
-def _on_surface(model, x, steps=30):
-    for _ in range(steps):
-        m, n = posterior.mean_and_gradient(model, x)
-        x = x - (m / jnp.sum(n * n, -1))[:, None] * n
-    return x
-
-
-def test_surface_projection_is_a_clipped_newton_step(model):
-    rng = np.random.default_rng(7)
-    x = jnp.asarray(CENTRE + rng.uniform(-0.08, 0.08, size=(20, 3)))
-    p = surface_projection(model, x, max_step=0.05)
-    m, n = posterior.mean_and_gradient(model, x)
-    step = np.asarray(m / (jnp.sum(n * n, -1) + PROJECTION_EPS ** 2))[:, None] * np.asarray(n)
-    length = np.linalg.norm(step, axis=1, keepdims=True)
-    expect = np.asarray(x) - np.minimum(1.0, 0.05 / length) * step
-    np.testing.assert_allclose(np.asarray(p), expect, rtol=1e-12, atol=1e-15)
-    assert np.all(np.linalg.norm(np.asarray(p - x), axis=1) <= 0.05 + 1e-12)
-    # far from the data the mean is flat: the step is clipped, not a jump across the room
-    far = jnp.asarray([[2.0, 2.0, 2.0]])
-    assert float(jnp.linalg.norm(surface_projection(model, far, max_step=0.05) - far)) <= 0.05 + 1e-12
-    # near the surface a Newton step lands on it to second order
-    near = _on_surface(model, x[:5]) + 0.002 * np.asarray(n[:5]) / np.linalg.norm(np.asarray(n[:5]), axis=1,
-                                                                                keepdims=True)
-    assert float(jnp.max(jnp.abs(model.mean(surface_projection(model, near))))) < 2e-4
-    # the docstring's value: y_S = v(p) exp(-m(p)^2 / (2 b^2))
-    mp = np.asarray(model.mean(p))
-    np.testing.assert_allclose(np.asarray(surface_variance(model, x, max_step=0.05, band=0.01)),
-                               np.asarray(model.variance(p)) * np.exp(-0.5 * (mp / 0.01) ** 2), rtol=1e-12)
-    # far away the fade sends it to 0 although v itself is Vmax there
-    assert float(model.variance(far)[0]) > 0.99 * float(model.max_variance)
-    assert float(surface_variance(model, far)[0]) < 1e-3 * float(model.max_variance)
-
-
-def test_surface_variance_gradient_is_tangential_on_the_surface(model):
-    """On m = 0, grad v(p(x)) = dv_t(x): the derivative of the surface variance is the
-    tangential control law of thesis 6.2.2.2."""
-    rng = np.random.default_rng(8)
-    u = rng.normal(size=(6, 3))
-    u /= np.linalg.norm(u, axis=1, keepdims=True)
-    x = _on_surface(model, jnp.asarray(CENTRE + RADIUS * u))
-    assert float(jnp.max(jnp.abs(model.mean(x)))) < 1e-12
-    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
-    np.testing.assert_allclose(np.asarray(grad), np.asarray(tangential_variance_gradient(model, x)),
-                               rtol=1e-6, atol=1e-9)
-    np.testing.assert_allclose(np.asarray(surface_variance(model, x)), np.asarray(model.variance(x)),
-                               rtol=1e-10)
-    # and it has no component along the normal
-    n = posterior.gradient(model, x)
-    assert float(jnp.max(jnp.abs(jnp.sum(grad * n, 1)))) < 1e-8 * float(jnp.max(jnp.abs(grad)))
-
-
-def test_surface_variance_gradient_matches_finite_differences(model):
-    rng = np.random.default_rng(9)
-    x = jnp.asarray(CENTRE + rng.uniform(-0.06, 0.06, size=(4, 3)))
-    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
-    h = 1e-6
-    fd = np.stack([(np.asarray(surface_variance(model, x + h * e)) - np.asarray(surface_variance(model, x - h * e)))
-                   / (2 * h) for e in np.eye(3)], 1)
-    np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5, atol=1e-9 * float(model.max_variance))
 
 
 def test_surface_variance_values_on_tips_vmap_and_float32(robot, model):

@@ -7,13 +7,13 @@ as ``python -m benchmarks.NAME``.
 
 from __future__ import annotations
 
-import json
 import os
 import platform
 import statistics
 import time
 from pathlib import Path
 
+from gpjax_isp.io import files
 from gpjax_isp.runtime import configure
 
 configure()
@@ -83,8 +83,7 @@ def device_tag() -> str:
 
 
 def write_json(path: Path, data: dict) -> None:
-    """Writes JSON atomically (temp file, then rename), so an interrupted run keeps the last good file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, default=float))
-    tmp.replace(path)
+    """Writes JSON atomically (:func:`gpjax_isp.io.files.write_json`), creating the folder,
+    so an interrupted run keeps the last good file."""
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    files.write_json(path, data)

@@ -48,7 +48,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from gpjax_isp.geometry.grid import Grid  # noqa: E402
 from gpjax_isp.geometry import random_objects as ro  # noqa: E402
-from gpjax_isp.io.files import save_figure  # noqa: E402
+from gpjax_isp.io.files import save_figure, write_json  # noqa: E402
 
 RESULTS = ROOT / "benchmarks" / "results"
 QUANTILES = {"q05": 0.05, "q25": 0.25, "median": 0.5, "q75": 0.75, "q95": 0.95}
@@ -127,9 +127,7 @@ def load(path: Path, a) -> dict:
 
 def save(path: Path, data: dict):
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    tmp.replace(path)
+    write_json(path, data, indent=1)
 
 
 def summarise(sims: np.ndarray) -> dict:

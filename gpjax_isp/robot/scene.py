@@ -153,6 +153,16 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
             outside the workspace.
     """
     robot = load_robot() if robot is None else robot
+    pos, quat, rot = _object_pose(pos, quat)
+    parts, lowest, nearest = _object_parts(shape, rot, pos, robot.shoulder)
+    _check_workspace(robot, lowest, nearest, table_tolerance)
+    spec = mujoco.MjSpec.from_file(robot.xml_path)
+    _add_object(spec, parts, pos, quat, free_joint=free_joint, density=density, rgba=rgba)
+    return _scene_of(spec.compile(), robot)
+
+
+def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(pos (3,), unit quat (4,), rotation (3, 3)) of the object frame, checked."""
     pos = _vector(pos, 3, "pos")
     quat = _vector(quat, 4, "quat")
     if not np.linalg.norm(quat) > 0:
@@ -160,8 +170,12 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
     quat = quat / np.linalg.norm(quat)
     rot = np.zeros(9)
     mujoco.mju_quat2Mat(rot, quat)
-    rot = rot.reshape(3, 3)
+    return pos, quat, rot.reshape(3, 3)
 
+
+def _object_parts(shape, rot: np.ndarray, pos: np.ndarray, shoulder: np.ndarray):
+    """The object as a checked MeshShape or list of Primitives, with its lowest world z
+    and a lower bound on its distance to the shoulder."""
     if hasattr(shape, "vertices") and hasattr(shape, "faces"):
         mesh = MeshShape(np.asarray(shape.vertices, float), np.asarray(shape.faces, int))
         if mesh.vertices.ndim != 2 or mesh.vertices.shape[1] != 3 or len(mesh.vertices) < 4:
@@ -171,17 +185,15 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
         if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):
             raise ValueError("mesh faces index vertices that do not exist")
         world = mesh.vertices @ rot.T + pos
-        lowest = float(world[:, 2].min())
-        nearest = float(np.linalg.norm(world - robot.shoulder, axis=1).min())
-        primitives = None
-    else:
-        primitives = [shape] if isinstance(shape, Primitive) else list(shape)
-        if not primitives:
-            raise ValueError("the object needs at least one primitive")
-        lows, nears = zip(*(_primitive_extent(p, rot, pos, robot.shoulder)
-                            for p in primitives))
-        lowest, nearest = min(lows), min(nears)
+        return mesh, float(world[:, 2].min()), float(np.linalg.norm(world - shoulder, axis=1).min())
+    primitives = [shape] if isinstance(shape, Primitive) else list(shape)
+    if not primitives:
+        raise ValueError("the object needs at least one primitive")
+    lows, nears = zip(*(_primitive_extent(p, rot, pos, shoulder) for p in primitives))
+    return primitives, min(lows), min(nears)
 
+
+def _check_workspace(robot: Robot, lowest: float, nearest: float, table_tolerance: float) -> None:
     top = robot.table.top
     if lowest < top - table_tolerance:
         raise ValueError(f"object reaches {top - lowest:.3f} m below the table top "
@@ -190,27 +202,31 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
         raise ValueError(f"object is {nearest:.3f} m from the shoulder, beyond the "
                          f"robot's reach of {robot.reach:.3f} m")
 
-    spec = mujoco.MjSpec.from_file(robot.xml_path)
+
+def _add_object(spec, parts, pos, quat, *, free_joint: bool, density: float, rgba) -> None:
+    """Adds the object body (geoms ``object_<k>``, optionally a free joint) to the spec."""
     body = spec.worldbody.add_body(name=OBJECT_PREFIX, pos=pos.tolist(),
                                    quat=quat.tolist())
     if free_joint:
         body.add_freejoint(name=f"{OBJECT_PREFIX}_free")
     common = dict(density=density, rgba=list(rgba), group=OBJECT_GROUP,
                   contype=1, conaffinity=1)
-    if primitives is None:
+    if isinstance(parts, MeshShape):
         spec.add_mesh(name=f"{OBJECT_PREFIX}_mesh",
-                      uservert=mesh.vertices.ravel().tolist(),
-                      userface=mesh.faces.ravel().tolist())
+                      uservert=parts.vertices.ravel().tolist(),
+                      userface=parts.faces.ravel().tolist())
         body.add_geom(name=f"{OBJECT_PREFIX}_0", type=mujoco.mjtGeom.mjGEOM_MESH,
                       meshname=f"{OBJECT_PREFIX}_mesh", **common)
-    else:
-        for k, p in enumerate(primitives):
-            gtype, nsize = _TYPES[p.type]
-            body.add_geom(name=f"{OBJECT_PREFIX}_{k}", type=gtype,
-                          size=list(p.size) + [0.0] * (3 - nsize),
-                          pos=list(p.pos), quat=list(p.quat), **common)
-    model = spec.compile()
+        return
+    for k, p in enumerate(parts):
+        gtype, nsize = _TYPES[p.type]
+        body.add_geom(name=f"{OBJECT_PREFIX}_{k}", type=gtype,
+                      size=list(p.size) + [0.0] * (3 - nsize),
+                      pos=list(p.pos), quat=list(p.quat), **common)
 
+
+def _scene_of(model: mujoco.MjModel, robot: Robot) -> Scene:
+    """The Scene of a compiled model: geom ids by group, the object's body and qpos."""
     names = [mujoco.mj_id2name(model, mujoco.mjtObj.mjOBJ_GEOM, g) or ""
              for g in range(model.ngeom)]
     robot_body = model.geom_bodyid != 0

@@ -52,7 +52,6 @@ __all__ = [
 ]
 
 _TIP_GEOMS = ("hand_f1_dist", "hand_f2_dist", "hand_f3_dist")
-_FLEX_JOINTS = ("f1_prox", "f1_dist", "f2_prox", "f2_dist", "f3_prox", "f3_dist")
 
 
 class GraspCheck(NamedTuple):
@@ -273,14 +272,15 @@ def _lift_trajectory(robot: Robot, q: np.ndarray, lift: float, steps: int,
     m = robot.mj_model
     d = mujoco.MjData(m)
     palm = int(robot.site_ids[robot.site_index("palm")])
-    arm_dof = np.asarray([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT,
-                                                         f"arm_j{i}")] for i in range(1, 8)])
+    arm = robot.layout.arm
+    arm_dof = np.asarray([m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)]
+                          for name in robot.q_names[arm]])
     cur = q.copy()
     d.qpos[:] = robot.coupling @ cur
     mujoco.mj_kinematics(m, d)
     start = d.site_xpos[palm].copy()
     rot0 = d.site_xmat[palm].reshape(3, 3).copy()
-    lo, hi = robot.q_limits[:7].T
+    lo, hi = robot.q_limits[arm].T
     out = [q.copy()]
     for k in range(1, steps + 1):
         goal = start + np.array([0.0, 0.0, lift * k / steps])
@@ -290,13 +290,13 @@ def _lift_trajectory(robot: Robot, q: np.ndarray, lift: float, steps: int,
             mujoco.mj_comPos(m, d)
             jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
             mujoco.mj_jacSite(m, d, jp, jr, palm)
-            jac = np.vstack([jp[:, arm_dof], rot_weight * jr[:, arm_dof]])
+            jac = np.vstack([jp[:, arm_dof], rot_weight * jr[:, arm_dof]])  # (6, 7)
             rot = d.site_xmat[palm].reshape(3, 3)
             rot_err = 0.5 * np.sum(np.cross(rot.T, rot0.T), axis=0)
             err = np.concatenate([goal - d.site_xpos[palm], rot_weight * rot_err])
             dq = jac.T @ np.linalg.solve(jac @ jac.T + damping * np.eye(6), err)
             dq *= min(1.0, max_step / max(np.linalg.norm(dq), 1e-12))
-            cur[:7] = np.clip(cur[:7] + dq, lo, hi)
+            cur[arm] = np.clip(cur[arm] + dq, lo, hi)
         out.append(cur.copy())
     return np.asarray(out)
 
@@ -340,12 +340,13 @@ def physics_check(robot: Robot, q, scene: Scene, *, close_delta: float = 0.3,
     # Actuators are named like the robot joints; ctrl is a qpos target.
     act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
     qpos_names = robot.joint_names
+    flexion = set(robot.q_names[robot.layout.flexion])   # flexion qpos joints carry q's names
 
     def set_ctrl(qq):
         target = robot.coupling @ qq
         for j, name in enumerate(qpos_names):
             v = target[j]
-            if name in _FLEX_JOINTS:
+            if name in flexion:
                 v = v + close_delta
             lo, hi = m.actuator_ctrlrange[act[name]]
             d.ctrl[act[name]] = np.clip(v, lo, hi) if m.actuator_ctrllimited[act[name]] else v

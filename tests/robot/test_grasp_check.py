@@ -1,0 +1,61 @@
+"""Grasp success criterion on a constructed grasp (MuJoCo C): success, and each failure
+(tips off the surface, penetration, no opposition); bad input. The controller's grasps
+are checked (and held in physics) in tests/optimisation/control/test_feedback.py."""
+
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from gpjax_isp.robot.grasp_check import check_grasp, physics_check, shape_scene
+from gpjax_isp.robot.model import load_robot
+from gpjax_isp.shapes import Sphere
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def constructed(robot):
+    """Home posture with straight, opposing fingers and a sphere through the three tips."""
+    q = robot.q_home.copy()
+    q[robot.layout.flexion] = [-0.1, 0.1, -0.1, 0.1, -0.1, 0.1]
+    m = robot.mj_model
+    d = mujoco.MjData(m)
+    d.qpos[:] = robot.coupling @ q
+    mujoco.mj_kinematics(m, d)
+    tips = d.site_xpos[robot.site_ids[list(robot.tip_index)]]
+    centre = tips.mean(axis=0)
+    radius = float(np.linalg.norm(tips - centre, axis=1).mean())
+    return q, centre, radius
+
+
+def test_grasp_check_constructed_success_and_failures(robot, constructed):
+    q, centre, radius = constructed
+    ok = Sphere.create(jnp.asarray(centre), radius, scale=10.0)
+    chk = check_grasp(robot, q, shape_scene(robot, ok), ok)
+    assert chk.success, chk
+    assert np.all(np.abs(chk.tip_distance) < 1e-3) and chk.oppose < 0.5
+    assert chk.hand_axis < -0.9 and chk.object_penetration < 0.005
+    # Without the analytic shape: MuJoCo distances of the tip geoms.
+    chk2 = check_grasp(robot, q, shape_scene(robot, ok), None)
+    assert chk2.success, chk2
+    # Object 2 cm off: tips off the surface.
+    moved = Sphere.create(jnp.asarray(centre + [0.02, 0.0, 0.0]), radius, scale=10.0)
+    chk = check_grasp(robot, q, shape_scene(robot, moved), moved)
+    assert not chk.tips_on_surface and not chk.success
+    # Object 1 cm too big: fingers penetrate it.
+    big = Sphere.create(jnp.asarray(centre), radius + 0.01, scale=10.0)
+    chk = check_grasp(robot, q, shape_scene(robot, big), big)
+    assert not chk.no_penetration and chk.object_penetration > 0.005 and not chk.success
+    # Fingers curled (pads face the palm): no opposition.
+    q_curl = q.copy()
+    q_curl[robot.layout.flexion] = [0.3, 1.2, 0.3, 1.2, 0.3, 1.2]
+    chk = check_grasp(robot, q_curl, shape_scene(robot, ok), ok)
+    assert not chk.fingers_oppose and not chk.success
+    with pytest.raises(ValueError):
+        check_grasp(robot, q[:3], shape_scene(robot, ok), ok)
+    with pytest.raises(ValueError, match="free joint"):
+        physics_check(robot, q, shape_scene(robot, ok))

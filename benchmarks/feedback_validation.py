@@ -40,7 +40,7 @@ import numpy as np  # noqa: E402
 
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere  # noqa: E402
-from gpjax_isp.optimisation.control.feedback import (STATUS_NAMES, FeedbackConfig,  # noqa: E402
+from gpjax_isp.optimisation.control.feedback import (FeedbackConfig, FeedbackStatus,  # noqa: E402
                                    run_feedback_batch)
 from gpjax_isp.robot.grasp_check import (check_grasp, physics_check,  # noqa: E402
                                       render_grasp, shape_scene)
@@ -154,7 +154,7 @@ def main(argv=None):
             scene = shape_scene(robot, shape)
             chk = check_grasp(robot, q, scene, shape)
             row = dict(
-                position=xy[i].tolist(), status=STATUS_NAMES[int(res.status[i])],
+                position=xy[i].tolist(), status=FeedbackStatus.names(res.status[i]),
                 steps=int(res.steps[i]), reach_steps=int(res.reach_steps[i]),
                 task_cost=float(res.task_cost[i]),
                 tv_costs={k: float(v[i]) for k, v in res.tv_costs.items()},

@@ -39,7 +39,7 @@ def main(argv=None):
     plan_fn = P.make_planner(robot, cfg)
     out = {}
     for name in ("sphere", "cylinder", "box"):
-        ok, costs, run_s = 0, [], []
+        ok, costs, run_s, statuses = 0, [], [], []
         for x in TABLE_X:
             for y in TABLE_Y:
                 shape = make_shape(name, x, y)
@@ -49,9 +49,11 @@ def main(argv=None):
                 chk = check_grasp(robot, np.asarray(plan.trajectory[-1]), shape_scene(robot, shape), shape=shape)
                 ok += bool(chk.success)
                 costs.append(float(plan.task_cost))
+                statuses.append(P.PlanStatus.names(plan.status))
         out[name] = {"success": ok, "of": len(TABLE_X) * len(TABLE_Y),
                      "median_task_cost": float(np.median(costs)),
-                     "median_plan_s": float(np.median(run_s[1:]))}  # the first call compiles
+                     "median_plan_s": float(np.median(run_s[1:])),  # the first call compiles
+                     "status_counts": {s: statuses.count(s) for s in sorted(set(statuses))}}
         print(name, out[name], flush=True)
     out["environment"] = T.environment()
     out["config"] = {"n_directions": cfg.n_directions, "horizon": cfg.horizon, "mode": cfg.mode}

@@ -40,6 +40,12 @@ def belief(seed=0, n=30, noise=1e-6):
     return GPISP.fit(CENTRE + 0.05 * nrm, nrm, width=0.04, bias=0.04, point_noise=noise, capacity=n)
 
 
+def status_counts(codes) -> dict:
+    """PlanStatus name -> how many of ``codes`` have it (names present only)."""
+    names = P.PlanStatus.names(np.ravel(np.asarray(codes)))
+    return {name: names.count(name) for name in sorted(set(names))}
+
+
 def optimiser_comparison(robot, model, config, iters_adam=300):
     """Stage 1b on 8 postures, damped Gauss-Newton vs optax Adam on the same grasp residual,
     from two kinds of start: near the home posture (far from any grasp) and from the
@@ -49,8 +55,8 @@ def optimiser_comparison(robot, model, config, iters_adam=300):
     from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
     # exactly the planner's stage 1b objective: grasp-time collision margins, posture metric
-    r = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, config, kin, q, p, None,
-                                                                        P._grasp_scale(config)))
+    r = P.kinematic_residual(robot, lambda kin, q, p: P.grasp_residual(robot, config, kin, q, p, None,
+                                                                       P.grasp_collision_scale(config)))
     w = jnp.full((robot.n,), config.posture_metric)
     lower, upper = jnp.asarray(robot.q_limits[:, 0]), jnp.asarray(robot.q_limits[:, 1])
     key = jax.random.PRNGKey(1)
@@ -100,7 +106,7 @@ def run(ks, batch, horizon, out_path, compare):
         fn = P.make_planner(robot, cfg)
         first, med, plan = T.time_call(fn, model, q0, key, None, repeats=3)
         result["latency"].append({"K": k, "run_ms": 1e3 * med, "compile_s": first - med,
-                                  "task_cost": float(plan.task_cost), "status": int(plan.status),
+                                  "task_cost": float(plan.task_cost), "status": P.PlanStatus.names(plan.status),
                                   "plans_per_s": 1.0 / med, "candidates_per_s": k / med})
         T.write_json(out_path, result)
         print(result["latency"][-1], flush=True)
@@ -111,7 +117,8 @@ def run(ks, batch, horizon, out_path, compare):
         first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
         result["throughput"] = {"B": batch, "K": 8, "batch_ms": 1e3 * med, "compile_s": first - med,
                                 "plans_per_s": batch / med,
-                                "ok": int(np.sum(np.asarray(plans.status) == 0))}
+                                "ok": int(np.sum(np.asarray(plans.status) == P.PlanStatus.OK)),
+                                "status_counts": status_counts(plans.status)}
         T.write_json(out_path, result)
         print(result["throughput"], flush=True)
     if compare:

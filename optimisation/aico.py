@@ -74,7 +74,8 @@ trajectory and raises lambda to ``max(lambda * damping_increase, damping_floor)`
 Convergence (status ``CONVERGED``): an accepted sweep with relative decrease
 ``C - C_new <= tolerance * C``, or a finite proposal with
 ``max |q_new - \\hat q| <= step_tolerance * (1 + max |\\hat q|)``. Status codes are
-those of :mod:`gpjax_isp.optimisation.gauss_newton` (``CONVERGED``, ``MAX_ITER`` (sweep
+those of :mod:`gpjax_isp.optimisation.gauss_newton`
+(:class:`~gpjax_isp.optimisation.checks.SolverStatus`: ``CONVERGED``, ``MAX_ITER`` (sweep
 budget spent), ``NON_FINITE`` (cost or Jacobian non-finite at the initial
 trajectory, which is returned unchanged), and ``RUNNING`` inside a state).
 
@@ -101,14 +102,11 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-from gpjax_isp.optimisation.checks import all_finite, as_metric, as_vector, check_number, float_dtype, is_traced
-from gpjax_isp.optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, RUNNING
+from gpjax_isp.optimisation.checks import (SolverStatus, all_finite, as_metric, as_vector, check_number,
+                                          float_dtype, is_traced)
 
 __all__ = [
-    "CONVERGED",
-    "MAX_ITER",
-    "NON_FINITE",
-    "RUNNING",
+    "SolverStatus",
     "AICOConfig",
     "AICOState",
     "AICOResult",
@@ -453,7 +451,7 @@ def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None
         bias_cost=c.bias_cost,
         damping=jnp.asarray(config.damping, dtype),
         sweep=jnp.asarray(0, jnp.int32),
-        status=jnp.where(finite, RUNNING, NON_FINITE).astype(jnp.int32),
+        status=jnp.where(finite, SolverStatus.RUNNING, SolverStatus.NON_FINITE).astype(jnp.int32),
         accepted=jnp.zeros((S,), bool),
         cost_history=jnp.full((S,), c.cost, dtype),
         W=W,
@@ -519,14 +517,14 @@ def aico_step(config: AICOConfig, task: Task, state: AICOState) -> AICOState:
         bias_cost=pick(c.bias_cost, state.bias_cost),
         damping=pick(lam_down, lam_up).astype(dtype),
         sweep=state.sweep + 1,
-        status=jnp.where(converged, CONVERGED, RUNNING).astype(jnp.int32),
+        status=jnp.where(converged, SolverStatus.CONVERGED, SolverStatus.RUNNING).astype(jnp.int32),
         accepted=state.accepted.at[state.sweep].set(accept, mode="drop"),
         cost_history=state.cost_history.at[state.sweep].set(cost, mode="drop"),
         W=W,
         q_bias=state.q_bias,
         W_bias=state.W_bias,
     )
-    finished = state.status != RUNNING
+    finished = state.status != SolverStatus.RUNNING
     return jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
 
 
@@ -555,10 +553,11 @@ def aico_solve(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=Non
     state = aico_init(config, task, q0, W, q_bias=q_bias, W_bias=W_bias, init=init)
 
     def cond(s):
-        return (s.status == RUNNING) & (s.sweep < config.sweeps)
+        return (s.status == SolverStatus.RUNNING) & (s.sweep < config.sweeps)
 
     state = jax.lax.while_loop(cond, lambda s: aico_step(config, task, s), state)
-    status = jnp.where(state.status == RUNNING, MAX_ITER, state.status).astype(jnp.int32)
+    running = state.status == SolverStatus.RUNNING
+    status = jnp.where(running, SolverStatus.MAX_ITER, state.status).astype(jnp.int32)
     trajectory = reverse_trajectory(state.trajectory) if config.reverse else state.trajectory
     ran = jnp.arange(config.sweeps) < state.sweep
     return AICOResult(

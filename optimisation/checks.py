@@ -1,8 +1,17 @@
 """Host-side checks and small helpers shared by the generic solvers (:mod:`.gauss_newton`,
-:mod:`.aico`): vectors and metrics of the right shape, static settings in range, and a
-finiteness test under jit. Errors are ``ValueError`` naming the argument."""
+:mod:`.aico`): vectors and metrics of the right shape, static settings in range, a
+finiteness test under jit, and the status codes. Errors are ``ValueError`` naming the
+argument.
+
+Status codes: every solver family has one :class:`StatusCode` enum (the generic solvers'
+:class:`SolverStatus` here; the feedback controller's and the planner's beside them).
+Under jit the codes are int32 arrays (``jnp.where(ok, SolverStatus.CONVERGED, ...)``);
+on the host :meth:`StatusCode.names` turns them into member names for JSON and CSV.
+"""
 
 from __future__ import annotations
+
+import enum
 
 import jax
 import jax.numpy as jnp
@@ -10,7 +19,54 @@ import numpy as np
 
 from gpjax_isp.validation import float_dtype, is_traced
 
-__all__ = ["all_finite", "as_metric", "as_vector", "check_number", "float_dtype", "is_traced"]
+__all__ = ["SolverStatus", "StatusCode", "all_finite", "as_metric", "as_vector", "check_number",
+           "float_dtype", "is_traced"]
+
+
+class StatusCode(enum.IntEnum):
+    """Base of the per-family status enums: int codes (int32 arrays under jit) with names."""
+
+    @classmethod
+    def names(cls, codes):
+        """Member names of an integer code or code array.
+
+        Args:
+          codes: an int, or an integer array of any shape (NumPy or JAX, concrete).
+
+        Returns:
+          The member name (``str``) for a scalar, else nested lists of names of the
+          same shape as ``codes``.
+
+        Raises:
+          TypeError: if ``codes`` is not integer.
+          ValueError: naming ``codes``, for a value that is no member of the enum.
+        """
+        arr = np.asarray(codes)
+        if not np.issubdtype(arr.dtype, np.integer):
+            raise TypeError(f"codes must be integer, got dtype {arr.dtype}")
+        known = {int(m): m.name for m in cls}
+        bad = sorted({int(c) for c in arr.ravel()} - set(known))
+        if bad:
+            raise ValueError(f"codes holds values {bad} that are no {cls.__name__} "
+                             f"(known: {sorted(known)})")
+        return np.vectorize(lambda c: known[int(c)], otypes=[object])(arr).tolist()
+
+
+class SolverStatus(StatusCode):
+    """Per-element status of :mod:`.gauss_newton` and :mod:`.aico` (one code per batch member).
+
+    Members:
+      RUNNING (-1): only inside a state that is still iterating.
+      CONVERGED (0): a tolerance (relative cost decrease or step size) was met.
+      MAX_ITER (1): the iteration (sweep) budget ran out first.
+      NON_FINITE (2): the cost or Jacobian at the initial point is not finite; the
+        initial point is returned unchanged.
+    """
+
+    RUNNING = -1
+    CONVERGED = 0
+    MAX_ITER = 1
+    NON_FINITE = 2
 
 
 def as_vector(name: str, x, n: int | None, dtype) -> jax.Array:

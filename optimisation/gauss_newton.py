@@ -38,7 +38,8 @@ Convergence (status ``CONVERGED``): an accepted step whose relative decrease
 ``(C - C_new) <= tol * C``, or a (finite) proposed step with
 ``max_i |q_new - q|_i <= step_tol * (1 + max_i |q_i|)``.
 
-Status codes (per element, so a ``vmap`` batch reports each member):
+Status codes (:class:`~gpjax_isp.optimisation.checks.SolverStatus`, per element, so a
+``vmap`` batch reports each member):
 
 * ``CONVERGED = 0``: a tolerance was met.
 * ``MAX_ITER = 1``: the iteration budget ran out first.
@@ -62,13 +63,11 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-from gpjax_isp.optimisation.checks import all_finite, as_metric, as_vector, check_number, float_dtype, is_traced
+from gpjax_isp.optimisation.checks import (SolverStatus, all_finite, as_metric, as_vector, check_number,
+                                          float_dtype, is_traced)
 
 __all__ = [
-    "CONVERGED",
-    "MAX_ITER",
-    "NON_FINITE",
-    "RUNNING",
+    "SolverStatus",
     "GaussNewtonConfig",
     "GaussNewtonState",
     "GaussNewtonResult",
@@ -77,11 +76,6 @@ __all__ = [
     "gauss_newton_step",
     "least_squares_cost",
 ]
-
-CONVERGED = 0
-MAX_ITER = 1
-NON_FINITE = 2
-RUNNING = -1
 
 Residual = Callable[[jax.Array], jax.Array]
 
@@ -262,7 +256,7 @@ def gauss_newton_init(
         jacobian=J,
         damping=jnp.asarray(config.damping, dtype),
         iteration=jnp.asarray(0, jnp.int32),
-        status=jnp.where(finite, RUNNING, NON_FINITE).astype(jnp.int32),
+        status=jnp.where(finite, SolverStatus.RUNNING, SolverStatus.NON_FINITE).astype(jnp.int32),
         accepted=jnp.asarray(False),
         q_ref=q_ref,
         W=W,
@@ -324,14 +318,14 @@ def gauss_newton_step(
         jacobian=jnp.where(accept, J_new, J),
         damping=jnp.where(accept, lam_down, lam_up).astype(dtype),
         iteration=state.iteration + 1,
-        status=jnp.where(converged, CONVERGED, RUNNING).astype(jnp.int32),
+        status=jnp.where(converged, SolverStatus.CONVERGED, SolverStatus.RUNNING).astype(jnp.int32),
         accepted=accept,
         q_ref=state.q_ref,
         W=W,
         lower=state.lower,
         upper=state.upper,
     )
-    finished = state.status != RUNNING
+    finished = state.status != SolverStatus.RUNNING
     return jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
 
 
@@ -369,14 +363,15 @@ def gauss_newton(
     state = gauss_newton_init(residual, q_init, config, q_ref=q_ref, W=W, lower=lower, upper=upper)
 
     def cond(s):
-        return (s.status == RUNNING) & (s.iteration < config.max_iter)
+        return (s.status == SolverStatus.RUNNING) & (s.iteration < config.max_iter)
 
     state = jax.lax.while_loop(cond, lambda s: gauss_newton_step(residual, s, config), state)
-    status = jnp.where(state.status == RUNNING, MAX_ITER, state.status).astype(jnp.int32)
+    running = state.status == SolverStatus.RUNNING
+    status = jnp.where(running, SolverStatus.MAX_ITER, state.status).astype(jnp.int32)
     return GaussNewtonResult(
         q=state.q,
         cost=state.cost,
         iterations=state.iteration,
-        converged=status == CONVERGED,
+        converged=status == SolverStatus.CONVERGED,
         status=status,
     )

@@ -48,7 +48,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp import posterior
-from gpjax_isp.geometry.variance_field import MODES
+from gpjax_isp.geometry.variance_field import VARIANCE_MODES
 
 __all__ = [
     "ParticleResult",
@@ -104,8 +104,8 @@ def mode_sign(mode) -> float:
         ValueError: for an unknown mode string.
     """
     if isinstance(mode, str):
-        if mode not in MODES:
-            raise ValueError(f"unknown particle mode {mode!r}; known: {tuple(MODES)}")
+        if mode not in VARIANCE_MODES:
+            raise ValueError(f"unknown particle mode {mode!r}; known: {tuple(VARIANCE_MODES)}")
         return 1.0 if mode == "explore" else -1.0
     return float(mode)
 

@@ -37,7 +37,7 @@ import jax.numpy as jnp
 from gpjax_isp import posterior
 
 __all__ = [
-    "MODES",
+    "VARIANCE_MODES",
     "VarianceGradient",
     "explore_mask",
     "surface_projection",
@@ -47,7 +47,7 @@ __all__ = [
     "variance_targets",
 ]
 
-MODES = {"exploit": 0.0, "explore": 1.0}
+VARIANCE_MODES = {"exploit": 0.0, "explore": 1.0}
 DEFAULT_EPS = 1e-12
 # The projection divides by |n|^2 + eps^2 and its derivative by the square of that: with
 # eps = 1e-6 neither under- nor overflows in float32 where the mean is flat (n = 0).
@@ -185,12 +185,12 @@ def explore_mask(modes, k: int = 3):
     if isinstance(modes, str):
         modes = [modes] * k
     if isinstance(modes, (list, tuple)) and any(isinstance(m, str) for m in modes):
-        bad = [m for m in modes if not isinstance(m, str) or m not in MODES]
+        bad = [m for m in modes if not isinstance(m, str) or m not in VARIANCE_MODES]
         if bad:
-            raise ValueError(f"unknown variance mode(s) {bad!r}; known: {tuple(MODES)}")
+            raise ValueError(f"unknown variance mode(s) {bad!r}; known: {tuple(VARIANCE_MODES)}")
         if len(modes) != k:
             raise ValueError(f"need {k} modes (one per site), got {len(modes)}: {modes!r}")
-        return jnp.asarray([MODES[m] for m in modes], dtype=jnp.result_type(float))
+        return jnp.asarray([VARIANCE_MODES[m] for m in modes], dtype=jnp.result_type(float))
     e = jnp.asarray(modes)
     if not jnp.issubdtype(e.dtype, jnp.floating):
         e = e.astype(jnp.result_type(float))

@@ -32,34 +32,13 @@ n(x) = g / sqrt(|g|^2 + eps^2), see ``GraspWeights.normalize_gradient``):
     tips on surface  y_s = (f(x_i))_{i in tips}                     y*_s = s* (default 0)
     fingers oppose   y_o = |sum_i z_i|^2                            y*_o = 0
     tips aligned     y_f = (<n(x_i), z_i>)_{i in tips}              y*_f = -1
-    collisions       y_k = |(h(m_k - d_pair))_{pairs of group k}|_2  y*_k = 0, k = 1..5
-    joint limits     y_l = h(l + m_q - q) + h(q - u + m_q)          y*_l = 0   (n,)
+    collisions       y_k, k = 1..5 (:mod:`.collision`)              y*_k = 0
+    joint limits     y_l (n,) (:mod:`.collision`)                   y*_l = 0
 
 The palm z-axis points out of the palm towards the fingers (``robot.xml``), so
 ``y_p = -1`` means the palm faces the object (down the field). Tip z-axes point out of
 the finger pads, so ``y_f = -1`` lays the pads on the surface and ``y_o = 0`` means the
 three pads push against each other (thesis Algorithm 1).
-
-Collision groups (thesis 5.2), with d_pair a signed distance between surfaces:
-
-    0 arm-arm               arm sphere pairs (``Robot.sphere_pairs('arm')``)
-    1 arm-world+target      arm spheres vs the table box and vs the target
-    2 hand-arm+world        hand-arm sphere pairs and hand spheres vs the table box
-    3 hand-target           hand spheres vs the target
-    4 hand-hand             hand sphere pairs
-
-Sphere-sphere distance ``|c_p - c_q| - r_p - r_q`` (pairs of adjacent links left out,
-``Robot.link_excluded``); sphere-table the exact signed distance of the centre to the
-table box minus r_p; sphere-target the first-order distance estimate
-``f(c_p) / sqrt(|g(c_p)|^2 + eps^2) - r_p`` (exact on the surface for a potential
-that behaves like a signed distance there; for an analytic shape of scale s it is the
-metric distance to first order in s d). h is the C^1 smooth hinge
-
-    h(u) = 0 (u <= 0),  u^2 / (2 delta) (0 < u < delta),  u - delta / 2 (u >= delta),
-
-so the cost ``rho_k y_k^2 = rho_k sum_pairs h^2`` grows quadratically once a pair comes
-closer than its margin m_k (thesis 5.3.4.2). The group norm is taken as
-``sqrt(sum h^2 + tau^2) - tau`` with tiny tau, finite with a bounded gradient at 0.
 
 Precisions follow the potential at the grasp centre (thesis Algorithm 1). With the
 blend ``b = smoothstep(f(x_c) / f_blend)`` in [0, 1] (``smoothstep(t) = 3t^2 - 2t^3``
@@ -91,29 +70,23 @@ import numpy as np
 
 from gpjax_isp.robot.kinematics import Kinematics, kinematics_jacobian
 from gpjax_isp.robot.model import Robot
+from gpjax_isp.tasks.collision import COLLISION_GROUPS, collision_values, joint_limit_task, joint_limit_values
+from gpjax_isp.tasks.common import TaskValue, blend, unit_gradient
 
 __all__ = [
-    "COLLISION_GROUPS",
-    "MODES",
+    "GRASP_MODES",
     "TV_NAMES",
     "GraspWeights",
-    "TaskValue",
     "TaskLinearisation",
-    "blend",
-    "collision_profile",
-    "collision_values",
     "fingers_oppose",
     "grasp_centre",
     "grasp_centre_index",
+    "grasp_precisions",
     "grasp_task",
     "hand_axis",
     "hand_potential",
-    "joint_limit_values",
     "linearise_task",
-    "smooth_hinge",
-    "smoothstep",
-    "sphere_table_distance",
-    "sphere_target_distance",
+    "stack_task_values",
     "task_cost",
     "task_layout",
     "task_residual",
@@ -122,15 +95,11 @@ __all__ = [
     "tips_aligned_jacobian",
     "tips_surface",
     "tv_costs",
-    "unit_gradient",
 ]
 
-COLLISION_GROUPS = ("arm_arm", "arm_world", "hand_arm_world", "hand_target", "hand_hand")
 TV_NAMES = ("hand_potential", "hand_axis", "tips_surface", "fingers_oppose",
             "tips_aligned", "collision", "joint_limits")
-MODES = {"power": "palm", "precision": "precision"}
-
-_TAU = 1e-9  # floor of the collision group norm (metres)
+GRASP_MODES = {"power": "palm", "precision": "precision"}
 
 
 # --------------------------------------------------------------------------- settings
@@ -225,19 +194,6 @@ def _concrete_float(x):
         return None
 
 
-class TaskValue(NamedTuple):
-    """One task variable at one configuration.
-
-    Attributes:
-        value: (K_tv,) current value y.
-        target: (K_tv,) target y*.
-        precision: (K_tv,) precision rho (>= 0), constant for the linearisation.
-    """
-    value: jax.Array
-    target: jax.Array
-    precision: jax.Array
-
-
 class TaskLinearisation(NamedTuple):
     """Stacked TVs and their Jacobian at one configuration.
 
@@ -258,34 +214,6 @@ class TaskLinearisation(NamedTuple):
 # --------------------------------------------------------------------------- helpers
 
 
-def smoothstep(t: jax.Array) -> jax.Array:
-    """C^1 step: 0 for t <= 0, 3 t^2 - 2 t^3 on [0, 1], 1 for t >= 1."""
-    t = jnp.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
-
-
-def smooth_hinge(u: jax.Array, delta: float) -> jax.Array:
-    """C^1 hinge: 0 (u <= 0), u^2 / (2 delta) (0 < u < delta), u - delta / 2 (u >= delta)."""
-    up = jnp.maximum(u, 0.0)
-    return jnp.where(up < delta, up * up / (2.0 * delta), up - 0.5 * delta)
-
-
-def blend(f: jax.Array, blend_potential) -> jax.Array:
-    """Reach-to-grasp blend b = smoothstep(f / f_blend): 1 far away, 0 on the surface."""
-    return smoothstep(f / blend_potential)
-
-
-def unit_gradient(g: jax.Array, eps=1e-9) -> jax.Array:
-    """n = g / sqrt(|g|^2 + eps^2) along the last axis (finite at g = 0)."""
-    return g / jnp.sqrt(jnp.sum(g * g, axis=-1, keepdims=True) + eps * eps)
-
-
-def _safe_norm(v: jax.Array, axis=-1) -> jax.Array:
-    ss = jnp.sum(v * v, axis=axis)
-    pos = ss > 1e-30
-    return jnp.where(pos, jnp.sqrt(jnp.where(pos, ss, 1.0)), 0.0)
-
-
 def grasp_centre_index(robot: Robot, mode: str) -> int:
     """Site index (into ``robot.site_names``) of the grasp centre.
 
@@ -298,9 +226,9 @@ def grasp_centre_index(robot: Robot, mode: str) -> int:
     """
     if not isinstance(mode, str):
         raise ValueError(f"mode must be a string, got {mode!r}")
-    site = MODES.get(mode, mode)
+    site = GRASP_MODES.get(mode, mode)
     if site not in robot.site_names:
-        raise ValueError(f"unknown grasp mode or site {mode!r}; modes: {tuple(MODES)}, "
+        raise ValueError(f"unknown grasp mode or site {mode!r}; modes: {tuple(GRASP_MODES)}, "
                          f"sites: {robot.site_names}")
     return int(robot.site_index(site))
 
@@ -409,131 +337,23 @@ def tips_aligned_jacobian(robot: Robot, kin: Kinematics, jac: Kinematics, potent
     return jnp.einsum("ta,tab,tbn->tn", z, h, jx) + jnp.einsum("ta,tan->tn", g, jz)
 
 
-def sphere_table_distance(robot: Robot, centres: jax.Array, radii) -> jax.Array:
-    """Signed distance (m) of spheres to the table box (negative when penetrating).
-
-    Exact box distance of the centre, ``|max(q, 0)| + min(max_k q_k, 0)`` with
-    ``q = |R^T (c - c_box)| - half_size``, minus the radius.
-
-    Args:
-        robot: the robot (its ``table``).
-        centres: (M, 3) sphere centres.
-        radii: (M,) radii.
-
-    Returns:
-        (M,) distances.
-    """
-    t = robot.table
-    y = (centres - jnp.asarray(t.center)) @ jnp.asarray(t.mat)
-    q = jnp.abs(y) - jnp.asarray(t.half_size)
-    outside = _safe_norm(jnp.maximum(q, 0.0))
-    inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
-    return outside + inside - radii
-
-
-def sphere_target_distance(potential, centres: jax.Array, radii, eps: float = 1e-9):
-    """First-order distance (potential units per gradient) of spheres to the target.
-
-    ``f(c) / sqrt(|g(c)|^2 + eps^2) - r``: negative inside, exact on the surface for a
-    potential with unit gradient there, large where the field is flat far away.
-
-    Args:
-        potential: object with ``mean`` and ``gradient``.
-        centres: (M, 3) sphere centres.
-        radii: (M,) radii.
-        eps: gradient floor.
-
-    Returns:
-        (M,) distances.
-    """
-    f = potential.mean(centres)
-    g = potential.gradient(centres)
-    return f / jnp.sqrt(jnp.sum(g * g, axis=-1) + eps * eps) - radii
-
-
-def _pair_distance(centres, radii, pairs):
-    i, j = pairs[:, 0], pairs[:, 1]
-    return _safe_norm(centres[i] - centres[j]) - radii[i] - radii[j]
-
-
-def collision_values(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
-                     scale=None) -> jax.Array:
-    """The five collision TVs (thesis 5.2), y_k = |h(m_k - d)|_2 over the group's pairs.
-
-    Args:
-        robot: the robot.
-        kin: Kinematics (all spheres).
-        potential: the target's potential.
-        weights: margins ``collision_margin`` and hinge width.
-        scale: optional (5,) multipliers of the margins (e.g. from
-            :func:`collision_profile`); None for 1.
-
-    Returns:
-        (5,) values in ``COLLISION_GROUPS`` order (metres; 0 when every pair keeps its
-        margin).
-    """
-    c, r = kin.sphere_pos, jnp.asarray(robot.spheres.radius)
-    arm, hand = robot.sphere_index("arm"), robot.sphere_index("hand")
-    table = sphere_table_distance(robot, c, r)
-    target = sphere_target_distance(potential, c, r, weights.gradient_eps)
-    dists = (
-        (_pair_distance(c, r, robot.sphere_pairs("arm")),),
-        (table[arm], target[arm]),
-        (_pair_distance(c, r, robot.sphere_pairs("hand", "arm")), table[hand]),
-        (target[hand],),
-        (_pair_distance(c, r, robot.sphere_pairs("hand")),),
-    )
-    margin = jnp.asarray(weights.collision_margin)
-    if scale is not None:
-        margin = margin * jnp.asarray(scale)
-    out = []
-    for k, group in enumerate(dists):
-        d = jnp.concatenate(group)
-        h = smooth_hinge(margin[k] - d, weights.hinge_width)
-        out.append(jnp.sqrt(jnp.sum(h * h) + _TAU ** 2) - _TAU)
-    return jnp.stack(out)
-
-
-def joint_limit_values(robot: Robot, q: jax.Array, weights: GraspWeights) -> jax.Array:
-    """y_l = h(l + m_q - q) + h(q - u + m_q), per joint; (n,) radians."""
-    lo, hi = jnp.asarray(robot.q_limits[:, 0]), jnp.asarray(robot.q_limits[:, 1])
-    m, w = weights.joint_margin, weights.joint_hinge_width
-    return smooth_hinge(lo + m - q, w) + smooth_hinge(q - hi + m, w)
-
-
-def collision_profile(t, T, *, hand_target_end: float = 0.0,
-                      hand_hand_end: float = 0.5, start: float = 0.6) -> jax.Array:
-    """Per-step margin multipliers of the five collision groups along a trajectory.
-
-    Thesis 5.2: arm-arm, arm-world+target and hand-arm+world keep their margins over the
-    whole trajectory; the hand-target margin shrinks towards the end so that the hand
-    may touch the object; the hand-hand margin shrinks as well so that the fingers may
-    close. With s = smoothstep((t / T - start) / (1 - start)), the multipliers are
-
-        (1, 1, 1, 1 + (hand_target_end - 1) s, 1 + (hand_hand_end - 1) s).
-
-    Args:
-        t: () or (B,) step index (0..T), may be traced.
-        T: horizon (> 0).
-        hand_target_end: hand-target margin multiplier at t = T.
-        hand_hand_end: hand-hand margin multiplier at t = T.
-        start: fraction of the horizon where the shrinking starts, in [0, 1).
-
-    Returns:
-        (5,) or (B, 5) multipliers (pass as ``collision_scale`` to :func:`grasp_task`).
-    """
-    s = smoothstep((jnp.asarray(t, dtype=jnp.result_type(float)) / T - start)
-                   / (1.0 - start))
-    one = jnp.ones_like(s)
-    return jnp.stack([one, one, one, 1.0 + (hand_target_end - 1.0) * s,
-                      1.0 + (hand_hand_end - 1.0) * s], axis=-1)
-
-
 # --------------------------------------------------------------------------- assembly
 
 
-def _precisions(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
-                mode: str, f_c, f_tips):
+def grasp_precisions(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
+                     mode: str, f_c, f_tips) -> dict[str, jax.Array]:
+    """The precisions rho of the five grasp TVs (module docstring), blended by the potential.
+
+    Args:
+        robot, kin, potential, mode: as :func:`grasp_task` (kept for a uniform signature).
+        weights: GraspWeights (base precisions c, floors a, ``blend_potential``).
+        f_c: () potential at the grasp centre.
+        f_tips: (3,) potential at the tips.
+
+    Returns:
+        dict name -> precision: hand_potential, hand_axis, fingers_oppose () and
+        tips_surface, tips_aligned (3,).
+    """
     b = blend(f_c, weights.blend_potential)
     bt = blend(f_tips, weights.blend_potential) if weights.tip_blend == "tip" else b
 
@@ -588,7 +408,7 @@ def grasp_task(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
         tips_aligned=tips_aligned(robot, kin, potential, norm, eps),
         collision=collision_values(robot, kin, potential, weights, collision_scale),
     )
-    rho = _precisions(robot, kin, potential, weights, mode,
+    rho = grasp_precisions(robot, kin, potential, weights, mode,
                       y["hand_potential"][0], y["tips_surface"])
     rho["collision"] = jnp.asarray(weights.collision, dtype=y["collision"].dtype)
     if collision_precision is not None:
@@ -605,13 +425,6 @@ def grasp_task(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
     return out
 
 
-def joint_limit_task(robot: Robot, q: jax.Array, weights: GraspWeights) -> TaskValue:
-    """Joint-limit TV (configuration space): value (n,), target 0, precision c_l."""
-    v = joint_limit_values(robot, q, weights)
-    return TaskValue(v, jnp.zeros_like(v),
-                     jnp.full_like(v, jnp.asarray(weights.joint_limits, v.dtype)))
-
-
 def task_layout(robot: Robot) -> dict[str, slice]:
     """Where each TV sits in the stacked vectors of :func:`task_values` (K = 28)."""
     sizes = dict(hand_potential=1, hand_axis=1, tips_surface=len(robot.tip_index),
@@ -624,7 +437,9 @@ def task_layout(robot: Robot) -> dict[str, slice]:
     return out
 
 
-def _stack(tvs: dict[str, TaskValue]) -> TaskValue:
+def stack_task_values(tvs: dict[str, TaskValue]) -> TaskValue:
+    """The TVs of :func:`task_values` stacked in ``TV_NAMES`` order: value, target and
+    precision (K,), the layout of :func:`task_layout`."""
     return TaskValue(*(jnp.concatenate([getattr(tvs[n], f) for n in TV_NAMES])
                        for f in TaskValue._fields))
 
@@ -670,7 +485,7 @@ def task_residual(robot: Robot, q, potential, weights: GraspWeights,
     Returns:
         (K,) residual, ``task_layout(robot)`` order.
     """
-    tv = _stack(task_values(robot, q, potential, weights, mode, **kwargs))
+    tv = stack_task_values(task_values(robot, q, potential, weights, mode, **kwargs))
     return jnp.sqrt(tv.precision) * (tv.value - tv.target)
 
 
@@ -713,6 +528,6 @@ def linearise_task(robot: Robot, q, potential, weights: GraspWeights,
     jl = joint_limit_task(robot, q, weights)
     jl_jac = jax.jacfwd(lambda x: joint_limit_values(robot, x, weights))(q)
     tvs["joint_limits"] = jl
-    st = _stack(tvs)
+    st = stack_task_values(tvs)
     return TaskLinearisation(st.value, st.target, st.precision,
                              jnp.concatenate([jac, jl_jac]), kin)

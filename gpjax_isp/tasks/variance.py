@@ -60,15 +60,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp import posterior
-from gpjax_isp.geometry.variance_field import (DEFAULT_EPS, MODES, VarianceGradient, explore_mask, surface_projection,
-                                               surface_variance, tangential_variance_gradient,
+from gpjax_isp.geometry.variance_field import (DEFAULT_EPS, VARIANCE_MODES, VarianceGradient, explore_mask,
+                                               surface_projection, surface_variance, tangential_variance_gradient,
                                                variance_gradient_parts, variance_targets)
 from gpjax_isp.robot.kinematics import Kinematics, kinematics_jacobian
 from gpjax_isp.robot.model import Robot
-from gpjax_isp.tasks.grasp import TaskValue
+from gpjax_isp.tasks.common import TaskValue
 
 __all__ = [
-    "MODES",
+    "VARIANCE_MODES",
     "VarianceGradient",
     "VarianceLinearisation",
     "explore_mask",

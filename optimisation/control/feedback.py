@@ -18,7 +18,8 @@ dithering, where stiff terms (a collision margin against the tips' pull to the s
 balance. The precisions are held constant within a cycle (set from the potential at
 its start), as in Algorithm 1.
 
-Termination of the reach-and-grasp phase (per element of a batch):
+Termination of the reach-and-grasp phase (per element of a batch; the codes are
+:class:`FeedbackStatus`):
 
 * ``CONVERGED``: task cost ``sum rho |y - y*|^2`` below ``cost_tol``;
 * ``CONTACT``: the user's contact predicate fired (e.g. :class:`SphereContact`: some
@@ -65,30 +66,52 @@ import jax.numpy as jnp
 
 import numpy as np
 
+from gpjax_isp.optimisation.checks import StatusCode
 from gpjax_isp.robot.model import Robot
-from gpjax_isp.tasks.grasp import (COLLISION_GROUPS, GraspWeights, TaskValue,
-                                      grasp_centre_index, linearise_task,
-                                      sphere_target_distance, task_layout)
+from gpjax_isp.tasks.collision import COLLISION_GROUPS, sphere_target_distance
+from gpjax_isp.tasks.common import TaskValue
+from gpjax_isp.tasks.grasp import GraspWeights, grasp_centre_index, linearise_task, task_layout
 
 __all__ = [
-    "CONVERGED", "CONTACT", "MAX_STEPS", "STALLED", "UNREACHABLE", "NON_FINITE",
-    "RUNNING", "STATUS_NAMES",
+    "FeedbackPhase", "FeedbackStatus",
     "FeedbackConfig", "FeedbackState", "FeedbackResult", "SphereContact",
     "feedback_init", "feedback_step", "run_feedback", "run_feedback_batch",
 ]
 
-RUNNING = -1
-CONVERGED = 0
-CONTACT = 1
-STALLED = 2
-MAX_STEPS = 3
-UNREACHABLE = 4
-NON_FINITE = 5
-STATUS_NAMES = {RUNNING: "running", CONVERGED: "converged", CONTACT: "contact",
-                STALLED: "stalled", MAX_STEPS: "max_steps", UNREACHABLE: "unreachable",
-                NON_FINITE: "non_finite"}
 
-_REACH, _CLOSE, _DONE = 0, 1, 2
+class FeedbackStatus(StatusCode):
+    """How the reach-and-grasp phase of the controller ended (module docstring).
+
+    Members:
+        RUNNING (-1): the reach phase goes on (only inside a FeedbackState).
+        CONVERGED (0): the task cost fell below ``cost_tol``.
+        CONTACT (1): the contact predicate fired.
+        STALLED (2): the move or the step length bound fell below ``stall_tol``.
+        MAX_STEPS (3): the reach budget ``max_steps`` ran out.
+        UNREACHABLE (4): stalled or out of steps with the grasp centre's potential above
+            ``unreachable_potential``.
+        NON_FINITE (5): a value or Jacobian was not finite (also set by the closing phase).
+    """
+    RUNNING = -1
+    CONVERGED = 0
+    CONTACT = 1
+    STALLED = 2
+    MAX_STEPS = 3
+    UNREACHABLE = 4
+    NON_FINITE = 5
+
+
+class FeedbackPhase(StatusCode):
+    """Phase of the controller loop (``FeedbackState.phase``).
+
+    Members:
+        REACH (0): reach and grasp, all TVs.
+        CLOSE (1): closing the fingers (flexion joints only).
+        DONE (2): finished; further cycles are no-ops.
+    """
+    REACH = 0
+    CLOSE = 1
+    DONE = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -96,7 +119,7 @@ class SphereContact:
     """Contact predicate: some robot sphere lies deeper than ``depth`` in the potential.
 
     Uses the first-order distance of
-    :func:`~gpjax_isp.tasks.grasp.sphere_target_distance` (metres for a potential
+    :func:`~gpjax_isp.tasks.collision.sphere_target_distance` (metres for a potential
     that behaves like a signed distance near its surface).
 
     Attributes:
@@ -274,7 +297,7 @@ def feedback_init(robot: Robot, q0, config: FeedbackConfig) -> FeedbackState:
         config: FeedbackConfig.
 
     Returns:
-        FeedbackState, phase 0, status RUNNING.
+        FeedbackState, phase REACH, status RUNNING.
 
     Raises:
         ValueError: for q0 of the wrong shape, an unknown mode.
@@ -288,8 +311,8 @@ def feedback_init(robot: Robot, q0, config: FeedbackConfig) -> FeedbackState:
     inf = jnp.asarray(jnp.inf, q0.dtype)
     k = task_layout(robot)["joint_limits"].stop
     nan = jnp.full((k,), jnp.nan, q0.dtype)
-    return FeedbackState(q=q0, step=i32(0), reach_steps=i32(0), phase=i32(_REACH),
-                         status=i32(RUNNING), task_cost=inf, phase_cost=inf,
+    return FeedbackState(q=q0, step=i32(0), reach_steps=i32(0), phase=i32(FeedbackPhase.REACH),
+                         status=i32(FeedbackStatus.RUNNING), task_cost=inf, phase_cost=inf,
                          step_size=jnp.asarray(config.step_size, q0.dtype),
                          trajectory=traj, tasks=TaskValue(nan, nan, nan))
 
@@ -314,6 +337,80 @@ def _close_selection(robot: Robot, dtype):
     return jnp.asarray(keep, dtype), jnp.asarray(tips, dtype)
 
 
+def _flexion_mask(robot: Robot) -> jax.Array:
+    """(n,) bool, True at the finger flexion joints (the joints the closing phase moves)."""
+    flex = np.zeros(robot.n, bool)
+    flex[robot.layout.flexion] = True
+    return jnp.asarray(flex)
+
+
+def _phase_least_squares(robot: Robot, config: FeedbackConfig, lin, in_close):
+    """The current phase's least squares: residual r (K,), its Jacobian (K, n) and the
+    metric diagonal (n,). Reach and grasp: all TVs, ``config.metric``. Closing: tips to
+    ``close_target``, the hand's collisions and the joint limits; only the flexion joints
+    move (the others get a metric of 1e12)."""
+    dtype = lin.value.dtype
+    keep, tips = _close_selection(robot, dtype)
+    rho = jnp.where(in_close, lin.precision * keep + config.close_precision * tips,
+                    lin.precision)
+    target = jnp.where(in_close & (tips > 0), config.close_target, lin.target)
+    metric = jnp.where(in_close, jnp.where(_flexion_mask(robot), config.close_metric, 1e12),
+                       jnp.asarray(config.metric_vector(robot.n), dtype))
+    sr = jnp.sqrt(rho)
+    return sr * (lin.value - target), sr[:, None] * lin.jacobian, metric
+
+
+def _move(robot: Robot, config: FeedbackConfig, state: FeedbackState, r, jr, metric,
+          phase_cost, in_close):
+    """The clipped least-squares move, dq = -(J^T J + W)^{-1} J^T r, scaled to the adapted
+    step length bound s_k (grows while the phase cost |r|^2 falls, shrinks when it rose).
+
+    Returns:
+        (q_new (n,), s_k (), stalled () bool).
+    """
+    q = state.q
+    lo, hi = _limits(robot, q.dtype)
+    dq = jnp.linalg.solve(jr.T @ jr + jnp.diag(metric), -(jr.T @ r))
+    dq = jnp.where(in_close & ~_flexion_mask(robot), 0.0, dq)
+    s_max = jnp.where(in_close, config.close_step_size, config.step_size)
+    size = jnp.where(phase_cost <= state.phase_cost,
+                     jnp.minimum(state.step_size * config.step_grow, s_max),
+                     state.step_size * config.step_shrink)
+    norm = jnp.linalg.norm(dq)
+    q_new = jnp.clip(q + dq * jnp.minimum(1.0, size / jnp.maximum(norm, 1e-30)), lo, hi)
+    stalled = (jnp.max(jnp.abs(q_new - q)) < config.stall_tol) | (size < config.stall_tol)
+    return q_new, size, stalled
+
+
+def _reach_status(robot: Robot, config: FeedbackConfig, state: FeedbackState, lin,
+                  potential, cost, finite, stalled) -> jax.Array:
+    """() int32 FeedbackStatus of the reach phase at q (checked before moving): RUNNING
+    unless a termination condition of the module docstring holds, in this priority."""
+    f_c = lin.value[task_layout(robot)["hand_potential"]][0]
+    if config.contact_fn is not None:
+        contact = jnp.asarray(config.contact_fn(robot, state.q, lin.kinematics, potential), bool)
+    else:
+        contact = jnp.asarray(False)
+    out_of_steps = state.reach_steps >= config.max_steps
+    far = f_c > config.unreachable_potential
+    S = FeedbackStatus
+    return jnp.select(
+        [~finite, contact, cost <= config.cost_tol, (stalled | out_of_steps) & far,
+         stalled, out_of_steps],
+        [S.NON_FINITE, S.CONTACT, S.CONVERGED, S.UNREACHABLE, S.STALLED, S.MAX_STEPS],
+        S.RUNNING).astype(jnp.int32)
+
+
+def _close_done(robot: Robot, config: FeedbackConfig, state: FeedbackState, lin,
+                finite, stalled) -> jax.Array:
+    """() bool, the closing phase ends: every tip within ``close_tol``, its budget spent,
+    stalled or a non-finite value."""
+    tip_f = lin.value[task_layout(robot)["tips_surface"]]
+    return ((jnp.max(tip_f) <= config.close_tol)
+            | (state.step - state.reach_steps >= config.close_steps)
+            | stalled | ~finite)
+
+
 def feedback_step(robot: Robot, potential, state: FeedbackState,
                   config: FeedbackConfig, weights: GraspWeights | None = None
                   ) -> FeedbackState:
@@ -334,84 +431,39 @@ def feedback_step(robot: Robot, potential, state: FeedbackState,
     Returns:
         The next FeedbackState.
     """
-    q = state.q
-    dtype = q.dtype
-    n = robot.n
-    lo, hi = _limits(robot, dtype)
+    P, S = FeedbackPhase, FeedbackStatus
+    dtype = state.q.dtype
     w = config.weights if weights is None else weights
-    lay = task_layout(robot)
-    in_reach = state.phase == _REACH
-    in_close = state.phase == _CLOSE
+    in_reach = state.phase == P.REACH
+    in_close = state.phase == P.CLOSE
 
     scale = jnp.where(in_close, jnp.asarray(_close_scale(), dtype), 1.0)
-    lin = linearise_task(robot, q, potential, w, config.mode, collision_scale=scale)
-
-    # The two least-squares problems: reach and grasp (all TVs), closing (tips to
-    # close_target, collisions of the hand, joint limits; flexion joints only).
-    keep, tips = _close_selection(robot, dtype)
-    rho = jnp.where(in_close, lin.precision * keep + config.close_precision * tips,
-                    lin.precision)
-    target = jnp.where(in_close & (tips > 0), config.close_target, lin.target)
-    flex = np.zeros(n, bool)
-    flex[robot.layout.flexion] = True
-    metric = jnp.where(in_close, jnp.where(jnp.asarray(flex), config.close_metric, 1e12),
-                       jnp.asarray(config.metric_vector(n), dtype))
-    sr = jnp.sqrt(rho)
-    r = sr * (lin.value - target)
-    jr = sr[:, None] * lin.jacobian
+    lin = linearise_task(robot, state.q, potential, w, config.mode, collision_scale=scale)
+    r, jr, metric = _phase_least_squares(robot, config, lin, in_close)
     phase_cost = jnp.dot(r, r)
     reach_r = jnp.sqrt(lin.precision) * (lin.value - lin.target)
     cost = jnp.where(in_reach, jnp.dot(reach_r, reach_r), state.task_cost)
-    finite = jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(jr))
+    q_new, size, stalled = _move(robot, config, state, r, jr, metric, phase_cost, in_close)
+    finite = jnp.all(jnp.isfinite(r)) & jnp.all(jnp.isfinite(jr)) & jnp.all(jnp.isfinite(q_new))
 
-    dq = jnp.linalg.solve(jr.T @ jr + jnp.diag(metric), -(jr.T @ r))
-    dq = jnp.where(in_close & ~jnp.asarray(flex), 0.0, dq)
-    # Step length: grows while the phase cost falls, shrinks when it rose (overshoot).
-    s_max = jnp.where(in_close, config.close_step_size, config.step_size)
-    size = jnp.where(phase_cost <= state.phase_cost,
-                     jnp.minimum(state.step_size * config.step_grow, s_max),
-                     state.step_size * config.step_shrink)
-    norm = jnp.linalg.norm(dq)
-    q_new = jnp.clip(q + dq * jnp.minimum(1.0, size / jnp.maximum(norm, 1e-30)), lo, hi)
-    finite &= jnp.all(jnp.isfinite(q_new))
-    stalled = (jnp.max(jnp.abs(q_new - q)) < config.stall_tol) | (size < config.stall_tol)
-
-    # Termination of the reach phase, checked at q (before moving).
-    f_c = lin.value[lay["hand_potential"]][0]
-    if config.contact_fn is not None:
-        contact = jnp.asarray(config.contact_fn(robot, q, lin.kinematics, potential), bool)
-    else:
-        contact = jnp.asarray(False)
-    out_of_steps = state.reach_steps >= config.max_steps
-    far = f_c > config.unreachable_potential
-    reach_status = jnp.select(
-        [~finite, contact, cost <= config.cost_tol, (stalled | out_of_steps) & far,
-         stalled, out_of_steps],
-        [NON_FINITE, CONTACT, CONVERGED, UNREACHABLE, STALLED, MAX_STEPS],
-        RUNNING).astype(jnp.int32)
-    reach_ends = reach_status != RUNNING
-    closable = ((reach_status == CONVERGED) | (reach_status == STALLED)
-                | (reach_status == MAX_STEPS)) & (config.close_steps > 0)
-    # Termination of the closing phase.
-    tip_f = lin.value[lay["tips_surface"]]
-    close_done = ((jnp.max(tip_f) <= config.close_tol)
-                  | (state.step - state.reach_steps >= config.close_steps)
-                  | stalled | ~finite)
-
+    reach_status = _reach_status(robot, config, state, lin, potential, cost, finite, stalled)
+    reach_ends = reach_status != S.RUNNING
+    closable = ((reach_status == S.CONVERGED) | (reach_status == S.STALLED)
+                | (reach_status == S.MAX_STEPS)) & (config.close_steps > 0)
+    close_done = _close_done(robot, config, state, lin, finite, stalled)
     starts_close = in_reach & reach_ends & closable
     phase = jnp.where(
-        in_reach, jnp.where(reach_ends, jnp.where(closable, _CLOSE, _DONE), _REACH),
-        jnp.where(in_close & ~close_done, _CLOSE, _DONE)).astype(jnp.int32)
+        in_reach, jnp.where(reach_ends, jnp.where(closable, P.CLOSE, P.DONE), P.REACH),
+        jnp.where(in_close & ~close_done, P.CLOSE, P.DONE)).astype(jnp.int32)
     status = jnp.where(in_reach, reach_status,
-                       jnp.where(in_close & ~finite, NON_FINITE, state.status)
+                       jnp.where(in_close & ~finite, S.NON_FINITE, state.status)
                        ).astype(jnp.int32)
     # Move while the current phase goes on (the closing phase moves from the next cycle).
     move = (in_reach & ~reach_ends) | (in_close & ~close_done)
-    q_next = jnp.where(move, q_new, q)
+    q_next = jnp.where(move, q_new, state.q)
     step = state.step + move.astype(jnp.int32)
     traj = jax.lax.dynamic_update_slice(
         state.trajectory, q_next[None], (jnp.minimum(step, config.budget), jnp.int32(0)))
-    traj = jnp.where(move, traj, state.trajectory)
     inf = jnp.asarray(jnp.inf, dtype)
     return FeedbackState(
         q=q_next, step=step,
@@ -420,7 +472,7 @@ def feedback_step(robot: Robot, potential, state: FeedbackState,
         phase_cost=jnp.where(starts_close, inf, phase_cost),
         step_size=jnp.where(starts_close, jnp.asarray(config.close_step_size, dtype),
                             size),
-        trajectory=traj,
+        trajectory=jnp.where(move, traj, state.trajectory),
         tasks=TaskValue(lin.value, lin.target, lin.precision))
 
 
@@ -435,7 +487,7 @@ def _run_impl(robot: Robot, potential, q0, config: FeedbackConfig,
     state = feedback_init(robot, q0, config)
 
     def cond(s):
-        return (s.phase != _DONE) & (s.step <= config.budget)
+        return (s.phase != FeedbackPhase.DONE) & (s.step <= config.budget)
 
     state = jax.lax.while_loop(
         cond, lambda s: feedback_step(robot, potential, s, config, weights), state)
@@ -454,7 +506,21 @@ def _run_impl(robot: Robot, potential, q0, config: FeedbackConfig,
                           tv_costs=costs, status=state.status)
 
 
-_run = jax.jit(_run_impl, static_argnames=("robot", "config"))
+def _compiled_run(robot: Robot, config: FeedbackConfig, p_axis=None, q_axis=None,
+                  batched: bool = False):
+    """The jitted controller of one (robot, config), built once per robot
+    (``robot.cached``): ``fn(potential, q0, weights)``, vmapped over the given axes when
+    ``batched``."""
+    def build():
+        def run(potential, q0, weights):
+            return _run_impl(robot, potential, q0, config, weights)
+
+        if batched:
+            return jax.jit(lambda p, q, w: jax.vmap(lambda pp, qq: run(pp, qq, w),
+                                                    in_axes=(p_axis, q_axis))(p, q))
+        return jax.jit(run)
+
+    return robot.cached(("feedback", config, batched, p_axis, q_axis), build)
 
 
 def run_feedback(robot: Robot, potential, q0, config: FeedbackConfig = FeedbackConfig(),
@@ -471,15 +537,16 @@ def run_feedback(robot: Robot, potential, q0, config: FeedbackConfig = FeedbackC
             (no recompilation when only precisions change; vmap-able).
 
     Returns:
-        FeedbackResult; ``status`` tells how the reach phase ended (never NaN: a
-        non-finite potential gives NON_FINITE and the last finite posture).
+        FeedbackResult; ``status`` (a FeedbackStatus code) tells how the reach phase
+        ended (never NaN: a non-finite potential gives NON_FINITE and the last finite
+        posture).
 
     Raises:
         ValueError: for q0 of the wrong shape or an unknown grasp mode.
     """
     q0 = _check_q0(robot, q0)
     grasp_centre_index(robot, config.mode)
-    return _run(robot, potential, q0, config, weights)
+    return _compiled_run(robot, config)(potential, q0, weights)
 
 
 def run_feedback_batch(robot: Robot, potentials, q0s, config: FeedbackConfig =
@@ -507,10 +574,4 @@ def run_feedback_batch(robot: Robot, potentials, q0s, config: FeedbackConfig =
     if q_axis is None and potential_axis is None:
         raise ValueError("nothing to batch over: give (B, n) q0s or batched potentials")
     grasp_centre_index(robot, config.mode)
-    return _run_batch(robot, potentials, q0s, config, potential_axis, q_axis, weights)
-
-
-@functools.partial(jax.jit, static_argnames=("robot", "config", "p_axis", "q_axis"))
-def _run_batch(robot, potentials, q0s, config, p_axis, q_axis, weights):
-    return jax.vmap(lambda p, q: _run_impl(robot, p, q, config, weights),
-                    in_axes=(p_axis, q_axis))(potentials, q0s)
+    return _compiled_run(robot, config, potential_axis, q_axis, batched=True)(potentials, q0s, weights)

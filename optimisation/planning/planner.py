@@ -15,7 +15,7 @@ The planner samples K approach directions and, for all of them at once (``vmap``
 
 Then (2) kinematic AICO from the start posture q_0 to it, the final posture as
 an end bias, collision and joint-limit TVs along the trajectory (with the margin
-profile of :func:`~gpjax_isp.tasks.grasp.collision_profile`) and the grasp
+profile of :func:`~gpjax_isp.tasks.collision.collision_profile`) and the grasp
 TVs at t = T; (3) optionally the reversed trajectory is optimised as well.
 
 Both posture stages are damped Gauss-Newton (:mod:`gpjax_isp.optimisation.gauss_newton`) on
@@ -32,38 +32,57 @@ tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian thro
 from __future__ import annotations
 
 import dataclasses
-import functools
 from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpjax_isp.tasks import grasp as tv
-from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.model import GPISP
 from gpjax_isp.potentials import ScaledPotential, unwrap
+from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.robot.model import Robot
+from gpjax_isp.tasks import grasp as tv
+from gpjax_isp.tasks.collision import collision_profile, collision_values, joint_limit_task
+from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
-from gpjax_isp.optimisation.gauss_newton import CONVERGED, MAX_ITER, NON_FINITE, GaussNewtonConfig, gauss_newton
+from gpjax_isp.optimisation.checks import SolverStatus, StatusCode
+from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
 __all__ = [
+    "VARIANCE_POINTS",
     "GraspPlan",
+    "PlanStatus",
     "PlannerConfig",
     "approach_directions",
+    "effective_config",
+    "grasp_collision_scale",
+    "grasp_residual",
     "kinematic_residual",
     "make_planner",
     "plan_grasp",
+    "potential_centre",
     "surface_point_along",
 ]
 
 VARIANCE_POINTS = ("tips", "surface")
 
-# Plan status codes (per plan and per candidate).
-OK = 0
-NOT_CONVERGED = 1
-FAILED = 2
+
+class PlanStatus(StatusCode):
+    """Status of a plan and of each of its candidates (``GraspPlan.status``,
+    ``GraspPlan.candidate_status``).
+
+    Members:
+      OK (0): the solver converged (AICO for a plan, stage 1b Gauss-Newton for a candidate).
+      NOT_CONVERGED (1): a finite result, but the solver's budget ran out first.
+      FAILED (2): a candidate: a stage met a non-finite value (its cost is inf); a plan:
+        no finite candidate or a non-finite trajectory (it is replaced by q_0).
+    """
+
+    OK = 0
+    NOT_CONVERGED = 1
+    FAILED = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -130,8 +149,8 @@ class PlannerConfig:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
         if self.n_random < 0:
             raise ValueError(f"n_random must be >= 0, got {self.n_random}")
-        if self.mode not in tv.MODES:
-            raise ValueError(f"mode must be one of {sorted(tv.MODES)}, got {self.mode!r}")
+        if self.mode not in tv.GRASP_MODES:
+            raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
         if self.variance_point not in VARIANCE_POINTS:
             raise ValueError(f"variance_point must be one of {VARIANCE_POINTS}, got {self.variance_point!r}")
         if len(self.open_fingers) != 7:
@@ -152,13 +171,14 @@ class GraspPlan(NamedTuple):
       total_cost: () AICO cost of the trajectory (transitions + tasks + end bias).
       tv_costs: dict name -> () cost of each TV at the trajectory's end.
       candidate_costs: (K,) grasp task cost of every candidate posture (inf where failed).
-      candidate_status: (K,) per-candidate status: 0 ok, 1 not converged, 2 failed.
+      candidate_status: (K,) int32 PlanStatus of every candidate.
       candidate_postures: (K, n) the candidate postures.
       directions: (K, 3) the approach directions tried.
       pregrasp: (n,) the chosen candidate's pre-grasp posture.
       candidate_pregrasps: (K, n) every candidate's pre-grasp posture (stage 1a).
       aico_cost_history: (sweeps,) accepted AICO cost per sweep.
-      status: () 0 ok, 1 AICO did not converge, 2 no finite candidate or a non-finite plan.
+      status: () int32 PlanStatus: OK, NOT_CONVERGED (AICO did not converge) or FAILED (no
+        finite candidate or a non-finite plan).
     """
 
     trajectory: jax.Array
@@ -270,18 +290,38 @@ def kinematic_residual(robot: Robot, fn):
     return r
 
 
-def _sqrt_weighted(t: tv.TaskValue):
+def _sqrt_weighted(t: TaskValue):
     return jnp.sqrt(t.precision) * (t.value - t.target)
 
 
-def _grasp_residual(robot, config, kin, q, potential, variance_target, collision_scale=None, grasp_mask=1.0):
-    """Stacked residual of all grasp TVs (+ fingertip variance), joint limits, collisions."""
+def grasp_residual(robot: Robot, config: PlannerConfig, kin, q, potential, variance_target,
+                   collision_scale=None, grasp_mask=1.0) -> jax.Array:
+    """Stacked residual of all grasp TVs (+ fingertip variance), joint limits, collisions.
+
+    ``r = sqrt(rho) (y - y*)`` of every grasp TV (``grasp_mask`` times all but the
+    collisions), the joint limits, and with a variance target the fingertip variance
+    residual ``sqrt(variance_precision) (v - v*) / Vmax``; wrap it with
+    :func:`kinematic_residual` to differentiate it.
+
+    Args:
+      robot: the robot.
+      config: PlannerConfig (weights, mode, variance settings).
+      kin: Kinematics at q (all sites and spheres).
+      q: (n,) posture.
+      potential: the belief (an analytic shape or a (scaled) GPISP).
+      variance_target: None, or (3,) fingertip variance targets (needs a GPISP).
+      collision_scale: optional (5,) collision margin multipliers.
+      grasp_mask: () multiplier of the grasp TVs (0 switches them off along a trajectory).
+
+    Returns:
+      (K,) residual, K = 28 (+ 3 with a variance target).
+    """
     tvs = tv.grasp_task(robot, kin, potential, config.weights, config.mode, collision_scale=collision_scale)
     parts = []
     for name in tv.TV_NAMES[:-1]:
         r = _sqrt_weighted(tvs[name])
         parts.append(r if name == "collision" else grasp_mask * r)
-    parts.append(_sqrt_weighted(tv.joint_limit_task(robot, q, config.weights)))
+    parts.append(_sqrt_weighted(joint_limit_task(robot, q, config.weights)))
     if variance_target is not None:
         belief = unwrap(potential)
         read = surface_variance_values if config.variance_point == "surface" else variance_values
@@ -295,29 +335,37 @@ def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
     c = tv.grasp_centre_index(robot, config.mode)
     palm = robot.site_names.index("palm")
     w = config.weights
-    collision = tv.collision_values(robot, kin, potential, w)
+    collision = collision_values(robot, kin, potential, w)
     parts = [
         jnp.sqrt(1e4) * (kin.site_pos[c] - target),
         jnp.sqrt(10.0) * (kin.site_z[palm] + direction),
         jnp.sqrt(10.0) * (q[robot.layout.hand] - jnp.asarray(config.open_fingers, q.dtype)),
         jnp.sqrt(jnp.asarray(w.collision, q.dtype)[:3]) * collision[:3],
-        _sqrt_weighted(tv.joint_limit_task(robot, q, w)),
+        _sqrt_weighted(joint_limit_task(robot, q, w)),
     ]
     return jnp.concatenate(parts)
 
 
 # ------------------------------------------------------------------ planner
-def _grasp_scale(config):
-    """Collision margins of the grasp itself: the trajectory profile at t = T (the hand
-    may touch the target)."""
-    return tv.collision_profile(config.horizon, config.horizon)
+def grasp_collision_scale(config: PlannerConfig) -> jax.Array:
+    """(5,) collision margin multipliers of the grasp itself: the trajectory profile at
+    t = T (the hand may touch the target)."""
+    return collision_profile(config.horizon, config.horizon)
+
+
+def _plan_status(failed, solver_status) -> jax.Array:
+    """() int32 PlanStatus: FAILED where ``failed``, else OK when the solver's
+    SolverStatus is CONVERGED and NOT_CONVERGED otherwise."""
+    converged = solver_status == SolverStatus.CONVERGED
+    return jnp.where(failed, PlanStatus.FAILED,
+                     jnp.where(converged, PlanStatus.OK, PlanStatus.NOT_CONVERGED)).astype(jnp.int32)
 
 
 def _final_costs(robot, config, q, potential, variance_target):
     """Task cost () and per-TV costs at q from one forward-kinematics pass."""
     kin = forward_kinematics(robot, q)
-    scale = _grasp_scale(config)
-    r = _grasp_residual(robot, config, kin, q, potential, variance_target, scale)
+    scale = grasp_collision_scale(config)
+    r = grasp_residual(robot, config, kin, q, potential, variance_target, scale)
     tvs = tv.task_values(robot, q, potential, config.weights, config.mode, kin=kin, collision_scale=scale)
     return jnp.dot(r, r), tv.tv_costs(tvs)
 
@@ -327,13 +375,18 @@ def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
 
     The robot and config are static (closed over); the potential (GPISP or analytic
     shape), q0 (n,), the key and an optional variance target (3,) are arguments, so
-    ``jax.vmap`` over potentials, start postures or keys works.
+    ``jax.vmap`` over potentials, start postures or keys works. Built once per robot and
+    config (``robot.cached``): equal configs share one compiled planner.
+
+    Raises:
+      TypeError: if ``config`` is not a PlannerConfig.
     """
-    return _make_planner(robot, config)
+    if not isinstance(config, PlannerConfig):
+        raise TypeError(f"config must be a PlannerConfig, got {type(config).__name__}")
+    return robot.cached(("planner", config), lambda: _build_planner(robot, config))
 
 
-@functools.lru_cache(maxsize=16)
-def _make_planner(robot: Robot, config: PlannerConfig):
+def _build_planner(robot: Robot, config: PlannerConfig):
     lower = jnp.asarray(robot.q_limits[:, 0])
     upper = jnp.asarray(robot.q_limits[:, 1])
     n = robot.n
@@ -343,13 +396,13 @@ def _make_planner(robot: Robot, config: PlannerConfig):
 
     pre_r = kinematic_residual(robot, lambda kin, q, p: _pregrasp_residual(robot, config, kin, q, *p))
     grasp_r = kinematic_residual(
-        robot, lambda kin, q, p: _grasp_residual(robot, config, kin, q, *p, _grasp_scale(config)))
+        robot, lambda kin, q, p: grasp_residual(robot, config, kin, q, *p, grasp_collision_scale(config)))
 
     def traj_fn(kin, q, p):
         potential, variance_target, t = p
-        scale = tv.collision_profile(t, config.horizon)
+        scale = collision_profile(t, config.horizon)
         mask = (t == config.horizon).astype(q.dtype)
-        return _grasp_residual(robot, config, kin, q, potential, variance_target, scale, mask)
+        return grasp_residual(robot, config, kin, q, potential, variance_target, scale, mask)
 
     traj_r = kinematic_residual(robot, traj_fn)
 
@@ -367,9 +420,9 @@ def _make_planner(robot: Robot, config: PlannerConfig):
             grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target)), pre.q, gn_grasp,
                                  q_ref=pre.q, W=config.posture_metric, lower=lower, upper=upper)
             cost = grasp.cost  # task cost plus the (small) posture metric term
-            failed = (grasp.status == NON_FINITE) | (pre.status == NON_FINITE) | ~jnp.isfinite(cost)
-            status = jnp.where(failed, FAILED, jnp.where(grasp.status == CONVERGED, OK, NOT_CONVERGED))
-            return pre.q, grasp.q, jnp.where(failed, jnp.inf, cost), status
+            failed = ((grasp.status == SolverStatus.NON_FINITE) | (pre.status == SolverStatus.NON_FINITE)
+                      | ~jnp.isfinite(cost))
+            return pre.q, grasp.q, jnp.where(failed, jnp.inf, cost), _plan_status(failed, grasp.status)
 
         pre_q, cand_q, cand_cost, cand_status = jax.vmap(candidate)(dirs)
         best = jnp.argmin(cand_cost)
@@ -389,7 +442,7 @@ def _make_planner(robot: Robot, config: PlannerConfig):
         q_end = traj[-1]
         task_cost, costs = _final_costs(robot, config, q_end, potential, variance_target)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
-        status = jnp.where(~finite, FAILED, jnp.where(res.status == CONVERGED, OK, NOT_CONVERGED))
+        status = _plan_status(~finite, res.status)
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
         return GraspPlan(
             trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
@@ -401,7 +454,24 @@ def _make_planner(robot: Robot, config: PlannerConfig):
     return jax.jit(plan)
 
 
-def plan_grasp(robot: Robot, potential, q0, *, n_directions: int = 16, horizon: int = 24,
+def effective_config(config: PlannerConfig | None = None, *, n_directions: int | None = None,
+                     horizon: int | None = None) -> PlannerConfig:
+    """The settings :func:`plan_grasp` plans with: ``config`` (default ``PlannerConfig()``)
+    with each field given as a keyword (not None) replaced; the config wins otherwise.
+
+    Raises:
+      TypeError: if ``config`` is neither None nor a PlannerConfig.
+      ValueError: for an invalid overriding value (as ``PlannerConfig``).
+    """
+    if config is None:
+        config = PlannerConfig()
+    if not isinstance(config, PlannerConfig):
+        raise TypeError(f"config must be a PlannerConfig or None, got {type(config).__name__}")
+    given = {k: v for k, v in (("n_directions", n_directions), ("horizon", horizon)) if v is not None}
+    return dataclasses.replace(config, **given) if given else config
+
+
+def plan_grasp(robot: Robot, potential, q0, *, n_directions: int | None = None, horizon: int | None = None,
                variance_target=None, key=None, config: PlannerConfig | None = None) -> GraspPlan:
     """Plans a reach-and-grasp trajectory on a potential (GPISP or analytic shape).
 
@@ -409,17 +479,19 @@ def plan_grasp(robot: Robot, potential, q0, *, n_directions: int = 16, horizon: 
       robot: the robot (``gpjax_isp.robot.model.load_robot()``).
       potential: the belief: a GPISP or an analytic shape potential.
       q0: (n,) start posture.
-      n_directions: K approach directions tried in parallel.
-      horizon: T trajectory steps.
+      n_directions: K approach directions tried in parallel; None keeps ``config``'s
+        (16 by default).
+      horizon: T trajectory steps; None keeps ``config``'s (24 by default).
       variance_target: None, or (3,) / scalar fingertip variance targets: 0 for an
         exploit-grasp, ``potential.max_variance`` for an explore-grasp (needs a GPISP).
       key: PRNG key for random extra directions (``config.n_random``); default key 0.
-      config: full settings; ``n_directions`` and ``horizon`` override its fields.
+      config: full settings (default ``PlannerConfig()``); ``n_directions`` and ``horizon``
+        override its fields only when given (:func:`effective_config`).
 
     Returns:
       :class:`GraspPlan`. Failures are status codes, never NaN.
     """
-    cfg = dataclasses.replace(config or PlannerConfig(), n_directions=n_directions, horizon=horizon)
+    cfg = effective_config(config, n_directions=n_directions, horizon=horizon)
     q0 = jnp.asarray(robot.check_q(q0))
     if variance_target is not None:
         if not hasattr(potential, "variance"):

@@ -8,10 +8,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp.optimisation.aico import (
-    CONVERGED,
-    MAX_ITER,
-    NON_FINITE,
-    RUNNING,
+    SolverStatus,
     AICOConfig,
     AICOResult,
     AICOState,
@@ -92,7 +89,7 @@ def test_linear_one_sweep_is_exact(with_bias):
     np.testing.assert_allclose(res.cost, ref, rtol=1e-10)
     np.testing.assert_allclose(res.cost, res.task_cost + res.control_cost + res.bias_cost, rtol=1e-12)
     assert bool(res.accepted[0]) and int(res.sweeps) == 1
-    assert int(res.status) == MAX_ITER  # a large decrease in the only sweep of the budget
+    assert int(res.status) == SolverStatus.MAX_ITER  # a large decrease in the only sweep of the budget
 
 
 def test_linear_damped_sweeps_reach_the_minimiser():
@@ -100,7 +97,7 @@ def test_linear_damped_sweeps_reach_the_minimiser():
     T = A.shape[0] - 1
     res = aico_solve(AICOConfig(T, sweeps=60, tolerance=1e-14), linear_task(A, b), q0, W, q_bias=qb, W_bias=Wb)
     assert rel_err(res.trajectory, exact_minimiser(A, b, W, q0, qb, Wb)) < 1e-6
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == SolverStatus.CONVERGED
     assert np.all(np.diff(np.asarray(res.cost_history)) <= 0)
     parts = trajectory_cost(linear_task(A, b), res.trajectory, W, q_bias=qb, W_bias=Wb)
     np.testing.assert_allclose(parts.cost, res.cost, rtol=1e-12)
@@ -165,7 +162,7 @@ def test_arm_monotone_and_reaches(arm_solve):
     initial = float(trajectory_cost(arm_task(target), jnp.tile(Q0, (T_ARM + 1, 1)), jnp.eye(3)).cost)
     assert hist[0] <= initial and float(res.cost) < 1e-3 * initial
     assert np.any(np.asarray(res.accepted))
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == SolverStatus.CONVERGED
     assert float(jnp.linalg.norm(fk3(res.trajectory[-1]) - target)) < 1e-3
     assert float(jnp.linalg.norm(fk3(res.trajectory[T_ARM // 2]) - VIA)) < 1e-3
     np.testing.assert_array_equal(res.trajectory[0], Q0)
@@ -175,10 +172,10 @@ def test_step_loop_equals_solve(arm_solve):
     target = TARGETS[1]
     task = arm_task(target)
     state = aico_init(ARM_CONFIG, task, Q0, jnp.eye(3))
-    assert isinstance(state, AICOState) and int(state.status) == RUNNING
+    assert isinstance(state, AICOState) and int(state.status) == SolverStatus.RUNNING
     step = jax.jit(lambda s: aico_step(ARM_CONFIG, task, s))
     costs = [float(state.cost)]
-    while int(state.status) == RUNNING and int(state.sweep) < ARM_CONFIG.sweeps:
+    while int(state.status) == SolverStatus.RUNNING and int(state.sweep) < ARM_CONFIG.sweeps:
         state = step(state)
         costs.append(float(state.cost))
     assert np.all(np.diff(costs) <= 0)
@@ -240,7 +237,7 @@ def test_non_finite_proposals_are_rejected():
     task = lambda t, q: jnp.where(t == T, 10.0 * (jnp.log(q[:1]) - jnp.log(0.1)), 0.0)
     res = aico_solve(AICOConfig(T, damping=0.0, sweeps=50), task, jnp.array([5.0, 0.0]), 1e-3)
     assert not bool(res.accepted[0])
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == SolverStatus.CONVERGED
     assert np.all(np.isfinite(np.asarray(res.trajectory)))
     np.testing.assert_allclose(res.trajectory[-1, 0], 0.1, rtol=1e-4)
 
@@ -248,7 +245,7 @@ def test_non_finite_proposals_are_rejected():
 def test_non_finite_start():
     bad = lambda t, q: jnp.sqrt(q[:1] - 10.0)  # NaN everywhere near the start
     res = aico_solve(AICOConfig(4, sweeps=3), bad, Q0, jnp.eye(3))
-    assert int(res.status) == NON_FINITE and int(res.sweeps) == 0
+    assert int(res.status) == SolverStatus.NON_FINITE and int(res.sweeps) == 0
     np.testing.assert_array_equal(res.trajectory, jnp.tile(Q0, (5, 1)))
     assert not np.any(np.asarray(res.accepted))
 

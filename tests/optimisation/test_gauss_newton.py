@@ -7,10 +7,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp.optimisation.gauss_newton import (
-    CONVERGED,
-    MAX_ITER,
-    NON_FINITE,
-    RUNNING,
+    SolverStatus,
     GaussNewtonConfig,
     GaussNewtonResult,
     gauss_newton,
@@ -46,7 +43,7 @@ def targets(m, seed=0):
 def test_rosenbrock_converges():
     res = gauss_newton(rosenbrock, jnp.array([-1.2, 1.0]))
     assert isinstance(res, GaussNewtonResult)
-    assert int(res.status) == CONVERGED and bool(res.converged)
+    assert int(res.status) == SolverStatus.CONVERGED and bool(res.converged)
     np.testing.assert_allclose(res.q, [1.0, 1.0], atol=1e-8)
     assert float(res.cost) < 1e-16
     assert 0 < int(res.iterations) <= 50
@@ -55,7 +52,7 @@ def test_rosenbrock_converges():
 def test_arm_reaches_point():
     target = jnp.array([0.9, 0.8])
     res = gauss_newton(reach(target), jnp.array([0.1, 0.2]))
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == SolverStatus.CONVERGED
     np.testing.assert_allclose(fk2(res.q), target, atol=1e-8)
 
 
@@ -70,7 +67,7 @@ def test_regulariser_gives_normal_equation_solution():
     res = gauss_newton(lambda q: jnp.asarray(A) @ q - b, jnp.zeros(4), GaussNewtonConfig(damping=0.0),
                        q_ref=q_ref, W=W)
     np.testing.assert_allclose(res.q, exact, rtol=1e-10, atol=1e-12)
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == SolverStatus.CONVERGED
 
 
 def test_jit_equals_eager():
@@ -91,7 +88,7 @@ def test_vmap_equals_loop():
         single = solve(tg[i])
         for a, b in zip(single, batched):
             np.testing.assert_allclose(a, b[i], rtol=1e-10, atol=1e-12)
-    assert np.all(np.asarray(batched.status) == CONVERGED)
+    assert np.all(np.asarray(batched.status) == SolverStatus.CONVERGED)
     err = jax.vmap(lambda q, t: jnp.linalg.norm(fk2(q) - t))(batched.q, tg)
     assert float(err.max()) < 1e-6
 
@@ -102,13 +99,13 @@ def test_accepted_cost_never_increases():
     state = gauss_newton_init(residual, jnp.array([0.05, 0.05]), config)
     step = jax.jit(lambda s: gauss_newton_step(residual, s, config))
     costs, accepted = [float(state.cost)], []
-    while int(state.status) == RUNNING and int(state.iteration) < 60:
+    while int(state.status) == SolverStatus.RUNNING and int(state.iteration) < 60:
         prev = float(state.cost)
         state = step(state)
         accepted.append(bool(state.accepted))
         assert float(state.cost) <= prev
         costs.append(float(state.cost))
-    assert int(state.status) == CONVERGED
+    assert int(state.status) == SolverStatus.CONVERGED
     assert any(accepted) and costs[-1] < 1e-12
     # a finished state is left alone
     again = step(state)
@@ -132,18 +129,18 @@ def test_non_finite_steps_rejected():
     residual = lambda q: jnp.array([jnp.log(q[0]) - jnp.log(0.1)])
     res = gauss_newton(residual, jnp.array([5.0]), GaussNewtonConfig(damping=0.0, max_iter=100))
     assert np.all(np.isfinite(np.asarray(res.q)))
-    assert int(res.status) == CONVERGED
+    assert int(res.status) == SolverStatus.CONVERGED
     np.testing.assert_allclose(res.q, [0.1], rtol=1e-8)
 
 
 def test_non_finite_start_and_max_iter():
     residual = lambda q: jnp.array([jnp.log(q[0])])
     res = gauss_newton(residual, jnp.array([-1.0]))
-    assert int(res.status) == NON_FINITE and not bool(res.converged)
+    assert int(res.status) == SolverStatus.NON_FINITE and not bool(res.converged)
     np.testing.assert_array_equal(res.q, [-1.0])
     assert int(res.iterations) == 0
     res = gauss_newton(rosenbrock, jnp.array([-1.2, 1.0]), GaussNewtonConfig(max_iter=2))
-    assert int(res.status) == MAX_ITER and int(res.iterations) == 2
+    assert int(res.status) == SolverStatus.MAX_ITER and int(res.iterations) == 2
 
 
 def test_float32():

@@ -172,7 +172,7 @@ def test_coupling(robot, configs):
     np.testing.assert_allclose(batched, configs @ robot.coupling.T, atol=1e-15)
     # f2_base limits are the mirror image of the coupled dof's
     f2 = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, "f2_base")
-    np.testing.assert_allclose(m.jnt_range[f2], -robot.q_limits[7][::-1])
+    np.testing.assert_allclose(m.jnt_range[f2], -robot.q_limits[robot.layout.coupled][::-1])
 
 
 def test_spheres_cover_capsules(robot):

@@ -1,10 +1,10 @@
 """Grasp task variables: values at constructed configurations, Jacobians against finite
 differences through forward_kinematics, the closed-form tips-aligned Jacobian (thesis
-A.3) against autodiff, collision / table / joint-limit costs, bad input, vmap.
+A.3) against autodiff, bad input, vmap (collision and joint-limit TVs: test_collision.py).
 
 Compiled functions are shared through module fixtures: the geometric kinematic
-Jacobian (make_kinematics cache), one jitted linearisation and one jitted batch of TV
-values; the rest runs eagerly on small inputs.
+Jacobian (make_kinematics cache), and one compile of the linearisation together with
+the TV values for the finite differences; the rest runs eagerly on small inputs.
 """
 
 import dataclasses
@@ -15,6 +15,8 @@ import numpy as np
 import pytest
 
 from gpjax_isp.tasks import grasp as tv
+from gpjax_isp.tasks.collision import sphere_target_distance
+from gpjax_isp.tasks.common import blend
 from gpjax_isp.robot.kinematics import make_kinematics
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.shapes import Box, Sphere
@@ -38,7 +40,8 @@ def q_test(robot):
     """Home posture, perturbed; the f1 distal joint inside its joint-limit margin."""
     rng = np.random.default_rng(1)
     q = robot.q_home + 0.05 * rng.standard_normal(robot.n)
-    q[9] = robot.q_limits[9, 1] - 0.02
+    f1_distal = robot.layout.distal(1)
+    q[f1_distal] = robot.q_limits[f1_distal, 1] - 0.02
     return jnp.asarray(q)
 
 
@@ -48,10 +51,10 @@ def kin_test(kin_fns, q_test):
 
 
 @pytest.fixture(scope="module")
-def near_sphere(kin_test):
+def near_sphere(robot, kin_test):
     """A sphere through the thumb tip's neighbourhood: the tips sit near its surface,
     some hand spheres inside its margin (active collision TVs)."""
-    tips = np.asarray(kin_test.value.site_pos[2:])
+    tips = np.asarray(kin_test.value.site_pos[np.asarray(robot.tip_index)])
     centre = tips.mean(axis=0)
     radius = float(np.linalg.norm(tips - centre, axis=1).mean()) + 0.003
     return Sphere.create(jnp.asarray(centre + np.array([0.004, -0.003, 0.002])), radius,
@@ -64,15 +67,19 @@ def weights():
 
 
 @pytest.fixture(scope="module")
-def linearise(robot, weights):
-    return jax.jit(lambda q, p: tv.linearise_task(robot, q, p, weights, "precision"))
+def fd_check(robot, weights, q_test, near_sphere):
+    """(linearisation at q_test, stacked TV values (2n + 1, K) at q_test + h e_j,
+    q_test - h e_j and q_test), from one compile."""
+    eye = jnp.eye(robot.n) * FD_STEP
 
-
-@pytest.fixture(scope="module")
-def values_batch(robot, weights):
     def values(q, p):
-        return tv._stack(tv.task_values(robot, q, p, weights, "precision")).value
-    return jax.jit(jax.vmap(values, in_axes=(0, None)))
+        return tv.stack_task_values(tv.task_values(robot, q, p, weights, "precision")).value
+
+    def both(q, p):
+        qs = jnp.concatenate([q + eye, q - eye, q[None]])
+        return tv.linearise_task(robot, q, p, weights, "precision"), jax.vmap(values, in_axes=(0, None))(qs, p)
+
+    return jax.jit(both)(q_test, near_sphere)
 
 
 # --------------------------------------------------------------------------- values
@@ -139,18 +146,18 @@ def test_grasp_task_layout_targets_and_precisions(robot, kin_test, near_sphere, 
     np.testing.assert_allclose(tvs["fingers_oppose"].target, [0.0])
     # Algorithm 1: reach precisions fall and grasp precisions rise as f falls.
     w = weights
-    b = float(tv.blend(tvs["hand_potential"].value[0], w.blend_potential))
+    b = float(blend(tvs["hand_potential"].value[0], w.blend_potential))
     np.testing.assert_allclose(tvs["hand_potential"].precision,
                                [w.hand_potential * (w.hand_potential_floor
                                                     + (1 - w.hand_potential_floor) * b)])
     f_tips = np.asarray(tvs["tips_surface"].value)
-    bt = np.asarray(tv.blend(f_tips, w.blend_potential))
+    bt = np.asarray(blend(f_tips, w.blend_potential))
     np.testing.assert_allclose(tvs["tips_surface"].precision,
                                w.tips_surface * (w.tips_surface_floor
                                                  + (1 - w.tips_surface_floor) * (1 - bt)))
     r = tv.task_residual(robot, q_test, near_sphere, weights, "precision",
                          kin=kin_test.value)
-    st = tv._stack(tvs)
+    st = tv.stack_task_values(tvs)
     np.testing.assert_allclose(r, np.sqrt(st.precision) * (st.value - st.target),
                                rtol=1e-10, atol=1e-14)
     np.testing.assert_allclose(tv.task_cost(robot, q_test, near_sphere, weights,
@@ -158,27 +165,15 @@ def test_grasp_task_layout_targets_and_precisions(robot, kin_test, near_sphere, 
                                sum(tv.tv_costs(tvs).values()), rtol=1e-10)
 
 
-def test_blend_and_hinge():
-    np.testing.assert_allclose(tv.smoothstep(jnp.array([-1.0, 0.0, 0.5, 1.0, 2.0])),
-                               [0, 0, 0.5, 1, 1])
-    h = tv.smooth_hinge(jnp.array([-1.0, 0.0, 0.0005, 0.001, 0.01]), 0.001)
-    np.testing.assert_allclose(h, [0, 0, 0.000125, 0.0005, 0.0095])
-    assert float(tv.blend(0.0, 0.5)) == 0.0 and float(tv.blend(0.6, 0.5)) == 1.0
-
-
 # --------------------------------------------------------------------------- Jacobians
 
 
-def test_jacobian_matches_finite_differences(robot, q_test, near_sphere, linearise,
-                                             values_batch):
-    lin = linearise(q_test, near_sphere)
+def test_jacobian_matches_finite_differences(robot, fd_check):
+    lin, v = fd_check
     # The constructed object activates collision and joint-limit terms.
     lay = tv.task_layout(robot)
     assert float(jnp.max(lin.value[lay["collision"]])) > 0
     assert float(jnp.max(lin.value[lay["joint_limits"]])) > 0
-    eye = jnp.eye(robot.n) * FD_STEP
-    qs = jnp.concatenate([q_test + eye, q_test - eye, q_test[None]])
-    v = values_batch(qs, near_sphere)
     fd = (v[:robot.n] - v[robot.n:2 * robot.n]).T / (2 * FD_STEP)   # (K, n)
     np.testing.assert_allclose(lin.value, v[-1], rtol=1e-12, atol=1e-14)
     scale = np.maximum(np.abs(fd).max(axis=1, keepdims=True), 1e-3)
@@ -200,99 +195,11 @@ def test_tips_aligned_closed_form_equals_autodiff(robot, kin_test, near_sphere, 
     np.testing.assert_allclose(closed, auto, rtol=1e-9, atol=1e-9 * np.abs(auto).max())
 
 
-def test_closed_form_matches_linearisation_rows(robot, q_test, kin_test, near_sphere,
-                                                linearise):
-    lin = linearise(q_test, near_sphere)
+def test_closed_form_matches_linearisation_rows(robot, kin_test, near_sphere, fd_check):
+    lin = fd_check[0]
     rows = lin.jacobian[tv.task_layout(robot)["tips_aligned"]]
     closed = tv.tips_aligned_jacobian(robot, kin_test.value, kin_test.jac, near_sphere)
     np.testing.assert_allclose(rows, closed, rtol=1e-8, atol=1e-9)
-
-
-# --------------------------------------------------------------------------- collisions
-
-
-def test_collisions_zero_when_far_positive_when_overlapping(robot, kin_fns):
-    k = kin_fns.jacobian(jnp.asarray(robot.q_home)).value
-    far = Sphere.create(jnp.array([0.9, 0.4, 0.05]), 0.04, scale=10.0)
-    w = tv.GraspWeights()
-    np.testing.assert_allclose(tv.collision_values(robot, k, far, w), np.zeros(5), atol=1e-8)
-    g = {n: i for i, n in enumerate(tv.COLLISION_GROUPS)}
-
-    def moved(i, x):
-        return k._replace(sphere_pos=k.sphere_pos.at[i].set(x))
-
-    arm, hand = robot.sphere_index("arm"), robot.sphere_index("hand")
-    i, j = robot.sphere_pairs("arm")[0]
-    y = tv.collision_values(robot, moved(i, k.sphere_pos[j]), far, w)
-    assert y[g["arm_arm"]] > 0.05
-    i, j = robot.sphere_pairs("hand")[-1]
-    y = tv.collision_values(robot, moved(i, k.sphere_pos[j]), far, w)
-    assert y[g["hand_hand"]] > 0.01 and y[g["arm_arm"]] < 1e-8
-    i, j = robot.sphere_pairs("hand", "arm")[0]
-    y = tv.collision_values(robot, moved(i, k.sphere_pos[j]), far, w)
-    assert y[g["hand_arm_world"]] > 0.01
-    # Hand sphere inside the target; arm sphere inside the target.
-    y = tv.collision_values(robot, moved(hand[0], far.center), far, w)
-    assert y[g["hand_target"]] > 0.04 and y[g["arm_world"]] < 1e-8
-    y = tv.collision_values(robot, moved(arm[-1], far.center), far, w)
-    assert y[g["arm_world"]] > 0.04
-    # Margins: a pair just outside contact still costs within its margin.
-    r0, r1 = robot.spheres.radius[i], robot.spheres.radius[j]
-    x = k.sphere_pos[j] + jnp.array([r0 + r1 + 0.005, 0.0, 0.0])
-    y = tv.collision_values(robot, moved(i, x), far, w)
-    assert 0 < y[g["hand_arm_world"]] < 0.006
-    # Profiles scale the margins: the hand-target margin vanishes at the end.
-    prof = tv.collision_profile(jnp.array([0, 10]), 10)
-    np.testing.assert_allclose(prof, [[1, 1, 1, 1, 1], [1, 1, 1, 0, 0.5]])
-    # A target 5 mm from the nearest hand sphere (within the 1 cm hand-target margin).
-    radii = jnp.asarray(robot.spheres.radius[hand])
-    for p, e in ((p, e) for p in hand for e in np.vstack([np.eye(3), -np.eye(3)])):
-        c = k.sphere_pos[p] + (robot.spheres.radius[p] + 0.035) * jnp.asarray(e)
-        near = Sphere.create(c, 0.03, scale=10.0)
-        dmin = float(jnp.min(tv.sphere_target_distance(near, k.sphere_pos[hand], radii)))
-        if 0.003 < dmin < 0.008:
-            break
-    else:
-        pytest.fail("no target placement found")
-    y1 = tv.collision_values(robot, k, near, w)
-    y0 = tv.collision_values(robot, k, near, w, scale=prof[1])
-    assert y1[g["hand_target"]] > 0 and y0[g["hand_target"]] < 1e-8
-
-
-def test_table_distance_and_cost(robot, kin_fns):
-    r = jnp.array([0.01, 0.01, 0.01, 0.01])
-    x = jnp.array([[0.6, 0.0, 0.05], [0.6, 0.0, -0.01], [0.1, 0.0, -0.01],
-                   [1.15, 0.0, 0.0]])
-    d = tv.sphere_table_distance(robot, x, r)
-    # Above the top, below the top (inside the 5 cm slab), beside the table's near edge
-    # (x = 0.25), beyond the far edge (x = 1.05).
-    np.testing.assert_allclose(d, [0.04, -0.02, 0.14, 0.09], atol=1e-12)
-    k = kin_fns.jacobian(jnp.asarray(robot.q_home)).value
-    far = Sphere.create(jnp.array([0.9, 0.4, 0.05]), 0.04, scale=10.0)
-    w = tv.GraspWeights()
-    hand = robot.sphere_index("hand")
-    low = k._replace(sphere_pos=k.sphere_pos.at[hand[0]].set(jnp.array([0.6, 0.0, -0.005])))
-    y = tv.collision_values(robot, low, far, w)
-    assert y[tv.COLLISION_GROUPS.index("hand_arm_world")] > 0.01
-
-
-def test_target_distance_first_order(robot):
-    s = Sphere.create(jnp.zeros(3), 0.05, scale=10.0)
-    x = jnp.array([[0.0, 0.0, 0.052], [0.0, 0.048, 0.0], [0.3, 0.0, 0.0]])
-    d = tv.sphere_target_distance(s, x, jnp.zeros(3))
-    np.testing.assert_allclose(d[:2], [0.002, -0.002], atol=1e-4)
-    assert d[2] > 0.25
-
-
-def test_joint_limit_cost(robot):
-    w = tv.GraspWeights()
-    assert float(jnp.max(tv.joint_limit_values(robot, jnp.asarray(robot.q_home), w))) == 0
-    q = jnp.asarray(robot.q_home).at[1].set(robot.q_limits[1, 1])
-    y = tv.joint_limit_values(robot, q, w)
-    np.testing.assert_allclose(y[1], w.joint_margin - w.joint_hinge_width / 2)
-    assert np.count_nonzero(np.asarray(y)) == 1
-    q = jnp.asarray(robot.q_home).at[7].set(robot.q_limits[7, 0] + 0.04)
-    assert 0 < float(tv.joint_limit_values(robot, q, w)[7]) < 0.01
 
 
 # --------------------------------------------------------------------------- input, vmap
@@ -329,7 +236,7 @@ def test_vmap_over_potentials_and_weights(robot, kin_test):
         return jnp.concatenate([
             tv.hand_potential(robot, k, p), tv.hand_axis(robot, k, p),
             tv.tips_surface(robot, k, p), tv.tips_aligned(robot, k, p),
-            tv.sphere_target_distance(p, k.sphere_pos, radii)])
+            sphere_target_distance(p, k.sphere_pos, radii)])
 
     out = jax.vmap(f)(batch)
     for i in range(3):
@@ -341,6 +248,6 @@ def test_vmap_over_potentials_and_weights(robot, kin_test):
     # Weights are a pytree: a batch of precisions goes through vmap.
     ws = jax.tree.map(lambda a: jnp.stack([jnp.asarray(a, float)] * 2), w)
     ws = dataclasses.replace(ws, tips_surface=jnp.array([1.0, 2.0]))
-    prec = jax.vmap(lambda ww: tv._precisions(robot, k, box, ww, "power", 0.1,
+    prec = jax.vmap(lambda ww: tv.grasp_precisions(robot, k, box, ww, "power", 0.1,
                                               jnp.array([0.0, 0.2, 1.0]))["tips_surface"])(ws)
     np.testing.assert_allclose(prec[1], 2 * prec[0])

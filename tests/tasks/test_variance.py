@@ -7,6 +7,8 @@ once each; the latter reuses ``make_kinematics(robot)`` (jacfwd through MJX), wh
 kinematics tests compile as well.
 """
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -17,7 +19,7 @@ from gpjax_isp import GPISP, posterior
 from gpjax_isp.robot.kinematics import (Kinematics, kinematics_jacobian,
                                   make_kinematics)
 from gpjax_isp.robot.model import load_robot
-from gpjax_isp.tasks.grasp import TaskValue
+from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.geometry.variance_field import (PROJECTION_EPS, explore_mask, surface_projection,
                                                surface_variance, tangential_variance_gradient,
                                                variance_gradient_parts, variance_targets)
@@ -210,7 +212,11 @@ def test_bad_input(robot, model, home):
 
 # ------------------------------------------------------------------ surface variance
 
+# Jitted: eager, the vmapped gradient through the GP ran op by op (about 20 s a test).
+surface_variance_gradient = jax.jit(jax.vmap(jax.grad(lambda xi, m: surface_variance(m, xi)), in_axes=(0, None)))
 
+
+@functools.partial(jax.jit, static_argnames="steps")
 def _on_surface(model, x, steps=30):
     for _ in range(steps):
         m, n = posterior.mean_and_gradient(model, x)
@@ -252,7 +258,7 @@ def test_surface_variance_gradient_is_tangential_on_the_surface(model):
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     x = _on_surface(model, jnp.asarray(CENTRE + RADIUS * u))
     assert float(jnp.max(jnp.abs(model.mean(x)))) < 1e-12
-    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
+    grad = surface_variance_gradient(x, model)
     np.testing.assert_allclose(np.asarray(grad), np.asarray(tangential_variance_gradient(model, x)),
                                rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(np.asarray(surface_variance(model, x)), np.asarray(model.variance(x)),
@@ -265,9 +271,10 @@ def test_surface_variance_gradient_is_tangential_on_the_surface(model):
 def test_surface_variance_gradient_matches_finite_differences(model):
     rng = np.random.default_rng(9)
     x = jnp.asarray(CENTRE + rng.uniform(-0.06, 0.06, size=(4, 3)))
-    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
+    grad = surface_variance_gradient(x, model)
     h = 1e-6
-    fd = np.stack([(np.asarray(surface_variance(model, x + h * e)) - np.asarray(surface_variance(model, x - h * e)))
+    value = jax.jit(surface_variance)
+    fd = np.stack([(np.asarray(value(model, x + h * e)) - np.asarray(value(model, x - h * e)))
                    / (2 * h) for e in np.eye(3)], 1)
     np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5, atol=1e-9 * float(model.max_variance))
 
@@ -277,8 +284,9 @@ def test_surface_variance_values_on_tips_vmap_and_float32(robot, model):
     from gpjax_isp.tasks.variance import surface_variance_values
 
     qs = jnp.stack([jnp.asarray(robot.q_home), jnp.asarray(robot.q_home) + 0.05])
-    kin = jax.vmap(lambda q: forward_kinematics(robot, q))(qs)
-    vals = jax.vmap(lambda k: surface_variance_values(robot, k, model))(kin)
+    # Jitted: eager, the vmap over MJX kinematics ran op by op (36 s).
+    kin = jax.jit(jax.vmap(lambda q: forward_kinematics(robot, q)))(qs)
+    vals = jax.jit(jax.vmap(lambda k, m: surface_variance_values(robot, k, m), in_axes=(0, None)))(kin, model)
     tips = np.asarray(kin.site_pos)[:, np.asarray(robot.tip_index)]
     np.testing.assert_allclose(np.asarray(vals), np.stack([np.asarray(surface_variance(model, t)) for t in tips]),
                                rtol=1e-12)

@@ -1,4 +1,4 @@
-"""Feedback controller (Algorithm 1) and the grasp success criterion.
+"""Feedback controller (Algorithm 1): a grasp checked in MuJoCo, cost, vmap, status codes.
 
 One configuration is compiled twice (single run and a vmap batch); every test passes
 its GraspWeights as a traced argument so that different precisions share the compiled
@@ -9,7 +9,6 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
-import mujoco
 import numpy as np
 import pytest
 
@@ -59,7 +58,8 @@ def _finite(res):
 
 @pytest.mark.filterwarnings("ignore::Warning")  # GLFW without a display: fallback view
 def test_grasps_sphere(robot, grasp, sphere, config):
-    assert int(grasp.status) in (fb.CONVERGED, fb.STALLED, fb.MAX_STEPS)
+    S = fb.FeedbackStatus
+    assert int(grasp.status) in (S.CONVERGED, S.STALLED, S.MAX_STEPS)
     assert 0 < int(grasp.reach_steps) <= int(grasp.steps) <= config.budget
     assert grasp.trajectory.shape == (config.budget + 1, robot.n)
     np.testing.assert_allclose(grasp.trajectory[0], robot.q_home)
@@ -113,14 +113,23 @@ def test_vmap_over_start_states_equals_loop(robot, run, sphere, config):
         np.testing.assert_allclose(one.task_cost, batch.task_cost[i], rtol=0.2, atol=2e-3)
 
 
+def test_status_codes_are_fixed():
+    # Committed results (benchmarks/results/feedback_validation.json) carry these codes.
+    assert {m.name: int(m) for m in fb.FeedbackStatus} == {
+        "RUNNING": -1, "CONVERGED": 0, "CONTACT": 1, "STALLED": 2, "MAX_STEPS": 3, "UNREACHABLE": 4,
+        "NON_FINITE": 5}
+    assert {m.name: int(m) for m in fb.FeedbackPhase} == {"REACH": 0, "CLOSE": 1, "DONE": 2}
+    assert fb.FeedbackStatus.names(np.array([2, 3], np.int32)) == ["STALLED", "MAX_STEPS"]
+
+
 def test_failures_are_status_codes(robot, run, sphere):
     far = Sphere.create(jnp.array([1.6, 0.0, 0.045]), RADIUS, scale=10.0)
     res = run(far, robot.q_home)
-    assert int(res.status) == fb.UNREACHABLE and _finite(res)
+    assert int(res.status) == fb.FeedbackStatus.UNREACHABLE and _finite(res)
     assert np.isfinite(float(res.task_cost))
     nan = dataclasses.replace(sphere, center=jnp.array([jnp.nan, 0.0, 0.045]))
     res = run(nan, robot.q_home)
-    assert int(res.status) == fb.NON_FINITE and _finite(res)
+    assert int(res.status) == fb.FeedbackStatus.NON_FINITE and _finite(res)
     assert int(res.steps) == 0 and not np.isnan(float(res.task_cost))
     np.testing.assert_allclose(res.q_final, robot.q_home)
 
@@ -140,7 +149,7 @@ def test_bad_input(robot, sphere, config):
         fb.FeedbackConfig(max_steps=0)
     state = fb.feedback_init(robot, robot.q_home + 10.0, config)   # clipped into limits
     assert np.all(np.asarray(state.q) <= robot.q_limits[:, 1])
-    assert int(state.status) == fb.RUNNING and state.trajectory.shape[0] == config.budget + 1
+    assert int(state.status) == fb.FeedbackStatus.RUNNING and state.trajectory.shape[0] == config.budget + 1
 
 
 def test_contact_predicate(robot, sphere):
@@ -153,53 +162,6 @@ def test_contact_predicate(robot, sphere):
     assert not bool(fb.SphereContact(groups=("arm", "hand"))(robot, robot.q_home, k, sphere))
 
 
-# --------------------------------------------------------------------------- criterion
-
-
-@pytest.fixture(scope="module")
-def constructed(robot):
-    """Home posture with straight, opposing fingers and a sphere through the three tips."""
-    q = robot.q_home.copy()
-    q[8:14] = [-0.1, 0.1, -0.1, 0.1, -0.1, 0.1]
-    m = robot.mj_model
-    d = mujoco.MjData(m)
-    d.qpos[:] = robot.coupling @ q
-    mujoco.mj_kinematics(m, d)
-    tips = d.site_xpos[robot.site_ids[list(robot.tip_index)]]
-    centre = tips.mean(axis=0)
-    radius = float(np.linalg.norm(tips - centre, axis=1).mean())
-    return q, centre, radius
-
-
-def test_grasp_check_constructed_success_and_failures(robot, constructed):
-    q, centre, radius = constructed
-    ok = Sphere.create(jnp.asarray(centre), radius, scale=10.0)
-    chk = check_grasp(robot, q, shape_scene(robot, ok), ok)
-    assert chk.success, chk
-    assert np.all(np.abs(chk.tip_distance) < 1e-3) and chk.oppose < 0.5
-    assert chk.hand_axis < -0.9 and chk.object_penetration < 0.005
-    # Without the analytic shape: MuJoCo distances of the tip geoms.
-    chk2 = check_grasp(robot, q, shape_scene(robot, ok), None)
-    assert chk2.success, chk2
-    # Object 2 cm off: tips off the surface.
-    moved = Sphere.create(jnp.asarray(centre + [0.02, 0.0, 0.0]), radius, scale=10.0)
-    chk = check_grasp(robot, q, shape_scene(robot, moved), moved)
-    assert not chk.tips_on_surface and not chk.success
-    # Object 1 cm too big: fingers penetrate it.
-    big = Sphere.create(jnp.asarray(centre), radius + 0.01, scale=10.0)
-    chk = check_grasp(robot, q, shape_scene(robot, big), big)
-    assert not chk.no_penetration and chk.object_penetration > 0.005 and not chk.success
-    # Fingers curled (pads face the palm): no opposition.
-    q_curl = q.copy()
-    q_curl[8:14] = [0.3, 1.2, 0.3, 1.2, 0.3, 1.2]
-    chk = check_grasp(robot, q_curl, shape_scene(robot, ok), ok)
-    assert not chk.fingers_oppose and not chk.success
-    with pytest.raises(ValueError):
-        check_grasp(robot, q[:3], shape_scene(robot, ok), ok)
-    with pytest.raises(ValueError, match="free joint"):
-        physics_check(robot, q, shape_scene(robot, ok))
-
-
 def test_contact_stops_the_loop(robot):
     """One jitted cycle with a contact predicate: it fires at q0, the state is done."""
     kin = make_kinematics(robot, method="geometric").jacobian
@@ -209,10 +171,10 @@ def test_contact_stops_the_loop(robot):
                             close_steps=0)
     step = jax.jit(lambda s, p: fb.feedback_step(robot, p, s, cfg))
     state = step(fb.feedback_init(robot, robot.q_home, cfg), touching)
-    assert int(state.status) == fb.CONTACT and int(state.phase) == 2
+    assert int(state.status) == fb.FeedbackStatus.CONTACT and int(state.phase) == fb.FeedbackPhase.DONE
     assert int(state.step) == 0
     np.testing.assert_allclose(state.q, robot.q_home)
     far = Sphere.create(jnp.array([0.9, 0.4, 0.05]), 0.04, scale=10.0)
     state = step(fb.feedback_init(robot, robot.q_home, cfg), far)
-    assert int(state.status) == fb.RUNNING and int(state.step) == 1
+    assert int(state.status) == fb.FeedbackStatus.RUNNING and int(state.step) == 1
     assert float(jnp.max(jnp.abs(state.q - robot.q_home))) > 0

@@ -1,33 +1,37 @@
 """Batched grasp planner: directions, ray search, custom-JVP residuals, a full plan
-replayed in MuJoCo, and batching over potentials."""
+replayed in MuJoCo, the config/keyword rule, and explore against exploit grasps.
+
+Every plan comes from the one compiled planner of ``conftest.PLANNER_CONFIG`` (compiled
+once per potential type: an analytic sphere and a GPISP belief)."""
+
+import dataclasses
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpjax_isp import Sphere
-from gpjax_isp.robot.kinematics import forward_kinematics
-from gpjax_isp.robot.model import load_robot
+from gpjax_isp.robot.kinematics import make_kinematics
 from gpjax_isp.optimisation.planning import planner as P
 
-CFG = P.PlannerConfig(n_directions=4, horizon=10, pregrasp_iterations=15, grasp_iterations=20, aico_sweeps=8)
-
 
 @pytest.fixture(scope="module")
-def robot():
-    return load_robot()
+def plan(robot, sphere, planner_config):
+    return P.plan_grasp(robot, sphere, robot.q_home, config=planner_config)
 
 
-@pytest.fixture(scope="module")
-def sphere():
-    return Sphere.create(np.array([0.55, 0.0, 0.045]), 0.045, scale=10.0)
+def central_differences(fn, q, potential, h=1e-6):
+    """Jitted pair (custom-JVP Jacobian (K, n), central differences (K, n)) of
+    ``fn(q, potential)``, both from one compile."""
+    n = q.shape[0]
+    steps = jnp.concatenate([jnp.eye(n), -jnp.eye(n)]) * h
 
+    def both(q, p):
+        vals = jax.vmap(lambda dq: fn(q + dq, p))(steps)
+        return jax.jacfwd(fn)(q, p), (vals[:n] - vals[n:]).T / (2 * h)
 
-@pytest.fixture(scope="module")
-def plan(robot, sphere):
-    return P.plan_grasp(robot, sphere, robot.q_home, n_directions=CFG.n_directions, horizon=CFG.horizon,
-                        config=CFG)
+    jac, fd = jax.jit(both)(q, potential)
+    return np.asarray(jac), np.asarray(fd)
 
 
 def test_approach_directions_cover_the_upper_cap():
@@ -49,26 +53,30 @@ def test_surface_point_along_a_ray(sphere):
     np.testing.assert_allclose(p, np.asarray(sphere.center) + 0.045 * np.asarray(a), atol=1e-8)
 
 
-def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere):
-    fn = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, CFG, kin, q, p, None))
+def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere, planner_config):
+    """Jitted: eager, the Jacobian and the 28 residual evaluations ran MJX op by op (81 s)."""
+    fn = P.kinematic_residual(robot, lambda kin, q, p: P.grasp_residual(robot, planner_config, kin, q, p, None))
     q = jnp.asarray(robot.q_home) + 0.05
-    jac = jax.jacfwd(fn)(q, sphere)
-    h = 1e-6
-    fd = np.stack([(fn(q.at[i].add(h), sphere) - fn(q.at[i].add(-h), sphere)) / (2 * h) for i in range(robot.n)], 1)
+    jac, fd = central_differences(fn, q, sphere)
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
 
 
-def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan):
-    assert plan.trajectory.shape == (CFG.horizon + 1, robot.n)
+def test_plan_status_codes_are_fixed():
+    assert {m.name: int(m) for m in P.PlanStatus} == {"OK": 0, "NOT_CONVERGED": 1, "FAILED": 2}
+
+
+def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan, planner_config):
+    assert plan.trajectory.shape == (planner_config.horizon + 1, robot.n)
     np.testing.assert_allclose(plan.trajectory[0], robot.q_home, atol=1e-9)
-    assert int(plan.status) in (P.OK, P.NOT_CONVERGED)
+    assert int(plan.status) in (P.PlanStatus.OK, P.PlanStatus.NOT_CONVERGED)
     assert np.all(np.isfinite(plan.trajectory))
     hist = np.asarray(plan.aico_cost_history)
     assert np.all(np.diff(hist) <= 1e-9 * hist[0])
     costs = np.asarray(plan.candidate_costs)
     assert np.isclose(costs.min(), costs[np.argmin(costs)]) and plan.candidate_status.shape == (4,)
+    assert set(P.PlanStatus.names(plan.candidate_status)) <= {m.name for m in P.PlanStatus}
     np.testing.assert_allclose(plan.approach_direction, plan.directions[np.argmin(costs)])
-    kin = forward_kinematics(robot, plan.trajectory[-1])
+    kin = make_kinematics(robot).fk(plan.trajectory[-1])
     tips = np.asarray(robot.tip_index)
     dist = np.asarray(sphere.distance(kin.site_pos[tips])) / 10.0
     assert np.abs(dist).max() < 0.02, dist  # fingertips within 2 cm of the surface
@@ -84,21 +92,55 @@ def test_planned_grasp_replays_in_mujoco(robot, sphere, plan):
     assert check.success, check  # tips within 5 mm, fingers oppose, palm faces, no penetration
 
 
-def test_bad_config_and_inputs(robot, sphere):
+def test_plan_grasp_shares_the_cached_planner(robot, planner, planner_config):
+    assert P.make_planner(robot, planner_config) is planner
+    assert P.make_planner(robot, dataclasses.replace(planner_config)) is planner  # equal configs share
+    with pytest.raises(TypeError, match="config"):
+        P.make_planner(robot, {"n_directions": 4})
+
+
+def test_config_wins_unless_a_keyword_is_given(robot, sphere, monkeypatch):
+    """The trap: ``plan_grasp(..., config=PlannerConfig(n_directions=64))`` planned with 16
+    because the keyword defaults won. Checked without compiling a planner."""
+    wide = P.PlannerConfig(n_directions=64, horizon=12)
+    assert P.effective_config(wide) is wide
+    assert P.effective_config(wide, n_directions=8) == dataclasses.replace(wide, n_directions=8)
+    assert P.effective_config(wide, horizon=30) == dataclasses.replace(wide, horizon=30)
+    assert P.effective_config() == P.PlannerConfig()
+    assert P.effective_config(None, n_directions=2).n_directions == 2
+    with pytest.raises(TypeError, match="config"):
+        P.effective_config({"n_directions": 64})
+    with pytest.raises(ValueError, match="n_directions"):
+        P.effective_config(wide, n_directions=0)
+    seen = []
+
+    def fake_make_planner(robot, config):
+        seen.append(config)
+        return lambda potential, q0, key, variance_target: "plan"
+
+    monkeypatch.setattr(P, "make_planner", fake_make_planner)
+    assert P.plan_grasp(robot, sphere, robot.q_home, config=wide) == "plan"
+    assert P.plan_grasp(robot, sphere, robot.q_home, config=wide, n_directions=8) == "plan"
+    assert P.plan_grasp(robot, sphere, robot.q_home) == "plan"
+    assert seen == [wide, dataclasses.replace(wide, n_directions=8), P.PlannerConfig()]
+
+
+def test_bad_config_and_inputs(robot, sphere, planner_config):
     with pytest.raises(ValueError, match="horizon"):
         P.PlannerConfig(horizon=0)
     with pytest.raises(ValueError, match="mode"):
         P.PlannerConfig(mode="pinch")
     with pytest.raises(ValueError, match="q"):
-        P.plan_grasp(robot, sphere, np.zeros(5), config=CFG, n_directions=4, horizon=10)
+        P.plan_grasp(robot, sphere, np.zeros(5), config=planner_config, n_directions=4, horizon=10)
     with pytest.raises(ValueError, match="variance"):
-        P.plan_grasp(robot, sphere, robot.q_home, variance_target=0.0, config=CFG, n_directions=4, horizon=10)
+        P.plan_grasp(robot, sphere, robot.q_home, variance_target=0.0, config=planner_config, n_directions=4,
+                     horizon=10)
 
 
-@pytest.mark.parametrize("point", P.VARIANCE_POINTS)
-def test_variance_residual_jvp_matches_finite_differences(robot, point):
-    """The fingertip variance residual (read at the tips or at their surface projections)
-    differentiates through the custom JVP like the grasp TVs."""
+@pytest.fixture(scope="module")
+def variance_jvp(robot, planner_config):
+    """point -> (Jacobian, central differences) (3, n) of the fingertip variance residual
+    read at the tips and at their surface projections, both from one compile."""
     from gpjax_isp import GPISP
     from gpjax_isp.potentials import ScaledPotential
 
@@ -107,22 +149,29 @@ def test_variance_residual_jvp_matches_finite_differences(robot, point):
     u[:, 2] = np.abs(u[:, 2])
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     belief = GPISP.fit(np.array([0.55, 0.0, 0.045]) + 0.045 * u, u, width=0.03, bias=0.04)
-    cfg = P.PlannerConfig(n_directions=4, horizon=10, variance_point=point)
+    configs = [dataclasses.replace(planner_config, variance_point=point) for point in P.VARIANCE_POINTS]
     pot = ScaledPotential(belief, jnp.asarray(10.0))
     vt = jnp.full((3,), float(belief.max_variance))
-    fn = P.kinematic_residual(robot, lambda kin, q, p: P._grasp_residual(robot, cfg, kin, q, p, vt))
-    q = jnp.asarray(robot.q_home) + 0.05
-    jac = jax.jit(jax.jacfwd(fn))(q, pot)
-    h = 1e-6
-    steps = jnp.concatenate([jnp.eye(robot.n), -jnp.eye(robot.n)]) * h
-    vals = jax.jit(jax.vmap(lambda dq: fn(q + dq, pot)))(steps)
-    fd = np.asarray((vals[:robot.n] - vals[robot.n:]) / (2 * h)).T
-    np.testing.assert_allclose(jac[-3:], fd[-3:], rtol=1e-5, atol=1e-6 * float(np.abs(fd[-3:]).max()))
+
+    def variance_rows(kin, q, p):
+        return jnp.concatenate([P.grasp_residual(robot, c, kin, q, p, vt)[-3:] for c in configs])
+
+    fn = P.kinematic_residual(robot, variance_rows)
+    jac, fd = central_differences(fn, jnp.asarray(robot.q_home) + 0.05, pot)
+    return {point: (jac[3 * i:3 * i + 3], fd[3 * i:3 * i + 3]) for i, point in enumerate(P.VARIANCE_POINTS)}
+
+
+@pytest.mark.parametrize("point", P.VARIANCE_POINTS)
+def test_variance_residual_jvp_matches_finite_differences(variance_jvp, point):
+    """The fingertip variance residual (read at the tips or at their surface projections)
+    differentiates through the custom JVP like the grasp TVs."""
+    jac, fd = variance_jvp[point]
+    np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-6 * float(np.abs(fd).max()))
     with pytest.raises(ValueError, match="variance_point"):
         P.PlannerConfig(variance_point="palm")
 
 
-def test_explore_grasp_touches_more_uncertain_surface_than_an_exploit_grasp(robot):
+def test_explore_grasp_touches_more_uncertain_surface_than_an_exploit_grasp(robot, planner):
     """Same belief, same compiled planner: the explore target (Vmax) puts the fingertips on
     belief surface of higher variance than the exploit target (0), and both stay on it."""
     from gpjax_isp import GPISP
@@ -134,13 +183,12 @@ def test_explore_grasp_touches_more_uncertain_surface_than_an_exploit_grasp(robo
     u[:, 1] = np.abs(u[:, 1])               # only the +y half of the dome is observed
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     belief = GPISP.fit(np.array([0.55, 0.0, 0.04]) + 0.04 * u, u, width=0.03, bias=0.04)
-    planner = P.make_planner(robot, CFG)
     vmax = float(belief.max_variance)
     out = {}
     for name, target in (("explore", vmax), ("exploit", 0.0)):
         plan = planner(belief, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), jnp.full((3,), target))
-        assert int(plan.status) != P.FAILED
-        tips = forward_kinematics(robot, plan.final_posture).site_pos[np.asarray(robot.tip_index)]
+        assert int(plan.status) != P.PlanStatus.FAILED
+        tips = make_kinematics(robot).fk(plan.final_posture).site_pos[np.asarray(robot.tip_index)]
         assert float(jnp.max(jnp.abs(belief.mean(tips)))) < 0.01, name
         out[name] = float(jnp.mean(surface_variance(belief, tips))) / vmax
     assert out["explore"] > 1.5 * out["exploit"] and out["explore"] > out["exploit"] + 0.05, out

@@ -1,0 +1,108 @@
+"""Collision and joint-limit task variables: zero when far, positive inside the margins,
+the table distance, the first-order target distance, margin profiles, joint limits."""
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gpjax_isp.robot.kinematics import make_kinematics
+from gpjax_isp.robot.model import load_robot
+from gpjax_isp.shapes import Sphere
+from gpjax_isp.tasks import collision as col
+from gpjax_isp.tasks.grasp import GraspWeights
+
+
+@pytest.fixture(scope="module")
+def robot():
+    return load_robot()
+
+
+@pytest.fixture(scope="module")
+def kin_fns(robot):
+    """The geometric kinematics (the make_kinematics cache shared with test_grasp)."""
+    return make_kinematics(robot, method="geometric")
+
+
+def test_collisions_zero_when_far_positive_when_overlapping(robot, kin_fns):
+    k = kin_fns.jacobian(jnp.asarray(robot.q_home)).value
+    far = Sphere.create(jnp.array([0.9, 0.4, 0.05]), 0.04, scale=10.0)
+    w = GraspWeights()
+    np.testing.assert_allclose(col.collision_values(robot, k, far, w), np.zeros(5), atol=1e-8)
+    g = {n: i for i, n in enumerate(col.COLLISION_GROUPS)}
+
+    def moved(i, x):
+        return k._replace(sphere_pos=k.sphere_pos.at[i].set(x))
+
+    arm, hand = robot.sphere_index("arm"), robot.sphere_index("hand")
+    i, j = robot.sphere_pairs("arm")[0]
+    y = col.collision_values(robot, moved(i, k.sphere_pos[j]), far, w)
+    assert y[g["arm_arm"]] > 0.05
+    i, j = robot.sphere_pairs("hand")[-1]
+    y = col.collision_values(robot, moved(i, k.sphere_pos[j]), far, w)
+    assert y[g["hand_hand"]] > 0.01 and y[g["arm_arm"]] < 1e-8
+    i, j = robot.sphere_pairs("hand", "arm")[0]
+    y = col.collision_values(robot, moved(i, k.sphere_pos[j]), far, w)
+    assert y[g["hand_arm_world"]] > 0.01
+    # Hand sphere inside the target; arm sphere inside the target.
+    y = col.collision_values(robot, moved(hand[0], far.center), far, w)
+    assert y[g["hand_target"]] > 0.04 and y[g["arm_world"]] < 1e-8
+    y = col.collision_values(robot, moved(arm[-1], far.center), far, w)
+    assert y[g["arm_world"]] > 0.04
+    # Margins: a pair just outside contact still costs within its margin.
+    r0, r1 = robot.spheres.radius[i], robot.spheres.radius[j]
+    x = k.sphere_pos[j] + jnp.array([r0 + r1 + 0.005, 0.0, 0.0])
+    y = col.collision_values(robot, moved(i, x), far, w)
+    assert 0 < y[g["hand_arm_world"]] < 0.006
+    # Profiles scale the margins: the hand-target margin vanishes at the end.
+    prof = col.collision_profile(jnp.array([0, 10]), 10)
+    np.testing.assert_allclose(prof, [[1, 1, 1, 1, 1], [1, 1, 1, 0, 0.5]])
+    # A target 5 mm from the nearest hand sphere (within the 1 cm hand-target margin).
+    radii = jnp.asarray(robot.spheres.radius[hand])
+    for p, e in ((p, e) for p in hand for e in np.vstack([np.eye(3), -np.eye(3)])):
+        c = k.sphere_pos[p] + (robot.spheres.radius[p] + 0.035) * jnp.asarray(e)
+        near = Sphere.create(c, 0.03, scale=10.0)
+        dmin = float(jnp.min(col.sphere_target_distance(near, k.sphere_pos[hand], radii)))
+        if 0.003 < dmin < 0.008:
+            break
+    else:
+        pytest.fail("no target placement found")
+    y1 = col.collision_values(robot, k, near, w)
+    y0 = col.collision_values(robot, k, near, w, scale=prof[1])
+    assert y1[g["hand_target"]] > 0 and y0[g["hand_target"]] < 1e-8
+
+
+def test_table_distance_and_cost(robot, kin_fns):
+    r = jnp.array([0.01, 0.01, 0.01, 0.01])
+    x = jnp.array([[0.6, 0.0, 0.05], [0.6, 0.0, -0.01], [0.1, 0.0, -0.01],
+                   [1.15, 0.0, 0.0]])
+    d = col.sphere_table_distance(robot, x, r)
+    # Above the top, below the top (inside the 5 cm slab), beside the table's near edge
+    # (x = 0.25), beyond the far edge (x = 1.05).
+    np.testing.assert_allclose(d, [0.04, -0.02, 0.14, 0.09], atol=1e-12)
+    k = kin_fns.jacobian(jnp.asarray(robot.q_home)).value
+    far = Sphere.create(jnp.array([0.9, 0.4, 0.05]), 0.04, scale=10.0)
+    w = GraspWeights()
+    hand = robot.sphere_index("hand")
+    low = k._replace(sphere_pos=k.sphere_pos.at[hand[0]].set(jnp.array([0.6, 0.0, -0.005])))
+    y = col.collision_values(robot, low, far, w)
+    assert y[col.COLLISION_GROUPS.index("hand_arm_world")] > 0.01
+
+
+def test_target_distance_first_order(robot):
+    s = Sphere.create(jnp.zeros(3), 0.05, scale=10.0)
+    x = jnp.array([[0.0, 0.0, 0.052], [0.0, 0.048, 0.0], [0.3, 0.0, 0.0]])
+    d = col.sphere_target_distance(s, x, jnp.zeros(3))
+    np.testing.assert_allclose(d[:2], [0.002, -0.002], atol=1e-4)
+    assert d[2] > 0.25
+
+
+def test_joint_limit_cost(robot):
+    w = GraspWeights()
+    assert float(jnp.max(col.joint_limit_values(robot, jnp.asarray(robot.q_home), w))) == 0
+    q = jnp.asarray(robot.q_home).at[1].set(robot.q_limits[1, 1])
+    y = col.joint_limit_values(robot, q, w)
+    np.testing.assert_allclose(y[1], w.joint_margin - w.joint_hinge_width / 2)
+    assert np.count_nonzero(np.asarray(y)) == 1
+    c = robot.layout.coupled
+    q = jnp.asarray(robot.q_home).at[c].set(robot.q_limits[c, 0] + 0.04)
+    assert 0 < float(col.joint_limit_values(robot, q, w)[c]) < 0.01

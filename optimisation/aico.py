@@ -89,7 +89,9 @@ only pulled towards q_0); a forward solve initialised with it restores the exact
 start. :func:`aico_init` / :func:`aico_step` keep the solve (reversed) order.
 
 Loops: sweeps run in a ``lax.while_loop`` with a fixed budget (jit- and vmap-able;
-each batch member has its own status), and the time recursions are ``lax.scan``.
+each batch member has its own status), and the time recursions are ``lax.scan``. In
+:func:`aico_solve` the loop's first pass is the initial linearisation, so the task
+Jacobians are compiled once (half the compile time when the task runs MJX kinematics).
 """
 
 from __future__ import annotations
@@ -103,7 +105,7 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from gpjax_isp.optimisation.checks import (SolverStatus, all_finite, as_metric, as_vector, check_number,
-                                          float_dtype, is_traced)
+                                          float_dtype, is_traced, tree_where)
 
 __all__ = [
     "SolverStatus",
@@ -385,28 +387,9 @@ def _belief_means(start, R, r, W, q_bias, W_bias):
 # --------------------------------------------------------------------------- API
 
 
-def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None, init=None) -> AICOState:
-    """Checks the problem on the host and linearises the tasks at the initial trajectory.
-
-    Args:
-      config: static settings (``config.horizon`` = T).
-      task: ``task(t, q) -> (K,)`` in forward time, t an int32 scalar, q (n,).
-      q0: (n,) start posture (fixed).
-      W: scalar, (n,) diagonal or (n, n) symmetric positive definite movement metric.
-      q_bias: (n,) end-posture bias, or None (required with ``config.reverse``).
-      W_bias: scalar, (n,) or (n, n) positive semi-definite bias metric; defaults to W.
-      init: (T+1, n) initial trajectory in forward time, or None for the straight line
-        from q0 to q_bias (constant q0 without a bias). Its fixed end is overwritten.
-
-    Returns:
-      An ``AICOState`` in solve order (time-reversed when ``config.reverse``), status
-      ``RUNNING`` or ``NON_FINITE``.
-
-    Raises:
-      ValueError: naming the argument, for bad shapes, a W that is not positive
-        definite, a W_bias that is not positive semi-definite, or a task that does not
-        return (K,) (values are checked only when not traced).
-    """
+def _checked_problem(config: AICOConfig, task: Task, q0, W, q_bias, W_bias, init):
+    """Host-side checks of a problem, in solve order (reversed with ``config.reverse``):
+    (task of the solve, initial trajectory (T+1, n), W, q_b, W_b (zeros without a bias), K)."""
     if not isinstance(config, AICOConfig):
         raise ValueError(f"config must be an AICOConfig, got {type(config).__name__}")
     T = config.horizon
@@ -435,9 +418,11 @@ def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None
     if init is None:
         s = jnp.linspace(0.0, 1.0, T + 1, dtype=dtype)[:, None]
         init = (1.0 - s) * start + s * end
-    trajectory = init.at[0].set(start)
+    return task, init.at[0].set(start), W, q_bias, W_bias, out.shape[0]
 
-    residuals, jacobians = _linearise_all(task, trajectory)
+
+def _start(config: AICOConfig, trajectory, residuals, jacobians, W, q_bias, W_bias) -> AICOState:
+    """The state at a trajectory from its task linearisation: RUNNING or NON_FINITE."""
     c = _costs(residuals, trajectory, W, q_bias, W_bias)
     finite = all_finite(c.cost, jacobians)
     S = config.sweeps
@@ -449,43 +434,59 @@ def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None
         task_cost=c.task_cost,
         control_cost=c.control_cost,
         bias_cost=c.bias_cost,
-        damping=jnp.asarray(config.damping, dtype),
+        damping=jnp.asarray(config.damping, trajectory.dtype),
         sweep=jnp.asarray(0, jnp.int32),
         status=jnp.where(finite, SolverStatus.RUNNING, SolverStatus.NON_FINITE).astype(jnp.int32),
         accepted=jnp.zeros((S,), bool),
-        cost_history=jnp.full((S,), c.cost, dtype),
+        cost_history=jnp.full((S,), c.cost, trajectory.dtype),
         W=W,
         q_bias=q_bias,
         W_bias=W_bias,
     )
 
 
-def aico_step(config: AICOConfig, task: Task, state: AICOState) -> AICOState:
-    """One AICO sweep: task messages, forward, backward, beliefs, damped update, accept/reject.
-
-    A no-op once the state has finished (status not ``RUNNING``). The sweep budget
-    is not enforced here; sweeps past it are not recorded in the history.
+def aico_init(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None, init=None) -> AICOState:
+    """Checks the problem on the host and linearises the tasks at the initial trajectory.
 
     Args:
-      config: static settings, the same as given to :func:`aico_init`.
-      task: ``task(t, q) -> (K,)`` in forward time (reversed here when ``config.reverse``).
-      state: current ``AICOState`` (trajectory (T+1, n), ...).
+      config: static settings (``config.horizon`` = T).
+      task: ``task(t, q) -> (K,)`` in forward time, t an int32 scalar, q (n,).
+      q0: (n,) start posture (fixed).
+      W: scalar, (n,) diagonal or (n, n) symmetric positive definite movement metric.
+      q_bias: (n,) end-posture bias, or None (required with ``config.reverse``).
+      W_bias: scalar, (n,) or (n, n) positive semi-definite bias metric; defaults to W.
+      init: (T+1, n) initial trajectory in forward time, or None for the straight line
+        from q0 to q_bias (constant q0 without a bias). Its fixed end is overwritten.
 
     Returns:
-      The next ``AICOState``.
+      An ``AICOState`` in solve order (time-reversed when ``config.reverse``), status
+      ``RUNNING`` or ``NON_FINITE``.
+
+    Raises:
+      ValueError: naming the argument, for bad shapes, a W that is not positive
+        definite, a W_bias that is not positive semi-definite, or a task that does not
+        return (K,) (values are checked only when not traced).
     """
-    if config.reverse:
-        task = reverse_task(task, config.horizon)
+    task, trajectory, W, q_bias, W_bias, _ = _checked_problem(config, task, q0, W, q_bias, W_bias, init)
+    residuals, jacobians = _linearise_all(task, trajectory)
+    return _start(config, trajectory, residuals, jacobians, W, q_bias, W_bias)
+
+
+def _proposal(config: AICOConfig, state: AICOState):
+    """One sweep's new trajectory (T+1, n) and its step delta (T, n) (steps 1-5)."""
+    traj = state.trajectory
+    R, r = _task_messages(traj, state.residuals, state.jacobians, state.W, state.damping)
+    means = _belief_means(traj[0], R, r, state.W, state.q_bias, state.W_bias)
+    delta = config.step_size * (means - traj[1:])
+    return traj.at[1:].add(delta), delta
+
+
+def _advance(config: AICOConfig, state: AICOState, new_traj, delta, residuals, jacobians) -> AICOState:
+    """Accepts or rejects the sweep's trajectory (linearised as residuals, jacobians),
+    updates the damping, history and status; a no-op once ``state`` has finished."""
     traj, W = state.trajectory, state.W
     lam = state.damping
     dtype = traj.dtype
-
-    R, r = _task_messages(traj, state.residuals, state.jacobians, W, lam)
-    means = _belief_means(traj[0], R, r, W, state.q_bias, state.W_bias)
-    delta = config.step_size * (means - traj[1:])
-    new_traj = traj.at[1:].add(delta)
-
-    residuals, jacobians = _linearise_all(task, new_traj)
     c = _costs(residuals, new_traj, W, state.q_bias, state.W_bias)
     finite = all_finite(new_traj, c.cost, jacobians)
     accept = finite & (c.cost <= state.cost)
@@ -525,14 +526,38 @@ def aico_step(config: AICOConfig, task: Task, state: AICOState) -> AICOState:
         W_bias=state.W_bias,
     )
     finished = state.status != SolverStatus.RUNNING
-    return jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
+    return tree_where(finished, state, new)
+
+
+def aico_step(config: AICOConfig, task: Task, state: AICOState) -> AICOState:
+    """One AICO sweep: task messages, forward, backward, beliefs, damped update, accept/reject.
+
+    A no-op once the state has finished (status not ``RUNNING``). The sweep budget
+    is not enforced here; sweeps past it are not recorded in the history.
+
+    Args:
+      config: static settings, the same as given to :func:`aico_init`.
+      task: ``task(t, q) -> (K,)`` in forward time (reversed here when ``config.reverse``).
+      state: current ``AICOState`` (trajectory (T+1, n), ...).
+
+    Returns:
+      The next ``AICOState``.
+    """
+    if config.reverse:
+        task = reverse_task(task, config.horizon)
+    new_traj, delta = _proposal(config, state)
+    residuals, jacobians = _linearise_all(task, new_traj)
+    return _advance(config, state, new_traj, delta, residuals, jacobians)
 
 
 def aico_solve(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=None, init=None) -> AICOResult:
     """Optimises q_0..q_T by AICO sweeps until convergence or the sweep budget.
 
-    jit-able (close over ``config`` and ``task``) and vmap-able over q0, the bias,
-    ``init`` or data the task closes over.
+    :func:`aico_init` followed by :func:`aico_step` in a ``lax.while_loop``; jit-able
+    (close over ``config`` and ``task``) and vmap-able over q0, the bias, ``init`` or
+    data the task closes over. The loop's first pass is the initial linearisation (its
+    sweep is discarded), so the task Jacobians are compiled once, not twice; same
+    results as the init/step pair.
 
     Args:
       config: static settings (``config.horizon`` = T, ``config.sweeps`` = S).
@@ -550,12 +575,25 @@ def aico_solve(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=Non
     Raises:
       ValueError: naming the argument, for bad settings or inputs (host-side).
     """
-    state = aico_init(config, task, q0, W, q_bias=q_bias, W_bias=W_bias, init=init)
+    solve_task, trajectory, W, q_bias, W_bias, K = _checked_problem(config, task, q0, W, q_bias, W_bias, init)
+    T, n = config.horizon, trajectory.shape[1]
+    zeros = jnp.zeros((T, K), trajectory.dtype), jnp.zeros((T, K, n), trajectory.dtype)
+    blank = _start(config, trajectory, *zeros, W, q_bias, W_bias)
 
-    def cond(s):
-        return (s.status == SolverStatus.RUNNING) & (s.sweep < config.sweeps)
+    def body(carry):
+        state, started = carry
+        new_traj, delta = _proposal(config, state)       # discarded in the first pass
+        x = jnp.where(started, new_traj, state.trajectory)
+        residuals, jacobians = _linearise_all(solve_task, x)
+        first = _start(config, state.trajectory, residuals, jacobians, state.W, state.q_bias, state.W_bias)
+        nxt = _advance(config, state, x, delta, residuals, jacobians)
+        return tree_where(started, nxt, first), jnp.asarray(True)
 
-    state = jax.lax.while_loop(cond, lambda s: aico_step(config, task, s), state)
+    def cond(carry):
+        state, started = carry
+        return ~started | ((state.status == SolverStatus.RUNNING) & (state.sweep < config.sweeps))
+
+    state, _ = jax.lax.while_loop(cond, body, (blank, jnp.asarray(False)))
     running = state.status == SolverStatus.RUNNING
     status = jnp.where(running, SolverStatus.MAX_ITER, state.status).astype(jnp.int32)
     trajectory = reverse_trajectory(state.trajectory) if config.reverse else state.trajectory

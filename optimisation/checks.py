@@ -20,7 +20,7 @@ import numpy as np
 from gpjax_isp.validation import float_dtype, is_traced
 
 __all__ = ["SolverStatus", "StatusCode", "all_finite", "as_metric", "as_vector", "check_number",
-           "float_dtype", "is_traced"]
+           "float_dtype", "is_traced", "tree_where"]
 
 
 class StatusCode(enum.IntEnum):
@@ -127,3 +127,9 @@ def check_number(name: str, value, *, low=None, high=None, low_open=False, high_
 def all_finite(*xs) -> jax.Array:
     """() bool: every element of every array is finite."""
     return jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in xs]))
+
+
+def tree_where(pred, on_true, on_false):
+    """Leaf-wise ``jnp.where(pred, on_true, on_false)`` over two pytrees of one structure
+    (a no-op step keeps the old state, a rejected one the old iterate)."""
+    return jax.tree_util.tree_map(lambda a, b: jnp.where(pred, a, b), on_true, on_false)

@@ -48,9 +48,10 @@ Status codes (:class:`~gpjax_isp.optimisation.checks.SolverStatus`, per element,
 * ``RUNNING = -1``: only inside a ``GaussNewtonState`` that is still iterating.
 
 Two interfaces: :func:`gauss_newton` runs the whole loop (``lax.while_loop``,
-fixed budget, jit- and vmap-able); :func:`gauss_newton_init` and
+fixed budget, jit- and vmap-able; its first pass makes the initial linearisation, so
+the residual and its Jacobian are compiled once); :func:`gauss_newton_init` and
 :func:`gauss_newton_step` are an optax-style pair for users who iterate
-themselves (a step on a finished state is a no-op).
+themselves (a step on a finished state is a no-op). Both give the same iterates.
 """
 
 from __future__ import annotations
@@ -64,7 +65,7 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from gpjax_isp.optimisation.checks import (SolverStatus, all_finite, as_metric, as_vector, check_number,
-                                          float_dtype, is_traced)
+                                          float_dtype, is_traced, tree_where)
 
 __all__ = [
     "SolverStatus",
@@ -199,6 +200,48 @@ def least_squares_cost(r: jax.Array, q: jax.Array, q_ref: jax.Array, W: jax.Arra
     return jnp.dot(r, r) + d @ (W @ d)
 
 
+def _checked_problem(residual: Residual, q_init, config, q_ref, W, lower, upper):
+    """Host-side checks of a problem; (q (n,) clipped into the box, q_ref (n,), W (n, n),
+    lower (n,), upper (n,)) in one float dtype, and K."""
+    if not isinstance(config, GaussNewtonConfig):
+        raise ValueError(f"config must be a GaussNewtonConfig, got {type(config).__name__}")
+    dtype = float_dtype(q_init, q_ref, W, lower, upper)
+    q = as_vector("q_init", q_init, None, dtype)
+    n = q.shape[0]
+    q_ref = q if q_ref is None else as_vector("q_ref", q_ref, n, dtype)
+    W = jnp.zeros((n, n), dtype) if W is None else as_metric("W", W, n, dtype, definite=False)
+    lo = jnp.full((n,), -jnp.inf, dtype) if lower is None else jnp.broadcast_to(jnp.asarray(lower, dtype), (n,))
+    hi = jnp.full((n,), jnp.inf, dtype) if upper is None else jnp.broadcast_to(jnp.asarray(upper, dtype), (n,))
+    if lower is not None and upper is not None and not is_traced(lower, upper) and np.any(
+        np.asarray(lower, dtype=np.float64) > np.asarray(upper, dtype=np.float64)
+    ):
+        raise ValueError("lower must be <= upper in every joint")
+    out = jax.eval_shape(residual, q)
+    if not hasattr(out, "shape") or len(out.shape) != 1 or out.shape[0] < 1:
+        raise ValueError(f"residual must return a 1-D array (K,), got {getattr(out, 'shape', out)}")
+    return jnp.clip(q, lo, hi), q_ref, W, lo, hi, out.shape[0]
+
+
+def _start(config: GaussNewtonConfig, q, r, J, q_ref, W, lower, upper) -> GaussNewtonState:
+    """The state at q from its linearisation r (K,), J (K, n): RUNNING or NON_FINITE."""
+    cost = least_squares_cost(r, q, q_ref, W)
+    finite = all_finite(cost, J)
+    return GaussNewtonState(
+        q=q,
+        cost=cost,
+        residual=r,
+        jacobian=J,
+        damping=jnp.asarray(config.damping, q.dtype),
+        iteration=jnp.asarray(0, jnp.int32),
+        status=jnp.where(finite, SolverStatus.RUNNING, SolverStatus.NON_FINITE).astype(jnp.int32),
+        accepted=jnp.asarray(False),
+        q_ref=q_ref,
+        W=W,
+        lower=lower,
+        upper=upper,
+    )
+
+
 def gauss_newton_init(
     residual: Residual,
     q_init,
@@ -228,73 +271,33 @@ def gauss_newton_init(
       ValueError: naming the argument, for bad shapes, an indefinite ``W`` or
         ``lower > upper`` (values are checked only when not traced).
     """
-    if not isinstance(config, GaussNewtonConfig):
-        raise ValueError(f"config must be a GaussNewtonConfig, got {type(config).__name__}")
-    dtype = float_dtype(q_init, q_ref, W, lower, upper)
-    q = as_vector("q_init", q_init, None, dtype)
-    n = q.shape[0]
-    q_ref = q if q_ref is None else as_vector("q_ref", q_ref, n, dtype)
-    W = jnp.zeros((n, n), dtype) if W is None else as_metric("W", W, n, dtype, definite=False)
-    lo = jnp.full((n,), -jnp.inf, dtype) if lower is None else jnp.broadcast_to(jnp.asarray(lower, dtype), (n,))
-    hi = jnp.full((n,), jnp.inf, dtype) if upper is None else jnp.broadcast_to(jnp.asarray(upper, dtype), (n,))
-    if lower is not None and upper is not None and not is_traced(lower, upper) and np.any(
-        np.asarray(lower, dtype=np.float64) > np.asarray(upper, dtype=np.float64)
-    ):
-        raise ValueError("lower must be <= upper in every joint")
-    out = jax.eval_shape(residual, q)
-    if not hasattr(out, "shape") or len(out.shape) != 1 or out.shape[0] < 1:
-        raise ValueError(f"residual must return a 1-D array (K,), got {getattr(out, 'shape', out)}")
-
-    q = jnp.clip(q, lo, hi)
-    r, J = _linearise(residual, q, dtype)
-    cost = least_squares_cost(r, q, q_ref, W)
-    finite = all_finite(cost, J)
-    return GaussNewtonState(
-        q=q,
-        cost=cost,
-        residual=r,
-        jacobian=J,
-        damping=jnp.asarray(config.damping, dtype),
-        iteration=jnp.asarray(0, jnp.int32),
-        status=jnp.where(finite, SolverStatus.RUNNING, SolverStatus.NON_FINITE).astype(jnp.int32),
-        accepted=jnp.asarray(False),
-        q_ref=q_ref,
-        W=W,
-        lower=lo,
-        upper=hi,
-    )
+    q, q_ref, W, lo, hi, _ = _checked_problem(residual, q_init, config, q_ref, W, lower, upper)
+    r, J = _linearise(residual, q, q.dtype)
+    return _start(config, q, r, J, q_ref, W, lo, hi)
 
 
-def gauss_newton_step(
-    residual: Residual, state: GaussNewtonState, config: GaussNewtonConfig = GaussNewtonConfig()
-) -> GaussNewtonState:
-    """One damped, projected Gauss-Newton step (a no-op once the state has finished).
+def _proposal(state: GaussNewtonState):
+    """The damped, projected step from ``state``: (q_new (n,), H (n, n), g (n,)).
 
-    Solves ``(J^T J + W + lambda D) delta = -(J^T r + W (q - q_ref))`` by Cholesky,
-    clips ``q + delta`` into the box, and accepts it when its cost is finite and
-    not larger (module docstring). ``config.max_iter`` is not enforced here.
-
-    Args:
-      residual: ``r(q) -> (K,)``, the function given to :func:`gauss_newton_init`.
-      state: current state (q (n,), ...).
-      config: static solver settings.
-
-    Returns:
-      The next ``GaussNewtonState``.
+    Solves ``(H + lambda D) delta = -g`` by Cholesky and clips ``q + delta`` into the box.
     """
-    dtype = state.q.dtype
     q, r, J, W = state.q, state.residual, state.jacobian, state.W
-    lam = state.damping
-
     H = J.T @ J + W
     g = J.T @ r + W @ (q - state.q_ref)
     diag = jnp.diagonal(H)
     D = jnp.maximum(diag, 1e-8 * (1.0 + jnp.max(diag)))
-    chol = jsl.cho_factor(H + lam * jnp.diag(D), lower=True)
+    chol = jsl.cho_factor(H + state.damping * jnp.diag(D), lower=True)
     delta = -jsl.cho_solve(chol, g)
-    q_new = jnp.clip(q + delta, state.lower, state.upper)
+    return jnp.clip(q + delta, state.lower, state.upper), H, g
 
-    r_new, J_new = _linearise(residual, q_new, dtype)
+
+def _advance(config: GaussNewtonConfig, state: GaussNewtonState, q_new, r_new, J_new, H,
+             g) -> GaussNewtonState:
+    """Accepts or rejects the proposal q_new (linearised as r_new, J_new), updates the
+    damping and the status (module docstring); a no-op once ``state`` has finished."""
+    dtype = state.q.dtype
+    q, r, J, W = state.q, state.residual, state.jacobian, state.W
+    lam = state.damping
     cost_new = least_squares_cost(r_new, q_new, state.q_ref, W)
     finite = all_finite(q_new, cost_new, J_new)
     accept = finite & (cost_new <= state.cost)
@@ -326,7 +329,29 @@ def gauss_newton_step(
         upper=state.upper,
     )
     finished = state.status != SolverStatus.RUNNING
-    return jax.tree_util.tree_map(lambda old, nw: jnp.where(finished, old, nw), state, new)
+    return tree_where(finished, state, new)
+
+
+def gauss_newton_step(
+    residual: Residual, state: GaussNewtonState, config: GaussNewtonConfig = GaussNewtonConfig()
+) -> GaussNewtonState:
+    """One damped, projected Gauss-Newton step (a no-op once the state has finished).
+
+    Solves ``(J^T J + W + lambda D) delta = -(J^T r + W (q - q_ref))`` by Cholesky,
+    clips ``q + delta`` into the box, and accepts it when its cost is finite and
+    not larger (module docstring). ``config.max_iter`` is not enforced here.
+
+    Args:
+      residual: ``r(q) -> (K,)``, the function given to :func:`gauss_newton_init`.
+      state: current state (q (n,), ...).
+      config: static solver settings.
+
+    Returns:
+      The next ``GaussNewtonState``.
+    """
+    q_new, H, g = _proposal(state)
+    r_new, J_new = _linearise(residual, q_new, state.q.dtype)
+    return _advance(config, state, q_new, r_new, J_new, H, g)
 
 
 def gauss_newton(
@@ -341,9 +366,13 @@ def gauss_newton(
 ) -> GaussNewtonResult:
     """Minimises ``|r(q)|^2 + (q - q_ref)^T W (q - q_ref)`` within box limits.
 
-    A ``lax.while_loop`` over :func:`gauss_newton_step` that stops at convergence or
-    after ``config.max_iter`` steps; jit-able (close over ``residual`` and ``config``)
-    and vmap-able (each batch member keeps its own status).
+    :func:`gauss_newton_init` followed by :func:`gauss_newton_step` in a
+    ``lax.while_loop`` until convergence or ``config.max_iter`` steps; jit-able (close
+    over ``residual`` and ``config``) and vmap-able (each batch member keeps its own
+    status). The loop's first pass is the initial linearisation (its proposal is
+    discarded), so the compiled graph holds one copy of ``r`` and its Jacobian, not
+    two: half the compile time when ``r`` runs MJX kinematics. Same results as the
+    init/step pair.
 
     Args:
       residual: ``r(q) -> (K,)``, precision-weighted residual, differentiable by ``jacfwd``.
@@ -360,12 +389,23 @@ def gauss_newton(
     Raises:
       ValueError: naming the argument, for bad shapes or settings (host-side).
     """
-    state = gauss_newton_init(residual, q_init, config, q_ref=q_ref, W=W, lower=lower, upper=upper)
+    q, q_ref, W, lo, hi, K = _checked_problem(residual, q_init, config, q_ref, W, lower, upper)
+    dtype, n = q.dtype, q.shape[0]
+    blank = _start(config, q, jnp.zeros((K,), dtype), jnp.zeros((K, n), dtype), q_ref, W, lo, hi)
 
-    def cond(s):
-        return (s.status == SolverStatus.RUNNING) & (s.iteration < config.max_iter)
+    def body(carry):
+        state, started = carry
+        q_new, H, g = _proposal(state)           # discarded in the first pass
+        x = jnp.where(started, q_new, state.q)
+        r, J = _linearise(residual, x, dtype)
+        first = _start(config, state.q, r, J, state.q_ref, state.W, state.lower, state.upper)
+        return tree_where(started, _advance(config, state, x, r, J, H, g), first), jnp.asarray(True)
 
-    state = jax.lax.while_loop(cond, lambda s: gauss_newton_step(residual, s, config), state)
+    def cond(carry):
+        state, started = carry
+        return ~started | ((state.status == SolverStatus.RUNNING) & (state.iteration < config.max_iter))
+
+    state, _ = jax.lax.while_loop(cond, body, (blank, jnp.asarray(False)))
     running = state.status == SolverStatus.RUNNING
     status = jnp.where(running, SolverStatus.MAX_ITER, state.status).astype(jnp.int32)
     return GaussNewtonResult(

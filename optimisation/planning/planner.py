@@ -47,7 +47,7 @@ from gpjax_isp.tasks.collision import collision_profile, collision_values, joint
 from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
-from gpjax_isp.optimisation.checks import SolverStatus, StatusCode
+from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
 __all__ = [
@@ -438,7 +438,7 @@ def _build_planner(robot: Robot, config: PlannerConfig):
                              W_bias=jnp.full((n,), config.bias_metric, q0.dtype), init=rev.trajectory)
             better = fwd.cost < res.cost
             traj = jnp.where(better, fwd.trajectory, traj)
-            res = jax.tree_util.tree_map(lambda a, b: jnp.where(better, a, b), fwd, res)
+            res = tree_where(better, fwd, res)
         q_end = traj[-1]
         task_cost, costs = _final_costs(robot, config, q_end, potential, variance_target)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])

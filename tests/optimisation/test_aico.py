@@ -184,6 +184,37 @@ def test_step_loop_equals_solve(arm_solve):
     assert int(state.sweep) == int(res.sweeps)
 
 
+def rejecting_problem():
+    """log is NaN for q <= 0: undamped sweeps overshoot into it until the damping grows
+    (the first sweep is rejected, test_non_finite_proposals_are_rejected)."""
+    T = 8
+    task = lambda t, q: jnp.where(t == T, 10.0 * (jnp.log(q[:1]) - jnp.log(0.1)), 0.0)  # noqa: E731
+    return AICOConfig(T, damping=0.0, sweeps=50), task, jnp.array([5.0, 0.0]), 1e-3, {}
+
+
+def reversed_problem():
+    kwargs = dict(q_bias=jnp.array([1.0, 0.5, -0.3]), W_bias=1e-2)
+    return AICOConfig(T_ARM, sweeps=15, reverse=True), arm_task(TARGETS[3]), Q0, jnp.eye(3), kwargs
+
+
+@pytest.mark.parametrize("problem", [rejecting_problem, reversed_problem])
+def test_solve_equals_the_init_step_loop(problem):
+    """aico_solve compiles one task linearisation (its loop's first pass is aico_init's);
+    its result is that of aico_init followed by aico_step, also with rejected sweeps and
+    reversed."""
+    config, task, q0, W, kwargs = problem()
+    res = jax.jit(lambda x: aico_solve(config, task, x, W, **kwargs))(q0)
+    state = aico_init(config, task, q0, W, **kwargs)
+    step = jax.jit(lambda s: aico_step(config, task, s))
+    while int(state.status) == SolverStatus.RUNNING and int(state.sweep) < config.sweeps:
+        state = step(state)
+    traj = reverse_trajectory(state.trajectory) if config.reverse else state.trajectory
+    np.testing.assert_allclose(res.trajectory, traj, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(res.cost, state.cost, rtol=1e-12)
+    assert int(res.sweeps) == int(state.sweep)
+    np.testing.assert_array_equal(res.accepted, state.accepted)
+
+
 def test_jit_equals_eager(arm_solve):
     eager = aico_solve(ARM_CONFIG, arm_task(TARGETS[2]), Q0, jnp.eye(3))
     jitted = arm_solve(TARGETS[2])

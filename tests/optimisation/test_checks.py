@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpjax_isp.optimisation.checks import SolverStatus, StatusCode
+from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
 
 
 def test_solver_status_codes_are_fixed():
@@ -35,3 +35,12 @@ def test_names_rejects_bad_codes():
         SolverStatus.names(np.array([0, 7]))
     with pytest.raises(TypeError, match="codes must be integer"):
         SolverStatus.names(np.array([0.0]))
+
+
+def test_tree_where_selects_leaf_by_leaf():
+    a = {"x": jnp.ones(3), "n": jnp.asarray(1)}
+    b = {"x": jnp.zeros(3), "n": jnp.asarray(2)}
+    out = jax.jit(tree_where)(jnp.asarray(True), a, b)
+    np.testing.assert_array_equal(out["x"], a["x"])
+    assert int(out["n"]) == 1
+    assert int(tree_where(jnp.asarray(False), a, b)["n"]) == 2

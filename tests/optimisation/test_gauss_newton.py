@@ -93,6 +93,34 @@ def test_vmap_equals_loop():
     assert float(err.max()) < 1e-6
 
 
+SOLVE_CASES = {
+    "reach": (reach(jnp.array([-0.4, 1.2])), jnp.array([0.3, -0.2]), GaussNewtonConfig(),
+              dict(W=0.01, q_ref=jnp.zeros(2))),
+    "rejections": (lambda q: jnp.array([jnp.log(q[0]) - jnp.log(0.1)]), jnp.array([5.0]),
+                   GaussNewtonConfig(damping=0.0, max_iter=100), {}),
+    "non_finite_start": (lambda q: jnp.array([jnp.log(q[0])]), jnp.array([-1.0]), GaussNewtonConfig(), {}),
+    "limits_max_iter": (rosenbrock, jnp.array([-1.2, 1.0]), GaussNewtonConfig(max_iter=7),
+                        dict(lower=-1.5, upper=0.8)),
+}
+
+
+@pytest.mark.parametrize("case", SOLVE_CASES)
+def test_solve_equals_the_init_step_loop(case):
+    """gauss_newton compiles one linearisation (its loop's first pass is the init's); its
+    iterates are those of gauss_newton_init followed by gauss_newton_step."""
+    residual, q_init, config, kwargs = SOLVE_CASES[case]
+    res = jax.jit(lambda q: gauss_newton(residual, q, config, **kwargs))(q_init)
+    state = gauss_newton_init(residual, q_init, config, **kwargs)
+    step = jax.jit(lambda s: gauss_newton_step(residual, s, config))
+    while int(state.status) == SolverStatus.RUNNING and int(state.iteration) < config.max_iter:
+        state = step(state)
+    running = int(state.status) == SolverStatus.RUNNING
+    assert int(res.status) == (SolverStatus.MAX_ITER if running else int(state.status))
+    assert int(res.iterations) == int(state.iteration)
+    np.testing.assert_allclose(res.q, state.q, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(res.cost, state.cost, rtol=1e-12, atol=1e-14)
+
+
 def test_accepted_cost_never_increases():
     residual = reach(jnp.array([-1.0, -0.9]))
     config = GaussNewtonConfig(damping=0.0)  # undamped start: forces rejections

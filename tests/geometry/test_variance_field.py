@@ -2,6 +2,8 @@
 gradient, the clipped Newton projection and the surface variance, its gradient against
 the tangential law and finite differences. No robot: a GPISP of one side of a sphere."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -53,6 +55,11 @@ def test_tangential_gradient_orthogonal(model):
 # ------------------------------------------------------------------ surface variance
 
 
+# Jitted: eager, the vmapped gradient through the GP ran op by op (about 20 s a test).
+surface_variance_gradient = jax.jit(jax.vmap(jax.grad(lambda xi, m: surface_variance(m, xi)), in_axes=(0, None)))
+
+
+@functools.partial(jax.jit, static_argnames="steps")
 def _on_surface(model, x, steps=30):
     for _ in range(steps):
         m, n = posterior.mean_and_gradient(model, x)
@@ -94,7 +101,7 @@ def test_surface_variance_gradient_is_tangential_on_the_surface(model):
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     x = _on_surface(model, jnp.asarray(CENTRE + RADIUS * u))
     assert float(jnp.max(jnp.abs(model.mean(x)))) < 1e-12
-    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
+    grad = surface_variance_gradient(x, model)
     np.testing.assert_allclose(np.asarray(grad), np.asarray(tangential_variance_gradient(model, x)),
                                rtol=1e-6, atol=1e-9)
     np.testing.assert_allclose(np.asarray(surface_variance(model, x)), np.asarray(model.variance(x)),
@@ -107,9 +114,10 @@ def test_surface_variance_gradient_is_tangential_on_the_surface(model):
 def test_surface_variance_gradient_matches_finite_differences(model):
     rng = np.random.default_rng(9)
     x = jnp.asarray(CENTRE + rng.uniform(-0.06, 0.06, size=(4, 3)))
-    grad = jax.vmap(jax.grad(lambda xi: surface_variance(model, xi)))(x)
+    grad = surface_variance_gradient(x, model)
     h = 1e-6
-    fd = np.stack([(np.asarray(surface_variance(model, x + h * e)) - np.asarray(surface_variance(model, x - h * e)))
+    value = jax.jit(surface_variance)
+    fd = np.stack([(np.asarray(value(model, x + h * e)) - np.asarray(value(model, x - h * e)))
                    / (2 * h) for e in np.eye(3)], 1)
     np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5, atol=1e-9 * float(model.max_variance))
 

@@ -7,6 +7,7 @@ once each; the latter reuses ``make_kinematics(robot)`` (jacfwd through MJX), wh
 kinematics tests compile as well.
 """
 
+
 import jax
 import jax.numpy as jnp
 import mujoco
@@ -17,7 +18,7 @@ from gpjax_isp import GPISP, posterior
 from gpjax_isp.robot.kinematics import (Kinematics, kinematics_jacobian,
                                   make_kinematics)
 from gpjax_isp.robot.model import load_robot
-from gpjax_isp.tasks.grasp import TaskValue
+from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.geometry.variance_field import (explore_mask, surface_variance, tangential_variance_gradient,
                                                variance_gradient_parts, variance_targets)
 from gpjax_isp.tasks.variance import linearise_variance_task, variance_task, variance_task_jacobian
@@ -193,8 +194,9 @@ def test_surface_variance_values_on_tips_vmap_and_float32(robot, model):
     from gpjax_isp.tasks.variance import surface_variance_values
 
     qs = jnp.stack([jnp.asarray(robot.q_home), jnp.asarray(robot.q_home) + 0.05])
-    kin = jax.vmap(lambda q: forward_kinematics(robot, q))(qs)
-    vals = jax.vmap(lambda k: surface_variance_values(robot, k, model))(kin)
+    # Jitted: eager, the vmap over MJX kinematics ran op by op (36 s).
+    kin = jax.jit(jax.vmap(lambda q: forward_kinematics(robot, q)))(qs)
+    vals = jax.jit(jax.vmap(lambda k, m: surface_variance_values(robot, k, m), in_axes=(0, None)))(kin, model)
     tips = np.asarray(kin.site_pos)[:, np.asarray(robot.tip_index)]
     np.testing.assert_allclose(np.asarray(vals), np.stack([np.asarray(surface_variance(model, t)) for t in tips]),
                                rtol=1e-12)

@@ -29,7 +29,7 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp.robot.tactile_world import KINDS, sample_environment  # noqa: E402
+from gpjax_isp.robot.environment import KINDS, sample_environment  # noqa: E402
 from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences  # noqa: E402
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 

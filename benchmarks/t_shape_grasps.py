@@ -30,7 +30,7 @@ from gpjax_isp.geometry.meshing import marching_cubes  # noqa: E402
 from gpjax_isp.plots import render_mesh_png  # noqa: E402
 from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
-from gpjax_isp.robot.tactile_world import make_environment  # noqa: E402
+from gpjax_isp.robot.environment import make_environment  # noqa: E402
 from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences  # noqa: E402
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 

@@ -187,7 +187,7 @@ def cmd_explore(args) -> int:
     from gpjax_isp.io.meshes import export_mesh
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
-    from gpjax_isp.robot.tactile_world import sample_environment, sample_surface
+    from gpjax_isp.robot.environment import sample_environment, sample_object_surface
 
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
     config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner,
@@ -195,7 +195,7 @@ def cmd_explore(args) -> int:
     env = sample_environment(args.seed, args.object)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    truth_points = sample_surface(env, 600, args.seed + 7)[0]
+    truth_points = sample_object_surface(env, 600, args.seed + 7)[0]
     bounds = env.bounds(margin=0.08)
     csv_path = out / "metrics.csv"
     with csv_path.open("w", newline="") as f:

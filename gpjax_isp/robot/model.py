@@ -92,8 +92,9 @@ _COUPLING = {name: ((name, 1.0),) for name in Q_NAMES if name != "coupled"}
 _COUPLING["coupled"] = (("f1_base", 1.0), ("f2_base", -1.0))
 
 
-class Box(NamedTuple):
-    """An oriented box in the world frame.
+class TableBox(NamedTuple):
+    """The table, an oriented box in the world frame (not the analytic shape
+    :class:`gpjax_isp.shapes.Box`).
 
     Attributes:
         center: (3,) centre.
@@ -180,7 +181,7 @@ class Robot:
     sphere_names: tuple[str, ...]
     link_names: tuple[str, ...]
     link_excluded: np.ndarray
-    table: Box
+    table: TableBox
     shoulder: np.ndarray
     reach: float
     compiled: dict = dataclasses.field(default_factory=dict, repr=False)
@@ -455,8 +456,8 @@ def _load_robot(path: str, sphere_sag: float) -> Robot:
 
     d = mujoco.MjData(m)
     mujoco.mj_kinematics(m, d)  # qpos0: arm straight up, fingers straight
-    table = Box(d.geom_xpos[tid].copy(), m.geom_size[tid].copy(),
-                d.geom_xmat[tid].reshape(3, 3).copy())
+    table = TableBox(d.geom_xpos[tid].copy(), m.geom_size[tid].copy(),
+                     d.geom_xmat[tid].reshape(3, 3).copy())
     shoulder = d.xanchor[_id(m, mujoco.mjtObj.mjOBJ_JOINT, "arm_j2")].copy()
     xmat = d.xmat[spheres.body].reshape(-1, 3, 3)
     centres = d.xpos[spheres.body] + np.einsum("pij,pj->pi", xmat, spheres.offset)

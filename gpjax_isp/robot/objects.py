@@ -3,7 +3,7 @@
 Objects are tuples of MuJoCo capsule :class:`~gpjax_isp.robot.scene.Primitive` s in the object
 frame (origin on the table top under the object's centre, z up; a capsule's size is
 (radius, half-length) along its local z). They plug into
-:func:`gpjax_isp.robot.tactile_world.make_environment` as a custom primitive list.
+:func:`gpjax_isp.robot.environment.make_environment` as a custom primitive list.
 
 The analytic truth for measures is the metric signed distance of the capsule union,
 
@@ -29,10 +29,11 @@ __all__ = [
     "capsule_segments",
     "capsule_signed_distance",
     "hole_centres",
-    "surface_points",
+    "sample_capsule_surface",
     "t_shape_corners",
     "t_shape_primitives",
     "to_world",
+    "union_normal",
     "union_signed_distance",
     "valve_primitives",
 ]
@@ -121,7 +122,7 @@ def capsule_segments(primitives: Sequence[Primitive], pose=None):
     Args:
         primitives: capsule Primitives (object frame).
         pose: None (object frame = world) or (position (3,), quat (4,)); an
-            :class:`~gpjax_isp.robot.tactile_world.Environment` works too.
+            :class:`~gpjax_isp.robot.environment.Environment` works too.
 
     Returns:
         a (C, 3), b (C, 3), r (C,).
@@ -208,7 +209,7 @@ def union_normal(primitives: Sequence[Primitive], pose, points) -> np.ndarray:
     return g / np.maximum(np.linalg.norm(g, axis=1, keepdims=True), 1e-300)
 
 
-def surface_points(primitives: Sequence[Primitive], pose, n: int, rng=0, *,
+def sample_capsule_surface(primitives: Sequence[Primitive], pose, n: int, rng=0, *,
                    table_top: float = 0.0, hidden: float = 0.005):
     """Points and outward normals on the visible surface of a capsule union.
 

@@ -89,7 +89,9 @@ from gpjax_isp.geometry.grid import Grid
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP
 from gpjax_isp.robot.model import LAYOUT, Robot, fingertip_geometry, load_robot
-from gpjax_isp.robot.tactile_world import Environment, TactileWorld
+from gpjax_isp.robot.environment import Environment, make_environment, sample_object_surface
+from gpjax_isp.robot.objects import sample_capsule_surface
+from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.optimisation.exploration.grasp_sequences import belief_measures
 
 __all__ = [
@@ -607,12 +609,9 @@ def _measure_grid(env: Environment, config: FingertipConfig, table_top: float):
 
 
 def _true_surface(env: Environment, n: int, seed: int):
-    from gpjax_isp.robot.objects import surface_points
-    from gpjax_isp.robot.tactile_world import sample_surface
-
     if all(p.type == "capsule" for p in env.primitives):
-        return surface_points(env.primitives, env, n, rng=seed)[0]
-    return sample_surface(env, n, seed)[0]
+        return sample_capsule_surface(env.primitives, env, n, rng=seed)[0]
+    return sample_object_surface(env, n, seed)[0]
 
 
 object_measures = belief_measures  # (belief, env, grid, truth_points) -> (eps, omega, omega')
@@ -626,7 +625,7 @@ def fingertip_environment(primitives, position, yaw: float = 0.0, *, seed: int =
                           ) -> Environment:
     """A capsule object on the table whose fictive contact a downward finger can reach.
 
-    :func:`gpjax_isp.robot.tactile_world.make_environment` draws the fictive contact anywhere
+    :func:`gpjax_isp.robot.environment.make_environment` draws the fictive contact anywhere
     on the visible surface (also on the flanks near the table); here it is drawn from
     the part whose outward normal has a z component of at least ``min_normal_z``.
 
@@ -641,13 +640,10 @@ def fingertip_environment(primitives, position, yaw: float = 0.0, *, seed: int =
     Returns:
         Environment.
     """
-    from gpjax_isp.robot.objects import surface_points
-    from gpjax_isp.robot.tactile_world import make_environment
-
     if not -1.0 <= min_normal_z < 1.0:
         raise ValueError(f"min_normal_z must be in [-1, 1), got {min_normal_z!r}")
     env = make_environment(primitives, position, yaw, contact_seed=seed, robot=robot, seed=seed)
-    pts, nrm = surface_points(env.primitives, env, 400, rng=seed)
+    pts, nrm = sample_capsule_surface(env.primitives, env, 400, rng=seed)
     ok = np.flatnonzero(nrm[:, 2] >= min_normal_z)
     if ok.size == 0:
         raise ValueError("no surface point with a normal z component >= min_normal_z")
@@ -751,8 +747,8 @@ def run_fingertip_exploration(env: Environment, config: FingertipConfig = Finger
     t_start = time.perf_counter()
     robot = load_robot() if robot is None else robot
     ctrl = make_tip_controller(robot, config)
-    world = TactileWorld(env, robot=robot, point_noise=config.sensor_point_noise,
-                         normal_noise=config.sensor_normal_noise, seed=seed)
+    world = TactileWorld(env, robot=robot, point_noise_std=config.sensor_point_noise,
+                         normal_noise_std=config.sensor_normal_noise, seed=seed)
     _, end, _, _ = fingertip_geometry(robot, config.finger)
     probe = _Probe(world, ctrl.tip_geom_name, end, ctrl.tip_radius)
     belief = GPISP.fit(env.contact_point[None], env.contact_normal[None], width=config.width,

@@ -42,7 +42,8 @@ from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures
 from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, load_robot
-from gpjax_isp.robot.tactile_world import Environment, TactileWorld, sample_surface
+from gpjax_isp.robot.environment import Environment, sample_object_surface
+from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.tasks.variance import surface_projection
 from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
 
@@ -307,9 +308,9 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         raise ValueError("envs must hold at least one environment")
     seeds = list(range(b)) if seeds is None else list(seeds)
     run_ids = list(range(b)) if run_ids is None else list(run_ids)
-    worlds = [TactileWorld(e, robot=robot, point_noise=config.sensor_point_noise,
-                           normal_noise=config.sensor_normal_noise, seed=s) for e, s in zip(envs, seeds)]
-    truth = [sample_surface(e, config.surface_samples, 1000 + s, robot=robot)[0] for e, s in zip(envs, seeds)]
+    worlds = [TactileWorld(e, robot=robot, point_noise_std=config.sensor_point_noise,
+                           normal_noise_std=config.sensor_normal_noise, seed=s) for e, s in zip(envs, seeds)]
+    truth = [sample_object_surface(e, config.surface_samples, 1000 + s, robot=robot)[0] for e, s in zip(envs, seeds)]
     models = [initial_belief(e, config) for e in envs]
     if batched is None:
         batched = jax.default_backend() != "cpu"

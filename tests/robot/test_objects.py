@@ -3,10 +3,11 @@
 import numpy as np
 import pytest
 
+from gpjax_isp.robot.environment import make_environment
 from gpjax_isp.robot.objects import (capsule_signed_distance, hole_centres,
-                                         surface_points, t_shape_primitives,
-                                         union_signed_distance, valve_primitives)
-from gpjax_isp.robot.tactile_world import TactileWorld, make_environment
+                                     sample_capsule_surface, t_shape_primitives,
+                                     union_signed_distance, valve_primitives)
+from gpjax_isp.robot.tactile_world import TactileWorld
 
 
 def test_capsule_signed_distance_exact():
@@ -30,7 +31,7 @@ def test_valve_geometry():
     # hole centres: clearance radius / 2 * sin 60 - tube to the spokes and sides
     d = union_signed_distance(prims, pose, hole_centres(0.08, tube=0.012))
     np.testing.assert_allclose(d, 0.04 * np.sin(np.pi / 3) - 0.012, atol=1e-12)
-    pts, nrm = surface_points(prims, pose, 300, rng=1)
+    pts, nrm = sample_capsule_surface(prims, pose, 300, rng=1)
     np.testing.assert_allclose(union_signed_distance(prims, pose, pts), 0.0, atol=1e-12)
     assert np.all(pts[:, 2] > 0.005)
     np.testing.assert_allclose(np.linalg.norm(nrm, axis=1), 1.0)
@@ -55,7 +56,6 @@ def test_valve_builds_scene_and_contacts():
 
 def test_environment_signed_distance_and_normal_of_capsule_objects():
     from gpjax_isp.robot.objects import union_normal
-    from gpjax_isp.robot.tactile_world import make_environment
 
     for prims in (t_shape_primitives(), valve_primitives()):
         env = make_environment(prims, (0.58, 0.0), 0.3, contact_seed=0)

@@ -1,4 +1,4 @@
-"""Simulated tactile world: hidden objects, contacts when playing trajectories in MuJoCo C,
+"""Simulated tactile world: contacts with a hidden object when playing trajectories in MuJoCo C,
 table contacts apart, closing the fingers, noise, determinism.
 
 Scripted motions move the palm straight down from the home posture at fixed orientation
@@ -6,16 +6,13 @@ Scripted motions move the palm straight down from the home posture at fixed orie
 what lies below them.
 """
 
-import jax
 import mujoco
 import numpy as np
 import pytest
 
 from gpjax_isp.robot.model import load_robot
-from gpjax_isp.robot.scene import build_scene
-from gpjax_isp.robot.tactile_world import (KINDS, Environment, PlayResult, TactileWorld,
-                                     make_environment, object_primitives,
-                                     sample_environment, sample_surface)
+from gpjax_isp.robot.environment import KINDS, make_environment
+from gpjax_isp.robot.tactile_world import PlayResult, TactileWorld, Touches
 
 SURFACE_TOL = 2e-3      # m, contact point to the true surface, no noise
 COS_TOL = 0.95
@@ -91,7 +88,7 @@ def test_contact_on_true_surface(robot, down, kind):
     np.testing.assert_allclose(res.q, down[t] + (res.time - t) * (down[t + 1] - down[t]),
                                atol=1e-12)
     c = world.contacts(res.q)
-    assert np.max(c.depth) < 1e-6
+    assert isinstance(c, Touches) and np.max(c.depth) < 1e-6
     # retract: the executed path backwards
     back = world.retract(res.path)
     np.testing.assert_array_equal(back, res.path[::-1])
@@ -172,7 +169,7 @@ def test_noise_and_determinism(robot, down):
     pos, yaw = PLACEMENTS["big"]
     env = make_environment("big", pos, yaw, robot=robot)
     sp, sn = 3e-3, 0.05
-    world = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=7)
+    world = TactileWorld(env, robot=robot, point_noise_std=sp, normal_noise_std=sn, seed=7)
     dp, ang = [], []
     for _ in range(40):
         res = world.play(down, substeps=5)
@@ -184,62 +181,16 @@ def test_noise_and_determinism(robot, down):
     dp, ang = np.concatenate(dp), np.concatenate(ang)
     assert np.std(dp, axis=0) == pytest.approx([sp] * 3, rel=0.3)
     assert np.sqrt(np.mean(ang ** 2)) == pytest.approx(np.sqrt(2) * sn, rel=0.3)
-    a = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=3).play(down)
-    b = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=3).play(down)
-    c = TactileWorld(env, robot=robot, point_noise=sp, normal_noise=sn, seed=4).play(down)
+    a = TactileWorld(env, robot=robot, point_noise_std=sp, normal_noise_std=sn, seed=3).play(down)
+    b = TactileWorld(env, robot=robot, point_noise_std=sp, normal_noise_std=sn, seed=3).play(down)
+    c = TactileWorld(env, robot=robot, point_noise_std=sp, normal_noise_std=sn, seed=4).play(down)
     np.testing.assert_array_equal(a.points, b.points)
     np.testing.assert_array_equal(a.normals, b.normals)
     assert not np.allclose(a.points, c.points)
     np.testing.assert_array_equal(a.true_points, c.true_points)
 
 
-@pytest.mark.parametrize("kind", KINDS)
-def test_sample_environment(robot, kind):
-    top = robot.table.top
-    for seed in range(4):
-        env = sample_environment(seed, kind, robot=robot)
-        assert isinstance(env, Environment) and env.kind == kind and env.seed == seed
-        build_scene(env.primitives, env.position, env.quat, robot=robot)  # within reach
-        assert 0.42 <= env.position[0] <= 0.72 and -0.25 <= env.position[1] <= 0.25
-        assert env.position[2] == top
-        lo, hi = env.bounds()
-        assert lo[2] == pytest.approx(top, abs=1e-9)                     # stands on the table
-        # the fictive contact: on the visible surface, outward normal = true gradient
-        p, n = env.contact_point, env.contact_normal
-        assert abs(env.signed_distance(p)) < 1e-9 and p[2] > top + 1e-3
-        np.testing.assert_allclose(n, env.outward_normal(p), atol=1e-9)
-        # the robot at home keeps clear of it
-        assert TactileWorld(env, robot=robot).play(robot.q_home[None]).reason == "end"
-    again = sample_environment(2, kind, robot=robot)
-    ref = sample_environment(2, kind, robot=robot)
-    np.testing.assert_array_equal(again.position, ref.position)
-    np.testing.assert_array_equal(again.contact_point, ref.contact_point)
-    assert again.yaw == ref.yaw
-    assert not np.allclose(sample_environment(3, kind, robot=robot).position, ref.position)
-
-
-def test_environment_sizes_and_keys(robot):
-    small, lengthy, big = (object_primitives(k)[0] for k in KINDS)
-    assert small.size[0] == lengthy.size[0]                            # same cross-section
-    assert 3 <= lengthy.size[1] / small.size[1] <= 4                   # 24 cm vs 7 cm
-    assert 2 * max(big.size) >= 0.15
-    env = sample_environment(jax.random.PRNGKey(5), robot=robot)
-    assert env.kind in KINDS
-    env2 = sample_environment(jax.random.PRNGKey(5), robot=robot)
-    np.testing.assert_array_equal(env.position, env2.position)
-    pts, nrm = sample_surface(env, 200, 0, robot=robot)
-    assert np.max(np.abs(env.signed_distance(pts))) < 1e-9
-    assert np.min(pts[:, 2]) > robot.table.top
-    np.testing.assert_allclose(nrm, env.outward_normal(pts + 1e-4 * nrm), atol=1e-6)
-
-
 def test_bad_input(robot, down):
-    with pytest.raises(ValueError, match="unknown object kind"):
-        sample_environment(0, "huge", robot=robot)
-    with pytest.raises(ValueError, match="unknown object kind"):
-        make_environment("huge", (0.5, 0.0), robot=robot)
-    with pytest.raises(ValueError, match="position"):
-        make_environment("small", (0.5,), robot=robot)
     world = TactileWorld(make_environment("small", (0.45, -0.3), robot=robot), robot=robot)
     with pytest.raises(ValueError, match="trajectory must have shape"):
         world.play(down[:, :13])
@@ -248,4 +199,4 @@ def test_bad_input(robot, down):
     with pytest.raises(ValueError, match="substeps"):
         world.play(down, substeps=0)
     with pytest.raises(ValueError, match="noise"):
-        TactileWorld(world.env, robot=robot, point_noise=-1.0)
+        TactileWorld(world.env, robot=robot, point_noise_std=-1.0)

@@ -31,14 +31,14 @@ def test_batched_measures_equal_the_per_environment_measures():
     import numpy as np
 
     from gpjax_isp.robot.model import load_robot
-    from gpjax_isp.robot.tactile_world import sample_environment, sample_surface
+    from gpjax_isp.robot.environment import sample_environment, sample_object_surface
     from gpjax_isp.optimisation.exploration.grasp_sequences import (ExploreConfig, _BatchMeasures, _stack, belief_measures, initial_belief,
                                           measure_grid)
 
     robot = load_robot()
     cfg = ExploreConfig(grasps=2, measure_resolution=20, surface_samples=100)
     envs = [sample_environment(s, k, robot=robot) for s, k in ((0, "small"), (1, "lengthy"), (2, "big"))]
-    truth = [sample_surface(e, cfg.surface_samples, 10 + i, robot=robot)[0] for i, e in enumerate(envs)]
+    truth = [sample_object_surface(e, cfg.surface_samples, 10 + i, robot=robot)[0] for i, e in enumerate(envs)]
     rng = np.random.default_rng(0)
     models = []
     for e in envs:
@@ -55,7 +55,7 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     """Thesis fig. 7.5: after a few planned explorative grasps the belief is a T, with the
     concave corners between bar and stem outside and the capsule axes inside."""
     from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world
-    from gpjax_isp.robot.tactile_world import make_environment
+    from gpjax_isp.robot.environment import make_environment
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
 

@@ -20,6 +20,7 @@ paired differences) and ``claims.md`` into ``benchmarks/results/explore_study/``
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import time
 from pathlib import Path
@@ -68,7 +69,8 @@ def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0,
     start_time = time.perf_counter()
     for controller in controllers:
         gp = {k: v for k, v in (("width", width), ("bias", bias)) if v is not None}
-        cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner, **gp)
+        belief = dataclasses.replace(ExploreConfig().belief, **gp)
+        cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner, belief=belief)
         todo = [r for r in range(pairs) if len(done.get((r, controller), {})) < grasps + 1]
         t0 = time.perf_counter()
         with tqdm(total=len(todo) * grasps, desc=controller) as bar:

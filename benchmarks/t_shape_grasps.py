@@ -31,6 +31,7 @@ from gpjax_isp.plots import render_mesh_png  # noqa: E402
 from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.robot.environment import make_environment  # noqa: E402
+from gpjax_isp.optimisation.exploration.belief import BeliefConfig  # noqa: E402
 from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences  # noqa: E402
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 
@@ -55,7 +56,7 @@ def main(argv=None):
     robot = load_robot()
     env = make_environment(t_shape_primitives(tube=TUBE), (0.58, 0.0), 0.3, contact_seed=args.seed,
                            robot=robot, seed=args.seed)
-    cfg = ExploreConfig(grasps=args.grasps, controller="aware", width=0.04, bias=0.04,
+    cfg = ExploreConfig(grasps=args.grasps, controller="aware", belief=BeliefConfig(width=0.04, bias=0.04),
                         planner=PlannerConfig(n_directions=args.directions, horizon=args.horizon))
     corners, axes = corner_points(env), axis_points(env.primitives, env)
     records, snapshots = [], {}

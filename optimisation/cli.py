@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -190,8 +191,9 @@ def cmd_explore(args) -> int:
     from gpjax_isp.robot.environment import sample_environment, sample_object_surface
 
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
-    config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner,
-                           sensor_point_noise=args.sensor_noise, measure_resolution=args.resolution)
+    belief = dataclasses.replace(ExploreConfig().belief, sensor_point_noise_std=args.sensor_noise)
+    config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner, belief=belief,
+                           measure_cells=args.resolution)
     env = sample_environment(args.seed, args.object)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

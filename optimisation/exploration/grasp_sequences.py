@@ -14,7 +14,7 @@ Per grasp and environment:
    object; if nothing touched, close the fingers until contact or self-collision;
 3. every contact becomes a surface point with an outward normal; the GPISP is
    extended incrementally (:meth:`gpjax_isp.GPISP.add`, no refactorisation). With
-   ``free_space=True`` (an extension of Algorithm 2, which updates only on contact) a
+   ``belief.free_space`` (an extension of Algorithm 2, which updates only on contact) a
    grasp that touched nothing adds *free-space* value observations instead: the
    fingertip end caps passed through their positions at the end of the reach and of
    the close without touching, so the object is at least the cap radius r away there;
@@ -45,6 +45,7 @@ from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, 
 from gpjax_isp.robot.environment import Environment, sample_object_surface
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.tasks.variance import surface_projection
+from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
@@ -60,54 +61,40 @@ class ExploreConfig:
     Attributes:
       grasps: G, number of grasps.
       controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
-      width, bias: GPISP covariance width and prior mean (metres); prior variance bias^2.
-        Width 0.03: at 0.04 (wider than the 3 cm radius of the small object) beliefs of
-        small objects grew with contacts (mean eps 0.82 -> 1.30 over 20 grasps, 100-pair
-        study); at 0.03 every kind's mean eps falls with contacts (12-pair CPU study,
-        ``benchmarks/results/explore_study_cpu_w03``).
-      point_noise, normal_noise: GPISP noise variances of a contact's point and normal.
-      sensor_point_noise: simulated contact position noise (std, m).
-      sensor_normal_noise: simulated normal noise (angular std, rad).
+      belief: GP belief and sensor noise. Width 3 cm here: at 4 cm (wider than the 3 cm
+        radius of the small object) beliefs of small objects grew with contacts (mean eps
+        0.82 -> 1.30 over 20 grasps, 100-pair study); at 3 cm every kind's mean eps falls
+        with contacts (12-pair CPU study, ``benchmarks/results/explore_study_cpu_w03``).
+        With ``belief.free_space`` a grasp without object contact adds free-space value
+        observations m = r at the fingertip caps where the belief has m < r.
       max_contacts: observations kept per grasp (contacts: one per robot geom first; or
         free-space values).
-      free_space: after a grasp without object contact, add free-space value
-        observations m = r at the fingertip caps where the belief has m < r.
-      free_noise: noise variance of a free-space value.
-      measure_resolution: voxels per axis of the eps / omega' grids.
+      measure_cells: voxels per axis of the eps / omega' grids.
       surface_samples: true-surface points for omega.
       planner: planner settings.
     """
 
     grasps: int = 20
     controller: str = "aware"
-    width: float = 0.03
-    bias: float = 0.04
-    point_noise: float = 1e-6
-    normal_noise: float = 0.01
-    sensor_point_noise: float = 0.0
-    sensor_normal_noise: float = 0.0
+    belief: BeliefConfig = BeliefConfig(width=0.03, bias=0.04)
     max_contacts: int = 6
-    free_space: bool = True
-    free_noise: float = 2.5e-5
-    measure_resolution: int = 32
+    measure_cells: int = 32
     surface_samples: int = 400
     planner: PlannerConfig = PlannerConfig(n_directions=8, horizon=16)
 
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
-        if not isinstance(self.grasps, int) or self.grasps < 1:
-            raise ValueError(f"grasps must be a positive int, got {self.grasps!r}")
-        for name in ("width", "bias"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be positive, got {getattr(self, name)}")
-        if not self.free_noise > 0:
-            raise ValueError(f"free_noise must be positive, got {self.free_noise}")
-        if self.max_contacts < 1:
-            raise ValueError(f"max_contacts must be >= 1, got {self.max_contacts}")
+        if not isinstance(self.belief, BeliefConfig):
+            raise TypeError(f"belief must be a BeliefConfig, got {type(self.belief).__name__}")
+        for name, low in (("grasps", 1), ("max_contacts", 1), ("measure_cells", 2), ("surface_samples", 1)):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
 
     @property
     def capacity(self) -> int:
+        """C = 1 + G max_contacts (the initial contact, then at most max_contacts per grasp)."""
         return 1 + self.grasps * self.max_contacts
 
 
@@ -138,8 +125,7 @@ class ExploreResult(NamedTuple):
 
 def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
     """The belief from the one fictive initial contact, with the sequence's capacity."""
-    return GPISP.fit(env.contact_point[None], env.contact_normal[None], width=config.width, bias=config.bias,
-                     point_noise=config.point_noise, normal_noise=config.normal_noise, capacity=config.capacity)
+    return config.belief.fit(env.contact_point[None], env.contact_normal[None], config.capacity)
 
 
 def belief_measures(model: GPISP, env: Environment, grid: Grid, truth_points):
@@ -165,7 +151,7 @@ def belief_measures(model: GPISP, env: Environment, grid: Grid, truth_points):
 
 def measure_grid(env: Environment, config: ExploreConfig) -> Grid:
     """The voxel grid of a sequence's measures: the object's box grown by 6 cm."""
-    return Grid(env.bounds(margin=0.06), config.measure_resolution)
+    return Grid(env.bounds(margin=0.06), config.measure_cells)
 
 
 def _mean_grids(models, axes):
@@ -278,6 +264,53 @@ def _stack(models):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
 
 
+def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool):
+    """``plan(beliefs, q0, key, variance_targets) -> GraspPlan`` with a leading (B,) axis:
+    one ``vmap`` call, or (``batched=False``) B calls of the same compiled planner."""
+    single = make_planner(robot, config.planner)
+    aware = config.controller == "aware"
+    vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
+
+    def plan(batch, q0, key, vt):
+        if batched:
+            return vmapped(batch, q0, key, vt)
+        plans = [single(jax.tree_util.tree_map(lambda a: a[i], batch), q0, key,
+                        None if vt is None else vt[i]) for i in range(b)]
+        return _stack(plans)
+
+    return plan
+
+
+class _Played(NamedTuple):
+    """One grasp of one sequence, played and folded into the belief."""
+    model: GPISP
+    contacts: int
+    free_points: int
+    reason: str
+
+
+def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
+                config: ExploreConfig) -> _Played:
+    """Steps 2-4 of the module docstring: play (then close the fingers if nothing
+    touched), add the contacts or the free-space values to the belief, retract."""
+    played = world.play(trajectory)
+    reach_end = played.q
+    if not played.contact:
+        played = world.close_fingers(played.q)
+    n_new = n_free = 0
+    if played.contact and len(played.points):
+        pts, nrm = _select_contacts(played, config.max_contacts)
+        model = config.belief.add_contacts(model, pts, nrm)
+        n_new = len(pts)
+    elif config.belief.free_space:
+        pts, vals = free_space_points(robot, model, np.stack([reach_end, played.q]), config.max_contacts)
+        if len(pts):
+            model = config.belief.add_free_space(model, pts, vals)
+        n_free = len(pts)
+    world.retract(played.path)
+    return _Played(model, n_new, n_free, played.reason)
+
+
 def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, robot: Robot | None = None,
                       seeds: Sequence[int] | None = None, run_ids: Sequence[int] | None = None,
                       on_grasp: Callable[[GraspRecord, GPISP, int], None] | None = None,
@@ -308,35 +341,26 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         raise ValueError("envs must hold at least one environment")
     seeds = list(range(b)) if seeds is None else list(seeds)
     run_ids = list(range(b)) if run_ids is None else list(run_ids)
-    worlds = [TactileWorld(e, robot=robot, point_noise_std=config.sensor_point_noise,
-                           normal_noise_std=config.sensor_normal_noise, seed=s) for e, s in zip(envs, seeds)]
-    truth = [sample_object_surface(e, config.surface_samples, 1000 + s, robot=robot)[0] for e, s in zip(envs, seeds)]
+    worlds = [config.belief.tactile_world(e, robot, s) for e, s in zip(envs, seeds)]
+    truth = [sample_object_surface(e, config.surface_samples, 1000 + s, robot=robot)[0]
+             for e, s in zip(envs, seeds)]
     models = [initial_belief(e, config) for e in envs]
-    if batched is None:
-        batched = jax.default_backend() != "cpu"
-    single = make_planner(robot, config.planner)
-    aware = config.controller == "aware"
-    vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
-
-    def planner(batch, q0, key, vt):
-        if batched:
-            return vmapped(batch, q0, key, vt)
-        plans = [single(jax.tree_util.tree_map(lambda a: a[i], batch), q0, key,
-                        None if vt is None else vt[i]) for i in range(b)]
-        return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *plans)
-
+    planner = _batch_planner(robot, config, b, jax.default_backend() != "cpu" if batched is None else batched)
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
     measure = _BatchMeasures(envs, truth, config)
     records = []
-    totals = [1] * b
-    metrics = measure(_stack(models))
-    for i in range(b):
-        rec = GraspRecord(run_ids[i], config.controller, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0,
-                          float("nan"), 0)
+
+    def emit(i, *fields):
+        rec = GraspRecord(run_ids[i], config.controller, *fields)
         records.append(rec)
         if on_grasp:
             on_grasp(rec, models[i], i)
+
+    totals = [1] * b
+    metrics = measure(_stack(models))
+    for i in range(b):
+        emit(i, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0, float("nan"), 0)
     for g in range(1, config.grasps + 1):
         batch = _stack(models)
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
@@ -346,36 +370,13 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
-        new, free, reasons = [], [], []
-        for i in range(b):
-            played = worlds[i].play(trajs[i])
-            reach_end = played.q
-            if not played.contact:
-                played = worlds[i].close_fingers(played.q)
-            n_new = n_free = 0
-            if played.contact and len(played.points):
-                pts, nrm = _select_contacts(played, config.max_contacts)
-                models[i] = models[i].add(pts, nrm, point_noise=config.point_noise,
-                                          normal_noise=config.normal_noise)
-                n_new = len(pts)
-            elif config.free_space:
-                pts, vals = free_space_points(robot, models[i], np.stack([reach_end, played.q]),
-                                              config.max_contacts)
-                if len(pts):
-                    models[i] = models[i].add(pts, None, values=vals, point_noise=config.free_noise)
-                n_free = len(pts)
-            totals[i] += n_new
-            worlds[i].retract(played.path)
-            new.append(n_new)
-            free.append(n_free)
-            reasons.append(played.reason)
+        played = [_play_grasp(robot, worlds[i], models[i], trajs[i], config) for i in range(b)]
+        models = [p.model for p in played]
         metrics = measure(_stack(models))
-        for i in range(b):
-            rec = GraspRecord(run_ids[i], config.controller, g, *map(float, metrics[i]), new[i], totals[i],
-                              reasons[i], dt, float(task_cost[i]), int(status[i]), free[i])
-            records.append(rec)
-            if on_grasp:
-                on_grasp(rec, models[i], i)
+        for i, p in enumerate(played):
+            totals[i] += p.contacts
+            emit(i, g, *map(float, metrics[i]), p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
+                 int(status[i]), p.free_points)
         if progress is not None:
             progress.update(b)
     return ExploreResult(records, models)

@@ -27,6 +27,24 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
         assert (out / name).stat().st_size > 0, name
 
 
+def test_config_checks_and_its_own_belief_defaults():
+    from gpjax_isp.optimisation.exploration.belief import BeliefConfig
+    from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig
+
+    cfg = ExploreConfig(grasps=3, max_contacts=4)
+    assert cfg.capacity == 13
+    assert (cfg.belief.width, cfg.belief.bias) == (0.03, 0.04)  # the fingertip explorer's differ
+    assert cfg.belief.free_space and cfg.measure_cells == 32
+    for kwargs, name in (({"controller": "greedy"}, "controller"), ({"grasps": 0}, "grasps"),
+                         ({"max_contacts": 0}, "max_contacts"), ({"measure_cells": 1.5}, "measure_cells")):
+        with pytest.raises(ValueError, match=name):
+            ExploreConfig(**kwargs)
+    with pytest.raises(TypeError, match="belief"):
+        ExploreConfig(belief={"width": 0.03})
+    with pytest.raises(ValueError, match="free_noise_variance"):
+        ExploreConfig(belief=BeliefConfig(free_noise_variance=0.0))
+
+
 def test_batched_measures_equal_the_per_environment_measures():
     import numpy as np
 
@@ -36,7 +54,7 @@ def test_batched_measures_equal_the_per_environment_measures():
                                           measure_grid)
 
     robot = load_robot()
-    cfg = ExploreConfig(grasps=2, measure_resolution=20, surface_samples=100)
+    cfg = ExploreConfig(grasps=2, measure_cells=20, surface_samples=100)
     envs = [sample_environment(s, k, robot=robot) for s, k in ((0, "small"), (1, "lengthy"), (2, "big"))]
     truth = [sample_object_surface(e, cfg.surface_samples, 10 + i, robot=robot)[0] for i, e in enumerate(envs)]
     rng = np.random.default_rng(0)
@@ -56,11 +74,12 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     concave corners between bar and stem outside and the capsule axes inside."""
     from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world
     from gpjax_isp.robot.environment import make_environment
+    from gpjax_isp.optimisation.exploration.belief import BeliefConfig
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
 
     env = make_environment(t_shape_primitives(tube=0.02), (0.58, 0.0), 0.3, contact_seed=0, seed=0)
-    cfg = ExploreConfig(grasps=6, controller="aware", width=0.04, bias=0.04,
+    cfg = ExploreConfig(grasps=6, controller="aware", belief=BeliefConfig(width=0.04, bias=0.04),
                         planner=PlannerConfig(n_directions=8, horizon=16))
     res = explore_sequences([env], cfg, seeds=[0])
     model = res.models[0]

@@ -21,6 +21,7 @@ against contacts), ``valve_beliefs.png`` and ``t_shape_belief.png``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -34,8 +35,9 @@ from gpjax_isp.plots import render_mesh_png  # noqa: E402
 from gpjax_isp.robot.objects import (axis_points, hole_centres, t_shape_corners,  # noqa: E402
                                          t_shape_primitives, to_world, valve_primitives)
 from gpjax_isp.robot.model import load_robot  # noqa: E402
+from gpjax_isp.optimisation.control.tip_controller import TipControllerConfig  # noqa: E402
 from gpjax_isp.optimisation.exploration.fingertip import (FingertipConfig, fingertip_environment,  # noqa: E402
-                                                run_fingertip_exploration)
+                                                          run_fingertip_exploration)
 
 PICTURE_CONTACTS = (1, 3, 7, 15)
 
@@ -104,6 +106,46 @@ def _plot_curves(runs, out):
     fig.savefig(out, dpi=110)
 
 
+def _summary(runs):
+    """Per mode: eps at the start and the end, holes outside, axes inside, step time."""
+    summary = {}
+    for mode in ("explore", "exploit"):
+        sel = [r for r in runs if r["mode"] == mode]
+        if not sel:
+            continue
+        start = [r["records"][0]["eps"] for r in sel]
+        end = [[x for x in r["records"] if x["kind"] in ("initial", "contact")][-1]["eps"]
+               for r in sel]
+        summary[mode] = {
+            "runs": len(sel), "eps_start_median": float(np.median(start)),
+            "eps_end_median": float(np.median(end)), "eps_end": end,
+            "holes_outside": sum(r["holes_outside"] for r in sel),
+            "axis_inside_fraction_median": float(np.median([r["axis_inside_fraction"]
+                                                            for r in sel])),
+            "step_ms_median": 1e3 * float(np.median([r["step_seconds"] for r in sel])),
+        }
+    return summary
+
+
+def _t_shape_run(robot, out):
+    """One T-shape run (fig. 7.5-like): the belief's mean at the concave corners."""
+    env = fingertip_environment(t_shape_primitives(), (0.56, 0.02), 0.4, seed=3, robot=robot)
+    cfg = FingertipConfig(belief=dataclasses.replace(FingertipConfig().belief, bias=0.04),
+                          controller=TipControllerConfig(tau_far=0.02), max_contacts=15, max_steps=2250)
+    res = run_fingertip_exploration(env, cfg, seed=0, robot=robot)
+    corners = np.asarray(res.belief.mean(to_world(t_shape_corners(), env))).tolist()
+    eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
+    t_run = {"object": "t_shape", "records": [r._asdict() for r in res.records],
+             "events": res.events, "steps": res.steps, "corner_mean": corners,
+             "concavity_outside": bool(np.all(np.asarray(corners) > 0)),
+             "step_seconds": res.step_seconds}
+    print(f"T-shape: eps {eps[0]:.3f} -> {eps[-1]:.3f}, corner m = "
+          f"{np.round(corners, 4).tolist()}", flush=True)
+    _render(res.belief, env, out / "t_shape_belief.png",
+            f"T-shape after {len(eps)} observations (dark = high variance)")
+    return t_run
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=4)
@@ -119,7 +161,7 @@ def main(argv=None):
     runs = []
     t_all = time.perf_counter()
     for mode, n_seeds in (("explore", args.seeds), ("exploit", args.exploit_seeds)):
-        cfg = FingertipConfig(mode=mode, max_contacts=args.contacts,
+        cfg = FingertipConfig(controller=TipControllerConfig(mode=mode), max_contacts=args.contacts,
                               max_steps=150 * args.contacts)
         for seed in range(n_seeds):
             env = _environment(valve_primitives(), seed, robot)
@@ -151,43 +193,12 @@ def main(argv=None):
                 _tile(paths, out / "valve_beliefs.png",
                       [f"after {k} contact{'s' if k > 1 else ''}" for k in PICTURE_CONTACTS])
 
-    summary = {}
-    for mode in ("explore", "exploit"):
-        sel = [r for r in runs if r["mode"] == mode]
-        if not sel:
-            continue
-        start = [r["records"][0]["eps"] for r in sel]
-        end = [[x for x in r["records"] if x["kind"] in ("initial", "contact")][-1]["eps"]
-               for r in sel]
-        summary[mode] = {
-            "runs": len(sel), "eps_start_median": float(np.median(start)),
-            "eps_end_median": float(np.median(end)), "eps_end": end,
-            "holes_outside": sum(r["holes_outside"] for r in sel),
-            "axis_inside_fraction_median": float(np.median([r["axis_inside_fraction"]
-                                                            for r in sel])),
-            "step_ms_median": 1e3 * float(np.median([r["step_seconds"] for r in sel])),
-        }
-
-    t_run = None
-    if not args.quick:
-        env = fingertip_environment(t_shape_primitives(), (0.56, 0.02), 0.4, seed=3, robot=robot)
-        cfg = FingertipConfig(max_contacts=15, max_steps=2250, bias=0.04, tau_far=0.02)
-        res = run_fingertip_exploration(env, cfg, seed=0, robot=robot)
-        corners = np.asarray(res.belief.mean(to_world(t_shape_corners(), env))).tolist()
-        eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
-        t_run = {"object": "t_shape", "records": [r._asdict() for r in res.records],
-                 "events": res.events, "steps": res.steps, "corner_mean": corners,
-                 "concavity_outside": bool(np.all(np.asarray(corners) > 0)),
-                 "step_seconds": res.step_seconds}
-        print(f"T-shape: eps {eps[0]:.3f} -> {eps[-1]:.3f}, corner m = "
-              f"{np.round(corners, 4).tolist()}", flush=True)
-        _render(res.belief, env, out / "t_shape_belief.png",
-                f"T-shape after {len(eps)} observations (dark = high variance)")
-
+    summary = _summary(runs)
+    t_run = None if args.quick else _t_shape_run(robot, out)
     _plot_curves(runs, out / "valve_exploration.png")
     T.write_json(out / "valve_exploration.json", {
         "benchmark": "valve_exploration", "environment": T.environment(),
-        "config": {k: v for k, v in FingertipConfig().__dict__.items()},
+        "config": dataclasses.asdict(FingertipConfig()),
         "contacts": args.contacts, "summary": summary, "runs": runs, "t_shape": t_run,
         "wall_seconds": time.perf_counter() - t_all})
     print(summary)

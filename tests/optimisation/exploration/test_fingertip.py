@@ -1,19 +1,22 @@
-"""Tests of the single-fingertip sequencer (optimisation/fingertip_exploration.py)."""
+"""Tests of the single-fingertip sequencer (optimisation/exploration/fingertip.py): config,
+environment, the first touch of a played segment, and (slow) a valve run."""
 
-import jax
 import jax.numpy as jnp
+import mujoco
 import numpy as np
 import pytest
 
-from gpjax_isp import GPISP
-from gpjax_isp.robot.objects import (axis_points, hole_centres, to_world,
-                                         union_signed_distance,
-                                         valve_primitives)
-from gpjax_isp.robot.model import load_robot
-from gpjax_isp.optimisation.exploration.fingertip import (BACK, CLOSE, EXPLORE, FAR, NEAR, STALL,
-                                                TIMEOUT, FingertipConfig, fingertip_environment,
-                                                make_tip_controller, run_fingertip_exploration,
-                                                tip_state)
+from gpjax_isp.robot.environment import make_environment
+from gpjax_isp.robot.model import fingertip_geometry, load_robot
+from gpjax_isp.robot.objects import (axis_points, hole_centres, to_world, union_signed_distance,
+                                     valve_primitives)
+from gpjax_isp.robot.scene import Primitive
+from gpjax_isp.optimisation.control.tip_controller import (Event, Mode, TipControllerConfig,
+                                                           TipSegment, fixed_hand, tip_state)
+from gpjax_isp.optimisation.exploration.belief import BeliefConfig
+from gpjax_isp.optimisation.exploration.fingertip import (FingertipConfig, _first_touch, _Probe,
+                                                          fingertip_environment,
+                                                          run_fingertip_exploration)
 
 
 @pytest.fixture(scope="module")
@@ -21,56 +24,40 @@ def robot():
     return load_robot()
 
 
-@pytest.fixture(scope="module")
-def ctrl(robot):
-    return make_tip_controller(robot, FingertipConfig())
-
-
-@pytest.fixture(scope="module")
-def start(ctrl):
-    """A posture and its tip point (tip well above the table)."""
-    q = jnp.asarray(ctrl.q_fixed)
-    p, a = ctrl.tip(q)
-    return q, np.asarray(p), np.asarray(a)
-
-
-def _belief_below(p, depth, config=FingertipConfig()):
-    """One surface observation ``depth`` below p with an upward normal: m(p) ~ depth."""
-    return GPISP.fit(np.asarray(p)[None] - [0.0, 0.0, depth], np.array([[0.0, 0.0, 1.0]]),
-                     width=config.width, bias=config.bias, point_noise=config.point_noise,
-                     normal_noise=config.normal_noise, capacity=config.capacity)
-
-
 # --------------------------------------------------------------------------- config
 
-@pytest.mark.parametrize("kwargs, name", [
-    ({"mode": "grasp"}, "mode"),
-    ({"finger": 4}, "finger"),
-    ({"width": 0.0}, "width"),
-    ({"step": -1.0}, "step"),
-    ({"tau_path": float("nan")}, "tau_path"),
-    ({"segment": 0}, "segment"),
-    ({"max_contacts": 2.5}, "max_contacts"),
-    ({"table_clearance": -0.1}, "table_clearance"),
-    ({"tau_near": 0.02, "tau_far": 0.01}, "tau_near"),
-    ({"tau_far": 0.05, "bias": 0.03}, "tau_far"),
-    ({"max_tilt": 2.0}, "max_tilt"),
+@pytest.mark.parametrize("make, name", [
+    (lambda: FingertipConfig(belief=BeliefConfig(width=0.0)), "width"),
+    (lambda: FingertipConfig(belief=BeliefConfig(point_noise_variance=-1e-6)), "point_noise_variance"),
+    (lambda: FingertipConfig(belief=BeliefConfig(sensor_point_noise_std=-1.0)), "sensor_point_noise_std"),
+    (lambda: FingertipConfig(max_contacts=2.5), "max_contacts"),
+    (lambda: FingertipConfig(max_steps=0), "max_steps"),
+    (lambda: FingertipConfig(measure_cell_size=0.0), "measure_cell_size"),
+    (lambda: FingertipConfig(start_standoff=-0.01), "start_standoff"),
+    (lambda: FingertipConfig(controller=TipControllerConfig(tau_far=0.05),
+                             belief=BeliefConfig(width=0.02, bias=0.03)), "tau_far"),
 ])
-def test_config_validation_names_the_argument(kwargs, name):
+def test_config_validation_names_the_argument(make, name):
     with pytest.raises(ValueError, match=name):
-        FingertipConfig(**kwargs)
+        make()
 
 
-def test_config_capacity_and_sign():
+def test_nested_configs_are_checked():
+    with pytest.raises(TypeError, match="belief"):
+        FingertipConfig(belief={"width": 0.02})
+    with pytest.raises(TypeError, match="controller"):
+        FingertipConfig(controller=None)
+
+
+def test_config_defaults_and_capacity():
     c = FingertipConfig(max_contacts=10, max_free=6)
     assert c.capacity == 17
-    assert FingertipConfig(free_space=False, max_contacts=10).capacity == 11
-    assert c.sign == 1.0 and FingertipConfig(mode="exploit").sign == -1.0
-
-
-def test_controller_rejects_other_configs(robot):
-    with pytest.raises(ValueError, match="config"):
-        make_tip_controller(robot, {"mode": "explore"})
+    no_free = FingertipConfig(belief=BeliefConfig(width=0.02, bias=0.03, free_space=False), max_contacts=10)
+    assert no_free.capacity == 11
+    # the fingertip explorer's own belief defaults (the grasp explorer's differ)
+    assert (c.belief.width, c.belief.bias) == (0.02, 0.03)
+    assert c.belief.free_noise_variance == 2.5e-5 and c.controller == TipControllerConfig()
+    hash(c)  # hashable, like its nested configs
 
 
 def test_environment_contact_faces_up(robot):
@@ -80,88 +67,73 @@ def test_environment_contact_faces_up(robot):
         fingertip_environment(valve_primitives(), (0.55, 0.0), 0.3, min_normal_z=1.5)
 
 
-# --------------------------------------------------------------------------- step
+# --------------------------------------------------------------------------- first touch
 
-def test_hand_posture_and_tip(ctrl, start, robot):
-    q, p, a = start
-    flexed = [i for i in range(8, 14) if i not in (12, 13)]
-    assert np.allclose(ctrl.q_fixed[flexed], robot.q_limits[flexed, 1])
-    assert np.allclose(ctrl.q_fixed[12:14], 0.0)
-    assert ctrl.tip_radius == pytest.approx(0.01)
-    assert a[2] < -0.99  # the straight thumb points down at home
-    assert p[2] > 0.1
+def _tip_centre(robot, q, finger=3):
+    g = fingertip_geometry(robot, finger)
+    d = mujoco.MjData(robot.mj_model)
+    d.qpos[:] = robot.coupling @ np.asarray(q, float)
+    mujoco.mj_kinematics(robot.mj_model, d)
+    return d.xpos[g.body] + d.xmat[g.body].reshape(3, 3) @ g.end
 
 
-def test_transitions(ctrl, start):
-    q, p, _ = start
+@pytest.fixture(scope="module")
+def touching(robot):
+    """A probe on a floating sphere that the thumb tip meets between rows q0 and q1."""
+    q0 = fixed_hand(robot, 3)
+    q1 = q0.copy()
+    q1[robot.layout.arm.start + 1] += 0.08  # the shoulder swings the tip down a few cm
+    c0, c1 = _tip_centre(robot, q0), _tip_centre(robot, q1)
+    assert np.linalg.norm(c1 - c0) > 0.03
+    # the cap (r = 1 cm) first touches the sphere (1.2 cm) on the way, 7 mm deep at q1
+    ahead = c1 + 0.015 * (c1 - c0) / np.linalg.norm(c1 - c0)
+    env = make_environment([Primitive("sphere", (0.012,))], ahead, robot=robot)
+    world = BeliefConfig().tactile_world(env, robot, seed=0)
+    g = fingertip_geometry(robot, 3)
+    return _Probe(world, g.geom_name, g.end, g.radius), q0, q1
+
+
+def _segment(rows, modes, *, timed_out=False):
+    """A played-back segment of K = len(rows) - 1 steps (host arrays)."""
+    rows = np.asarray(rows, float)
+    state = tip_state(rows[-1], modes[-1])
+    if timed_out:
+        state = state._replace(event=jnp.asarray(int(Event.TIMEOUT), jnp.int32),
+                               changed=jnp.asarray(True))
+    k = len(rows) - 1
+    return TipSegment(state, rows, np.asarray([int(m) for m in modes], np.int32),
+                      np.zeros((k + 1, 3)), np.zeros(k + 1), np.zeros(k + 1, np.int32), np.int32(k))
+
+
+def test_first_touch_finds_and_refines_a_tip_contact(touching):
+    probe, q0, q1 = touching
     cfg = FingertipConfig()
-    near = _belief_below(p, 0.001)
-    assert float(near.mean(p)) < cfg.tau_near
-    st = ctrl.step(near, tip_state(q, EXPLORE))
-    assert int(st.mode) == CLOSE and int(st.event) == NEAR and bool(st.changed)
-    np.testing.assert_allclose(np.asarray(st.anchor), p, atol=1e-12)
-    np.testing.assert_allclose(np.asarray(st.direction), [0, 0, -1], atol=1e-6)
-    p1 = np.asarray(ctrl.tip(st.q)[0])  # CLOSE moves straight down by close_step
-    np.testing.assert_allclose(p1 - p, [0, 0, -cfg.close_step], atol=3e-4)
-    st2 = ctrl.step(near, st)
-    assert int(st2.mode) == CLOSE and not bool(st2.changed)
-
-    timed = st._replace(path=jnp.asarray(cfg.tau_path + 1e-3))
-    st3 = ctrl.step(near, timed)
-    assert int(st3.mode) == BACK and int(st3.event) == TIMEOUT
-
-    far = _belief_below(p, 0.025)
-    assert float(far.mean(p)) > cfg.tau_far
-    st4 = ctrl.step(far, tip_state(q, BACK))
-    assert int(st4.mode) == EXPLORE and int(st4.event) == FAR
-
-    mid = _belief_below(p, 0.01)  # between tau_near and tau_far: no belief event
-    st5 = ctrl.step(mid, tip_state(q, EXPLORE))
-    assert int(st5.mode) == EXPLORE and not bool(st5.changed)
-    st6 = ctrl.step(mid, tip_state(q, BACK))
-    assert int(st6.mode) == BACK
-    # the EXPLORE phase budget forces a close ("long time near the surface")
-    st7 = ctrl.step(mid, tip_state(q, EXPLORE)._replace(mode_steps=jnp.asarray(cfg.phase_steps)))
-    assert int(st7.mode) == CLOSE and int(st7.event) == STALL
-    # BACK moves away from the belief surface (up); EXPLORE moves towards the hover
-    # potential m_h = m* + (tau_far - m*) (1 - v / sp2)^2
-    m0 = float(mid.mean(p))
-    assert float(mid.mean(ctrl.tip(st6.q)[0])) > m0
-    ratio = float(mid.variance(p)) / float(mid.max_variance)
-    m_h = cfg.surface_target + (cfg.tau_far - cfg.surface_target) * (1.0 - ratio) ** 2
-    assert abs(float(mid.mean(ctrl.tip(st5.q)[0])) - m_h) < 0.9 * abs(m0 - m_h)
-    uncertain = _belief_below(p + [0.03, 0.0, 0.0], 0.01)  # p at the blob's flank: v high
-    st8 = ctrl.step(uncertain, tip_state(q, EXPLORE))
-    m8 = float(uncertain.mean(p))
-    assert float(uncertain.variance(p)) > 0.5 * float(uncertain.max_variance)
-    assert m8 > cfg.tau_near
-    assert float(uncertain.mean(ctrl.tip(st8.q)[0])) < m8  # descends where it is unsure
+    assert probe.events(q0) == (False, False) and probe.events(q1)[0]
+    touch = _first_touch(probe, _segment([q0, q1], [Mode.EXPLORE] * 2), cfg, separated=False)
+    assert touch.event == Event.CONTACT and touch.cut == 1 and touch.mode == Mode.EXPLORE
+    assert touch.separated  # q0 is free: the tip left any earlier contact
+    assert probe.events(touch.q)[0]
+    # bisection: the contact moment, within 2^-refine of the free side
+    j = np.argmax(np.abs(q1 - q0))
+    t = (touch.q - q0)[j] / (q1 - q0)[j]
+    assert not probe.events(q0 + (t - 2.0 ** -cfg.refine * 2) * (q1 - q0))[0]
+    point, normal = probe.tip_contact(touch.q)
+    assert abs(float(probe.world.env.signed_distance(point))) < 1e-3
+    np.testing.assert_allclose(normal, probe.world.env.outward_normal(point), atol=1e-2)
 
 
-def test_flat_belief_seeks_the_nearest_observation(ctrl, start):
-    q, p, _ = start
-    obs = p + np.array([0.2, 0.0, -0.1])  # 22 cm away: m ~ bias, |grad m| ~ 0
-    belief = GPISP.fit(obs[None], np.array([[0.0, 0.0, 1.0]]), width=0.02, bias=0.03,
-                       point_noise=1e-6, normal_noise=0.01, capacity=FingertipConfig().capacity)
-    assert float(jnp.linalg.norm(belief.gradient(p))) < 1e-6
-    st = ctrl.step(belief, tip_state(q, EXPLORE))
-    p1 = np.asarray(ctrl.tip(st.q)[0])
-    move = p1 - p
-    cos = move @ (obs - p) / np.linalg.norm(move) / np.linalg.norm(obs - p)
-    assert cos > 0.95
-    assert np.linalg.norm(move) == pytest.approx(FingertipConfig().step, rel=0.2)
-
-
-def test_step_under_vmap_matches_single_steps(ctrl, start):
-    q, p, _ = start
-    belief = _belief_below(p, 0.008)
-    qs = jnp.stack([q, q.at[0].add(0.05), q.at[3].add(-0.05)])
-    states = jax.vmap(tip_state, in_axes=(0, None))(qs, EXPLORE)
-    batch = jax.jit(jax.vmap(ctrl.step, in_axes=(None, 0)))(belief, states)
-    for i in range(3):
-        single = ctrl.step(belief, tip_state(qs[i], EXPLORE))
-        np.testing.assert_allclose(np.asarray(batch.q[i]), np.asarray(single.q), atol=1e-10)
-        assert int(batch.mode[i]) == int(single.mode)
+def test_first_touch_skips_held_contacts_and_back_motions(touching):
+    probe, q0, q1 = touching
+    cfg = FingertipConfig()
+    held = _segment([q1, q1], [Mode.EXPLORE] * 2)
+    touch = _first_touch(probe, held, cfg, separated=False)  # still on the last contact
+    assert touch.event == Event.NONE and touch.q is None and not touch.separated
+    assert _first_touch(probe, held, cfg, separated=True).event == Event.CONTACT
+    back = _first_touch(probe, _segment([q0, q1], [Mode.BACK] * 2), cfg, separated=True)
+    assert back.event == Event.NONE and back.cut == 1
+    free = _first_touch(probe, _segment([q0, q0], [Mode.CLOSE] * 2, timed_out=True), cfg, True)
+    assert free.event == Event.TIMEOUT and free.cut == 1
+    np.testing.assert_array_equal(free.q, q0)
 
 
 # --------------------------------------------------------------------------- runs
@@ -186,3 +158,4 @@ def test_valve_exploration_reduces_eps_and_finds_the_holes(robot):
     inside = float(np.mean(np.asarray(res.belief.mean(axis_points(env.primitives, env))) < 0))
     assert inside > 0.15  # 0.23 measured (seed 1, 15 contacts, 2-core CPU)
     assert res.step_seconds < 0.05
+    assert set(r.mode for r in contacts) <= {m.label for m in Mode}

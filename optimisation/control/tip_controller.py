@@ -343,12 +343,11 @@ def _tip_jacobian(arm: _Arm, q):
     joints = arm.robot.layout.arm
 
     def pose(qa):
-        p, a = _tip(arm, q.at[joints].set(qa))
-        return jnp.concatenate([p, a])
+        pa = jnp.concatenate(_tip(arm, q.at[joints].set(qa)))
+        return pa, pa
 
-    jac = jax.jacfwd(pose)(q[joints])
-    p, a = _tip(arm, q)
-    return p, a, jac[:3], jac[3:]
+    jac, pa = jax.jacfwd(pose, has_aux=True)(q[joints])  # one kinematics pass for both
+    return pa[:3], pa[3:], jac[:3], jac[3:]
 
 
 def _joint_step(c: TipControllerConfig, arm: _Arm, q, a, jp, ja, u, a_target, q_rest):

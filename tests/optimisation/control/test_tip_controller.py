@@ -2,7 +2,8 @@
 hand posture, the mode transitions, the control law's directions, vmap = loop.
 
 One compiled controller (the default config) serves every test of the session: it is
-cached on the shared robot (``robot.cached``).
+cached on the shared robot (``robot.cached``), and every state below keeps the dtypes
+of :func:`tip_state`, so ``step`` compiles once.
 """
 
 import jax
@@ -107,7 +108,7 @@ def test_transitions(ctrl, start):
     st2 = ctrl.step(near, st)
     assert int(st2.mode) == Mode.CLOSE and not bool(st2.changed)
 
-    timed = st._replace(path=jnp.asarray(cfg.tau_path + 1e-3))
+    timed = st._replace(path=jnp.asarray(cfg.tau_path + 1e-3, st.path.dtype))
     st3 = ctrl.step(near, timed)
     assert int(st3.mode) == Mode.BACK and int(st3.event) == Event.TIMEOUT
 
@@ -122,7 +123,8 @@ def test_transitions(ctrl, start):
     st6 = ctrl.step(mid, tip_state(q, Mode.BACK))
     assert int(st6.mode) == Mode.BACK
     # the EXPLORE phase budget forces a close ("long time near the surface")
-    st7 = ctrl.step(mid, tip_state(q, Mode.EXPLORE)._replace(mode_steps=jnp.asarray(cfg.phase_steps)))
+    budget = jnp.asarray(cfg.phase_steps, jnp.int32)
+    st7 = ctrl.step(mid, tip_state(q, Mode.EXPLORE)._replace(mode_steps=budget))
     assert int(st7.mode) == Mode.CLOSE and int(st7.event) == Event.STALL
     # BACK moves away from the belief surface (up); EXPLORE moves towards the hover
     # potential m_h = m* + (tau_far - m*) (1 - v / sp2)^2
@@ -151,6 +153,13 @@ def test_flat_belief_seeks_the_nearest_observation(ctrl, start):
     cos = move @ (obs - p) / np.linalg.norm(move) / np.linalg.norm(obs - p)
     assert cos > 0.95
     assert np.linalg.norm(move) == pytest.approx(TipControllerConfig().step, rel=0.2)
+
+
+def test_step_compiles_once(ctrl, start):
+    """Every step above ran through one compilation (states keep tip_state's dtypes)."""
+    q, p, _ = start
+    ctrl.step(_belief_below(p, 0.01), tip_state(q, Mode.BACK))
+    assert ctrl.step._cache_size() == 1
 
 
 def test_step_under_vmap_matches_single_steps(ctrl, start):

@@ -75,6 +75,7 @@ mjx = quiet_mjx_import()
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP
 from gpjax_isp.robot.model import Robot, fingertip_geometry
+from gpjax_isp.optimisation.checks import check_number
 
 __all__ = ["Mode", "Event", "GRASP_MODES", "TipControllerConfig", "TipState", "TipSegment",
            "TipController", "tip_state", "make_tip_controller", "fixed_hand"]
@@ -113,23 +114,6 @@ class Event(enum.IntEnum):
     @property
     def label(self) -> str:
         return self.name.lower()
-
-
-def _check_numbers(config, names, *, positive: bool) -> None:
-    for name in names:
-        v = getattr(config, name)
-        ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-        if not (ok and (v > 0 if positive else v >= 0)):
-            raise ValueError(f"{name} must be {'a positive number' if positive else 'a number >= 0'}, "
-                             f"got {v!r}")
-
-
-def check_counts(config, lows: dict) -> None:
-    """ValueError naming the field unless each ``getattr(config, name)`` is an int >= low."""
-    for name, low in lows.items():
-        v = getattr(config, name)
-        if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-            raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,12 +175,14 @@ class TipControllerConfig:
             raise ValueError(f"mode must be one of {GRASP_MODES}, got {self.mode!r}")
         if self.finger not in (1, 2, 3) or isinstance(self.finger, bool):
             raise ValueError(f"finger must be 1, 2 or 3, got {self.finger!r}")
-        _check_numbers(self, ("tau_path", "step", "close_step", "gain", "variance_step",
-                              "variance_saturation", "flat_gradient", "max_tilt",
-                              "orientation_weight", "axis_step", "damping", "max_joint_step"),
-                       positive=True)
-        _check_numbers(self, ("posture_gain", "table_clearance"), positive=False)
-        check_counts(self, {"phase_steps": 1, "segment": 1, "start_steps": 1})
+        for name in ("tau_path", "step", "close_step", "gain", "variance_step", "variance_saturation",
+                     "flat_gradient", "max_tilt", "orientation_weight", "axis_step", "damping",
+                     "max_joint_step"):
+            check_number(name, getattr(self, name), low=0.0, low_open=True)
+        for name in ("posture_gain", "table_clearance"):
+            check_number(name, getattr(self, name), low=0.0)
+        for name in ("phase_steps", "segment", "start_steps"):
+            check_number(name, getattr(self, name), low=1, integer=True)
         if not self.surface_target < self.tau_near < self.tau_far:
             raise ValueError(
                 f"need surface_target < tau_near < tau_far, got surface_target="

@@ -13,11 +13,12 @@ Notation: N observations, C the belief's capacity (observations it can hold).
 from __future__ import annotations
 
 import dataclasses
-import math
 
 from gpjax_isp.model import GPISP
 from gpjax_isp.robot.model import Robot
-from gpjax_isp.robot.tactile_world import Environment, TactileWorld
+from gpjax_isp.robot.environment import Environment
+from gpjax_isp.robot.tactile_world import TactileWorld
+from gpjax_isp.optimisation.checks import check_number
 
 __all__ = ["BeliefConfig"]
 
@@ -52,13 +53,10 @@ class BeliefConfig:
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",
-                     "free_noise_variance", "sensor_point_noise_std", "sensor_normal_noise_std"):
-            v = getattr(self, name)
-            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-            zero_ok = name.startswith("sensor_")
-            if not (ok and (v >= 0 if zero_ok else v > 0)):
-                raise ValueError(f"{name} must be {'a number >= 0' if zero_ok else 'a positive number'}, "
-                                 f"got {v!r}")
+                     "free_noise_variance"):
+            check_number(name, getattr(self, name), low=0.0, low_open=True)
+        for name in ("sensor_point_noise_std", "sensor_normal_noise_std"):
+            check_number(name, getattr(self, name), low=0.0)
         if not isinstance(self.free_space, bool):
             raise ValueError(f"free_space must be a bool, got {self.free_space!r}")
 

@@ -53,10 +53,11 @@ from gpjax_isp.robot.environment import Environment, make_environment, sample_ob
 from gpjax_isp.robot.model import Robot, fingertip_geometry, load_robot
 from gpjax_isp.robot.objects import sample_capsule_surface
 from gpjax_isp.robot.tactile_world import TactileWorld
+from gpjax_isp.optimisation.checks import check_number
 from gpjax_isp.optimisation.control.tip_controller import (Event, Mode, TipController,
                                                            TipControllerConfig, TipSegment,
-                                                           TipState, check_counts,
-                                                           make_tip_controller, tip_state)
+                                                           TipState, make_tip_controller,
+                                                           tip_state)
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.exploration.grasp_sequences import belief_measures
 
@@ -104,15 +105,12 @@ class FingertipConfig:
             if not isinstance(getattr(self, name), kind):
                 raise TypeError(f"{name} must be a {kind.__name__}, got "
                                 f"{type(getattr(self, name)).__name__}")
-        check_counts(self, {"max_contacts": 1, "max_free": 0, "max_steps": 1, "substeps": 1,
-                            "refine": 0, "surface_samples": 1})
-        for name, positive in (("measure_cell_size", True), ("start_standoff", False),
-                               ("measure_margin", False)):
-            v = getattr(self, name)
-            ok = not isinstance(v, bool) and isinstance(v, (int, float)) and math.isfinite(v)
-            if not (ok and (v > 0 if positive else v >= 0)):
-                raise ValueError(f"{name} must be {'a positive number' if positive else 'a number >= 0'}, "
-                                 f"got {v!r}")
+        for name, low in (("max_contacts", 1), ("max_free", 0), ("max_steps", 1), ("substeps", 1),
+                          ("refine", 0), ("surface_samples", 1)):
+            check_number(name, getattr(self, name), low=low, integer=True)
+        check_number("measure_cell_size", self.measure_cell_size, low=0.0, low_open=True)
+        for name in ("start_standoff", "measure_margin"):
+            check_number(name, getattr(self, name), low=0.0)
         if not self.controller.tau_far < self.belief.bias:
             raise ValueError(f"tau_far must be below the bias (m tends to the bias far from "
                              f"data), got tau_far={self.controller.tau_far}, bias={self.belief.bias}")

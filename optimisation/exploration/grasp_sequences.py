@@ -45,6 +45,7 @@ from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, 
 from gpjax_isp.robot.environment import Environment, sample_object_surface
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.tasks.variance import surface_projection
+from gpjax_isp.optimisation.checks import check_number
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
 
@@ -88,9 +89,7 @@ class ExploreConfig:
         if not isinstance(self.belief, BeliefConfig):
             raise TypeError(f"belief must be a BeliefConfig, got {type(self.belief).__name__}")
         for name, low in (("grasps", 1), ("max_contacts", 1), ("measure_cells", 2), ("surface_samples", 1)):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
-                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
+            check_number(name, getattr(self, name), low=low, integer=True)
 
     @property
     def capacity(self) -> int:

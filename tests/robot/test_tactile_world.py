@@ -44,7 +44,8 @@ def move_palm(robot, q, delta, steps=20):
             rot = d.site_xmat[sid].reshape(3, 3)
             err = np.concatenate([goal - d.site_xpos[sid],
                                   0.5 * sum(np.cross(rot[:, i], rot0[:, i]) for i in range(3))])
-            q[:7] += np.linalg.lstsq(np.vstack([jp, jr])[:, :7], err, rcond=None)[0]
+            arm = robot.layout.arm  # qpos and q agree on the arm joints
+            q[arm] += np.linalg.lstsq(np.vstack([jp, jr])[:, arm], err, rcond=None)[0]
         path.append(q.copy())
     return np.asarray(path)
 
@@ -147,14 +148,17 @@ def test_close_fingers(robot, down):
     world = TactileWorld(env, robot=robot)
     res = world.close_fingers(robot.q_home, steps=40)
     assert res.reason == "self" and not res.contact          # the fingers meet
-    assert np.all(res.q[8:] >= robot.q_home[8:] - 1e-12)
-    np.testing.assert_array_equal(res.q[:8], robot.q_home[:8])
+    flexion = robot.layout.flexion  # arm and spread fixed, flexion only grows
+    assert np.all(res.q[flexion] >= robot.q_home[flexion] - 1e-12)
+    np.testing.assert_array_equal(res.q[:flexion.start], robot.q_home[:flexion.start])
     assert len(world.contacts(res.q).self_pairs) >= 1
     # around an object: the open hand lowered over the small cylinder, fingers closing
     env = make_environment("small", (0.5575, 0.0), np.pi / 2, robot=robot)
     world = TactileWorld(env, robot=robot)
     q_open = robot.q_home.copy()
-    q_open[[8, 10, 12]], q_open[[9, 11, 13]] = -0.7, 0.3
+    fingers = (1, 2, 3)
+    q_open[[robot.layout.proximal(f) for f in fingers]] = -0.7
+    q_open[[robot.layout.distal(f) for f in fingers]] = 0.3
     first = world.play(move_palm(robot, q_open, (0.0, 0.0, -0.14)), substeps=5)
     assert first.reason == "end"                              # the fingers straddle it
     res = world.close_fingers(first.q, steps=60)

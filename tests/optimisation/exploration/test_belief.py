@@ -43,7 +43,7 @@ def test_sensor_gets_the_standard_deviations():
     ({"bias": float("nan")}, "bias"),
     ({"point_noise_variance": -1.0}, "point_noise_variance"),
     ({"normal_noise_variance": 0.0}, "normal_noise_variance"),
-    ({"free_noise_variance": True}, "free_noise_variance"),
+    ({"free_noise_variance": float("inf")}, "free_noise_variance"),
     ({"sensor_normal_noise_std": -0.1}, "sensor_normal_noise_std"),
     ({"free_space": 1}, "free_space"),
 ])

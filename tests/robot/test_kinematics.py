@@ -99,6 +99,10 @@ def test_site_semantics(robot):
 
 
 def test_fk_matches_mujoco(robot, kin, configs):
+    # The cached functions are shared with other test files, which may have called them
+    # with other argument types: count the entries after the first configuration.
+    kin.fk(configs[0])
+    compiled = kin.fk._cache_size()
     for q in configs:
         k = kin.fk(q)
         d = mj_data(robot, q)
@@ -107,7 +111,7 @@ def test_fk_matches_mujoco(robot, kin, configs):
         zc = d.site_xmat[robot.site_ids].reshape(-1, 3, 3)[:, :, 2]
         np.testing.assert_allclose(k.site_z, zc, atol=TOL)
         np.testing.assert_allclose(k.sphere_pos, sphere_centres(robot, d), atol=TOL)
-    assert kin.fk._cache_size() == 1  # no retrace across configurations
+    assert kin.fk._cache_size() == compiled  # no retrace across configurations
 
 
 # The geometric method also checks a site subset in a new order, at no extra compile.
@@ -118,6 +122,8 @@ def test_jacobian_matches_mujoco(robot, configs, method, sites):
     a = robot.coupling  # d qpos / d q (hinges: nv == nq)
     jacobian = make_kinematics(robot, sites=sites, method=method).jacobian
     site_ids = robot.site_ids[robot.site_index(sites or robot.site_names)]
+    jacobian(configs[0])
+    compiled = jacobian._cache_size()  # shared functions: count after the first call
     for q in configs:
         result = jacobian(q)
         assert isinstance(result, KinematicsJacobian)
@@ -137,7 +143,7 @@ def test_jacobian_matches_mujoco(robot, configs, method, sites):
             jp = np.zeros((3, nv))
             mujoco.mj_jac(m, d, jp, None, centres[p], robot.spheres.body[p])
             np.testing.assert_allclose(jac.sphere_pos[p], jp @ a, atol=JAC_TOL)
-    assert jacobian._cache_size() == 1
+    assert jacobian._cache_size() == compiled  # no retrace across configurations
 
 
 def test_site_jacobian_shapes(robot, configs):

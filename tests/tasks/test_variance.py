@@ -279,23 +279,26 @@ def test_surface_variance_gradient_matches_finite_differences(model):
     np.testing.assert_allclose(np.asarray(grad), fd, rtol=1e-5, atol=1e-9 * float(model.max_variance))
 
 
-def test_surface_variance_values_on_tips_vmap_and_float32(robot, model):
-    from gpjax_isp.robot.kinematics import forward_kinematics
+def test_surface_variance_values_on_tips_vmap_and_float32(robot, model, linearise):
     from gpjax_isp.tasks.variance import surface_variance_values
 
-    qs = jnp.stack([jnp.asarray(robot.q_home), jnp.asarray(robot.q_home) + 0.05])
-    # Jitted: eager, the vmap over MJX kinematics ran op by op (36 s).
-    kin = jax.jit(jax.vmap(lambda q: forward_kinematics(robot, q)))(qs)
+    # Kinematics at two postures from the module's compiled linearisation: eagerly, a vmap
+    # over MJX kinematics ran op by op (36 s); a jitted one compiles for 7 s.
+    qs = [jnp.asarray(robot.q_home), jnp.asarray(robot.q_home) + 0.05]
+    kin = jax.tree_util.tree_map(lambda *k: jnp.stack(k),
+                                 *[linearise(q, model, jnp.ones(3))[0].kinematics for q in qs])
     vals = jax.jit(jax.vmap(lambda k, m: surface_variance_values(robot, k, m), in_axes=(0, None)))(kin, model)
     tips = np.asarray(kin.site_pos)[:, np.asarray(robot.tip_index)]
-    np.testing.assert_allclose(np.asarray(vals), np.stack([np.asarray(surface_variance(model, t)) for t in tips]),
+    value = jax.jit(surface_variance)
+    np.testing.assert_allclose(np.asarray(vals), np.stack([np.asarray(value(model, t)) for t in tips]),
                                rtol=1e-12)
     m32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a,
                                  model)
-    v32 = surface_variance(m32, jnp.asarray(tips[0], jnp.float32))
+    v32 = value(m32, jnp.asarray(tips[0], jnp.float32))
     assert v32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(v32)))
     # its gradient stays finite in float32, also where the mean is flat (n = 0 far away)
+    gradient = jax.jit(jax.grad(lambda y, m: surface_variance(m, y)))
     for x32 in (jnp.asarray(tips[0, 0], jnp.float32), jnp.asarray([2.0, 2.0, 2.0], jnp.float32)):
-        assert bool(jnp.all(jnp.isfinite(jax.grad(lambda y: surface_variance(m32, y))(x32))))
+        assert bool(jnp.all(jnp.isfinite(gradient(x32, m32))))
     # float32 tolerance: the variance is a difference k(0,0) - k^T G^-1 k of O(Vmax) terms
     np.testing.assert_allclose(np.asarray(v32), np.asarray(vals[0]), atol=2e-3 * float(model.max_variance))

@@ -69,6 +69,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpjax_isp import validation as V
+from gpjax_isp.distances import radial, rounded_box, rounded_box_value, safe_norm, sign
+
 __all__ = [
     "phi",
     "phi_derivatives",
@@ -76,6 +79,7 @@ __all__ = [
     "InfiniteCylinder",
     "FiniteCylinder",
     "Box",
+    "ShapePotential",
 ]
 
 Array = jax.Array
@@ -126,181 +130,18 @@ def phi_derivatives(d: ArrayLike) -> tuple[Array, Array, Array]:
 
 
 # ---------------------------------------------------------------------------
-# Numerical helpers
-# ---------------------------------------------------------------------------
-
-
-def _sq_floor(dtype) -> float:
-    """Floor for squared norms: sqrt of the smallest normal number."""
-    return float(np.sqrt(np.finfo(dtype).tiny))
-
-
-def _safe_norm(v: Array) -> Array:
-    """Euclidean norm of the last axis, floored away from zero (no NaN grads)."""
-    ss = jnp.sum(v * v, axis=-1)
-    return jnp.sqrt(jnp.maximum(ss, _sq_floor(ss.dtype)))
-
-
-def _sign(t: Array) -> Array:
-    """Sign with ``sign(0) = +1`` so that gradients keep unit length."""
-    return jnp.where(t >= 0, 1.0, -1.0).astype(t.dtype)
-
-
-def _rounded_box_value(q: Array) -> Array:
-    """Distance combining component distances ``q`` (shape ``(k,)``).
-
-    Outside (any ``q_i > 0``): ``D = sqrt(sum_{q_i > 0} q_i^2)``; inside (all
-    ``q_i <= 0``): ``D = max_i q_i``.
-    """
-    pos = q > 0
-    outside = jnp.any(pos)
-    qp = jnp.where(pos, q, 0.0)
-    ss = jnp.sum(qp * qp)
-    # Double-where so that autodiff never sees sqrt(0).
-    d_out = jnp.sqrt(jnp.where(outside, jnp.maximum(ss, _sq_floor(q.dtype)), 1.0))
-    return jnp.where(outside, d_out, jnp.max(q))
-
-
-def _rounded_box(
-    q: Array, g: Array, h: Array | None
-) -> tuple[Array, Array, Array]:
-    """Distance, gradient and Hessian of a "rounded-box" combination.
-
-    Given component distances ``q_i`` with gradients ``g_i`` and Hessians
-    ``H_i``:
-
-    * outside (any ``q_i > 0``), summing over the positive components only:
-      ``D = sqrt(sum q_i^2)``, ``grad D = sum q_i g_i / D`` and
-      ``Hess D = sum (g_i g_i^T + q_i H_i) / D - grad D grad D^T / D``;
-    * inside (all ``q_i <= 0``): the component ``j = argmax q_i`` is taken,
-      ``D = q_j``, ``grad D = g_j``, ``Hess D = H_j``.
-
-    Args:
-        q: Component distances, shape ``(k,)``.
-        g: Component gradients, shape ``(k, dim)``.
-        h: Component Hessians, shape ``(k, dim, dim)``, or ``None`` for zero.
-
-    Returns:
-        ``(D, grad D, Hess D)`` with shapes ``()``, ``(dim,)``, ``(dim, dim)``.
-    """
-    k, dim = g.shape
-    pos = q > 0
-    outside = jnp.any(pos)
-    qp = jnp.where(pos, q, 0.0)
-    posf = pos.astype(q.dtype)
-    ss = jnp.sum(qp * qp)
-    d_out = jnp.sqrt(jnp.where(outside, jnp.maximum(ss, _sq_floor(q.dtype)), 1.0))
-    grad_out = (qp @ g) / d_out
-    hsum = jnp.einsum("k,ki,kj->ij", posf, g, g)
-    if h is not None:
-        hsum = hsum + jnp.einsum("k,kij->ij", qp, h)
-    hess_out = (hsum - jnp.outer(grad_out, grad_out)) / d_out
-
-    w = jax.nn.one_hot(jnp.argmax(q), k, dtype=q.dtype)
-    d_in = w @ q
-    grad_in = w @ g
-    if h is not None:
-        hess_in = jnp.einsum("k,kij->ij", w, h)
-    else:
-        hess_in = jnp.zeros((dim, dim), q.dtype)
-
-    return (
-        jnp.where(outside, d_out, d_in),
-        jnp.where(outside, grad_out, grad_in),
-        jnp.where(outside, hess_out, hess_in),
-    )
-
-
-def _radial(a: Array, proj: Array) -> tuple[Array, Array, Array]:
-    """Norm of ``a = P (x - c)`` with gradient and Hessian w.r.t. ``x``.
-
-    For an orthogonal projector ``P`` (identity for a sphere), with
-    ``n = a / |a|``: ``grad |a| = n`` and ``Hess |a| = (P - n n^T) / |a|``.
-    """
-    na = _safe_norm(a)
-    n = a / na
-    return na, n, (proj - jnp.outer(n, n)) / na
-
-
-# ---------------------------------------------------------------------------
-# Validation helpers (used by the ``create`` classmethods only)
-# ---------------------------------------------------------------------------
-
-
-def _infer_dtype(values, dtype):
-    if dtype is not None:
-        dt = jnp.dtype(dtype)
-        if not jnp.issubdtype(dt, jnp.floating):
-            raise ValueError(f"dtype must be a floating dtype, got {dt}")
-        return dt
-    dts = [
-        v.dtype
-        for v in values
-        if hasattr(v, "dtype") and jnp.issubdtype(v.dtype, jnp.floating)
-    ]
-    return jnp.result_type(float, *dts)
-
-
-def _concrete(x: Array):
-    """Return ``x`` as a NumPy array, or ``None`` if it is a tracer."""
-    try:
-        return np.asarray(x)
-    except (jax.errors.TracerArrayConversionError, jax.errors.ConcretizationTypeError):
-        return None
-
-
-def _check_array(name, value, dtype, shape=None, ndim=None, positive=False):
-    try:
-        arr = jnp.asarray(value, dtype=dtype)
-    except (TypeError, ValueError) as err:
-        raise ValueError(f"{name} must be a real array, got {value!r}") from err
-    if ndim is not None and arr.ndim != ndim:
-        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
-    if shape is not None and arr.shape != tuple(shape):
-        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
-    c = _concrete(arr)
-    if c is not None:
-        if not np.all(np.isfinite(c)):
-            raise ValueError(f"{name} must be finite, got {c}")
-        if positive and not np.all(c > 0):
-            raise ValueError(f"{name} must be positive, got {c}")
-    return arr
-
-
-def _check_center(value, dtype, dim=None):
-    c = _check_array("center", value, dtype, ndim=1)
-    if c.shape[0] < 1:
-        raise ValueError("center must have at least one coordinate")
-    if dim is not None and c.shape[0] != dim:
-        raise ValueError(f"center must have shape ({dim},), got {c.shape}")
-    return c
-
-
-def _check_axis(value, dtype):
-    z = _check_array("axis", value, dtype, shape=(3,))
-    c = _concrete(z)
-    if c is not None and not np.linalg.norm(c) > 0:
-        raise ValueError("axis must be non-zero")
-    return z / jnp.linalg.norm(z)
-
-
-def _check_scale(scale, default, dtype):
-    if scale is None:
-        return jnp.asarray(default, dtype=dtype)
-    return _check_array("scale", scale, dtype, shape=(), positive=True)
-
-
-def _check_amplitude(amplitude, dtype):
-    return _check_array("amplitude", amplitude, dtype, shape=())
-
-
-# ---------------------------------------------------------------------------
 # Shared interface
 # ---------------------------------------------------------------------------
 
 
-class _Shape:
-    """Shared public interface; subclasses implement the per-point methods."""
+class ShapePotential:
+    """Base of the shape potentials: the public interface over per-point methods.
+
+    A subclass is a frozen pytree dataclass with ``center``, ``scale`` and
+    ``amplitude`` fields that implements ``_distance_point(x)`` -> ``d`` and
+    ``_distance_derivatives_point(x)`` -> ``(d, grad d, Hess d)`` for one point
+    ``x`` (dim,); batching, compilation and the chain rule through ``phi`` live here.
+    """
 
     center: Array
     scale: Array
@@ -411,7 +252,7 @@ class _Shape:
 
 
 @functools.partial(jax.jit, static_argnames="method")
-def _apply(shape: _Shape, method: str, x: Array):
+def _apply(shape: ShapePotential, method: str, x: Array):
     """Evaluate a per-point method on one point or a batch, compiled.
 
     The shape is a pytree argument, so compilation is cached per shape class,
@@ -436,7 +277,7 @@ _dataclass = dataclasses.dataclass(frozen=True, eq=False)
 
 @jax.tree_util.register_dataclass
 @_dataclass
-class Sphere(_Shape):
+class Sphere(ShapePotential):
     """Sphere (a circle in 2-D) in any dimension.
 
     ``d(x) = s (|x - c| - r)``, with ``grad d = s n`` and
@@ -478,17 +319,17 @@ class Sphere(_Shape):
         Raises:
             ValueError: Naming the offending argument.
         """
-        dt = _infer_dtype((center, radius, scale, amplitude), dtype)
-        c = _check_center(center, dt)
-        r = _check_array("radius", radius, dt, shape=(), positive=True)
-        return cls(c, r, _check_scale(scale, 1.0 / r, dt), _check_amplitude(amplitude, dt))
+        dt = V.shape_dtype((center, radius, scale, amplitude), dtype)
+        c = V.check_center(center, dt)
+        r = V.check_array("radius", radius, dt, shape=(), positive=True)
+        return cls(c, r, V.check_scale(scale, 1.0 / r, dt), V.check_amplitude(amplitude, dt))
 
     def _distance_point(self, x):
-        return self.scale * (_safe_norm(x - self.center) - self.radius)
+        return self.scale * (safe_norm(x - self.center) - self.radius)
 
     def _distance_derivatives_point(self, x):
         eye = jnp.eye(self.dim, dtype=jnp.result_type(x, self.center))
-        na, n, h = _radial(x - self.center, eye)
+        na, n, h = radial(x - self.center, eye)
         s = self.scale
         return s * (na - self.radius), s * n, s * h
 
@@ -509,7 +350,7 @@ def _cylinder_parts(x, center, axis):
 
 @jax.tree_util.register_dataclass
 @_dataclass
-class InfiniteCylinder(_Shape):
+class InfiniteCylinder(ShapePotential):
     """Infinite cylinder in 3-D.
 
     With ``a = (x - c) - <x - c, z> z`` (the component of ``x - c`` orthogonal
@@ -554,28 +395,28 @@ class InfiniteCylinder(_Shape):
         Raises:
             ValueError: Naming the offending argument.
         """
-        dt = _infer_dtype((center, axis, radius, scale, amplitude), dtype)
-        c = _check_center(center, dt, dim=3)
-        z = _check_axis(axis, dt)
-        r = _check_array("radius", radius, dt, shape=(), positive=True)
+        dt = V.shape_dtype((center, axis, radius, scale, amplitude), dtype)
+        c = V.check_center(center, dt, dim=3)
+        z = V.check_axis(axis, dt)
+        r = V.check_array("radius", radius, dt, shape=(), positive=True)
         return cls(
-            c, z, r, _check_scale(scale, 1.0 / r, dt), _check_amplitude(amplitude, dt)
+            c, z, r, V.check_scale(scale, 1.0 / r, dt), V.check_amplitude(amplitude, dt)
         )
 
     def _distance_point(self, x):
         _, a, _ = _cylinder_parts(x, self.center, self.axis)
-        return self.scale * (_safe_norm(a) - self.radius)
+        return self.scale * (safe_norm(a) - self.radius)
 
     def _distance_derivatives_point(self, x):
         _, a, proj = _cylinder_parts(x, self.center, self.axis)
-        na, n, h = _radial(a, proj)
+        na, n, h = radial(a, proj)
         s = self.scale
         return s * (na - self.radius), s * n, s * h
 
 
 @jax.tree_util.register_dataclass
 @_dataclass
-class FiniteCylinder(_Shape):
+class FiniteCylinder(ShapePotential):
     """Capped (finite) cylinder in 3-D with the exact signed distance.
 
     With axial coordinate ``t = <x - c, z>``, radial vector
@@ -636,28 +477,28 @@ class FiniteCylinder(_Shape):
         Raises:
             ValueError: Naming the offending argument.
         """
-        dt = _infer_dtype((center, axis, radius, height, scale, amplitude), dtype)
-        c = _check_center(center, dt, dim=3)
-        z = _check_axis(axis, dt)
-        r = _check_array("radius", radius, dt, shape=(), positive=True)
-        h = _check_array("height", height, dt, shape=(), positive=True)
+        dt = V.shape_dtype((center, axis, radius, height, scale, amplitude), dtype)
+        c = V.check_center(center, dt, dim=3)
+        z = V.check_axis(axis, dt)
+        r = V.check_array("radius", radius, dt, shape=(), positive=True)
+        h = V.check_array("height", height, dt, shape=(), positive=True)
         default = 1.0 / jnp.minimum(r, 0.5 * h)
         return cls(
-            c, z, r, h, _check_scale(scale, default, dt), _check_amplitude(amplitude, dt)
+            c, z, r, h, V.check_scale(scale, default, dt), V.check_amplitude(amplitude, dt)
         )
 
     def _distance_point(self, x):
         t, a, _ = _cylinder_parts(x, self.center, self.axis)
-        q = jnp.stack([_safe_norm(a) - self.radius, jnp.abs(t) - 0.5 * self.height])
-        return self.scale * _rounded_box_value(q)
+        q = jnp.stack([safe_norm(a) - self.radius, jnp.abs(t) - 0.5 * self.height])
+        return self.scale * rounded_box_value(q)
 
     def _distance_derivatives_point(self, x):
         t, a, proj = _cylinder_parts(x, self.center, self.axis)
-        na, n, h_side = _radial(a, proj)
+        na, n, h_side = radial(a, proj)
         q = jnp.stack([na - self.radius, jnp.abs(t) - 0.5 * self.height])
-        g = jnp.stack([n, _sign(t) * self.axis])
+        g = jnp.stack([n, sign(t) * self.axis])
         h = jnp.stack([h_side, jnp.zeros_like(h_side)])
-        dist, grad, hess = _rounded_box(q, g, h)
+        dist, grad, hess = rounded_box(q, g, h)
         s = self.scale
         return s * dist, s * grad, s * hess
 
@@ -669,7 +510,7 @@ class FiniteCylinder(_Shape):
 
 @jax.tree_util.register_dataclass
 @_dataclass
-class Box(_Shape):
+class Box(ShapePotential):
     """Oriented box (a rectangle in 2-D) in any dimension, exact distance.
 
     The columns of the orthonormal ``rotation`` ``R`` are the box axes in
@@ -727,16 +568,16 @@ class Box(_Shape):
         Raises:
             ValueError: Naming the offending argument.
         """
-        dt = _infer_dtype((center, half_extents, rotation, scale, amplitude), dtype)
-        c = _check_center(center, dt)
+        dt = V.shape_dtype((center, half_extents, rotation, scale, amplitude), dtype)
+        c = V.check_center(center, dt)
         dim = c.shape[0]
-        e = _check_array("half_extents", half_extents, dt, shape=(dim,), positive=True)
+        e = V.check_array("half_extents", half_extents, dt, shape=(dim,), positive=True)
         if rotation is None:
             rot = jnp.eye(dim, dtype=dt)
         else:
-            rot = _check_array("rotation", rotation, dt, shape=(dim, dim))
-            cr = _concrete(rot)
-            if cr is not None:
+            rot = V.check_array("rotation", rotation, dt, shape=(dim, dim))
+            if not V.is_traced(rot):
+                cr = np.asarray(rot)
                 tol = atol if atol is not None else (1e-6 if dt == jnp.float64 else 1e-4)
                 err = np.max(np.abs(cr.T @ cr - np.eye(dim)))
                 if not err <= tol:
@@ -744,7 +585,7 @@ class Box(_Shape):
                         f"rotation must be orthonormal (|R^T R - I| = {err:.3g} > {tol:g})"
                     )
         return cls(
-            c, e, rot, _check_scale(scale, 1.0 / jnp.min(e), dt), _check_amplitude(amplitude, dt)
+            c, e, rot, V.check_scale(scale, 1.0 / jnp.min(e), dt), V.check_amplitude(amplitude, dt)
         )
 
     def _local_q(self, x):
@@ -753,11 +594,11 @@ class Box(_Shape):
 
     def _distance_point(self, x):
         _, q = self._local_q(x)
-        return self.scale * _rounded_box_value(q)
+        return self.scale * rounded_box_value(q)
 
     def _distance_derivatives_point(self, x):
         y, q = self._local_q(x)
-        g = _sign(y)[:, None] * self.rotation.T  # row i: sign(y_i) R[:, i]
-        dist, grad, hess = _rounded_box(q, g, None)
+        g = sign(y)[:, None] * self.rotation.T  # row i: sign(y_i) R[:, i]
+        dist, grad, hess = rounded_box(q, g, None)
         s = self.scale
         return s * dist, s * grad, s * hess

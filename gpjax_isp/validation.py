@@ -10,7 +10,19 @@ import numpy as np
 import jax
 import jax.numpy as jnp
 
-__all__ = ["is_traced", "as_float_array", "check_finite", "check_positive", "float_dtype"]
+__all__ = [
+    "is_traced",
+    "as_float_array",
+    "check_finite",
+    "check_positive",
+    "float_dtype",
+    "shape_dtype",
+    "check_array",
+    "check_center",
+    "check_axis",
+    "check_scale",
+    "check_amplitude",
+]
 
 
 def is_traced(*xs) -> bool:
@@ -53,7 +65,7 @@ def check_finite(name: str, x) -> None:
     arr = np.asarray(x)
     if not np.all(np.isfinite(arr)):
         bad = np.argwhere(~np.isfinite(arr))
-        raise ValueError(f"{name} contains NaN or inf (first at index {tuple(bad[0])})")
+        raise ValueError(f"{name} contains NaN or inf (first at index {tuple(int(i) for i in bad[0])})")
 
 
 def check_positive(name: str, x, *, allow_zero: bool = False) -> None:
@@ -65,3 +77,68 @@ def check_positive(name: str, x, *, allow_zero: bool = False) -> None:
     if np.any(bad):
         what = "non-negative" if allow_zero else "positive"
         raise ValueError(f"{name} must be {what}, got {arr if arr.ndim == 0 else arr[bad][:3]}")
+
+
+# ------------------------------------------------- parameters of analytic shapes
+# Used by the ``create`` constructors of :mod:`gpjax_isp.shapes` and :mod:`gpjax_isp.priors`;
+# every failure is a ValueError whose message starts with the argument's name.
+
+
+def shape_dtype(values, dtype):
+    """The floating dtype of a shape: ``dtype`` if given, else the promotion of the
+    floating array inputs with JAX's default float."""
+    if dtype is not None:
+        dt = jnp.dtype(dtype)
+        if not jnp.issubdtype(dt, jnp.floating):
+            raise ValueError(f"dtype must be a floating dtype, got {dt}")
+        return dt
+    dts = [v.dtype for v in values if hasattr(v, "dtype") and jnp.issubdtype(v.dtype, jnp.floating)]
+    return jnp.result_type(float, *dts)
+
+
+def check_array(name: str, value, dtype, shape=None, ndim=None, positive: bool = False) -> jax.Array:
+    """``value`` as a ``dtype`` array of the given ``shape`` / ``ndim``, finite (and
+    positive) when concrete; ValueError naming ``name`` otherwise."""
+    try:
+        arr = jnp.asarray(value, dtype=dtype)
+    except (TypeError, ValueError) as err:
+        raise ValueError(f"{name} must be a real array, got {value!r}") from err
+    if ndim is not None and arr.ndim != ndim:
+        raise ValueError(f"{name} must have {ndim} dimension(s), got shape {arr.shape}")
+    if shape is not None and arr.shape != tuple(shape):
+        raise ValueError(f"{name} must have shape {tuple(shape)}, got {arr.shape}")
+    if positive:
+        check_positive(name, arr)
+    else:
+        check_finite(name, arr)
+    return arr
+
+
+def check_center(value, dtype, dim: int | None = None) -> jax.Array:
+    """A centre (dim,) with at least one coordinate."""
+    c = check_array("center", value, dtype, ndim=1)
+    if c.shape[0] < 1:
+        raise ValueError("center must have at least one coordinate")
+    if dim is not None and c.shape[0] != dim:
+        raise ValueError(f"center must have shape ({dim},), got {c.shape}")
+    return c
+
+
+def check_axis(value, dtype) -> jax.Array:
+    """A non-zero 3-D direction, returned normalised."""
+    z = check_array("axis", value, dtype, shape=(3,))
+    if not is_traced(z) and not np.linalg.norm(np.asarray(z)) > 0:
+        raise ValueError("axis must be non-zero")
+    return z / jnp.linalg.norm(z)
+
+
+def check_scale(scale, default, dtype) -> jax.Array:
+    """A positive distance scale (); ``default`` when None."""
+    if scale is None:
+        return jnp.asarray(default, dtype=dtype)
+    return check_array("scale", scale, dtype, shape=(), positive=True)
+
+
+def check_amplitude(amplitude, dtype) -> jax.Array:
+    """A finite potential amplitude ()."""
+    return check_array("amplitude", amplitude, dtype, shape=())

@@ -53,6 +53,7 @@ BIAS_FRACTION = 1.0 / 3.0
 POINT_NOISE_FRACTION = 0.03
 DEFAULT_NORMAL_NOISE = 0.01
 DEFAULT_JITTER = {jnp.dtype(jnp.float64): 1e-10, jnp.dtype(jnp.float32): 1e-6}
+_UNCHANGED = object()  # with_hyperparameters: prior not given (None means the constant bias)
 
 
 class Hyperparameters(NamedTuple):
@@ -355,6 +356,73 @@ class GPISP:
         if not V.is_traced(model.ok) and not bool(model.ok):
             raise ValueError("the extended Gram matrix is not positive definite; increase the noise or jitter")
         return model
+
+    def with_hyperparameters(
+        self,
+        *,
+        width=None,
+        prior_variance=None,
+        bias=None,
+        prior: Any = _UNCHANGED,
+        point_noise=None,
+        normal_noise=None,
+    ) -> "GPISP":
+        """The same observations under other hyperparameters, refactorised (O(R^3)).
+
+        Every argument left out keeps the model's value. Works under ``jax.jit``,
+        ``jax.grad`` and ``jax.vmap`` with traced values (the hyperparameter fitter
+        differentiates the log marginal likelihood through it); concrete values are
+        checked on the host first.
+
+        Args:
+          width: covariance width w > 0.
+          prior_variance: sp2 > 0.
+          bias: constant prior mean mu0 (used when the prior is None).
+          prior: None (constant bias) or a shape potential; left out: unchanged.
+          point_noise: () noise variance given to every observed value row, replacing
+            per-observation noises; also the default of later ``add`` calls.
+          normal_noise: () noise variance of every observed gradient row, likewise.
+
+        Returns:
+          A new model. Raises ``ValueError`` naming a bad argument, or when the Gram
+          matrix is not positive definite (host values only; traced calls set ``ok``).
+        """
+        dtype = self.dtype
+        named = dict(width=width, prior_variance=prior_variance, bias=bias, point_noise=point_noise,
+                     normal_noise=normal_noise)
+        for name, value in named.items():
+            if value is not None:
+                V.as_float_array(name, value, dtype, ndim=0)
+                V.check_positive(name, value, allow_zero=name.endswith("noise"))
+        new_prior = self.prior if prior is _UNCHANGED else prior
+        _check_prior(new_prior, self.dim)
+
+        def given(value, old):
+            return old if value is None else jnp.asarray(value, dtype)
+
+        kernel = SquaredExponential(width=given(width, self.kernel.width),
+                                    prior_variance=given(prior_variance, self.kernel.prior_variance))
+        pn = given(point_noise, self.default_point_noise)
+        nn = given(normal_noise, self.default_normal_noise)
+        noise = self.noise
+        if point_noise is not None:
+            noise = noise.at[:, 0].set(jnp.where(self.mask[:, 0], pn, noise[:, 0]))
+        if normal_noise is not None:
+            noise = noise.at[:, 1:].set(jnp.where(self.mask[:, 1:], nn, noise[:, 1:]))
+        b = given(bias, self.bias)
+        chol, alpha, ok = _fit_arrays(kernel, b, new_prior, self.points, self.mask, self.targets, noise,
+                                      self.jitter)
+        model = dataclasses.replace(self, kernel=kernel, bias=b, prior=new_prior, noise=noise, cholesky=chol,
+                                    alpha=alpha, default_point_noise=pn, default_normal_noise=nn, ok=ok)
+        if not V.is_traced(ok) and not bool(ok):
+            raise ValueError("the Gram matrix is not positive definite for these hyperparameters; "
+                             "increase point_noise, normal_noise or jitter")
+        return model
+
+    def residuals(self) -> jax.Array:
+        """y - m0 (R,) on the observed rows (value rows minus m0(x_j), gradient rows minus
+        grad m0(x_j)), 0 on unused rows; the right-hand side of alpha = G^-1 (y - m0)."""
+        return _residuals(self.prior, self.bias, self.points, self.targets, self.mask)
 
     def refit(self) -> "GPISP":
         """Refactorises from scratch (same arrays); useful to check incremental updates."""

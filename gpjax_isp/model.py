@@ -288,29 +288,15 @@ class GPISP:
         w = resolve("width", width, lambda h: h.width)
         b = resolve("bias", bias, lambda h: h.bias)
         sp2 = b**2 if prior_variance is None else resolve("prior_variance", prior_variance, None)
-        # add() reuses fit's scalar noises; per-point arrays fall back to the rule.
-        pn_default = (POINT_NOISE_FRACTION * b) ** 2
-        if point_noise is not None and np.ndim(point_noise) == 0:
-            pn_default = jnp.asarray(point_noise, dtype)
-        nn_default = jnp.asarray(DEFAULT_NORMAL_NOISE if normal_noise is None or np.ndim(normal_noise) != 0
-                                 else normal_noise, dtype)
-        if capacity is None:
-            capacity = n
-        if not isinstance(capacity, (int, np.integer)) or isinstance(capacity, bool):
-            raise TypeError(f"capacity must be an int, got {type(capacity).__name__}")
-        if capacity < n:
-            raise ValueError(f"capacity ({capacity}) is smaller than the number of points ({n})")
+        pn_default, nn_default = _noise_defaults(point_noise, normal_noise, b, dtype)
+        capacity = _check_capacity(capacity, n)
         jit_value = DEFAULT_JITTER[jnp.dtype(dtype)] if jitter is None else jitter
         V.check_positive("jitter", jit_value, allow_zero=True)
         _check_prior(prior, d)
 
         obs = _observations(pts, normals, values, point_noise, normal_noise, pn_default, nn_default, dtype)
         kernel = SquaredExponential(width=w, prior_variance=sp2)
-        pad = capacity - n
-        points_c = jnp.concatenate([obs.points, jnp.zeros((pad, d), dtype)])
-        mask_c = jnp.concatenate([obs.mask, jnp.zeros((pad, d + 1), bool)])
-        targets_c = jnp.concatenate([obs.targets, jnp.zeros((pad, d + 1), dtype)])
-        noise_c = jnp.concatenate([obs.noise, jnp.ones((pad, d + 1), dtype)])
+        points_c, mask_c, targets_c, noise_c = _padded(obs, capacity)
         jit_arr = jnp.asarray(jit_value, dtype)
         chol, alpha, ok = _fit_arrays(kernel, b, prior, points_c, mask_c, targets_c, noise_c, jit_arr)
         model = cls(
@@ -483,6 +469,37 @@ class GPISP:
         tg = np.asarray(self.targets[:n])
         normals = np.where(mask[:, 1:], tg[:, 1:], np.nan)
         return pts, normals, tg[:, 0]
+
+
+def _noise_defaults(point_noise, normal_noise, bias, dtype):
+    """The noise variances ``add`` uses when given none: fit's scalar noises, else the rule
+    (per-point arrays fall back to the rule)."""
+    pn_default = (POINT_NOISE_FRACTION * bias) ** 2
+    if point_noise is not None and np.ndim(point_noise) == 0:
+        pn_default = jnp.asarray(point_noise, dtype)
+    nn_default = jnp.asarray(DEFAULT_NORMAL_NOISE if normal_noise is None or np.ndim(normal_noise) != 0
+                             else normal_noise, dtype)
+    return pn_default, nn_default
+
+
+def _check_capacity(capacity, n: int) -> int:
+    if capacity is None:
+        return n
+    if not isinstance(capacity, (int, np.integer)) or isinstance(capacity, bool):
+        raise TypeError(f"capacity must be an int, got {type(capacity).__name__}")
+    if capacity < n:
+        raise ValueError(f"capacity ({capacity}) is smaller than the number of points ({n})")
+    return int(capacity)
+
+
+def _padded(obs, capacity: int):
+    """Observation arrays padded to ``capacity`` points: unused rows unobserved, noise 1."""
+    n, d = obs.points.shape
+    pad, dtype = capacity - n, obs.points.dtype
+    return (jnp.concatenate([obs.points, jnp.zeros((pad, d), dtype)]),
+            jnp.concatenate([obs.mask, jnp.zeros((pad, d + 1), bool)]),
+            jnp.concatenate([obs.targets, jnp.zeros((pad, d + 1), dtype)]),
+            jnp.concatenate([obs.noise, jnp.ones((pad, d + 1), dtype)]))
 
 
 def _check_prior(prior, d):

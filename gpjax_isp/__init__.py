@@ -16,19 +16,30 @@ The library never changes global JAX configuration on import; entry points call
 """
 
 from gpjax_isp import posterior
+from gpjax_isp.hyperparameters import FitConfig, FitReport, FitStatus, fit_hyperparameters
+from gpjax_isp.likelihood import log_marginal_likelihood
 from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
 from gpjax_isp.potentials import ScaledPotential
+from gpjax_isp.priors import Ellipsoid, PriorChoice, fit_prior
 from gpjax_isp.shapes import Box, FiniteCylinder, InfiniteCylinder, Sphere, phi
 
 __all__ = [
     "Box",
+    "Ellipsoid",
     "FiniteCylinder",
+    "FitConfig",
+    "FitReport",
+    "FitStatus",
     "GPISP",
     "Hyperparameters",
     "InfiniteCylinder",
+    "PriorChoice",
     "ScaledPotential",
     "Sphere",
     "default_hyperparameters",
+    "fit_hyperparameters",
+    "fit_prior",
+    "log_marginal_likelihood",
     "phi",
     "posterior",
 ]

@@ -27,6 +27,30 @@ single point gives no extent, a hand-sized object in metres):
 * ``point_noise = (0.03 * bias) ** 2`` (1 mm standard deviation for a 10 cm object);
 * ``normal_noise = 0.01`` (normals are unit vectors: about 0.1 standard deviation).
 
+Hyperparameters and prior mean fitted to the data (opt-in; ``fit`` keeps the rule):
+
+* :func:`gpjax_isp.likelihood.log_marginal_likelihood` scores a model's observations
+  under its hyperparameters; :meth:`GPISP.with_hyperparameters` refactorises the same
+  observations under others, differentiably.
+* :func:`gpjax_isp.hyperparameters.fit_hyperparameters` maximises it (L-BFGS, bounds
+  tied to the extent L and the contact spacing, restarts). On surface data alone the
+  likelihood cannot set the potential's scale away from the surface (it degenerates
+  as sp2, the bias and the width shrink together), so with the constant bias only the
+  width is fitted and sp2 and the bias keep the rule's proportions to it.
+* :func:`gpjax_isp.priors.fit_prior` chooses the prior mean by marginal likelihood
+  between the constant bias and an ellipsoid fitted to the contacts in closed form
+  (points and normals, no iteration). Why: with a constant positive bias the mean
+  returns to the bias wherever no observation is within a few widths, so deep inside
+  a large solid it is positive again and the belief is a shell (a traced square
+  comes out as a ring, more so with more contacts, whose fitted width shrinks). The
+  fitted ellipsoid is negative inside the contacts and reaches its minimum at its
+  centre, so the interior stays solid; the GP corrects its shape near the data, and
+  where the object departs from it (a ring's hole, a concavity) the contacts
+  override it locally. Interior value observations would also work, but need a point
+  known to be inside; the ellipsoid's centre is such a guess, made smooth. Cost: one
+  hyperparameter fit per candidate; a few seconds for 200 3-D contacts on two CPU
+  cores after compilation (see ``gpjax_isp.hyperparameters``).
+
 Jitter: ``jitter * prior row variance`` is added to every observed diagonal entry
 (``sp2`` on value rows, ``sp2 / w^2`` on gradient rows), 1e-10 in float64 and 1e-6
 in float32 by default, so duplicate points with zero noise stay positive definite.

@@ -88,9 +88,7 @@ ArrayLike = Any
 _SQRT_E = math.exp(0.5)
 
 
-# ---------------------------------------------------------------------------
 # The potential profile phi(d)
-# ---------------------------------------------------------------------------
 
 
 def phi(d: ArrayLike) -> Array:
@@ -129,9 +127,7 @@ def phi_derivatives(d: ArrayLike) -> tuple[Array, Array, Array]:
     return 1.0 - e, e * u, e * (1.0 - u * u)
 
 
-# ---------------------------------------------------------------------------
 # Shared interface
-# ---------------------------------------------------------------------------
 
 
 class ShapePotential:
@@ -270,9 +266,7 @@ def _apply(shape: ShapePotential, method: str, x: Array):
 _dataclass = dataclasses.dataclass(frozen=True, eq=False)
 
 
-# ---------------------------------------------------------------------------
 # Sphere
-# ---------------------------------------------------------------------------
 
 
 @jax.tree_util.register_dataclass
@@ -334,9 +328,7 @@ class Sphere(ShapePotential):
         return s * (na - self.radius), s * n, s * h
 
 
-# ---------------------------------------------------------------------------
 # Cylinders
-# ---------------------------------------------------------------------------
 
 
 def _cylinder_parts(x, center, axis):
@@ -503,9 +495,7 @@ class FiniteCylinder(ShapePotential):
         return s * dist, s * grad, s * hess
 
 
-# ---------------------------------------------------------------------------
 # Box
-# ---------------------------------------------------------------------------
 
 
 @jax.tree_util.register_dataclass

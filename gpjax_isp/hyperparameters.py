@@ -41,8 +41,12 @@ unconstrained problem. Defaults (:class:`FitConfig`):
   kernel is flat over the whole object;
 * bias in ``[L/50, 2 L]``: with unit normals the mean near the surface behaves like a
   signed distance, so its far value is a length on the object's scale, like the width;
-* prior standard deviation ``sqrt(sp2)`` in ``[L/100, 5 L]``: it must let the data
-  pull the mean through zero (thesis fig. 3.7, sp2 about mu0^2) without being flat;
+* prior standard deviation ``sqrt(sp2)`` in ``[L/20, 5 L]`` (free by default only
+  with a shape prior): sp2 is the variance far from the data, and where a shape prior
+  fits the contacts well the likelihood drives it towards zero, a belief sure of a
+  shape it has not seen; L/20 is the finest detail the fitted prior itself resolves
+  (:data:`gpjax_isp.priors.SEMI_AXIS_RANGE`), so its error is not taken smaller. The
+  ceiling lets the data pull the mean through zero without a flat prior;
 * point noise standard deviation in ``[1e-4 L, 0.05 L]``: a floor that keeps the Gram
   matrix conditioned, and a ceiling of 5 mm on a 10 cm object, beyond which the
   points no longer describe a surface;
@@ -65,15 +69,17 @@ enters the result).
 own hyperparameters (a warm start: a model fitted before, then extended with ``add``,
 carries its fitted values), restarts 1..B-1 from the same values with the width
 spread geometrically over ``[L/10, L]`` (clipped into the bounds). The restart of
-highest final log likelihood among the finite ones is returned. On accelerators the runs are batched with
-``jax.vmap``; on the CPU they run one after the other (``jax.lax.map``, one compiled
-loop): a CPU runs a batched factorisation in turn anyway, a vmapped while loop keeps
-iterating every run until the slowest stops, and in jax 0.10.2 two batched triangular
-solves that XLA's CPU runtime schedules concurrently can deadlock its thread pool
-when it has as few threads as this 2-core machine (``lapack_dtrsm_ffi`` blocks every
-pool thread waiting for its batch's sub-tasks; XLA flag
+highest final log likelihood among the finite ones is returned. On accelerators the
+runs are batched with ``jax.vmap``; on the CPU they run one after the other
+(``jax.lax.map`` in the same compiled function; ``FitConfig.batch_restarts``
+overrides): a CPU factorises a batch in turn anyway, a vmapped while loop keeps
+iterating every run until the slowest stops, and in jax 0.10.2 two batched
+triangular solves that XLA's CPU runtime runs concurrently can deadlock its thread
+pool when it has as few threads as a 2-core machine (each ``lapack_dtrsm_ffi`` call
+holds a pool thread while it waits for its batch's sub-tasks; the XLA flag
 ``--xla_cpu_enable_concurrency_optimized_scheduler=false`` avoided it in a
-reproducer).
+reproducer). The same applies to ``jax.vmap`` of this function over a stack of
+models on such a CPU.
 
 **No recompilation.** Everything after the host-side checks is one jitted function
 of the model's fixed-capacity arrays and masks; the configuration is static. A new
@@ -166,7 +172,7 @@ class FitConfig:
     max_linesearch_steps: int = 12
     width_range: tuple[float, float] = (1.0 / 50.0, 2.0)
     bias_range: tuple[float, float] = (1.0 / 50.0, 2.0)
-    prior_std_range: tuple[float, float] = (1.0 / 100.0, 5.0)
+    prior_std_range: tuple[float, float] = (1.0 / 20.0, 5.0)
     point_noise_std_range: tuple[float, float] = (1e-4, 0.05)
     normal_noise_std_range: tuple[float, float] = (1e-3, 1.0)
 

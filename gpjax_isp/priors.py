@@ -37,12 +37,16 @@ is flat over it. Degenerate inputs (all normals alike, fewer than two contacts) 
 back to a sphere of radius L / 2 behind the mean contact.
 
 **Choosing the prior** (:func:`fit_prior`): each candidate (``"constant"``: today's
-bias; ``"sphere"``; ``"ellipsoid"``) gets its hyperparameters fitted by
-:func:`gpjax_isp.hyperparameters.fit_hyperparameters`, and the candidate of highest
-log marginal likelihood is returned. The prior's geometry comes from the same data,
-so the comparison slightly favours fitted shapes (an empirical-Bayes choice); the
-likelihood still rejects a shape that contradicts the contacts (a torus's hole, a
-cup's opening), where the constant bias wins.
+bias; ``"sphere"``; ``"ellipsoid"``; default the first and the last) gets its
+hyperparameters fitted by :func:`gpjax_isp.hyperparameters.fit_hyperparameters`
+(the constant bias: the width; a shape prior: width, sp2 and amplitude, starting
+from :func:`candidate_start`), and the candidate of highest log marginal likelihood
+is returned. The shape prior's geometry comes from the same data and it has two more
+fitted hyperparameters, so the comparison favours it (an empirical-Bayes choice, no
+penalty for the extra parameters). Where the object departs from the ellipsoid the
+contacts override the prior near them: on an annulus traced inside and out
+(36 + 16 contacts) the ellipsoid is chosen and the hole stays open (mean +15 mm at
+its centre, -7 mm in the ring).
 """
 
 from __future__ import annotations
@@ -213,13 +217,13 @@ def slope_amplitude(prior, model: GPISP) -> jax.Array:
 def residual_prior_variance(model: GPISP) -> jax.Array:
     """A moment estimate of sp2 () from the residuals y - m0: value rows have prior
     variance sp2 and gradient rows sp2 / w^2, so sp2 ~ mean(r_v^2 and w^2 r_g^2) over the
-    observed rows; clipped to [(L/100)^2, (5 L)^2]."""
+    observed rows; clipped to [(L/20)^2, (5 L)^2] (the fitter's default bounds)."""
     r = model.residuals().reshape(model.mask.shape)
     scale = jnp.concatenate([jnp.ones((1,), model.dtype), jnp.full((model.dim,), model.width**2)])
     squares = jnp.where(model.mask, r * r * scale, 0.0)
     estimate = jnp.sum(squares) / jnp.maximum(jnp.sum(model.mask), 1)
     extent = data_extent(model)
-    return jnp.clip(estimate, (extent / 100.0) ** 2, (5.0 * extent) ** 2)
+    return jnp.clip(estimate, (extent / 20.0) ** 2, (5.0 * extent) ** 2)
 
 
 def contact_prior(model: GPISP, kind: str = "ellipsoid", amplitude=None) -> Ellipsoid:

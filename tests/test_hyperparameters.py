@@ -113,7 +113,7 @@ def test_data_extent_and_contact_spacing_match_numpy():
     np.testing.assert_allclose(H.data_extent(single), 0.1)  # the extent rule's default
     assert float(H.contact_spacing(single)) == 0.0
     lo, hi = H.bounds(jnp.asarray(0.1), jnp.asarray(0.0))
-    expect_lo = np.log([0.1 / 50, (0.1 / 100) ** 2, 0.1 / 50, (1e-4 * 0.1) ** 2, 1e-6])
+    expect_lo = np.log([0.1 / 50, (0.1 / 20) ** 2, 0.1 / 50, (1e-4 * 0.1) ** 2, 1e-6])
     expect_hi = np.log([0.2, 0.5**2, 0.2, (0.05 * 0.1) ** 2, 1.0])
     np.testing.assert_allclose(lo, expect_lo, rtol=1e-12)
     np.testing.assert_allclose(hi, expect_hi, rtol=1e-12)

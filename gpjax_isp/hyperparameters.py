@@ -59,8 +59,10 @@ the R x R Gram matrix plus its reverse-mode derivative, so the evaluation count 
 what matters: L-BFGS converges in tens of evaluations where Adam needs hundreds, and
 its line search (strong Wolfe conditions) shrinks the step when a trial point gives a
 non-finite value. A run stops when the largest free gradient component of the
-objective in u is below ``gtol``, when an accepted step lowers it by less than
-``ftol`` (relative), both :attr:`FitStatus.CONVERGED`; after ``max_iter`` iterations
+objective in u is below ``gtol`` (a parameter within 1 % of its log range from a bound
+and pushed outwards counts as converged: the sigmoid would only creep towards the
+bound), when an accepted step lowers it by less than ``ftol`` (relative), both
+:attr:`FitStatus.CONVERGED`; after ``max_iter`` iterations
 (:attr:`FitStatus.MAX_ITER`); or when the value or gradient turns non-finite
 (:attr:`FitStatus.NON_FINITE`; the last finite iterate is kept, so no NaN ever
 enters the result).
@@ -116,6 +118,7 @@ __all__ = [
 
 NAMES = ("width", "prior_variance", "bias", "point_noise", "normal_noise")
 RUNNING = -1  # status of a run still iterating (never returned)
+BOUND_MARGIN = 0.01  # a parameter this close to a bound (share of its log range) and pushed out is there
 
 
 class FitStatus(enum.IntEnum):
@@ -166,8 +169,8 @@ class FitConfig:
     restarts: int = 2
     batch_restarts: bool | None = None
     max_iter: int = 40
-    gtol: float = 1e-4
-    ftol: float = 1e-6
+    gtol: float = 1e-3
+    ftol: float = 1e-5
     memory_size: int = 10
     max_linesearch_steps: int = 12
     width_range: tuple[float, float] = (1.0 / 50.0, 2.0)
@@ -334,7 +337,9 @@ def _run_lbfgs(objective, u0, config: FitConfig, free):
         new_grad = jnp.where(free, optax.tree_utils.tree_get(state, "grad"), 0.0)
         steps = optax.tree_utils.tree_get(state, "info").num_linesearch_steps
         finite = jnp.isfinite(new_value) & jnp.all(jnp.isfinite(new_grad)) & jnp.all(jnp.isfinite(u))
-        small_gradient = jnp.max(jnp.abs(new_grad)) <= config.gtol
+        t = jax.nn.sigmoid(u)  # position inside the bounds; pushed outwards near one, the optimum is it
+        at_bound = ((t > 1.0 - BOUND_MARGIN) & (new_grad < 0)) | ((t < BOUND_MARGIN) & (new_grad > 0))
+        small_gradient = jnp.max(jnp.abs(jnp.where(at_bound, 0.0, new_grad))) <= config.gtol
         small_decrease = (value - new_value) <= config.ftol * jnp.maximum(1.0, jnp.abs(value))
         iteration = run.iteration + 1
         status = jnp.where(

@@ -83,6 +83,13 @@ holds a pool thread while it waits for its batch's sub-tasks; the XLA flag
 reproducer). The same applies to ``jax.vmap`` of this function over a stack of
 models on such a CPU.
 
+**Cost.** One evaluation is a factorisation of the R x R Gram matrix with its
+reverse-mode derivative. For 200 3-D contacts (R = 800) on two shared CPU cores
+(jax 0.10.2, float64): about 0.09 s an evaluation; the default fit of the constant
+bias's width took 13 evaluations, 1.1 s after 2.7 s of compilation, and
+:func:`gpjax_isp.priors.fit_prior` (constant bias, then ellipsoid) 39 evaluations,
+3.4 s (box and sphere alike).
+
 **No recompilation.** Everything after the host-side checks is one jitted function
 of the model's fixed-capacity arrays and masks; the configuration is static. A new
 data set of the same capacity, dimension and prior type reuses the compiled code.

@@ -48,8 +48,9 @@ Hyperparameters and prior mean fitted to the data (opt-in; ``fit`` keeps the rul
   where the object departs from it (a ring's hole, a concavity) the contacts
   override it locally. Interior value observations would also work, but need a point
   known to be inside; the ellipsoid's centre is such a guess, made smooth. Cost: one
-  hyperparameter fit per candidate; a few seconds for 200 3-D contacts on two CPU
-  cores after compilation (see ``gpjax_isp.hyperparameters``).
+  hyperparameter fit per candidate (for 200 3-D contacts on two CPU cores after
+  compilation: 1.1 s for the width alone, 3.4 s with the prior choice; see
+  ``gpjax_isp.hyperparameters``).
 
 Jitter: ``jitter * prior row variance`` is added to every observed diagonal entry
 (``sp2`` on value rows, ``sp2 / w^2`` on gradient rows), 1e-10 in float64 and 1e-6

@@ -41,8 +41,12 @@ unconstrained problem. Defaults (:class:`FitConfig`):
   kernel is flat over the whole object;
 * bias in ``[L/50, 2 L]``: with unit normals the mean near the surface behaves like a
   signed distance, so its far value is a length on the object's scale, like the width;
-* prior standard deviation ``sqrt(sp2)`` in ``[L/100, 5 L]``: it must let the data
-  pull the mean through zero (thesis fig. 3.7, sp2 about mu0^2) without being flat;
+* prior standard deviation ``sqrt(sp2)`` in ``[L/20, 5 L]`` (free by default only
+  with a shape prior): sp2 is the variance far from the data, and where a shape prior
+  fits the contacts well the likelihood drives it towards zero, a belief sure of a
+  shape it has not seen; L/20 is the finest detail the fitted prior itself resolves
+  (:data:`gpjax_isp.priors.SEMI_AXIS_RANGE`), so its error is not taken smaller. The
+  ceiling lets the data pull the mean through zero without a flat prior;
 * point noise standard deviation in ``[1e-4 L, 0.05 L]``: a floor that keeps the Gram
   matrix conditioned, and a ceiling of 5 mm on a 10 cm object, beyond which the
   points no longer describe a surface;
@@ -55,8 +59,10 @@ the R x R Gram matrix plus its reverse-mode derivative, so the evaluation count 
 what matters: L-BFGS converges in tens of evaluations where Adam needs hundreds, and
 its line search (strong Wolfe conditions) shrinks the step when a trial point gives a
 non-finite value. A run stops when the largest free gradient component of the
-objective in u is below ``gtol``, when an accepted step lowers it by less than
-``ftol`` (relative), both :attr:`FitStatus.CONVERGED`; after ``max_iter`` iterations
+objective in u is below ``gtol`` (a parameter within 1 % of its log range from a bound
+and pushed outwards counts as converged: the sigmoid would only creep towards the
+bound), when an accepted step lowers it by less than ``ftol`` (relative), both
+:attr:`FitStatus.CONVERGED`; after ``max_iter`` iterations
 (:attr:`FitStatus.MAX_ITER`); or when the value or gradient turns non-finite
 (:attr:`FitStatus.NON_FINITE`; the last finite iterate is kept, so no NaN ever
 enters the result).
@@ -65,15 +71,24 @@ enters the result).
 own hyperparameters (a warm start: a model fitted before, then extended with ``add``,
 carries its fitted values), restarts 1..B-1 from the same values with the width
 spread geometrically over ``[L/10, L]`` (clipped into the bounds). The restart of
-highest final log likelihood among the finite ones is returned. On accelerators the runs are batched with
-``jax.vmap``; on the CPU they run one after the other (``jax.lax.map``, one compiled
-loop): a CPU runs a batched factorisation in turn anyway, a vmapped while loop keeps
-iterating every run until the slowest stops, and in jax 0.10.2 two batched triangular
-solves that XLA's CPU runtime schedules concurrently can deadlock its thread pool
-when it has as few threads as this 2-core machine (``lapack_dtrsm_ffi`` blocks every
-pool thread waiting for its batch's sub-tasks; XLA flag
+highest final log likelihood among the finite ones is returned. On accelerators the
+runs are batched with ``jax.vmap``; on the CPU they run one after the other
+(``jax.lax.map`` in the same compiled function; ``FitConfig.batch_restarts``
+overrides): a CPU factorises a batch in turn anyway, a vmapped while loop keeps
+iterating every run until the slowest stops, and in jax 0.10.2 two batched
+triangular solves that XLA's CPU runtime runs concurrently can deadlock its thread
+pool when it has as few threads as a 2-core machine (each ``lapack_dtrsm_ffi`` call
+holds a pool thread while it waits for its batch's sub-tasks; the XLA flag
 ``--xla_cpu_enable_concurrency_optimized_scheduler=false`` avoided it in a
-reproducer).
+reproducer). The same applies to ``jax.vmap`` of this function over a stack of
+models on such a CPU.
+
+**Cost.** One evaluation is a factorisation of the R x R Gram matrix with its
+reverse-mode derivative. For 200 3-D contacts (R = 800) on two shared CPU cores
+(jax 0.10.2, float64): about 0.09 s an evaluation; the default fit of the constant
+bias's width took 13 evaluations, 1.1 s after 2.7 s of compilation, and
+:func:`gpjax_isp.priors.fit_prior` (constant bias, then ellipsoid) 39 evaluations,
+3.4 s (box and sphere alike).
 
 **No recompilation.** Everything after the host-side checks is one jitted function
 of the model's fixed-capacity arrays and masks; the configuration is static. A new
@@ -110,6 +125,7 @@ __all__ = [
 
 NAMES = ("width", "prior_variance", "bias", "point_noise", "normal_noise")
 RUNNING = -1  # status of a run still iterating (never returned)
+BOUND_MARGIN = 0.01  # a parameter this close to a bound (share of its log range) and pushed out is there
 
 
 class FitStatus(enum.IntEnum):
@@ -160,13 +176,13 @@ class FitConfig:
     restarts: int = 2
     batch_restarts: bool | None = None
     max_iter: int = 40
-    gtol: float = 1e-4
-    ftol: float = 1e-6
+    gtol: float = 1e-3
+    ftol: float = 1e-5
     memory_size: int = 10
     max_linesearch_steps: int = 12
     width_range: tuple[float, float] = (1.0 / 50.0, 2.0)
     bias_range: tuple[float, float] = (1.0 / 50.0, 2.0)
-    prior_std_range: tuple[float, float] = (1.0 / 100.0, 5.0)
+    prior_std_range: tuple[float, float] = (1.0 / 20.0, 5.0)
     point_noise_std_range: tuple[float, float] = (1e-4, 0.05)
     normal_noise_std_range: tuple[float, float] = (1e-3, 1.0)
 
@@ -328,7 +344,9 @@ def _run_lbfgs(objective, u0, config: FitConfig, free):
         new_grad = jnp.where(free, optax.tree_utils.tree_get(state, "grad"), 0.0)
         steps = optax.tree_utils.tree_get(state, "info").num_linesearch_steps
         finite = jnp.isfinite(new_value) & jnp.all(jnp.isfinite(new_grad)) & jnp.all(jnp.isfinite(u))
-        small_gradient = jnp.max(jnp.abs(new_grad)) <= config.gtol
+        t = jax.nn.sigmoid(u)  # position inside the bounds; pushed outwards near one, the optimum is it
+        at_bound = ((t > 1.0 - BOUND_MARGIN) & (new_grad < 0)) | ((t < BOUND_MARGIN) & (new_grad > 0))
+        small_gradient = jnp.max(jnp.abs(jnp.where(at_bound, 0.0, new_grad))) <= config.gtol
         small_decrease = (value - new_value) <= config.ftol * jnp.maximum(1.0, jnp.abs(value))
         iteration = run.iteration + 1
         status = jnp.where(

@@ -2,9 +2,9 @@
 
 For every shape of :mod:`benchmarks.shape_zoo` (2-D: square, rectangle, ellipse, star,
 butter outline; 3-D: box, L-block, torus, cup, blob), contact counts 10/20/50/200 drawn
-``spread`` and ``traced``, and every fitter (``rule``: today's extent rule; ``fitted``:
-marginal likelihood with the data-driven prior choice, :func:`gpjax_isp.priors.fit_prior`),
-the belief is scored on a grid:
+``spread`` and ``traced``, and every fitter (``rule``: the extent rule; ``fitted``:
+marginal likelihood with the data-driven prior choice, ``GPISP.fit``'s default,
+:func:`gpjax_isp.priors.fit_default`), the belief is scored on a grid:
 
 * ``iou``: |inside_belief ∩ inside_truth| / |union| (cells with m < 0 vs sdf < 0);
 * ``similarity``: (vc - vo) / vt, thesis eq. 4.2 (3-D headline metric);
@@ -38,24 +38,23 @@ from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures
 from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.io.files import save_figure, write_json, write_text
-from gpjax_isp.priors import fit_prior
 
 COUNTS = (10, 20, 50, 200)
 HOWS = ("spread", "traced")
 CELLS = {2: 240, 3: 96}
+DEVICE = f"{jax.default_backend()}: {jax.devices()[0].device_kind}"  # rows of one file may mix machines
 
 
 def fit_rule(points, normals):
-    """Today's default of GPISP.fit: the extent rule (width = bias = L/3, sp2 = bias²)."""
-    return GPISP.fit(points, normals)
+    """The extent rule (width = bias = L/3, sp2 = bias²): ``hyperparameters="rule"``."""
+    return GPISP.fit(points, normals, hyperparameters="rule")
 
 
 def fit_fitted(points, normals):
-    """Marginal likelihood: each candidate prior (constant bias, ellipsoid fitted to the
-    contacts) with its fitted hyperparameters, the most likely kept
-    (:func:`gpjax_isp.priors.fit_prior`), started from the extent rule."""
-    model, _ = fit_prior(GPISP.fit(points, normals))
-    return model
+    """The default of ``GPISP.fit``: marginal likelihood, each candidate prior (constant
+    bias, ellipsoid fitted to the contacts) with its fitted hyperparameters, the most
+    likely kept (:func:`gpjax_isp.priors.fit_default`), started from the extent rule."""
+    return GPISP.fit(points, normals)
 
 
 FITTERS = {"rule": fit_rule, "fitted": fit_fitted}
@@ -140,7 +139,7 @@ def run_row(shape, n, how, fitter, seed, first_seen: set) -> dict:
     jax.block_until_ready(model.alpha)
     fit_s = time.perf_counter() - t0
     row = {"shape": shape.name, "dim": shape.dim, "contacts": n, "how": how, "fitter": fitter,
-           "seed": seed, "fit_s": fit_s, "first_fit_s": first,
+           "seed": seed, "fit_s": fit_s, "first_fit_s": first, "device": DEVICE,
            "width": float(model.width), "bias": float(model.bias),
            "prior_variance": float(model.prior_variance),
            "prior": type(model.prior).__name__ if model.prior is not None else "constant"}

@@ -115,7 +115,7 @@ def main():
     load_start = list(os.getloadavg())
 
     pts, nrm = sphere_observations(args.points)
-    model = GPISP.fit(pts, nrm)
+    model = GPISP.fit(pts, nrm, hyperparameters="rule")
     bounds = infer_bounds(model)
     print(f"GPISP: {args.points} points, width {float(model.width):.4f}, bounds {bounds.tolist()}", flush=True)
     rows = []

@@ -20,7 +20,16 @@ Usage::
     python -m benchmarks.shape_estimation --quick    # smoke run
     python -m benchmarks.shape_estimation --dim 3    # 3-D variant, fewer objects
 
-Results: benchmarks/results/shape_estimation[_3d][_quick].json and .png, written after
+    python -m benchmarks.shape_estimation --hyperparameters ml   # fitted, not given
+
+``--hyperparameters given`` (the thesis' setting) hands the estimator the generator's
+hyperparameters. ``ml`` estimates each object as ``GPISP.fit`` does by default: from the
+first n observations (n in ``--fit-counts``), the extent rule as the start, the width
+(and the prior mean: constant bias or an ellipsoid fitted to the contacts) by marginal
+likelihood (:func:`gpjax_isp.priors.fit_candidates`, batched over objects with
+``jax.vmap``; best for an accelerator), the sensor noise known.
+
+Results: benchmarks/results/shape_estimation[_3d][_ml][_quick].json and .png, written after
 every configuration; a rerun resumes from the JSON (``--fresh`` starts over).
 """
 
@@ -46,7 +55,10 @@ from tqdm import tqdm  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 
+from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.geometry.grid import Grid  # noqa: E402
+from gpjax_isp.model import BIAS_FRACTION, DEFAULT_EXTENT, ML_MIN_POINTS, WIDTH_FRACTION  # noqa: E402
+from gpjax_isp.priors import DEFAULT_CANDIDATES, fit_candidates  # noqa: E402
 from gpjax_isp.geometry import random_objects as ro  # noqa: E402
 from gpjax_isp.io.files import save_figure, write_json  # noqa: E402
 
@@ -80,6 +92,10 @@ def parse_args(argv=None):
     p.add_argument("--quick", action="store_true", help="smoke run: few objects, one width, one noise level")
     p.add_argument("--fresh", action="store_true", help="ignore existing results and start over")
     p.add_argument("--out", type=Path, default=None, help="JSON path (the PNG goes beside it)")
+    p.add_argument("--hyperparameters", choices=("given", "ml"), default="given",
+                   help="given: the generator's values (thesis); ml: fitted per object and count")
+    p.add_argument("--fit-counts", type=int, nargs="+", default=[5, 10, 15, 20, 30, 40],
+                   help="observation counts of the ml estimates")
     a = p.parse_args(argv)
     if a.quick:
         a.objects = a.objects or 16
@@ -88,14 +104,20 @@ def parse_args(argv=None):
     a.resolution = a.resolution or (64 if a.dim == 2 else 32)
     a.batch = a.batch or (50 if a.dim == 2 else 10)
     if a.out is None:
-        a.out = RESULTS / ("shape_estimation" + ("_3d" if a.dim == 3 else "") + ("_quick" if a.quick else "") + ".json")
+        a.out = RESULTS / ("shape_estimation" + ("_3d" if a.dim == 3 else "")
+                           + ("_ml" if a.hyperparameters == "ml" else "") + ("_quick" if a.quick else "") + ".json")
+    if a.hyperparameters == "ml" and not all(1 <= n <= a.max_obs for n in a.fit_counts):
+        p.error(f"--fit-counts must lie in [1, --max-obs = {a.max_obs}]")
     return a
 
 
 def settings(a) -> dict:
     """What a stored result must match to be resumed."""
-    return {"dim": a.dim, "objects": a.objects, "bias": a.bias, "half_side": a.half_side, "max_obs": a.max_obs,
-            "resolution": a.resolution, "seed": a.seed, "noise_levels": {k: NOISE[k] for k in a.noise}}
+    out = {"dim": a.dim, "objects": a.objects, "bias": a.bias, "half_side": a.half_side, "max_obs": a.max_obs,
+           "resolution": a.resolution, "seed": a.seed, "noise_levels": {k: NOISE[k] for k in a.noise}}
+    if a.hyperparameters == "ml":
+        out |= {"hyperparameters": "ml", "fit_counts": list(a.fit_counts)}
+    return out
 
 
 def config_key(width, sd, noise):
@@ -130,16 +152,17 @@ def save(path: Path, data: dict):
     write_json(path, data, indent=1)
 
 
-def summarise(sims: np.ndarray) -> dict:
-    """sims (objects, K) -> quantile curves and the claim statistics."""
+def summarise(sims: np.ndarray, observations) -> dict:
+    """sims (objects, K) after ``observations`` (K,) -> quantile curves and the claim statistics."""
     out = {name: np.quantile(sims, q, axis=0).round(5).tolist() for name, q in QUANTILES.items()}
     out["mean"] = sims.mean(0).round(5).tolist()
     out["fraction_above_0.8"] = (sims > 0.8).mean(0).round(4).tolist()
-    k = sims.shape[1]
+    observations = list(observations)
     for n in (10, 30):
-        if n <= k:
-            out[f"median_at_{n}"] = float(np.median(sims[:, n - 1]))
-            out[f"fraction_above_0.8_at_{n}"] = float(np.mean(sims[:, n - 1] > 0.8))
+        if n in observations:
+            j = observations.index(n)
+            out[f"median_at_{n}"] = float(np.median(sims[:, j]))
+            out[f"fraction_above_0.8_at_{n}"] = float(np.mean(sims[:, j] > 0.8))
     return out
 
 
@@ -199,6 +222,72 @@ def run_config(a, grid, srf, truth, width, sd, noise, key):
     return sims, hyper, timing
 
 
+@jax.jit
+def fitted_scores(points, normals, truth, axes, cell_volume, point_noise, normal_noise):
+    """``GPISP.fit``'s default on each object of a batch, and its score.
+
+    Args: points, normals (B, n, d) the first n observations; truth (B, M) occupancy;
+    axes, cell_volume of the grid; the sensor's noise variances.
+    Returns: (B,) similarity, (B,) fitted width, (B,) int index of the chosen prior in
+    :data:`gpjax_isp.priors.DEFAULT_CANDIDATES` (-1: too few points, the rule kept).
+    """
+
+    def one(p, nrm, t):
+        extent = jnp.max(jnp.max(p, axis=0) - jnp.min(p, axis=0))
+        extent = jnp.where(extent > 0, extent, DEFAULT_EXTENT)  # the extent rule, traced
+        rule = GPISP.fit(p, nrm, width=WIDTH_FRACTION * extent, bias=BIAS_FRACTION * extent,
+                         point_noise=point_noise, normal_noise=normal_noise)
+        if p.shape[0] < ML_MIN_POINTS:
+            return ro.grid_similarity(rule, t, axes, cell_volume), rule.width, jnp.asarray(-1)
+        fits = fit_candidates(rule)
+        lml = jnp.stack([jnp.where(jnp.isfinite(r.log_likelihood), r.log_likelihood, -jnp.inf) for _, r in fits])
+        sims = jnp.stack([ro.grid_similarity(m, t, axes, cell_volume) for m, _ in fits])
+        widths = jnp.stack([m.width for m, _ in fits])
+        best = jnp.argmax(lml)
+        return sims[best], widths[best], best
+
+    return jax.vmap(one)(points, normals, truth)
+
+
+def run_config_ml(a, grid, srf, truth, sd_noise, key):
+    """Similarity (objects, len(fit_counts)) of the fitted estimates, per-count medians of
+    the fitted width and the share of each chosen prior, and timings."""
+    point_sd, normal_sd = NOISE[sd_noise]
+    axes = [jnp.asarray(ax) for ax in grid.axes()]
+    volume = jnp.asarray(grid.cell_volume)
+    sims, widths, chosen, t_first, t_est = [], [], [], {}, 0.0
+    for i in range(0, a.objects, a.batch):
+        idx = np.arange(i, i + a.batch) % a.objects
+        obs = ro.observe(ro.SurfaceSample(*(jnp.asarray(x[idx]) for x in srf)), jax.random.fold_in(key, i),
+                         point_sd, normal_sd)
+        row_s, row_w, row_c = [], [], []
+        for n in a.fit_counts:
+            t0 = time.perf_counter()
+            s, w, c = jax.block_until_ready(fitted_scores(obs.points[:, :n], obs.normals[:, :n],
+                                                          jnp.asarray(truth[idx]), axes, volume,
+                                                          point_sd**2, normal_sd**2))
+            dt = time.perf_counter() - t0
+            if n not in t_first:
+                t_first[n] = dt  # includes compilation for this count
+            else:
+                t_est += dt
+            keep = slice(0, min(a.batch, a.objects - i))
+            row_s.append(np.asarray(s)[keep])
+            row_w.append(np.asarray(w)[keep])
+            row_c.append(np.asarray(c)[keep])
+        sims.append(np.stack(row_s, 1))
+        widths.append(np.stack(row_w, 1))
+        chosen.append(np.stack(row_c, 1))
+    sims, widths, chosen = (np.concatenate(x) for x in (sims, widths, chosen))
+    fitted = {"median_width": np.median(widths, 0).round(5).tolist(),
+              "prior_share": {name: (chosen == j).mean(0).round(4).tolist()
+                              for j, name in enumerate(DEFAULT_CANDIDATES)},
+              "point_noise": point_sd**2, "normal_noise": normal_sd**2}
+    timing = {"estimate_s": sum(t_first.values()) + t_est, "first_batch_s_per_count": t_first,
+              "estimate_after_first_s": t_est}
+    return sims, fitted, timing
+
+
 def plot(data: dict, path: Path):
     import matplotlib
 
@@ -219,7 +308,7 @@ def plot(data: dict, path: Path):
                 c = cfgs.get(config_key(w, sd, noise))
                 if c is None:
                     continue
-                x = np.arange(1, len(c["median"]) + 1)
+                x = c.get("observations", np.arange(1, len(c["median"]) + 1))
                 ax.fill_between(x, c["q05"], c["q95"], color=colours[j], alpha=0.18, lw=0)
                 ax.plot(x, c["median"], color=colours[j], lw=2, label=f"w = {w:g}")
             ax.axhline(0.8, color="0.5", lw=0.8, ls=":")
@@ -275,14 +364,20 @@ def main(argv=None):
             k_set = jax.random.fold_in(jax.random.fold_in(key, int(round(w * 1e4))), int(round(sd * 1e4)))
             grid, srf, truth, t_set = object_set(a, w, sd, k_set)
             for noise in pending:
-                sims, hyper, timing = run_config(a, grid, srf, truth, w, sd, noise, jax.random.fold_in(k_set, 99))
+                if a.hyperparameters == "ml":
+                    sims, hyper, timing = run_config_ml(a, grid, srf, truth, noise, jax.random.fold_in(k_set, 99))
+                    observations = list(a.fit_counts)
+                else:
+                    sims, hyper, timing = run_config(a, grid, srf, truth, w, sd, noise,
+                                                     jax.random.fold_in(k_set, 99))
+                    observations = list(range(1, a.max_obs + 1))
                 entry = {"width": w, "prior_sd": sd, "noise": noise, "point_sd": NOISE[noise][0],
                          "normal_sd": NOISE[noise][1], "hyperparameters": hyper, "n_objects": a.objects,
-                         "observations": list(range(1, a.max_obs + 1)),
+                         "observations": observations,
                          "true_volume_fraction": {k: float(np.quantile(truth.mean(1), q))
                                                   for k, q in (("q05", 0.05), ("median", 0.5), ("q95", 0.95))},
                          "invalid_surface_points": float(1.0 - srf.valid.mean()),
-                         "timings": {**t_set, **timing}, **summarise(sims)}
+                         "timings": {**t_set, **timing}, **summarise(sims, observations)}
                 data["configs"][config_key(w, sd, noise)] = entry
                 save(a.out, data)
                 plot(data, a.out.with_suffix(".png"))

@@ -20,7 +20,7 @@ from gpjax_isp.hyperparameters import FitConfig, FitReport, FitStatus, fit_hyper
 from gpjax_isp.likelihood import log_marginal_likelihood
 from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
 from gpjax_isp.potentials import ScaledPotential
-from gpjax_isp.priors import Ellipsoid, PriorChoice, fit_prior
+from gpjax_isp.priors import Ellipsoid, PriorChoice, fit_default, fit_prior
 from gpjax_isp.shapes import Box, FiniteCylinder, InfiniteCylinder, Sphere, phi
 
 __all__ = [
@@ -39,6 +39,7 @@ __all__ = [
     "default_hyperparameters",
     "fit_hyperparameters",
     "fit_prior",
+    "fit_default",
     "log_marginal_likelihood",
     "phi",
     "posterior",

@@ -17,17 +17,39 @@ With G the Gram matrix plus noise and jitter on the diagonal, the posterior is
 
 where a gradient row subtracts the prior mean's gradient (brief §1).
 
-Default hyperparameters (``GPISP.fit`` with None), from the extent
-``L = max_e (max_j x_je - min_j x_je)`` of the observed points (``L = 0.1`` when a
-single point gives no extent, a hand-sized object in metres):
+Hyperparameters of ``GPISP.fit`` (its ``hyperparameters`` argument):
 
-* ``width = L / 3``  (the detail size: a few centimetres for a 10 cm object);
-* ``bias = L / 3``   (the constant prior mean far from data, in the units of x);
-* ``prior_variance = bias ** 2`` (lets data pull the mean through zero, thesis fig. 3.7);
-* ``point_noise = (0.03 * bias) ** 2`` (1 mm standard deviation for a 10 cm object);
-* ``normal_noise = 0.01`` (normals are unit vectors: about 0.1 standard deviation).
+* ``"ml"`` (the default) fits them to the data when none of ``width``, ``bias`` and
+  ``prior_variance`` is given: the model is first built with the extent rule below,
+  then :func:`gpjax_isp.priors.fit_default` maximises the log marginal likelihood and,
+  for the constant bias, chooses between it and an ellipsoid prior fitted to the
+  contacts (details below). Below :data:`ML_MIN_POINTS` observation points the rule is
+  kept (a handful of contacts cannot tell the detail size). Explicit values skip the
+  fit (missing ones come from the rule); a given ``prior`` keeps its shape and gets
+  its width (and, with an ``amplitude`` field, sp2 and amplitude) fitted. Noises are
+  data and never fitted by default. ``add`` keeps the model's hyperparameters: no
+  refit happens inside loops unless asked (call ``fit_default`` again, warm-started
+  from the model's values). Cost: compilation of the fitter once per capacity,
+  dimension and prior type (about 3 s a candidate on two CPU cores), then for 200
+  3-D contacts about 3.5 s on two CPU cores (``gpjax_isp.hyperparameters``). Under
+  ``jax.jit`` the fit cannot run (it chooses the prior on the host): pass values,
+  or ``"rule"``.
+* ``"rule"``: from the extent ``L = max_e (max_j x_je - min_j x_je)`` of the observed
+  points (``L = 0.1`` when a single point gives no extent, a hand-sized object in
+  metres):
 
-Hyperparameters and prior mean fitted to the data (opt-in; ``fit`` keeps the rule):
+  * ``width = L / 3``  (the detail size: a few centimetres for a 10 cm object);
+  * ``bias = L / 3``   (the constant prior mean far from data, in the units of x);
+  * ``prior_variance = bias ** 2`` (lets data pull the mean through zero, thesis fig. 3.7);
+  * ``point_noise = (0.03 * bias) ** 2`` (1 mm standard deviation for a 10 cm object);
+  * ``normal_noise = 0.01`` (normals are unit vectors: about 0.1 standard deviation).
+
+  The rule is fast and compiles no fitter, but no one fraction of L suits every
+  shape: a traced solid square comes out as a ring and a non-convex 3-D body grows
+  phantom bodies (``benchmarks/results/hyperparameters``). The noise defaults apply
+  under both choices.
+
+How the fit works:
 
 * :func:`gpjax_isp.likelihood.log_marginal_likelihood` scores a model's observations
   under its hyperparameters; :meth:`GPISP.with_hyperparameters` refactorises the same
@@ -70,9 +92,11 @@ import numpy as np
 from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
 
-__all__ = ["GPISP", "default_hyperparameters", "Hyperparameters"]
+__all__ = ["GPISP", "default_hyperparameters", "Hyperparameters", "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS"]
 
 DEFAULT_EXTENT = 0.1
+HYPERPARAMETER_CHOICES = ("ml", "rule")
+ML_MIN_POINTS = 5  # fewer observation points keep the rule under "ml"
 WIDTH_FRACTION = 1.0 / 3.0
 BIAS_FRACTION = 1.0 / 3.0
 POINT_NOISE_FRACTION = 0.03
@@ -269,6 +293,7 @@ class GPISP:
         normal_noise=None,
         capacity: int | None = None,
         jitter=None,
+        hyperparameters: str = "ml",
     ) -> "GPISP":
         """Conditions the GP prior on surface points, normals and values.
 
@@ -277,7 +302,7 @@ class GPISP:
           normals: (N, d) outward normals (normalised here; a zero normal is an
             error) or None for value-only observations.
           values: (N,) observed potential values, default 0 (surface points).
-          width: covariance width w > 0; None: ``L / 3`` (module docstring).
+          width: covariance width w > 0; None: fitted or the rule (``hyperparameters``).
           prior_variance: sp2 > 0; None: ``bias ** 2``.
           bias: constant prior mean mu0; None: ``L / 3``.
           prior: None for the constant bias, or a shape potential used as prior mean.
@@ -286,6 +311,9 @@ class GPISP:
           capacity: number of observation points the model can hold (>= N);
             None: N. Adding up to capacity never changes array shapes.
           jitter: relative diagonal jitter; None: 1e-10 (float64) / 1e-6 (float32).
+          hyperparameters: ``"ml"`` (default): fitted by marginal likelihood, prior
+            chosen, unless width, bias or prior_variance is given; ``"rule"``: the
+            extent rule for every value not given (module docstring, with the cost).
 
         Returns:
           The posterior model. Raises ``ValueError`` naming the argument for bad
@@ -296,6 +324,8 @@ class GPISP:
         n, d = pts.shape
         if n == 0 or d == 0:
             raise ValueError(f"points must have shape (N, d) with N, d >= 1, got {tuple(pts.shape)}")
+        if hyperparameters not in HYPERPARAMETER_CHOICES:
+            raise ValueError(f"hyperparameters must be one of {HYPERPARAMETER_CHOICES}, got {hyperparameters!r}")
         traced = V.is_traced(points, width, prior_variance, bias, point_noise, normal_noise)
         # The extent rule reads the points on the host, and only when a value is missing, so
         # fit runs under jit (closed-over or traced points) once every hyperparameter is given.
@@ -329,11 +359,19 @@ class GPISP:
             noise=noise_c, cholesky=chol, alpha=alpha, count=jnp.asarray(n, jnp.int32), jitter=jit_arr,
             default_point_noise=pn_default, default_normal_noise=nn_default, ok=ok,
         )
-        if not traced and not bool(ok):
+        if not traced and not V.is_traced(ok) and not bool(ok):  # ok is traced for closed-over data under jit
             raise ValueError(
                 "the Gram matrix is not positive definite for these points and noises; "
                 "increase point_noise, normal_noise or jitter"
             )
+        explicit = width is not None or bias is not None or prior_variance is not None
+        if hyperparameters == "ml" and not explicit and n >= ML_MIN_POINTS:
+            if V.is_traced(model.ok):
+                raise ValueError("hyperparameters='ml' fits on the host and cannot run under jax.jit; "
+                                 "give width and bias, or pass hyperparameters='rule'")
+            from gpjax_isp.priors import fit_default  # the fit builds on this module
+
+            model, _ = fit_default(model)
         return model
 
     def add(self, points, normals=None, *, values=None, point_noise=None, normal_noise=None) -> "GPISP":

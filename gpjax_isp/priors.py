@@ -61,8 +61,7 @@ import numpy as np
 from gpjax_isp import validation as V
 from gpjax_isp.distances import radial
 from gpjax_isp.hyperparameters import FitConfig, FitReport, data_extent, fit_hyperparameters
-from gpjax_isp.likelihood import log_marginal_likelihood
-from gpjax_isp.model import GPISP
+from gpjax_isp.model import ML_MIN_POINTS, GPISP
 from gpjax_isp.shapes import ShapePotential
 
 __all__ = [
@@ -77,7 +76,10 @@ __all__ = [
     "slope_amplitude",
     "residual_prior_variance",
     "candidate_start",
+    "check_candidates",
+    "fit_candidates",
     "fit_prior",
+    "fit_default",
 ]
 
 CANDIDATES = ("constant", "sphere", "ellipsoid")
@@ -278,14 +280,37 @@ class PriorChoice(NamedTuple):
     reports: tuple[FitReport, ...]
 
 
+def check_candidates(candidates) -> None:
+    """ValueError unless ``candidates`` is a non-empty tuple among :data:`CANDIDATES`."""
+    if not isinstance(candidates, tuple) or not candidates or any(c not in CANDIDATES for c in candidates):
+        raise ValueError(f"candidates must be a non-empty tuple among {CANDIDATES}, got {candidates!r}")
+
+
+def fit_candidates(model: GPISP, config: FitConfig = FitConfig(),
+                   candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[tuple[GPISP, FitReport], ...]:
+    """Each candidate prior's fitted model and report, in order; jit- and vmap-able.
+
+    Each fit starts from :func:`candidate_start`, the second and later ones from the
+    first's fitted width. :func:`fit_prior` keeps the one of highest
+    ``report.log_likelihood``; a batched caller (a stack of models under ``jax.vmap``)
+    picks per element the same way.
+    """
+    check_candidates(candidates)
+    fits, width = [], None
+    for name in candidates:
+        fits.append(fit_hyperparameters(candidate_start(model, name, width), config))
+        width = fits[0][1].hyperparameters.width
+    return tuple(fits)
+
+
 def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
               candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[GPISP, PriorChoice]:
     """Fits each candidate prior's hyperparameters and keeps the most likely one.
 
     Runs on the host (the candidates differ in pytree structure); each candidate's fit
     is compiled once per capacity and dimension. Cost: one
-    :func:`~gpjax_isp.hyperparameters.fit_hyperparameters` per candidate; each starts
-    from :func:`candidate_start`, the second and later ones from the first's fitted width.
+    :func:`~gpjax_isp.hyperparameters.fit_hyperparameters` per candidate
+    (:func:`fit_candidates`).
 
     Args:
       model: a GPISP holding contacts (its prior is replaced; its hyperparameters start
@@ -297,15 +322,41 @@ def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
       (the fitted model of the chosen candidate, a :class:`PriorChoice`). A candidate
       whose fit is not finite is never chosen; if none is, the constant one is returned.
     """
-    if not isinstance(candidates, tuple) or not candidates or any(c not in CANDIDATES for c in candidates):
-        raise ValueError(f"candidates must be a non-empty tuple among {CANDIDATES}, got {candidates!r}")
+    check_candidates(candidates)
     if not isinstance(model, GPISP):
         raise TypeError(f"model must be a GPISP, got {type(model).__name__}")
-    fits, width = [], None
-    for name in candidates:
-        fits.append(fit_hyperparameters(candidate_start(model, name, width), config))
-        width = fits[0][1].hyperparameters.width  # later candidates start from the first's width
-    values = np.array([float(log_marginal_likelihood(m)) for m, _ in fits])
+    fits = fit_candidates(model, config, candidates)
+    values = np.array([float(report.log_likelihood) for _, report in fits])
     values = np.where(np.isfinite(values), values, -np.inf)
     best = int(np.argmax(values))
     return fits[best][0], PriorChoice(candidates[best], candidates, values, tuple(r for _, r in fits))
+
+
+def fit_default(model: GPISP, config: FitConfig = FitConfig()) -> tuple[GPISP, PriorChoice | None]:
+    """What ``GPISP.fit(..., hyperparameters="ml")`` runs on its extent-rule model.
+
+    * fewer than :data:`gpjax_isp.model.ML_MIN_POINTS` observation points: the model
+      unchanged and None (the rule stays);
+    * the constant bias (``model.prior`` None): :func:`fit_prior` over
+      :data:`DEFAULT_CANDIDATES`;
+    * a prior given by the user: its hyperparameters fitted by
+      :func:`~gpjax_isp.hyperparameters.fit_hyperparameters` (its amplitude held when it
+      has none), reported as the one candidate ``"given"``.
+
+    Warm start: the model's own hyperparameters start the fit, so calling this again
+    on a fitted model extended by ``add`` refines its values (exploration does so every
+    few grasps). Host function (it reads the count and the choice); compiled once per
+    capacity, dimension and prior type.
+    """
+    if not isinstance(model, GPISP):
+        raise TypeError(f"model must be a GPISP, got {type(model).__name__}")
+    if int(model.count) < ML_MIN_POINTS:
+        return model, None
+    if model.prior is None:
+        return fit_prior(model, config)
+    if not hasattr(model.prior, "amplitude") and "bias" not in config.fixed:
+        config = dataclasses.replace(config, fixed=config.fixed + ("bias",))
+    fitted, report = fit_hyperparameters(model, config)
+    value = float(report.log_likelihood)
+    return fitted, PriorChoice("given", ("given",), np.array([value if np.isfinite(value) else -np.inf]),
+                               (report,))

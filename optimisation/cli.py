@@ -33,29 +33,50 @@ PICTURE_GRASPS = (0, 1, 3, 5, 10, 15, 20)
 
 # ------------------------------------------------------------------ fit, demo
 def fit_from_args(args, points, normals, point_noise=None, normal_noise=None):
-    """A GPISP from the command line's hyperparameter flags (None: the model's default)."""
+    """(GPISP, seconds) from the command line's hyperparameter flags: ``--hyperparameters``
+    ml (default) or rule for every value not given (``GPISP.fit``)."""
     from gpjax_isp import GPISP
 
-    return GPISP.fit(
+    start = time.perf_counter()
+    model = GPISP.fit(
         points, normals, width=args.width, bias=args.bias, prior_variance=args.prior_variance,
         point_noise=point_noise if point_noise is not None else args.point_noise,
         normal_noise=normal_noise if normal_noise is not None else args.normal_noise,
+        hyperparameters=args.hyperparameters,
     )
+    return model, time.perf_counter() - start
+
+
+def hyperparameter_source(args) -> str:
+    """How the fit chose its values: "given", "ml" or "rule" (``GPISP.fit``'s logic)."""
+    if args.width is not None or args.bias is not None or args.prior_variance is not None:
+        return "given"
+    return args.hyperparameters
 
 
 def model_summary(model, extra=None) -> dict:
-    """The fitted model's size and hyperparameters, plus ``extra``."""
+    """The fitted model's size, hyperparameters, prior mean and log marginal likelihood,
+    plus ``extra``."""
     import numpy as np
 
+    from gpjax_isp.likelihood import log_marginal_likelihood
+
+    prior = {"kind": "constant", "bias": float(model.bias)}
+    if model.prior is not None:
+        prior = {"kind": type(model.prior).__name__.lower()}
+        prior.update({f.name: np.asarray(getattr(model.prior, f.name)).tolist()
+                      for f in dataclasses.fields(model.prior)})
     summary = {
         "dimension": model.dim,
         "observations": int(model.count),
         "with_normals": int(np.asarray(model.mask[: int(model.count), 1:]).any(axis=1).sum()),
         "width": float(model.width),
-        "bias": float(model.bias),
+        "bias": float(model.bias) if model.prior is None else prior.get("amplitude"),
         "prior_variance": float(model.prior_variance),
+        "prior": prior,
         "point_noise_default": float(model.default_point_noise),
         "normal_noise_default": float(model.default_normal_noise),
+        "log_marginal_likelihood": float(log_marginal_likelihood(model)),
     }
     summary.update(extra or {})
     return summary
@@ -94,11 +115,13 @@ def cmd_fit(args) -> int:
     from gpjax_isp.io.contacts import load_contacts
 
     contacts = load_contacts(args.contacts)  # raises naming the line before anything is written
-    model = fit_from_args(args, contacts.points, contacts.normals, contacts.point_noise, contacts.normal_noise)
+    model, fit_s = fit_from_args(args, contacts.points, contacts.normals, contacts.point_noise,
+                                 contacts.normal_noise)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = surface_outputs(model, out, args.resolution, "belief")
-    write_json(out / "summary.json", model_summary(model, {"source": str(args.contacts), **result}))
+    extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args), "fit_s": fit_s}
+    write_json(out / "summary.json", model_summary(model, {**extra, **result}))
     print(f"fitted {int(model.count)} contacts in {model.dim}-D; wrote {out}")
     return 0
 
@@ -115,11 +138,12 @@ def cmd_demo(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     truth = demo.default_object()
     points, normals = demo.sample_contacts(truth, args.contacts, seed=args.seed)
-    model = fit_from_args(args, points, normals)
+    model, fit_s = fit_from_args(args, points, normals)
     result = surface_outputs(model, out, args.resolution, "belief")
     sim = measures.similarity(model, truth, demo.default_bounds(), args.resolution)
     extra = {"object": "finite cylinder r=4 cm, h=12 cm (embedded default)", "contacts": args.contacts,
-             "seed": args.seed, "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
+             "seed": args.seed, "hyperparameters": hyperparameter_source(args), "fit_s": fit_s,
+             "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
     write_json(out / "summary.json", model_summary(model, extra))
     save_contacts(out / "contacts.csv", np.asarray(points), np.asarray(normals))
     print(f"demo: {args.contacts} contacts on the default object, similarity {float(sim.similarity):.3f}; "
@@ -238,9 +262,12 @@ def cmd_explore(args) -> int:
 
 # ---------------------------------------------------------------------- parser
 def add_fit_flags(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--width", type=float, default=None, help="covariance width (default: extent / 3)")
-    p.add_argument("--bias", type=float, default=None, help="prior mean far from data (default: extent / 3)")
-    p.add_argument("--prior-variance", type=float, default=None, help="default: bias^2")
+    p.add_argument("--hyperparameters", choices=("ml", "rule"), default="ml",
+                   help="ml: width and prior mean fitted by marginal likelihood (seconds, compiles once); "
+                        "rule: width = bias = extent / 3 (default: ml; a value given below skips the fit)")
+    p.add_argument("--width", type=float, default=None, help="covariance width (default: --hyperparameters)")
+    p.add_argument("--bias", type=float, default=None, help="prior mean far from data (default: --hyperparameters)")
+    p.add_argument("--prior-variance", type=float, default=None, help="default: bias^2 or fitted")
     p.add_argument("--point-noise", type=float, default=None, help="value noise variance (default (0.03 bias)^2)")
     p.add_argument("--normal-noise", type=float, default=None, help="normal noise variance (default 0.01)")
     p.add_argument("--resolution", type=int, default=64, help="grid points per axis for the surface")

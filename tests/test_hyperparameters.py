@@ -84,7 +84,7 @@ def box_contacts(n, half=(0.05, 0.04, 0.03), seed=0):
 
 def test_default_fits_the_width_and_keeps_the_rule_proportions_and_noises():
     pts, nrm = box_contacts(40)
-    model = GPISP.fit(pts, nrm, capacity=48)
+    model = GPISP.fit(pts, nrm, capacity=48, hyperparameters="rule")
     fitted, report = fit_hyperparameters(model)
     w = float(report.hyperparameters.width)
     assert abs(w - float(model.width)) > 1e-3  # the width moved
@@ -105,11 +105,11 @@ def test_default_fits_the_width_and_keeps_the_rule_proportions_and_noises():
 
 def test_data_extent_and_contact_spacing_match_numpy():
     pts, nrm = sphere_contacts(20, seed=3)
-    model = GPISP.fit(pts, nrm, capacity=32)  # 12 unused rows must not count
+    model = GPISP.fit(pts, nrm, capacity=32, hyperparameters="rule")  # 12 unused rows must not count
     np.testing.assert_allclose(H.data_extent(model), np.max(np.ptp(pts, axis=0)), rtol=1e-14)
     dist = np.linalg.norm(pts[:, None] - pts[None], axis=-1) + np.diag(np.full(20, np.inf))
     np.testing.assert_allclose(H.contact_spacing(model), np.median(dist.min(1)), rtol=1e-12)
-    single = GPISP.fit(pts[:1], nrm[:1])
+    single = GPISP.fit(pts[:1], nrm[:1], hyperparameters="rule")
     np.testing.assert_allclose(H.data_extent(single), 0.1)  # the extent rule's default
     assert float(H.contact_spacing(single)) == 0.0
     lo, hi = H.bounds(jnp.asarray(0.1), jnp.asarray(0.0))
@@ -131,20 +131,20 @@ def test_a_new_data_set_of_the_same_capacity_never_recompiles(monkeypatch):
 
     monkeypatch.setattr(H, "log_marginal_likelihood", counting)
     config = FitConfig(restarts=2, max_iter=17)  # a configuration no other test compiles
-    first = GPISP.fit(*sphere_contacts(12, seed=4), capacity=16)
+    first = GPISP.fit(*sphere_contacts(12, seed=4), capacity=16, hyperparameters="rule")
     fit_hyperparameters(first, config)
     traced = len(traces)
     assert traced > 0
     for seed in (5, 6):
         pts, nrm = sphere_contacts(9 + seed, radius=0.03 + 0.01 * seed, seed=seed)
-        model = GPISP.fit(pts, nrm, capacity=16)
+        model = GPISP.fit(pts, nrm, capacity=16, hyperparameters="rule")
         _, report = fit_hyperparameters(model, config)
         assert FitStatus(int(report.status)) in (FitStatus.CONVERGED, FitStatus.MAX_ITER)
     assert len(traces) == traced, "a new data set of the same capacity retraced the fitter"
 
 
 def test_max_iter_status_and_non_finite_status_never_return_nan(monkeypatch):
-    model = GPISP.fit(*sphere_contacts(15, seed=7))
+    model = GPISP.fit(*sphere_contacts(15, seed=7), hyperparameters="rule")
     _, report = fit_hyperparameters(model, FitConfig(restarts=1, max_iter=1))
     assert FitStatus(int(report.status)) == FitStatus.MAX_ITER and int(report.iterations) == 1
 
@@ -169,7 +169,7 @@ def test_max_iter_status_and_non_finite_status_never_return_nan(monkeypatch):
 
 
 def test_jit_equals_eager():
-    model = GPISP.fit(*sphere_contacts(14, seed=8))
+    model = GPISP.fit(*sphere_contacts(14, seed=8), hyperparameters="rule")
     config = FitConfig(restarts=2)
     eager, report = fit_hyperparameters(model, config)
     jitted, jreport = jax.jit(lambda m: fit_hyperparameters(m, config))(model)
@@ -180,8 +180,8 @@ def test_jit_equals_eager():
 
 def test_float32_fit_is_finite_and_close_to_float64():
     pts, nrm = sphere_contacts(20, seed=9)
-    m64 = fit_hyperparameters(GPISP.fit(pts, nrm), FitConfig(restarts=1))[1]
-    fitted32, r32 = fit_hyperparameters(GPISP.fit(pts.astype(np.float32), nrm.astype(np.float32)),
+    m64 = fit_hyperparameters(GPISP.fit(pts, nrm, hyperparameters="rule"), FitConfig(restarts=1))[1]
+    fitted32, r32 = fit_hyperparameters(GPISP.fit(pts.astype(np.float32), nrm.astype(np.float32), hyperparameters="rule"),
                                         FitConfig(restarts=1))
     assert fitted32.alpha.dtype == jnp.float32 and r32.log_likelihood.dtype == jnp.float32
     assert FitStatus(int(r32.status)) != FitStatus.NON_FINITE
@@ -204,7 +204,7 @@ def test_batched_restarts_and_vmap_over_models_equal_the_loop():
             rng = np.random.default_rng(seed)
             nrm = rng.normal(size=(n, 2)); nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
             return r * nrm, nrm
-        models = [GPISP.fit(*contacts(10, r, s), capacity=10) for r, s in ((0.05, 0), (0.03, 1))]
+        models = [GPISP.fit(*contacts(10, r, s), capacity=10, hyperparameters="rule") for r, s in ((0.05, 0), (0.03, 1))]
         seq = [fit_hyperparameters(m, FitConfig(batch_restarts=False))[1] for m in models]
         bat = [fit_hyperparameters(m, FitConfig(batch_restarts=True))[1] for m in models]
         stack = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *models)
@@ -251,7 +251,7 @@ class NoAmplitude:
     (FitConfig(normal_noise_std_range=(0.0, 1.0)), "normal_noise_std_range"),
 ])
 def test_bad_config_is_named_before_compilation(config, match):
-    model = GPISP.fit(*sphere_contacts(6, seed=10))
+    model = GPISP.fit(*sphere_contacts(6, seed=10), hyperparameters="rule")
     with pytest.raises(ValueError, match=match):
         fit_hyperparameters(model, config)
 
@@ -261,13 +261,13 @@ def test_bad_model_is_named():
     with pytest.raises(TypeError, match="model"):
         fit_hyperparameters(pts)
     with pytest.raises(TypeError, match="config"):
-        fit_hyperparameters(GPISP.fit(pts, nrm), {"restarts": 1})
+        fit_hyperparameters(GPISP.fit(pts, nrm, hyperparameters="rule"), {"restarts": 1})
     odd = GPISP.fit(pts, nrm, prior=NoAmplitude(jnp.zeros(3)), width=0.03, bias=0.03)
     with pytest.raises(ValueError, match="bias"):
         fit_hyperparameters(odd)
     _, report = fit_hyperparameters(odd, FitConfig(fixed=("bias", "point_noise", "normal_noise"), restarts=1))
     assert np.isfinite(float(report.log_likelihood))
-    broken = dataclasses.replace(GPISP.fit(pts, nrm), ok=jnp.asarray(False))
+    broken = dataclasses.replace(GPISP.fit(pts, nrm, hyperparameters="rule"), ok=jnp.asarray(False))
     with pytest.raises(ValueError, match="model"):
         fit_hyperparameters(broken)
 

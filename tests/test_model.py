@@ -185,7 +185,7 @@ def test_incremental_add_equals_fresh_fit_and_never_retraces_queries():
 
 def test_add_past_capacity_raises_and_leaves_model_unchanged():
     pts, nrm = sphere_data(5, 3, seed=2)
-    model = GPISP.fit(pts[:4], nrm[:4], capacity=5)
+    model = GPISP.fit(pts[:4], nrm[:4], capacity=5, hyperparameters="rule")
     before = np.asarray(model.alpha).copy()
     with pytest.raises(ValueError, match="capacity"):
         model.add(pts[:2], nrm[:2])
@@ -220,7 +220,7 @@ def test_pytree_jit_and_vmap_over_widths_and_noises():
 def test_defaults_work_in_metres_for_a_10cm_sphere():
     pts, nrm = sphere_data(20, 3, radius=0.05, seed=4)
     centre = np.array([0.4, -0.1, 0.8])
-    model = GPISP.fit(pts + centre, nrm)
+    model = GPISP.fit(pts + centre, nrm, hyperparameters="rule")
     h = default_hyperparameters(pts)
     np.testing.assert_allclose(model.width, h.width)
     assert 0.01 < h.width < 0.06 and 0.01 < h.bias < 0.06
@@ -285,7 +285,7 @@ def test_bad_input_raises_naming_the_argument(kwargs, match):
 
 def test_bad_add_leaves_model_unchanged():
     pts, nrm = sphere_data(4, 3, seed=8)
-    model = GPISP.fit(pts, nrm, capacity=10)
+    model = GPISP.fit(pts, nrm, capacity=10, hyperparameters="rule")
     snapshot = jax.tree_util.tree_map(np.asarray, model)
     for bad in [dict(points=np.full((1, 3), np.nan)), dict(points=np.ones((1, 2))),
                 dict(points=np.ones((1, 3)), normals=np.zeros((1, 3)))]:
@@ -310,8 +310,8 @@ def test_duplicate_points_do_not_produce_nan():
 
 def test_float32_runs_without_nan_within_documented_tolerance():
     pts, nrm = sphere_data(30, 3, radius=0.05, seed=10)
-    m64 = GPISP.fit(pts, nrm)
-    m32 = GPISP.fit(pts.astype(np.float32), nrm.astype(np.float32))
+    m64 = GPISP.fit(pts, nrm, hyperparameters="rule")
+    m32 = GPISP.fit(pts.astype(np.float32), nrm.astype(np.float32), hyperparameters="rule")
     assert m32.alpha.dtype == jnp.float32
     x = (np.random.default_rng(1).normal(size=(50, 3)) * 0.06).astype(np.float32)
     for name in ("mean", "gradient", "variance", "variance_gradient", "hessian"):
@@ -325,7 +325,7 @@ def test_float32_runs_without_nan_within_documented_tolerance():
 
 def test_million_queries_in_one_call():
     pts, nrm = sphere_data(50, 3, radius=0.05, seed=11)
-    model = GPISP.fit(pts, nrm)
+    model = GPISP.fit(pts, nrm, hyperparameters="rule")
     x = jnp.asarray(np.random.default_rng(2).uniform(-0.1, 0.1, size=(1_000_000, 3)))
     m, g = jax.jit(posterior.mean_and_gradient)(model, x)
     assert m.shape == (1_000_000,) and g.shape == (1_000_000, 3)
@@ -346,8 +346,8 @@ def test_posterior_samples_have_posterior_statistics():
 
 def test_add_reuses_the_noises_given_to_fit():
     pts, nrm = sphere_data(10, 3, radius=0.05, seed=13)
-    full = GPISP.fit(pts, nrm, point_noise=3e-5, normal_noise=0.05)
-    inc = GPISP.fit(pts[:4], nrm[:4], point_noise=3e-5, normal_noise=0.05, capacity=10).add(pts[4:], nrm[4:])
+    full = GPISP.fit(pts, nrm, point_noise=3e-5, normal_noise=0.05, hyperparameters="rule")
+    inc = GPISP.fit(pts[:4], nrm[:4], point_noise=3e-5, normal_noise=0.05, capacity=10, hyperparameters="rule").add(pts[4:], nrm[4:])
     np.testing.assert_allclose(inc.alpha, full.alpha, rtol=1e-9, atol=1e-12)
     np.testing.assert_allclose(inc.default_point_noise, 3e-5)
 
@@ -388,6 +388,6 @@ def test_fit_with_traced_points_and_no_width_names_the_argument():
 
 def test_mean_takes_no_autodiff_flag():
     pts, nrm = _sphere_contacts()
-    model = GPISP.fit(pts, nrm)
+    model = GPISP.fit(pts, nrm, hyperparameters="rule")
     with pytest.raises(TypeError):
         model.mean(jnp.zeros(3), autodiff=True)

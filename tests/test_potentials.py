@@ -15,7 +15,7 @@ def belief():
     rng = np.random.default_rng(0)
     nrm = rng.normal(size=(10, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
-    return GPISP.fit(0.05 * nrm, nrm)
+    return GPISP.fit(0.05 * nrm, nrm, hyperparameters="rule")
 
 
 @pytest.mark.parametrize("make", [belief, lambda: Sphere.create(np.zeros(3), 0.05)], ids=["gpisp", "sphere"])

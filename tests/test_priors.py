@@ -10,7 +10,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpjax_isp import GPISP, Sphere
+from gpjax_isp import GPISP, Sphere, log_marginal_likelihood
 from gpjax_isp import priors as P
 from gpjax_isp.priors import Ellipsoid, contact_prior, fit_ellipsoid, fit_prior, fit_sphere
 
@@ -127,8 +127,8 @@ def test_fit_ellipsoid_is_exact_on_an_ellipsoid_and_inscribed_in_a_box():
 
 def test_contact_prior_ignores_value_only_points_and_unused_capacity():
     pts, nrm = ellipsoid_surface(30, np.zeros(2), np.array([0.03, 0.05]), rotation(2, 9))
-    model = GPISP.fit(pts, nrm, capacity=40).add(np.array([[0.5, 0.5]]), values=np.array([0.2]))
-    plain = GPISP.fit(pts, nrm)
+    model = GPISP.fit(pts, nrm, capacity=40, hyperparameters="rule").add(np.array([[0.5, 0.5]]), values=np.array([0.2]))
+    plain = GPISP.fit(pts, nrm, hyperparameters="rule")
     for kind in ("sphere", "ellipsoid"):
         a, b = contact_prior(model, kind), contact_prior(plain, kind)
         np.testing.assert_allclose(a.semi_axes, b.semi_axes, rtol=1e-12)
@@ -194,7 +194,7 @@ def test_fitted_prior_keeps_a_solid_convex_body_solid_where_the_constant_bias_ru
         name, pts, nrm, half):
     d = pts.shape[1]
     grid = centre_region(d, half)
-    rule = GPISP.fit(pts, nrm)  # today's default: constant bias, extent rule
+    rule = GPISP.fit(pts, nrm, hyperparameters="rule")  # today's default: constant bias, extent rule
     assert np.mean(np.asarray(rule.mean(grid)) > 0) > 0.1, "the constant bias rule shows no ring here"
     fitted, choice = fit_prior(rule)
     assert choice.name == "ellipsoid" and fitted.prior is not None
@@ -207,9 +207,62 @@ def test_fitted_prior_keeps_a_solid_convex_body_solid_where_the_constant_bias_ru
 
 def test_fit_prior_input_checks():
     pts, nrm = traced_square(12)
-    model = GPISP.fit(pts, nrm)
+    model = GPISP.fit(pts, nrm, hyperparameters="rule")
     for bad in ((), ("cube",), ["constant"]):
         with pytest.raises(ValueError, match="candidates"):
             fit_prior(model, candidates=bad)
     with pytest.raises(TypeError, match="model"):
         fit_prior(pts)
+
+
+# ------------------------------------------------------- GPISP.fit's default
+def test_default_fit_is_the_marginal_likelihood_choice_and_keeps_the_square_solid():
+    pts, nrm = traced_square(36)
+    default = GPISP.fit(pts, nrm)
+    reference, choice = fit_prior(GPISP.fit(pts, nrm, hyperparameters="rule"))
+    assert choice.name == "ellipsoid" and isinstance(default.prior, Ellipsoid)
+    np.testing.assert_allclose(default.width, reference.width, rtol=1e-12)
+    np.testing.assert_allclose(default.prior_variance, reference.prior_variance, rtol=1e-12)
+    grid = centre_region(2, 0.045)
+    np.testing.assert_allclose(default.mean(grid), reference.mean(grid), rtol=1e-10, atol=1e-12)
+    assert np.all(np.asarray(default.mean(grid)) < 0)
+    # add keeps the fitted hyperparameters and prior: no refit inside loops
+    grown = GPISP.fit(pts[:30], nrm[:30], capacity=36).add(pts[30:], nrm[30:])
+    start = GPISP.fit(pts[:30], nrm[:30], capacity=36)
+    assert grown.width == start.width and grown.prior.semi_axes.tolist() == start.prior.semi_axes.tolist()
+
+
+def test_explicit_values_the_rule_and_few_points_skip_the_fit():
+    from gpjax_isp.model import ML_MIN_POINTS, default_hyperparameters
+
+    pts, nrm = traced_square(36)
+    rule = default_hyperparameters(pts)
+    given = GPISP.fit(pts, nrm, width=0.02)
+    assert given.prior is None and float(given.width) == 0.02 and float(given.bias) == pytest.approx(rule.bias)
+    by_rule = GPISP.fit(pts, nrm, hyperparameters="rule")
+    assert by_rule.prior is None and float(by_rule.width) == pytest.approx(rule.width)
+    few = GPISP.fit(pts[:ML_MIN_POINTS - 1], nrm[:ML_MIN_POINTS - 1])
+    assert few.prior is None and float(few.width) == pytest.approx(default_hyperparameters(pts[:4]).width)
+    model, choice = P.fit_default(few)
+    assert choice is None and model is few
+
+
+def test_a_given_prior_keeps_its_shape_and_gets_its_width_fitted():
+    pts, nrm = traced_square(36)
+    prior = Sphere.create(np.zeros(2), 0.03, amplitude=0.03)
+    fitted = GPISP.fit(pts, nrm, prior=prior)
+    rule = GPISP.fit(pts, nrm, prior=prior, hyperparameters="rule")
+    assert isinstance(fitted.prior, Sphere)
+    np.testing.assert_allclose(fitted.prior.center, prior.center)
+    _, choice = P.fit_default(rule)
+    assert choice.name == "given" and choice.log_likelihoods[0] >= float(log_marginal_likelihood(rule)) - 1e-9
+    assert float(fitted.width) != pytest.approx(float(rule.width))
+
+
+def test_default_fit_names_bad_choices_and_refuses_jit():
+    pts, nrm = traced_square(12)
+    with pytest.raises(ValueError, match="hyperparameters must be one of"):
+        GPISP.fit(pts, nrm, hyperparameters="auto")
+    with pytest.raises(ValueError, match="hyperparameters='ml'"):
+        jax.jit(lambda: GPISP.fit(pts, nrm).mean(jnp.zeros(2)))()
+    jax.jit(lambda: GPISP.fit(pts, nrm, hyperparameters="rule").mean(jnp.zeros(2)))()

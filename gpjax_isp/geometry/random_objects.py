@@ -87,6 +87,7 @@ __all__ = [
     "sample_surface",
     "observe",
     "similarity_curves",
+    "grid_similarity",
 ]
 
 FEATURE_CHUNK = 1024
@@ -542,14 +543,21 @@ def observe(sample: SurfaceSample, key, point_sd=0.0, normal_sd=0.0) -> SurfaceS
     return SurfaceSample(points=pts, normals=nrm, valid=sample.valid)
 
 
+def grid_similarity(model, truth_inside, axes, cell_volume) -> jax.Array:
+    """() similarity (vc - vo) / vt of ``model``'s object (mean < 0 on the grid of
+    ``axes``) to ``truth_inside`` (M,) bool, the true occupancy of the same cells
+    (row-major); jit- and vmap-able."""
+    inside = measures.mean_on_grid(model, axes).reshape(-1) < 0
+    return measures.similarity_from_occupancy(inside, truth_inside, cell_volume).similarity
+
+
 @jax.jit
 def _curves(points, normals, truth, axes, cell_volume, width, bias, prior_variance, point_noise, normal_noise):
     """(B, K) similarity after 1..K observations, by incremental adds (thesis 4.5)."""
 
     def one(p, n, t):
         def score(model):
-            inside = measures.mean_on_grid(model, axes).reshape(-1) < 0
-            return measures.similarity_from_occupancy(inside, t, cell_volume).similarity
+            return grid_similarity(model, t, axes, cell_volume)
 
         model = GPISP.fit(p[:1], n[:1], width=width, bias=bias, prior_variance=prior_variance,
                           point_noise=point_noise, normal_noise=normal_noise, capacity=p.shape[0])

@@ -53,7 +53,7 @@ class SignedDistanceBlobs:
 @functools.cache
 def sphere_model():
     pts, nrm = fibonacci_sphere(200)
-    return GPISP.fit(pts, nrm)
+    return GPISP.fit(pts, nrm, hyperparameters="rule")
 
 
 @functools.cache
@@ -61,14 +61,14 @@ def cap_model():
     """A sphere observed everywhere but on its bottom cap (z < -0.02)."""
     pts, nrm = fibonacci_sphere(200)
     keep = pts[:, 2] > -0.02
-    return GPISP.fit(pts[keep], nrm[keep], capacity=200)   # the sphere's shapes: compiled code is shared
+    return GPISP.fit(pts[keep], nrm[keep], capacity=200, hyperparameters="rule")   # the sphere's shapes: compiled code is shared
 
 
 @functools.cache
 def circle_model():
     ang = np.linspace(0, 2 * np.pi, 16, endpoint=False)
     pts = R * np.stack([np.cos(ang), np.sin(ang)], 1)
-    return GPISP.fit(pts, pts / R)
+    return GPISP.fit(pts, pts / R, hyperparameters="rule")
 
 
 @functools.cache

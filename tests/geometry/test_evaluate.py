@@ -93,8 +93,8 @@ def test_map_rows_compiles_once_per_bucket_and_capacity():
     """A new model of the same capacity and a new batch of the same bucket reuse the
     compiled chunk; the rows left after full chunks take the smallest bucket that holds them."""
     pts, nrm = fibonacci_sphere(60)
-    a = GPISP.fit(pts, nrm, capacity=64)
-    b = GPISP.fit(pts[:40], nrm[:40], capacity=64)
+    a = GPISP.fit(pts, nrm, capacity=64, hyperparameters="rule")
+    b = GPISP.fit(pts[:40], nrm[:40], capacity=64, hyperparameters="rule")
     rng = np.random.default_rng(1)
     TRACES.clear()
     out_a = E.map_rows(_traced_mean, a, rng.uniform(-0.1, 0.1, (700, 3)), largest=512)

@@ -28,12 +28,22 @@ def test_fit_3d_and_2d(tmp_path):
     assert cli.main(["fit", str(tmp_path / "c3.csv"), "--out", str(tmp_path / "o3"), "--resolution", "32"]) == 0
     s3 = json.loads((tmp_path / "o3" / "summary.json").read_text())
     assert s3["dimension"] == 3 and s3["observations"] == 20 and (tmp_path / "o3" / "belief.ply").exists()
+    # default: fitted by marginal likelihood, the chosen values and prior reported
+    assert s3["hyperparameters"] == "ml" and s3["prior"]["kind"] in ("constant", "ellipsoid")
+    assert np.isfinite(s3["log_marginal_likelihood"]) and s3["fit_s"] > 0
+    assert cli.main(["fit", str(tmp_path / "c3.csv"), "--out", str(tmp_path / "r3"), "--resolution", "32",
+                     "--hyperparameters", "rule"]) == 0
+    r3 = json.loads((tmp_path / "r3" / "summary.json").read_text())
+    extent = float(np.ptp(0.05 * nrm, axis=0).max())
+    assert r3["hyperparameters"] == "rule" and r3["prior"] == {"kind": "constant", "bias": pytest.approx(extent / 3)}
+    assert r3["width"] == pytest.approx(extent / 3)
+    assert r3["log_marginal_likelihood"] <= s3["log_marginal_likelihood"] + 1e-9
     ang = np.linspace(0, 2 * np.pi, 12, endpoint=False)
     circle = np.stack([np.cos(ang), np.sin(ang)], 1)
     np.savez(tmp_path / "c2.npz", points=0.05 * circle, normals=circle, point_noise=1e-6)
     assert cli.main(["fit", str(tmp_path / "c2.npz"), "--out", str(tmp_path / "o2"), "--width", "0.03"]) == 0
     s2 = json.loads((tmp_path / "o2" / "summary.json").read_text())
-    assert s2["dimension"] == 2 and s2["width"] == pytest.approx(0.03)
+    assert s2["dimension"] == 2 and s2["width"] == pytest.approx(0.03) and s2["hyperparameters"] == "given"
     assert (tmp_path / "o2" / "belief.png").stat().st_size > 0
 
 

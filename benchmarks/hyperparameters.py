@@ -210,13 +210,15 @@ def main(argv=None):
     parser.add_argument("--quick", action="store_true", help="counts 20 and 200, spread only")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--summarise", action="store_true", help="only rewrite the summary from rows.jsonl")
+    names = [shape.name for shape in Z.all_shapes()]
+    parser.add_argument("--shapes", nargs="+", choices=names, default=names, help="default: all")
     args = parser.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     counts, hows = ((20, 200), ("spread",)) if args.quick else (COUNTS, HOWS)
     jsonl = args.out / "rows.jsonl"
     done = done_keys(jsonl)
     first_seen: set = set()
-    for shape in () if args.summarise else Z.all_shapes():
+    for shape in () if args.summarise else [z for z in Z.all_shapes() if z.name in args.shapes]:
         for n in counts:
             for how in hows:
                 for fitter in args.fitters:

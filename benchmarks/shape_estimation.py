@@ -340,7 +340,9 @@ def report(data: dict):
         ok30 = m30 is not None and m30 > 0.95
         verdict = ("both hold" if ok10 and ok30 else "10: " + ("holds" if ok10 else "fails") + ", 30: "
                    + ("holds" if ok30 else "fails"))
-        print(f"  {key:34s} {m10:9.3f} {f10:8.2f} {m30:9.3f}   {verdict}")
+        shown = [f"{v:{f}}" if v is not None else "-".rjust(int(f.split(".")[0]))
+                 for v, f in ((m10, "9.3f"), (f10, "8.2f"), (m30, "9.3f"))]
+        print(f"  {key:34s} {shown[0]} {shown[1]} {shown[2]}   {verdict}")
     print("  thesis: median@10 > 0.8 (more than half above 0.8); median@30 ~ 1 (we test > 0.95)")
 
 

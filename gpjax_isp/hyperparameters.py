@@ -108,7 +108,7 @@ import numpy as np
 import optax
 
 from gpjax_isp import validation as V
-from gpjax_isp.likelihood import log_marginal_likelihood
+from gpjax_isp.likelihood import log_marginal_likelihood, refactorised_log_marginal_likelihood
 from gpjax_isp.model import DEFAULT_EXTENT, GPISP, Hyperparameters
 
 __all__ = [
@@ -387,7 +387,7 @@ def _fit(model: GPISP, config: FitConfig):
         return jnp.where(jnp.asarray(followed), scaled, theta)
 
     def objective(u):
-        return -log_marginal_likelihood(apply_values(model, theta_of(u), applied)) / rows
+        return -refactorised_log_marginal_likelihood(apply_values(model, theta_of(u), applied)) / rows
 
     def u_of(theta):
         t = (jnp.log(theta) - lo) / (hi - lo)

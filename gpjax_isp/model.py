@@ -161,11 +161,13 @@ def _solve(cholesky, rhs):
     return jax.scipy.linalg.solve_triangular(cholesky.T, z, lower=False)
 
 
+def _noisy_gram(kernel, points, mask, noise, jitter):
+    return gram(kernel, points, mask) + jnp.diag(_diagonal(kernel, noise, mask, jitter))
+
+
 @partial(jax.jit)
 def _factorise(kernel, points, mask, noise, jitter):
-    g = gram(kernel, points, mask)
-    g = g + jnp.diag(_diagonal(kernel, noise, mask, jitter))
-    return jnp.linalg.cholesky(g)
+    return jnp.linalg.cholesky(_noisy_gram(kernel, points, mask, noise, jitter))
 
 
 @jax.jit
@@ -467,6 +469,11 @@ class GPISP:
             raise ValueError("the Gram matrix is not positive definite for these hyperparameters; "
                              "increase point_noise, normal_noise or jitter")
         return model
+
+    def gram_matrix(self) -> jax.Array:
+        """G (R, R): the Gram matrix of the rows plus noise and jitter on observed rows,
+        identity rows for unused ones; ``G = L L^T`` with L the held factor."""
+        return _noisy_gram(self.kernel, self.points, self.mask, self.noise, self.jitter)
 
     def residuals(self) -> jax.Array:
         """y - m0 (R,) on the observed rows (value rows minus m0(x_j), gradient rows minus

@@ -5,9 +5,11 @@ The library never changes global JAX configuration on import; an entry point cal
 
 * ``jax_enable_x64``: GP solves need float64 (an RBF Gram of 1000 points, condition
   4e5, left a residual of 3e-2 in float32 and 7e-11 in float64);
-* ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` unless XLA_FLAGS is already set:
-  on the CPU, MJX kinematics of the 16-body arm and hand ran 100x faster and compiled
-  about twice as fast with the flag (it slows one dense GP solve by about 1.5x).
+* ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` unless XLA_FLAGS is already set,
+  with jaxlib older than 0.11 only: on the CPU (jax 0.10.2), MJX kinematics of the
+  16-body arm and hand ran 100x faster and compiled about twice as fast with the flag
+  (it slows one dense GP solve by about 1.5x). The XLA of jaxlib 0.11 no longer knows
+  the flag and aborts the process on it (seen with 0.11.2), so it is left out there.
 
 The flag only takes effect if it is set before JAX starts its backend, so call
 :func:`configure` before any array is made.
@@ -17,14 +19,25 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["CPU_XLA_FLAGS", "configure", "quiet_mjx_import"]
+__all__ = ["CPU_XLA_FLAGS", "configure", "jaxlib_version", "quiet_mjx_import"]
 
 CPU_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
+FLAG_LAST_JAXLIB = (0, 10)  # newest jaxlib (major, minor) whose XLA accepts CPU_XLA_FLAGS
+
+
+def jaxlib_version() -> tuple[int, ...]:
+    """(major, minor) of the installed jaxlib, read without importing JAX; (0, 0) if unknown."""
+    from importlib import metadata
+
+    try:
+        return tuple(int(part) for part in metadata.version("jaxlib").split(".")[:2])
+    except (metadata.PackageNotFoundError, ValueError):
+        return (0, 0)
 
 
 def configure(*, x64: bool = True, cpu_flags: bool = True) -> None:
     """Sets float64 and the CPU XLA flag (module docstring); idempotent."""
-    if cpu_flags:
+    if cpu_flags and jaxlib_version() <= FLAG_LAST_JAXLIB:
         os.environ.setdefault("XLA_FLAGS", CPU_XLA_FLAGS)
     import jax
 

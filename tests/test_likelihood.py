@@ -11,7 +11,8 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from gpjax_isp import GPISP, Sphere
-from gpjax_isp.likelihood import log_marginal_likelihood, observed_rows
+from gpjax_isp.likelihood import (gaussian_log_density, log_marginal_likelihood, observed_rows,
+                                  refactorised_log_marginal_likelihood)
 
 
 @jax.tree_util.register_dataclass
@@ -120,23 +121,54 @@ NAMES = ("width", "prior_variance", "bias", "point_noise", "normal_noise")
 
 
 @pytest.mark.parametrize("kind", ["bias", "sphere"])
-def test_gradient_in_log_hyperparameters_matches_finite_differences(kind):
+@pytest.mark.parametrize("of", [log_marginal_likelihood, refactorised_log_marginal_likelihood],
+                         ids=["held-factor", "closed-form-vjp"])
+def test_gradient_in_log_hyperparameters_matches_finite_differences(kind, of):
     D = data(3, seed=5)
-    model = build(D, make_prior(kind, 3))
+    model = build(D, make_prior(kind, 3), capacity=12)  # 2 unused points: identity rows
     theta = jnp.log(jnp.array([0.7, 0.25, 0.5, 3e-3, 1e-2]))
 
-    def lml(log_theta):
+    def lml(log_theta, of=of):
         values = dict(zip(NAMES, jnp.exp(log_theta)))
         prior = model.prior
         if prior is not None:  # the shape prior's amplitude plays the bias
             prior = dataclasses.replace(prior, amplitude=values["bias"])
-        return log_marginal_likelihood(model.with_hyperparameters(prior=prior, **values))
+        return of(model.with_hyperparameters(prior=prior, **values))
 
     grad = jax.jit(jax.grad(lml))(theta)
     h = 1e-5
     fd = [(lml(theta.at[i].add(h)) - lml(theta.at[i].add(-h))) / (2 * h) for i in range(5)]
     np.testing.assert_allclose(grad, fd, rtol=1e-6, atol=1e-8)
     assert np.all(np.abs(np.asarray(grad)) > 1e-6)  # each hyperparameter matters
+    np.testing.assert_allclose(lml(theta), lml(theta, log_marginal_likelihood), rtol=1e-12)
+    np.testing.assert_allclose(grad, jax.grad(lambda t: lml(t, log_marginal_likelihood))(theta), rtol=1e-8)
+
+
+def test_gaussian_log_density_vjp_matches_autodiff_and_finite_differences():
+    rng = np.random.default_rng(3)
+    a = rng.normal(size=(6, 6))
+    gram = jnp.asarray(a @ a.T + 6 * np.eye(6))
+    r = jnp.asarray(rng.normal(size=6))
+
+    def reference(g, r):  # plain autodiff through the factorisation
+        chol = jnp.linalg.cholesky(g)
+        alpha = jax.scipy.linalg.cho_solve((chol, True), r)
+        return -0.5 * r @ alpha - jnp.sum(jnp.log(jnp.diagonal(chol)))
+
+    direction = jnp.asarray(rng.normal(size=(6, 6)))
+    direction = direction + direction.T  # Gram matrices move symmetrically
+
+    def along(t, f):
+        return f(gram + t * direction, r + t * jnp.arange(6.0))
+
+    closed = jax.grad(along)(0.0, gaussian_log_density)
+    np.testing.assert_allclose(closed, jax.grad(along)(0.0, reference), rtol=1e-10)
+    h = 1e-6
+    fd = (along(h, gaussian_log_density) - along(-h, gaussian_log_density)) / (2 * h)
+    np.testing.assert_allclose(closed, fd, rtol=1e-7)
+    np.testing.assert_allclose(gaussian_log_density(gram, r), reference(gram, r), rtol=1e-13)
+    batched = jax.vmap(jax.grad(gaussian_log_density))(jnp.stack([gram, 2 * gram]), jnp.stack([r, r]))
+    np.testing.assert_allclose(batched[1], jax.grad(gaussian_log_density)(2 * gram, r), rtol=1e-12)
 
 
 def test_with_hyperparameters_equals_a_fresh_fit():

@@ -30,8 +30,8 @@ whose reverse-mode rule is the closed form (Rasmussen & Williams 2006, eq. 5.9)
 
 .. math::
 
-    \frac{\partial \log p}{\partial G} = \tfrac12 (\alpha \alpha^T - G^{-1}),
-    \qquad \frac{\partial \log p}{\partial r} = -\alpha,
+    \\frac{\\partial \\log p}{\\partial G} = \\tfrac12 (\\alpha \\alpha^T - G^{-1}),
+    \\qquad \\frac{\\partial \\log p}{\\partial r} = -\\alpha,
 
 then autodiff through the Gram assembly (elementwise in the hyperparameters). One
 Cholesky factor and one inverse from it replace the transposed derivative of the

@@ -215,7 +215,8 @@ def cmd_explore(args) -> int:
     from gpjax_isp.robot.environment import sample_environment, sample_object_surface
 
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
-    belief = dataclasses.replace(ExploreConfig().belief, sensor_point_noise_std=args.sensor_noise)
+    belief = dataclasses.replace(ExploreConfig().belief, sensor_point_noise_std=args.sensor_noise,
+                                 refit_every=args.refit_every)
     config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner, belief=belief,
                            measure_cells=args.resolution)
     env = sample_environment(args.seed, args.object)
@@ -249,9 +250,9 @@ def cmd_explore(args) -> int:
     summary = {
         "object": env.kind, "position": np.asarray(env.position).tolist(), "yaw": float(env.yaw),
         "seed": args.seed, "controller": args.controller, "grasps": args.grasps,
-        "directions": args.directions, "horizon": args.horizon,
+        "directions": args.directions, "horizon": args.horizon, "refit_every": args.refit_every,
         "final": {"eps": last.eps, "omega": last.omega, "omega_prime": last.omega_prime,
-                  "contacts": last.total_contacts},
+                  "contacts": last.total_contacts, "width": last.width},
         "wall_time_s": time.perf_counter() - t0,
     }
     write_json(out / "summary.json", summary)
@@ -296,6 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--directions", type=int, default=8, help="approach directions per plan")
     p.add_argument("--horizon", type=int, default=16, help="trajectory steps")
     p.add_argument("--sensor-noise", type=float, default=0.0, help="contact position noise std (m)")
+    p.add_argument("--refit-every", type=int, default=3,
+                   help="re-estimate the belief's width by marginal likelihood every K grasps (0: keep 3 cm)")
     p.add_argument("--resolution", type=int, default=32, help="voxels per axis for measures and meshes")
     p.set_defaults(func=cmd_explore)
     return parser

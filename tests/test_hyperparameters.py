@@ -123,13 +123,13 @@ def test_data_extent_and_contact_spacing_match_numpy():
 
 def test_a_new_data_set_of_the_same_capacity_never_recompiles(monkeypatch):
     traces = []
-    real = H.log_marginal_likelihood
+    real = H.refactorised_log_marginal_likelihood  # the fitter's objective
 
     def counting(model):
         traces.append(1)
         return real(model)
 
-    monkeypatch.setattr(H, "log_marginal_likelihood", counting)
+    monkeypatch.setattr(H, "refactorised_log_marginal_likelihood", counting)
     config = FitConfig(restarts=2, max_iter=17)  # a configuration no other test compiles
     first = GPISP.fit(*sphere_contacts(12, seed=4), capacity=16, hyperparameters="rule")
     fit_hyperparameters(first, config)
@@ -148,18 +148,18 @@ def test_max_iter_status_and_non_finite_status_never_return_nan(monkeypatch):
     _, report = fit_hyperparameters(model, FitConfig(restarts=1, max_iter=1))
     assert FitStatus(int(report.status)) == FitStatus.MAX_ITER and int(report.iterations) == 1
 
-    real = H.log_marginal_likelihood
+    real = H.refactorised_log_marginal_likelihood  # the fitter's objective
     # the likelihood is NaN for widths above 0.8 of the model's: the start (restart 0) is
     # finite, every restart beyond stays finite only where it is
     limit = 0.8 * float(model.width)
-    monkeypatch.setattr(H, "log_marginal_likelihood",
+    monkeypatch.setattr(H, "refactorised_log_marginal_likelihood",
                         lambda m: jnp.where(m.width > limit, jnp.nan, real(m)))
     _, report = fit_hyperparameters(model.with_hyperparameters(width=0.5 * limit),
                                     FitConfig(restarts=1, max_iter=19))
     assert np.isfinite(float(report.log_likelihood))
     assert float(report.hyperparameters.width) <= limit
     # every start non-finite: the model comes back unchanged, flagged NON_FINITE
-    monkeypatch.setattr(H, "log_marginal_likelihood", lambda m: jnp.nan * m.width)
+    monkeypatch.setattr(H, "refactorised_log_marginal_likelihood", lambda m: jnp.nan * m.width)
     back, report = fit_hyperparameters(model, FitConfig(restarts=2, max_iter=21))
     assert FitStatus(int(report.status)) == FitStatus.NON_FINITE
     assert np.all(np.asarray(report.restart_status) == FitStatus.NON_FINITE)

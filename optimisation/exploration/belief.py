@@ -8,19 +8,35 @@ sensor (:class:`gpjax_isp.robot.tactile_world.TactileWorld`) perturbs contacts w
 *standard deviations* (metres for points, radians for normals).
 
 Notation: N observations, C the belief's capacity (observations it can hold).
+
+**Width by marginal likelihood.** The configured width is only the start: every
+``refit_every`` updates (grasps, or tip contacts) :meth:`BeliefConfig.refit` re-estimates
+it by maximising the log marginal likelihood of everything the belief holds
+(:func:`gpjax_isp.hyperparameters.fit_hyperparameters`, warm-started from the current
+width, restarts spread over [L/10, L]), at the belief's fixed capacity, so the fitter
+compiles once per capacity and the planner and controller, whose inputs keep their
+shapes and pytree structure, never retrace. The prior mean (constant bias) and prior
+variance stay as configured: the aware controller's variance target is the prior
+variance and the fingertip controller's far threshold is tied to the bias. The
+ellipsoid prior of ``GPISP.fit``'s default is not used here: a belief that switched
+prior type would change pytree structure, and the grasp explorer stacks the beliefs of
+its sequences into one batched plan.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from gpjax_isp.model import GPISP
+from gpjax_isp.hyperparameters import FitConfig, FitStatus, fit_hyperparameters
+from gpjax_isp.model import GPISP, ML_MIN_POINTS
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.environment import Environment
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.optimisation.checks import check_number
 
-__all__ = ["BeliefConfig"]
+__all__ = ["BeliefConfig", "WIDTH_FIT"]
+
+WIDTH_FIT = FitConfig(fixed=("prior_variance", "bias", "point_noise", "normal_noise"), follow_width=())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,6 +57,8 @@ class BeliefConfig:
         sensor_point_noise_std: simulated contact position noise, standard deviation (m).
         sensor_normal_noise_std: simulated normal noise, angular standard deviation per
             tangent direction (rad).
+        refit_every: re-estimate the width by marginal likelihood every this many
+            updates (module docstring); 0 keeps ``width`` fixed (the thesis' setting).
     """
     width: float = 0.03
     bias: float = 0.04
@@ -50,6 +68,7 @@ class BeliefConfig:
     free_noise_variance: float = 2.5e-5
     sensor_point_noise_std: float = 0.0
     sensor_normal_noise_std: float = 0.0
+    refit_every: int = 3
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",
@@ -59,9 +78,24 @@ class BeliefConfig:
             check_number(name, getattr(self, name), low=0.0)
         if not isinstance(self.free_space, bool):
             raise ValueError(f"free_space must be a bool, got {self.free_space!r}")
+        check_number("refit_every", self.refit_every, low=0, integer=True)
+
+    def due(self, updates: int) -> bool:
+        """Whether the width is re-estimated after update number ``updates`` (1, 2, ...)."""
+        return self.refit_every > 0 and updates > 0 and updates % self.refit_every == 0
+
+    def refit(self, belief: GPISP) -> GPISP:
+        """The belief with its width re-estimated (module docstring): same observations,
+        capacity, prior mean and prior variance. Unchanged below
+        :data:`gpjax_isp.model.ML_MIN_POINTS` observations, or when the fit is not finite."""
+        if int(belief.count) < ML_MIN_POINTS:
+            return belief
+        fitted, report = fit_hyperparameters(belief, WIDTH_FIT)
+        return belief if int(report.status) == FitStatus.NON_FINITE else fitted
 
     def fit(self, points, normals, capacity: int) -> GPISP:
-        """The belief from contacts: points (N, 3), outward normals (N, 3), room for C."""
+        """The belief from contacts: points (N, 3), outward normals (N, 3), room for C,
+        with the configured width (the start of later refits)."""
         return GPISP.fit(points, normals, width=self.width, bias=self.bias,
                          point_noise=self.point_noise_variance,
                          normal_noise=self.normal_noise_variance, capacity=capacity)

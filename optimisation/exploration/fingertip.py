@@ -74,7 +74,8 @@ class FingertipConfig:
     Lengths in metres.
 
     Attributes:
-        belief: the GP belief and the simulated sensor (width 2 cm, bias 3 cm here).
+        belief: the GP belief and the simulated sensor (width 2 cm to start, re-estimated
+            every ``belief.refit_every`` tip contacts; bias 3 cm).
         controller: the tip controller (mode explore or exploit, finger, thresholds, ...).
         max_contacts: stop after this many tip contacts.
         max_free: free-space observations at most (2 per failed close).
@@ -309,6 +310,8 @@ class ContactRecord(NamedTuple):
         point: (3,) list, the contact point (or the close end for 'free').
         normal: (3,) list, the outward normal ([] for 'free').
         seconds: wall time since the start of the run.
+        width: the belief's width after the update (m; re-estimated every
+            ``belief.refit_every`` tip contacts).
     """
     index: int
     kind: str
@@ -322,6 +325,7 @@ class ContactRecord(NamedTuple):
     point: list
     normal: list
     seconds: float
+    width: float = float("nan")
 
 
 class FingertipResult(NamedTuple):
@@ -409,7 +413,8 @@ class _Sequencer:
             eps = omega = omega_p = float("nan")
         rec = ContactRecord(len(self.records), kind, 1 + self.contacts, self.free, self.steps,
                             mode, eps, omega, omega_p, [float(v) for v in point],
-                            [float(v) for v in normal], time.perf_counter() - self.t_start)
+                            [float(v) for v in normal], time.perf_counter() - self.t_start,
+                            float(self.belief.width))
         self.records.append(rec)
         if self.on_update is not None:
             self.on_update(rec, self.belief)
@@ -442,6 +447,8 @@ class _Sequencer:
         if obs is not None:
             self.belief = self.config.belief.add_contacts(self.belief, obs[0][None], obs[1][None])
             self.contacts += 1
+            if self.config.belief.due(self.contacts):
+                self.belief = self.config.belief.refit(self.belief)
             self.events[Event.CONTACT.label] += 1
             self.beliefs[1 + self.contacts] = self.belief
             self.record("contact", touch.mode.label, obs[0], obs[1])

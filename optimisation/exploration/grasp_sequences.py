@@ -62,10 +62,12 @@ class ExploreConfig:
     Attributes:
       grasps: G, number of grasps.
       controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
-      belief: GP belief and sensor noise. Width 3 cm here: at 4 cm (wider than the 3 cm
-        radius of the small object) beliefs of small objects grew with contacts (mean eps
-        0.82 -> 1.30 over 20 grasps, 100-pair study); at 3 cm every kind's mean eps falls
-        with contacts (12-pair CPU study, ``benchmarks/results/explore_study_cpu_w03``).
+      belief: GP belief and sensor noise. Width 3 cm to start (at a fixed 4 cm, wider
+        than the 3 cm radius of the small object, beliefs of small objects grew with
+        contacts: mean eps 0.82 -> 1.30 over 20 grasps, 100-pair study; at a fixed 3 cm
+        every kind's mean eps fell, ``benchmarks/results/explore_study_cpu_w03``), then
+        re-estimated by marginal likelihood every ``belief.refit_every`` grasps
+        (:meth:`BeliefConfig.refit`).
         With ``belief.free_space`` a grasp without object contact adds free-space value
         observations m = r at the fingertip caps where the belief has m < r.
       max_contacts: observations kept per grasp (contacts: one per robot geom first; or
@@ -113,6 +115,7 @@ class GraspRecord(NamedTuple):
     task_cost: float
     plan_status: int
     free_points: int = 0
+    width: float = float("nan")  # the belief's width after the grasp (m); refit every k grasps
 
 
 class ExploreResult(NamedTuple):
@@ -359,7 +362,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
     totals = [1] * b
     metrics = measure(_stack(models))
     for i in range(b):
-        emit(i, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0, float("nan"), 0)
+        emit(i, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0, float("nan"), 0, 0, float(models[i].width))
     for g in range(1, config.grasps + 1):
         batch = _stack(models)
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
@@ -371,11 +374,13 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
         played = [_play_grasp(robot, worlds[i], models[i], trajs[i], config) for i in range(b)]
         models = [p.model for p in played]
+        if config.belief.due(g):
+            models = [config.belief.refit(m) for m in models]
         metrics = measure(_stack(models))
         for i, p in enumerate(played):
             totals[i] += p.contacts
             emit(i, g, *map(float, metrics[i]), p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
-                 int(status[i]), p.free_points)
+                 int(status[i]), p.free_points, float(models[i].width))
         if progress is not None:
             progress.update(b)
     return ExploreResult(records, models)

@@ -46,7 +46,43 @@ def test_sensor_gets_the_standard_deviations():
     ({"free_noise_variance": float("inf")}, "free_noise_variance"),
     ({"sensor_normal_noise_std": -0.1}, "sensor_normal_noise_std"),
     ({"free_space": 1}, "free_space"),
+    ({"refit_every": -1}, "refit_every"),
+    ({"refit_every": 1.5}, "refit_every"),
 ])
 def test_bad_values_name_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
         BeliefConfig(**kwargs)
+
+
+def test_refit_fits_the_width_alone_at_a_fixed_capacity_and_never_retraces(monkeypatch):
+    from gpjax_isp import hyperparameters as H
+    from gpjax_isp.likelihood import log_marginal_likelihood
+
+    cfg = BeliefConfig(width=0.03, bias=0.04, refit_every=2)
+    assert [cfg.due(k) for k in range(5)] == [False, False, True, False, True]
+    assert not BeliefConfig(refit_every=0).due(4)
+    rng = np.random.default_rng(0)
+    traces = []
+    real = H.refactorised_log_marginal_likelihood  # the fitter's objective, called when it traces
+
+    def counting(model):
+        traces.append(1)
+        return real(model)
+
+    monkeypatch.setattr(H, "refactorised_log_marginal_likelihood", counting)
+    traced = None
+    for seed, radius in ((0, 0.04), (1, 0.06)):
+        nrm = np.random.default_rng(seed).normal(size=(30, 3))
+        nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+        belief = cfg.fit(0.5 + radius * nrm[:1], nrm[:1], capacity=40)
+        belief = cfg.add_contacts(belief, 0.5 + radius * nrm[1:], nrm[1:])
+        belief = cfg.add_free_space(belief, rng.uniform(0.3, 0.4, (3, 3)), np.full(3, 0.05))
+        refit = cfg.refit(belief)
+        assert refit.capacity == 40 and int(refit.count) == 33 and refit.prior is None
+        assert float(refit.bias) == 0.04 and float(refit.prior_variance) == pytest.approx(0.04**2)
+        assert float(refit.width) != pytest.approx(0.03)
+        assert float(log_marginal_likelihood(refit)) >= float(log_marginal_likelihood(belief))
+        traced = len(traces) if traced is None else traced
+    assert len(traces) == traced  # a new belief of the same capacity reuses the compiled fitter
+    few = cfg.fit(POINTS[:1], NORMALS[:1], capacity=6)
+    assert cfg.refit(few) is few

@@ -12,10 +12,14 @@ from gpjax_isp.optimisation import cli
 def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     out = tmp_path / "report"
     rc = cli.main(["explore", "--out", str(out), "--grasps", "2", "--directions", "2", "--horizon", "8",
-                   "--resolution", "16", "--seed", "3"])
+                   "--resolution", "16", "--seed", "3", "--refit-every", "2"])
     assert rc == 0
     rows = list(csv.DictReader((out / "metrics.csv").open()))
     assert [int(r["grasp"]) for r in rows] == [0, 1, 2]
+    # the hand-set 3 cm is the start; after grasp 2 the width is re-estimated (if enough contacts)
+    widths = [float(r["width"]) for r in rows]
+    assert widths[0] == widths[1] == pytest.approx(0.03)
+    assert np.isfinite(widths[2]) and 0.0 < widths[2] < 1.0
     assert int(rows[-1]["total_contacts"]) >= 1
     for r in rows:
         assert np.isfinite(float(r["eps"])) and float(r["omega"]) > 0

@@ -164,7 +164,9 @@ def tables(rows) -> dict:
 
 
 def markdown(rows) -> str:
-    lines = ["| shape | contacts | how | fitter | IoU | similarity | Chamfer (mm) | max dist (mm) | fit (s) |",
+    devices = sorted({r.get("device", "unrecorded") for r in rows})
+    lines = [f"Fit times measured on: {', '.join(devices)} (compile excluded).", "",
+             "| shape | contacts | how | fitter | IoU | similarity | Chamfer (mm) | max dist (mm) | fit (s) |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for r in sorted(rows, key=lambda r: (r["dim"], r["shape"], r["contacts"], r["how"], r["fitter"])):
         lines.append(f"| {r['shape']} | {r['contacts']} | {r['how']} | {r['fitter']} | {r['iou']:.3f} | "

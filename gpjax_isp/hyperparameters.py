@@ -83,12 +83,15 @@ holds a pool thread while it waits for its batch's sub-tasks; the XLA flag
 reproducer). The same applies to ``jax.vmap`` of this function over a stack of
 models on such a CPU.
 
-**Cost.** One evaluation is a factorisation of the R x R Gram matrix with its
-reverse-mode derivative. For 200 3-D contacts (R = 800) on two shared CPU cores
-(jax 0.10.2, float64): about 0.09 s an evaluation; the default fit of the constant
-bias's width took 13 evaluations, 1.1 s after 2.7 s of compilation, and
-:func:`gpjax_isp.priors.fit_prior` (constant bias, then ellipsoid) 39 evaluations,
-3.4 s (box and sphere alike).
+**Cost.** One evaluation is a factorisation of the R x R Gram matrix and, for the
+gradient, one inverse from it (the closed-form reverse rule of
+:func:`gpjax_isp.likelihood.gaussian_log_density`; autodiff through the factor cost
+1.85x more). ``benchmarks/fit_timing`` on 200 3-D contacts of the zoo's blob (R = 800,
+float64): on two CPU cores (jax 0.10.2) the width of the constant bias fits in 0.92 s
+(21 evaluations, 3.7 s with compilation) and :func:`gpjax_isp.priors.fit_default` in
+2.96 s (57 evaluations, 9.7 s with compilation). On one H100 (jax 0.11.2, measured
+before the closed-form rule) 0.29 s and 0.60 s; at 2048 contacts (R = 8192) 4.0 s and
+10.8 s.
 
 **No recompilation.** Everything after the host-side checks is one jitted function
 of the model's fixed-capacity arrays and masks; the configuration is static. A new

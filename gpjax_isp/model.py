@@ -30,8 +30,8 @@ Hyperparameters of ``GPISP.fit`` (its ``hyperparameters`` argument):
   data and never fitted by default. ``add`` keeps the model's hyperparameters: no
   refit happens inside loops unless asked (call ``fit_default`` again, warm-started
   from the model's values). Cost: compilation of the fitter once per capacity,
-  dimension and prior type (about 3 s a candidate on two CPU cores), then for 200
-  3-D contacts about 3.5 s on two CPU cores (``gpjax_isp.hyperparameters``). Under
+  dimension and prior type (about 3-5 s a candidate on two CPU cores), then for 200
+  3-D contacts about 3 s on two CPU cores (``gpjax_isp.hyperparameters``). Under
   ``jax.jit`` the fit cannot run (it chooses the prior on the host): pass values,
   or ``"rule"``.
 * ``"rule"``: from the extent ``L = max_e (max_j x_je - min_j x_je)`` of the observed
@@ -71,7 +71,7 @@ How the fit works:
   override it locally. Interior value observations would also work, but need a point
   known to be inside; the ellipsoid's centre is such a guess, made smooth. Cost: one
   hyperparameter fit per candidate (for 200 3-D contacts on two CPU cores after
-  compilation: 1.1 s for the width alone, 3.4 s with the prior choice; see
+  compilation: 0.9 s for the width alone, 3.0 s with the prior choice; see
   ``gpjax_isp.hyperparameters``).
 
 Jitter: ``jitter * prior row variance`` is added to every observed diagonal entry

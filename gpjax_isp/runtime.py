@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["CPU_XLA_FLAGS", "configure", "jaxlib_version", "quiet_mjx_import"]
+__all__ = ["CPU_XLA_FLAGS", "configure", "cpu_xla_flags", "jaxlib_version", "quiet_mjx_import"]
 
 CPU_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 FLAG_LAST_JAXLIB = (0, 10)  # newest jaxlib (major, minor) whose XLA accepts CPU_XLA_FLAGS
@@ -35,10 +35,16 @@ def jaxlib_version() -> tuple[int, ...]:
         return (0, 0)
 
 
+def cpu_xla_flags(*extra: str) -> str:
+    """The XLA_FLAGS value :func:`configure` sets for this jaxlib, followed by ``extra``."""
+    flags = [CPU_XLA_FLAGS] if jaxlib_version() <= FLAG_LAST_JAXLIB else []
+    return " ".join(flags + list(extra))
+
+
 def configure(*, x64: bool = True, cpu_flags: bool = True) -> None:
     """Sets float64 and the CPU XLA flag (module docstring); idempotent."""
-    if cpu_flags and jaxlib_version() <= FLAG_LAST_JAXLIB:
-        os.environ.setdefault("XLA_FLAGS", CPU_XLA_FLAGS)
+    if cpu_flags and cpu_xla_flags():
+        os.environ.setdefault("XLA_FLAGS", cpu_xla_flags())
     import jax
 
     jax.config.update("jax_enable_x64", bool(x64))

@@ -194,9 +194,8 @@ def test_batched_restarts_and_vmap_over_models_equal_the_loop():
     docstring), so this runs in a fresh process with the flag that avoided it."""
     code = textwrap.dedent("""
         import os
-        from gpjax_isp.runtime import CPU_XLA_FLAGS, FLAG_LAST_JAXLIB, jaxlib_version
-        base = CPU_XLA_FLAGS + " " if jaxlib_version() <= FLAG_LAST_JAXLIB else ""
-        os.environ["XLA_FLAGS"] = base + "--xla_cpu_enable_concurrency_optimized_scheduler=false"
+        from gpjax_isp.runtime import cpu_xla_flags
+        os.environ["XLA_FLAGS"] = cpu_xla_flags("--xla_cpu_enable_concurrency_optimized_scheduler=false")
         import jax, jax.numpy as jnp, numpy as np
         jax.config.update("jax_enable_x64", True)
         from gpjax_isp import GPISP

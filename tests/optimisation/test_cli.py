@@ -11,11 +11,13 @@ from gpjax_isp.io.contacts import save_contacts
 
 def test_demo_writes_mesh_png_and_summary(tmp_path):
     out = tmp_path / "demo"
-    assert cli.main(["demo", "--out", str(out), "--contacts", "25", "--resolution", "32"]) == 0
+    # the extent rule: the fitted default is exercised by test_fit_3d_and_2d
+    assert cli.main(["demo", "--out", str(out), "--contacts", "25", "--resolution", "32",
+                     "--hyperparameters", "rule"]) == 0
     summary = json.loads((out / "summary.json").read_text())
     for name in ("belief.ply", "belief.glb", "belief.obj", "belief.png", "contacts.csv"):
         assert (out / name).stat().st_size > 0
-    assert summary["observations"] == 25
+    assert summary["observations"] == 25 and summary["hyperparameters"] == "rule"
     assert 0.5 < summary["similarity"] <= 1.0
     assert summary["omega_prime"] > 0
 

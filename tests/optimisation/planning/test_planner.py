@@ -171,6 +171,7 @@ def test_variance_residual_jvp_matches_finite_differences(variance_jvp, point):
         P.PlannerConfig(variance_point="palm")
 
 
+@pytest.mark.slow  # thesis 6.2's claim; compiles the planner for a GPISP belief (70 s on 2 cores)
 def test_explore_grasp_touches_more_uncertain_surface_than_an_exploit_grasp(robot, planner):
     """Same belief, same compiled planner: the explore target (Vmax) puts the fingertips on
     belief surface of higher variance than the exploit target (0), and both stay on it."""

@@ -1,4 +1,19 @@
-"""Test configuration: float64 and the CPU XLA flag, before any array is made."""
+"""Test configuration: float64 and the CPU XLA flag, before any array is made.
+
+Compiled executables go to a persistent cache under ``.pytest_cache/jax`` (JAX's own
+compilation cache, keyed by the program and the flags), so the two xdist workers, which
+compile many of the same kinematics and GP programs, compile each once, and a rerun on
+the same machine reuses them. ``GPISP_TEST_JAX_CACHE=0`` turns it off.
+"""
+import os
+from pathlib import Path
+
 from gpjax_isp.runtime import configure
 
 configure()
+
+if os.environ.get("GPISP_TEST_JAX_CACHE", "1") != "0":
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)

@@ -184,12 +184,14 @@ def centre_region(d, half):
 
 SOLIDS = [
     ("square, 36 traced contacts", *traced_square(36), 0.045),
-    ("square, 178 traced contacts", *traced_square(178), 0.045),
+    pytest.param("square, 178 traced contacts", *traced_square(178), 0.045,
+                 marks=pytest.mark.slow),  # the same path as 36; its own fitter compile (20 s)
     ("box, 200 surface samples", *box_surface(200, np.array([0.05, 0.04, 0.03])), np.array([0.05, 0.04, 0.03])),
 ]
 
 
-@pytest.mark.parametrize("name, pts, nrm, half", SOLIDS, ids=[s[0] for s in SOLIDS])
+@pytest.mark.parametrize("name, pts, nrm, half", SOLIDS,
+                         ids=[s.values[0] if hasattr(s, "values") else s[0] for s in SOLIDS])
 def test_fitted_prior_keeps_a_solid_convex_body_solid_where_the_constant_bias_rule_leaves_a_ring(
         name, pts, nrm, half):
     d = pts.shape[1]

@@ -74,6 +74,8 @@ __all__ = [
     "level_set",
     "surface_variance_true",
     "surface_variance_estimated",
+    "SurfaceAgreement",
+    "surface_agreement",
 ]
 
 # ------------------------------------------------------------------ grid values
@@ -372,3 +374,68 @@ def surface_variance_estimated(model, bounds, resolution=None, *, newton_steps: 
       omega'; NaN when the mean has no zero crossing in the grid.
     """
     return _weighted_mean_variance(model, surface_points(model, bounds, resolution, newton_steps=newton_steps))
+
+
+# -------------------------------------------------------- surface agreement
+class SurfaceAgreement(NamedTuple):
+    """How well an estimated surface P matches the true one Q (metres, shares in [0, 1]).
+
+    Attributes:
+      accuracy: mean over P of the distance to Q (weighted by the surface measure).
+      completeness: mean over Q of the distance to P (weighted likewise).
+      chamfer: accuracy + completeness.
+      precision: share of P (by measure) within ``threshold`` of Q.
+      recall: share of Q within ``threshold`` of P.
+      f_score: 2 precision recall / (precision + recall) (0 when both are 0).
+      threshold: the F-score distance (m).
+    """
+
+    accuracy: float
+    completeness: float
+    chamfer: float
+    precision: float
+    recall: float
+    f_score: float
+    threshold: float
+
+
+def surface_agreement(estimated: Surface, truth: Surface, threshold: float = 0.005) -> SurfaceAgreement:
+    """Chamfer distance and F-score between two surfaces given as weighted points.
+
+    Distances are from each point to the nearest point of the other set (a k-d tree,
+    ``scipy.spatial.cKDTree``), as the touch-shape literature reports them between point
+    clouds sampled on both surfaces (e.g. Smith et al., NeurIPS 2021: Chamfer after N
+    touches; F-score at a threshold). With point sets of spacing h the distances carry
+    an error up to about h / 2, so sample both surfaces densely (:func:`surface_points`
+    or :func:`level_set` on a fine grid). An empty ``estimated`` surface gives infinite
+    distances and zero shares.
+
+    Args:
+      estimated: :class:`Surface` of the estimate, points (K, d), weights (K,).
+      truth: :class:`Surface` of the object (e.g. area-uniform samples, uniform weights).
+      threshold: F-score distance (m), > 0.
+
+    Raises ValueError naming the argument for an empty ``truth``, a dimension mismatch
+    or a bad threshold.
+    """
+    from scipy.spatial import cKDTree
+
+    if not (np.isfinite(threshold) and threshold > 0):
+        raise ValueError(f"threshold must be a finite distance > 0, got {threshold!r}")
+    est_p, est_w = (np.asarray(a, float) for a in estimated)
+    tru_p, tru_w = (np.asarray(a, float) for a in truth)
+    if tru_p.ndim != 2 or len(tru_p) == 0:
+        raise ValueError(f"truth must hold points (K, d) with K >= 1, got shape {tru_p.shape}")
+    if est_p.ndim != 2 or (len(est_p) and est_p.shape[1] != tru_p.shape[1]):
+        raise ValueError(f"estimated points must have shape (K, {tru_p.shape[1]}), got {est_p.shape}")
+    if len(est_p) == 0:
+        return SurfaceAgreement(np.inf, np.inf, np.inf, 0.0, 0.0, 0.0, float(threshold))
+    to_truth = cKDTree(tru_p).query(est_p)[0]
+    to_estimate = cKDTree(est_p).query(tru_p)[0]
+    accuracy = float(np.average(to_truth, weights=est_w))
+    completeness = float(np.average(to_estimate, weights=tru_w))
+    precision = float(np.average(to_truth <= threshold, weights=est_w))
+    recall = float(np.average(to_estimate <= threshold, weights=tru_w))
+    f_score = 2 * precision * recall / (precision + recall) if precision + recall > 0 else 0.0
+    return SurfaceAgreement(accuracy, completeness, accuracy + completeness, precision, recall, f_score,
+                            float(threshold))

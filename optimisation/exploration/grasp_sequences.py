@@ -42,7 +42,7 @@ from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures
 from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, load_robot
-from gpjax_isp.robot.environment import Environment, sample_object_surface
+from gpjax_isp.robot.environment import HIDDEN, Environment, sample_object_surface
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.tasks.variance import surface_projection
 from gpjax_isp.optimisation.checks import check_number
@@ -53,6 +53,8 @@ __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "e
            "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
 
 CONTROLLERS = ("naive", "aware")
+F_SCORE_THRESHOLD = 0.005  # m, as touch-shape studies report it (Smith et al. 2021)
+AGREEMENT_SAMPLES = 4000  # visible true-surface points for Chamfer and F-score
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +118,8 @@ class GraspRecord(NamedTuple):
     plan_status: int
     free_points: int = 0
     width: float = float("nan")  # the belief's width after the grasp (m); refit every k grasps
+    chamfer: float = float("nan")  # Chamfer distance of the visible belief surface to the object (m)
+    f_score: float = float("nan")  # F-score at F_SCORE_THRESHOLD
 
 
 class ExploreResult(NamedTuple):
@@ -178,16 +182,22 @@ _surface_variances_jit = jax.jit(_surface_variances, static_argnums=3)
 
 
 class _BatchMeasures:
-    """eps, omega and omega' of B beliefs of equal capacity in few batched calls.
+    """eps, omega, omega', Chamfer and F-score of B beliefs of equal capacity in few batched calls.
 
     The same numbers as :func:`belief_measures` per environment: the true occupancy of each
     environment's voxel grid is computed once; every grasp costs one ``vmap`` of
     :func:`gpjax_isp.geometry.measures.mean_on_grid` (eps and the belief's level set), the
     marching cubes on the host and one ``vmap`` of the variance at the true and the
-    estimated surface points (padded to a power of two, zero weights).
+    estimated surface points (padded to a power of two, zero weights). Chamfer and
+    F-score (:func:`gpjax_isp.geometry.measures.surface_agreement`, threshold
+    :data:`F_SCORE_THRESHOLD`) compare the belief's level-set elements above the table's
+    hidden band (``HIDDEN`` above its top, where the true surface is not sampled either)
+    with :data:`AGREEMENT_SAMPLES` area-uniform points of the visible true surface; the
+    level set comes from the measure grid, so its cell size bounds how small the Chamfer
+    distance can get.
     """
 
-    def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig):
+    def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig, robot: Robot):
         self.grids = [measure_grid(e, config) for e in envs]
         self.axes = [jnp.stack([jnp.asarray(g.axes()[k]) for g in self.grids]) for k in range(3)]
         self.truth_inside = jnp.stack([jnp.asarray(e.inside(g.centres())) for e, g in zip(envs, self.grids)])
@@ -195,6 +205,10 @@ class _BatchMeasures:
         tp = [np.asarray(t, float) for t in truth_points]
         self.truth_points, self.truth_weights = self._pad(tp, [np.ones(len(t)) for t in tp])
         self.newton_steps = 2
+        self.table_tops = [float(e.position[2]) for e in envs]
+        self.truth_dense = [measures.Surface(p, np.ones(len(p))) for p in
+                            (sample_object_surface(e, AGREEMENT_SAMPLES, 2000 + i, robot=robot)[0]
+                             for i, e in enumerate(envs))]
 
     @staticmethod
     def _pad(points, weights):
@@ -210,7 +224,8 @@ class _BatchMeasures:
         return jnp.asarray(pts), jnp.asarray(wts)
 
     def __call__(self, models: GPISP) -> np.ndarray:
-        """(B, 3) eps, omega, omega' of the stacked beliefs (omega' NaN without a surface)."""
+        """(B, 5) eps, omega, omega', Chamfer (m) and F-score of the stacked beliefs (omega'
+        NaN and Chamfer infinite without a surface)."""
         vals = _mean_grids_jit(models, self.axes)
         b = vals.shape[0]
         sim = measures.similarity_from_occupancy((vals < 0).reshape(b, -1), self.truth_inside, self.cell_volume)
@@ -220,7 +235,16 @@ class _BatchMeasures:
         pts, wts = self._pad([s.points for s in surfaces], [s.weights for s in surfaces])
         omega_p = np.array(_surface_variances_jit(models, pts, wts, self.newton_steps))
         omega_p[[len(s.points) == 0 for s in surfaces]] = np.nan
-        return np.stack([np.asarray(sim.error), np.asarray(omega), omega_p], 1)
+        agree = [measures.surface_agreement(self.visible(s, top), truth, F_SCORE_THRESHOLD)
+                 for s, top, truth in zip(surfaces, self.table_tops, self.truth_dense)]
+        return np.stack([np.asarray(sim.error), np.asarray(omega), omega_p,
+                         [a.chamfer for a in agree], [a.f_score for a in agree]], 1)
+
+    @staticmethod
+    def visible(surface: measures.Surface, table_top: float) -> measures.Surface:
+        """The part of a belief surface above the table's hidden band (as for the truth)."""
+        keep = surface.points[:, 2] >= table_top + HIDDEN
+        return measures.Surface(surface.points[keep], surface.weights[keep])
 
 
 def _select_contacts(result, k: int):
@@ -350,7 +374,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
     planner = _batch_planner(robot, config, b, jax.default_backend() != "cpu" if batched is None else batched)
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
-    measure = _BatchMeasures(envs, truth, config)
+    measure = _BatchMeasures(envs, truth, config, robot)
     records = []
 
     def emit(i, *fields):
@@ -362,7 +386,9 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
     totals = [1] * b
     metrics = measure(_stack(models))
     for i in range(b):
-        emit(i, 0, *map(float, metrics[i]), 1, 1, "initial", 0.0, float("nan"), 0, 0, float(models[i].width))
+        eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
+        emit(i, 0, eps, omega, omega_p, 1, 1, "initial", 0.0, float("nan"), 0, 0, float(models[i].width),
+             chamfer, f_score)
     for g in range(1, config.grasps + 1):
         batch = _stack(models)
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
@@ -379,8 +405,9 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         metrics = measure(_stack(models))
         for i, p in enumerate(played):
             totals[i] += p.contacts
-            emit(i, g, *map(float, metrics[i]), p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
-                 int(status[i]), p.free_points, float(models[i].width))
+            eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
+            emit(i, g, eps, omega, omega_p, p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
+                 int(status[i]), p.free_points, float(models[i].width), chamfer, f_score)
         if progress is not None:
             progress.update(b)
     return ExploreResult(records, models)

@@ -274,3 +274,40 @@ def test_surface_variance_estimated_without_surface_is_nan():
     model = GPISP.fit(np.zeros((1, 2)), None, values=[0.3], width=0.4, bias=0.5, prior_variance=0.25, point_noise=1e-2)
     assert np.isnan(M.surface_variance_estimated(model, BOUNDS[2], 32))
     assert M.surface_points(model, BOUNDS[2], 32).points.shape == (0, 2)
+
+
+# ---------------------------------------------------------- surface agreement
+def sphere_samples(n, radius, seed, centre=(0.0, 0.0, 0.0)):
+    u = np.random.default_rng(seed).normal(size=(n, 3))
+    return np.asarray(centre) + radius * u / np.linalg.norm(u, axis=1, keepdims=True)
+
+
+def test_surface_agreement_of_concentric_spheres_is_the_radius_gap():
+    truth = M.Surface(sphere_samples(4000, 0.05, 0), np.ones(4000))
+    same = M.surface_agreement(M.Surface(sphere_samples(4000, 0.05, 1), np.ones(4000)), truth)
+    assert same.chamfer < 4e-3 and same.f_score == pytest.approx(1.0)  # the sampling gap: spacing ~2.8 mm
+    bigger = M.surface_agreement(M.Surface(sphere_samples(4000, 0.06, 2), np.ones(4000)), truth, threshold=0.005)
+    assert bigger.accuracy == pytest.approx(0.01, abs=1.5e-3)
+    assert bigger.completeness == pytest.approx(0.01, abs=1.5e-3)
+    assert bigger.precision == bigger.recall == bigger.f_score == 0.0
+    loose = M.surface_agreement(M.Surface(sphere_samples(4000, 0.06, 2), np.ones(4000)), truth, threshold=0.02)
+    assert loose.f_score == pytest.approx(1.0)
+
+
+def test_surface_agreement_weights_extra_parts_and_empty_estimate():
+    truth = M.Surface(sphere_samples(2000, 0.05, 0), np.ones(2000))
+    phantom = sphere_samples(500, 0.01, 3, centre=(0.2, 0.0, 0.0))  # a body far from the truth
+    est = M.Surface(np.concatenate([sphere_samples(2000, 0.05, 1), phantom]), np.r_[np.ones(2000), np.ones(500)])
+    out = M.surface_agreement(est, truth)
+    assert out.precision == pytest.approx(0.8, abs=0.02) and out.recall == pytest.approx(1.0, abs=0.02)
+    light = M.Surface(est.points, np.r_[np.ones(2000), np.full(500, 1e-6)])  # the phantom's area is tiny
+    assert M.surface_agreement(light, truth).precision > 0.98
+    empty = M.surface_agreement(M.Surface(np.zeros((0, 3)), np.zeros(0)), truth)
+    assert empty.chamfer == np.inf and empty.f_score == 0.0
+    for kwargs, name in (({"threshold": 0.0}, "threshold"), ({"threshold": np.nan}, "threshold")):
+        with pytest.raises(ValueError, match=name):
+            M.surface_agreement(est, truth, **kwargs)
+    with pytest.raises(ValueError, match="truth"):
+        M.surface_agreement(est, M.Surface(np.zeros((0, 3)), np.zeros(0)))
+    with pytest.raises(ValueError, match="estimated"):
+        M.surface_agreement(M.Surface(np.zeros((3, 2)), np.ones(3)), truth)

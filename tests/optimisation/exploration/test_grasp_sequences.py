@@ -67,9 +67,23 @@ def test_batched_measures_equal_the_per_environment_measures():
         m = initial_belief(e, cfg)
         pts = np.asarray(e.contact_point) + 0.02 * rng.normal(size=(4, 3))
         models.append(m.add(pts, np.tile(np.asarray(e.contact_normal), (4, 1))))
-    got = _BatchMeasures(envs, truth, cfg)(_stack(models))
+    batch = _BatchMeasures(envs, truth, cfg, robot)
+    got = batch(_stack(models))
     want = np.array([belief_measures(m, e, measure_grid(e, cfg), t) for m, e, t in zip(models, envs, truth)])
-    np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-12)
+    np.testing.assert_allclose(got[:, :3], want, rtol=1e-9, atol=1e-12)
+    # Chamfer and F-score: the visible part of each belief's level set against the object
+    from gpjax_isp.geometry import measures
+    from gpjax_isp.robot.environment import HIDDEN
+
+    for i, (m, e) in enumerate(zip(models, envs)):
+        grid = measure_grid(e, cfg)
+        surface = measures.level_set(np.asarray(measures.mean_on_grid(m, grid.axes())).reshape(-1), grid)
+        visible = surface.points[:, 2] >= float(e.position[2]) + HIDDEN
+        assert np.all(batch.visible(surface, float(e.position[2])).points[:, 2] >= e.position[2] + HIDDEN)
+        ref = measures.surface_agreement(measures.Surface(surface.points[visible], surface.weights[visible]),
+                                         batch.truth_dense[i], 0.005)
+        np.testing.assert_allclose(got[i, 3:], [ref.chamfer, ref.f_score], rtol=1e-12)
+        assert 0.0 <= got[i, 4] <= 1.0
 
 
 @pytest.mark.slow

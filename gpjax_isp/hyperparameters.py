@@ -390,6 +390,7 @@ def _fit(model: GPISP, config: FitConfig):
         return jnp.where(jnp.asarray(followed), scaled, theta)
 
     def objective(u):
+        u = u.astype(model.dtype)  # optax's zoom line search may hand over float64 steps for a float32 model
         return -refactorised_log_marginal_likelihood(apply_values(model, theta_of(u), applied)) / rows
 
     def u_of(theta):

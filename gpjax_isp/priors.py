@@ -175,7 +175,7 @@ def _quadratic_features(normals):
     """(C, m) features f with f . vech(S) = n^T S n, m = d (d + 1) / 2."""
     d = normals.shape[1]
     rows, cols = np.triu_indices(d)
-    factor = np.where(rows == cols, 1.0, 2.0)
+    factor = jnp.asarray(np.where(rows == cols, 1.0, 2.0), normals.dtype)  # keeps float32 models float32
     return normals[:, rows] * normals[:, cols] * factor, rows, cols
 
 

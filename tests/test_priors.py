@@ -268,3 +268,17 @@ def test_default_fit_names_bad_choices_and_refuses_jit():
     with pytest.raises(ValueError, match="hyperparameters='ml'"):
         jax.jit(lambda: GPISP.fit(pts, nrm).mean(jnp.zeros(2)))()
     jax.jit(lambda: GPISP.fit(pts, nrm, hyperparameters="rule").mean(jnp.zeros(2)))()
+
+
+def test_default_fit_in_float32_stays_float32_and_close_to_float64():
+    """optax's line search can step in float64 and the ellipsoid features were float64:
+    a float32 model must fit without dtype errors and stay float32."""
+    pts, nrm = traced_square(12)
+    m64 = GPISP.fit(pts, nrm)
+    m32 = GPISP.fit(pts.astype(np.float32), nrm.astype(np.float32))
+    assert type(m32.prior) is type(m64.prior) is Ellipsoid
+    floats = [leaf for leaf in jax.tree_util.tree_leaves(m32) if jnp.issubdtype(leaf.dtype, jnp.floating)]
+    assert all(leaf.dtype == jnp.float32 for leaf in floats)
+    np.testing.assert_allclose(float(m32.width), float(m64.width), rtol=0.05)
+    grid = centre_region(2, 0.045).astype(np.float32)
+    assert np.all(np.isfinite(np.asarray(m32.mean(grid)))) and np.all(np.asarray(m32.mean(grid)) < 0)

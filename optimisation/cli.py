@@ -297,8 +297,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--directions", type=int, default=8, help="approach directions per plan")
     p.add_argument("--horizon", type=int, default=16, help="trajectory steps")
     p.add_argument("--sensor-noise", type=float, default=0.0, help="contact position noise std (m)")
-    p.add_argument("--refit-every", type=int, default=3,
-                   help="re-estimate the belief's width by marginal likelihood every K grasps (0: keep 3 cm)")
+    p.add_argument("--refit-every", type=int, default=0,
+                   help="re-estimate the belief's width by marginal likelihood every K grasps (default 0: keep 3 cm)")
     p.add_argument("--resolution", type=int, default=32, help="voxels per axis for measures and meshes")
     p.set_defaults(func=cmd_explore)
     return parser

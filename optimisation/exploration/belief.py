@@ -9,9 +9,9 @@ sensor (:class:`gpjax_isp.robot.tactile_world.TactileWorld`) perturbs contacts w
 
 Notation: N observations, C the belief's capacity (observations it can hold).
 
-**Width by marginal likelihood.** The configured width is only the start: every
-``refit_every`` updates (grasps, or tip contacts) :meth:`BeliefConfig.refit` re-estimates
-it by maximising the log marginal likelihood of everything the belief holds
+**Width by marginal likelihood (opt-in).** With ``refit_every = k > 0`` the configured
+width is only the start: every k updates (grasps, or tip contacts) :meth:`BeliefConfig.refit`
+re-estimates it by maximising the log marginal likelihood of everything the belief holds
 (:func:`gpjax_isp.hyperparameters.fit_hyperparameters`, warm-started from the current
 width, restarts spread over [L/10, L]), at the belief's fixed capacity, so the fitter
 compiles once per capacity and the planner and controller, whose inputs keep their
@@ -21,6 +21,14 @@ variance and the fingertip controller's far threshold is tied to the bias. The
 ellipsoid prior of ``GPISP.fit``'s default is not used here: a belief that switched
 prior type would change pytree structure, and the grasp explorer stacks the beliefs of
 its sequences into one batched plan.
+
+Why it is off by default: on the default ``gpisp explore`` run (small object, seed 0,
+one contact a grasp) refitting every 3 grasps moved the width from 3 to 7.1 cm at the
+first refit with 7 observations, and eps rose from 0.57 to 3.58 (0.76 after 10 grasps,
+against 0.57 at grasp 5 with the fixed width): a handful of contacts on one side of an
+object makes a wide kernel likely, and the likelihood sees nothing of the space the
+wide kernel then fills. A rule for when to refit (enough contacts, all fingers' contacts,
+bounds) belongs with the exploration study that can show it helps.
 """
 
 from __future__ import annotations
@@ -58,7 +66,8 @@ class BeliefConfig:
         sensor_normal_noise_std: simulated normal noise, angular standard deviation per
             tangent direction (rad).
         refit_every: re-estimate the width by marginal likelihood every this many
-            updates (module docstring); 0 keeps ``width`` fixed (the thesis' setting).
+            updates (module docstring); 0 (default) keeps ``width`` fixed, the thesis'
+            setting.
     """
     width: float = 0.03
     bias: float = 0.04
@@ -68,7 +77,7 @@ class BeliefConfig:
     free_noise_variance: float = 2.5e-5
     sensor_point_noise_std: float = 0.0
     sensor_normal_noise_std: float = 0.0
-    refit_every: int = 3
+    refit_every: int = 0
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",

@@ -74,8 +74,8 @@ class FingertipConfig:
     Lengths in metres.
 
     Attributes:
-        belief: the GP belief and the simulated sensor (width 2 cm to start, re-estimated
-            every ``belief.refit_every`` tip contacts; bias 3 cm).
+        belief: the GP belief and the simulated sensor (width 2 cm, bias 3 cm; with
+            ``belief.refit_every = k > 0`` the width is re-estimated every k tip contacts).
         controller: the tip controller (mode explore or exploit, finger, thresholds, ...).
         max_contacts: stop after this many tip contacts.
         max_free: free-space observations at most (2 per failed close).

@@ -64,12 +64,12 @@ class ExploreConfig:
     Attributes:
       grasps: G, number of grasps.
       controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
-      belief: GP belief and sensor noise. Width 3 cm to start (at a fixed 4 cm, wider
-        than the 3 cm radius of the small object, beliefs of small objects grew with
-        contacts: mean eps 0.82 -> 1.30 over 20 grasps, 100-pair study; at a fixed 3 cm
-        every kind's mean eps fell, ``benchmarks/results/explore_study_cpu_w03``), then
-        re-estimated by marginal likelihood every ``belief.refit_every`` grasps
-        (:meth:`BeliefConfig.refit`).
+      belief: GP belief and sensor noise. Width 3 cm (at a fixed 4 cm, wider than the
+        3 cm radius of the small object, beliefs of small objects grew with contacts:
+        mean eps 0.82 -> 1.30 over 20 grasps, 100-pair study; at a fixed 3 cm every
+        kind's mean eps fell, ``benchmarks/results/explore_study_cpu_w03``); with
+        ``belief.refit_every = k > 0`` re-estimated by marginal likelihood every k
+        grasps (:meth:`BeliefConfig.refit`; off by default, see its module).
         With ``belief.free_space`` a grasp without object contact adds free-space value
         observations m = r at the fingertip caps where the belief has m < r.
       max_contacts: observations kept per grasp (contacts: one per robot geom first; or

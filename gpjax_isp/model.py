@@ -92,7 +92,8 @@ import numpy as np
 from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
 
-__all__ = ["GPISP", "default_hyperparameters", "Hyperparameters", "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS"]
+__all__ = ["GPISP", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
+           "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS"]
 
 DEFAULT_EXTENT = 0.1
 HYPERPARAMETER_CHOICES = ("ml", "rule")
@@ -130,6 +131,16 @@ def default_hyperparameters(points) -> Hyperparameters:
         point_noise=(POINT_NOISE_FRACTION * bias) ** 2,
         normal_noise=DEFAULT_NORMAL_NOISE,
     )
+
+
+def hyperparameter_source(hyperparameters: str, n: int, *, width=None, bias=None,
+                          prior_variance=None) -> str:
+    """How ``GPISP.fit`` sets the hyperparameters of n points: ``"given"`` (a width,
+    bias or prior variance was passed: no fit), ``"ml"`` (fitted) or ``"rule"`` (asked
+    for, or fewer than :data:`ML_MIN_POINTS` points under ``"ml"``)."""
+    if width is not None or bias is not None or prior_variance is not None:
+        return "given"
+    return "ml" if hyperparameters == "ml" and n >= ML_MIN_POINTS else "rule"
 
 
 def _prior_mean_and_gradient(prior, bias, points):
@@ -366,8 +377,8 @@ class GPISP:
                 "the Gram matrix is not positive definite for these points and noises; "
                 "increase point_noise, normal_noise or jitter"
             )
-        explicit = width is not None or bias is not None or prior_variance is not None
-        if hyperparameters == "ml" and not explicit and n >= ML_MIN_POINTS:
+        source = hyperparameter_source(hyperparameters, n, width=width, bias=bias, prior_variance=prior_variance)
+        if source == "ml":
             if V.is_traced(model.ok):
                 raise ValueError("hyperparameters='ml' fits on the host and cannot run under jax.jit; "
                                  "give width and bias, or pass hyperparameters='rule'")

@@ -47,11 +47,12 @@ def fit_from_args(args, points, normals, point_noise=None, normal_noise=None):
     return model, time.perf_counter() - start
 
 
-def hyperparameter_source(args) -> str:
-    """How the fit chose its values: "given", "ml" or "rule" (``GPISP.fit``'s logic)."""
-    if args.width is not None or args.bias is not None or args.prior_variance is not None:
-        return "given"
-    return args.hyperparameters
+def hyperparameter_source(args, model) -> str:
+    """How the fit chose its values: "given", "ml" or "rule" (``GPISP.fit``'s own rule)."""
+    from gpjax_isp.model import hyperparameter_source as source
+
+    return source(args.hyperparameters, int(model.count), width=args.width, bias=args.bias,
+                  prior_variance=args.prior_variance)
 
 
 def model_summary(model, extra=None) -> dict:
@@ -120,7 +121,7 @@ def cmd_fit(args) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     result = surface_outputs(model, out, args.resolution, "belief")
-    extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args), "fit_s": fit_s}
+    extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s}
     write_json(out / "summary.json", model_summary(model, {**extra, **result}))
     print(f"fitted {int(model.count)} contacts in {model.dim}-D; wrote {out}")
     return 0
@@ -142,7 +143,7 @@ def cmd_demo(args) -> int:
     result = surface_outputs(model, out, args.resolution, "belief")
     sim = measures.similarity(model, truth, demo.default_bounds(), args.resolution)
     extra = {"object": "finite cylinder r=4 cm, h=12 cm (embedded default)", "contacts": args.contacts,
-             "seed": args.seed, "hyperparameters": hyperparameter_source(args), "fit_s": fit_s,
+             "seed": args.seed, "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
              "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
     write_json(out / "summary.json", model_summary(model, extra))
     save_contacts(out / "contacts.csv", np.asarray(points), np.asarray(normals))

@@ -247,6 +247,11 @@ def test_explicit_values_the_rule_and_few_points_skip_the_fit():
     assert few.prior is None and float(few.width) == pytest.approx(default_hyperparameters(pts[:4]).width)
     model, choice = P.fit_default(few)
     assert choice is None and model is few
+    from gpjax_isp.model import hyperparameter_source
+
+    assert hyperparameter_source("ml", 36) == "ml" and hyperparameter_source("rule", 36) == "rule"
+    assert hyperparameter_source("ml", ML_MIN_POINTS - 1) == "rule"
+    assert hyperparameter_source("ml", 36, bias=0.02) == hyperparameter_source("rule", 3, width=0.1) == "given"
 
 
 def test_a_given_prior_keeps_its_shape_and_gets_its_width_fitted():

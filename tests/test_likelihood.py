@@ -11,32 +11,9 @@ import pytest
 from scipy.stats import multivariate_normal
 
 from gpjax_isp import GPISP, Sphere
+from tests.reference import QuadraticPrior, row_covariance
 from gpjax_isp.likelihood import (gaussian_log_density, log_marginal_likelihood, observed_rows,
                                   refactorised_log_marginal_likelihood)
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class QuadraticPrior:
-    """m0(x) = c0 + |x - c|^2 / (2 q): a smooth non-constant prior mean."""
-
-    centre: jax.Array
-    c0: jax.Array
-    q: jax.Array
-
-    @property
-    def dim(self):
-        return self.centre.shape[-1]
-
-    def mean(self, x):
-        r = x - self.centre
-        return self.c0 + jnp.sum(r * r, -1) / (2 * self.q)
-
-    def gradient(self, x):
-        return (x - self.centre) / self.q
-
-    def hessian(self, x):
-        return jnp.broadcast_to(jnp.eye(x.shape[-1]) / self.q, x.shape + (x.shape[-1],))
 
 
 def make_prior(kind, d):
@@ -76,15 +53,7 @@ def dense_log_likelihood(D, prior, width, sp2, bias):
     rows += [(p, -1, v, pn) for p, v, pn in zip(D["extra"], D["extra_values"], D["extra_pn"])]
 
     def cov(a, ca, b, cb):
-        r = a - b
-        k = sp2 * np.exp(-r @ r / (2 * width**2))
-        if ca < 0 and cb < 0:
-            return k
-        if ca < 0:
-            return r[cb] / width**2 * k
-        if cb < 0:
-            return -r[ca] / width**2 * k
-        return ((ca == cb) / width**2 - r[ca] * r[cb] / width**4) * k
+        return row_covariance(a, ca, b, cb, width, sp2)
 
     def m0(p, c):
         if prior is None:

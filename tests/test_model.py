@@ -1,39 +1,13 @@
 """GPISP model: closed forms vs autodiff vs a dense NumPy reference, incremental
 updates, pytree behaviour, defaults, bad input and float32."""
 
-import dataclasses
-
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from gpjax_isp import GPISP, FiniteCylinder, Sphere, default_hyperparameters, posterior
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class QuadraticPrior:
-    """m0(x) = c0 + |x - c|^2 / 2 q: a smooth non-constant prior mean for tests."""
-
-    centre: jax.Array
-    c0: jax.Array
-    q: jax.Array
-
-    @property
-    def dim(self):
-        return self.centre.shape[-1]
-
-    def mean(self, x):
-        r = x - self.centre
-        return self.c0 + jnp.sum(r * r, -1) / (2 * self.q)
-
-    def gradient(self, x):
-        return (x - self.centre) / self.q
-
-    def hessian(self, x):
-        eye = jnp.eye(x.shape[-1], dtype=x.dtype)
-        return jnp.broadcast_to(eye / self.q, x.shape + (x.shape[-1],))
+from tests.reference import QuadraticPrior, row_covariance
 
 
 def sphere_data(n, d, radius=1.0, seed=0):
@@ -67,9 +41,6 @@ def random_model(d, prior_kind, seed=0, value_only_frac=0.3):
 # ------------------------------------------------------------- dense reference
 def dense_reference(pts, nrm, values, extra, extra_values, width, sp2, bias, prior, pn, nn):
     """Independent dense NumPy GP with value and gradient observations (double loops)."""
-    def k(a, b):
-        return sp2 * np.exp(-np.sum((a - b) ** 2) / (2 * width**2))
-
     obs = []  # (point, component (-1 value), target, noise)
     for p, n_, v in zip(pts, nrm, values):
         obs.append((p, -1, v, pn))
@@ -79,15 +50,7 @@ def dense_reference(pts, nrm, values, extra, extra_values, width, sp2, bias, pri
         obs.append((p, -1, v, pn))
 
     def cov(a, ca, b, cb):
-        r = a - b
-        kk = k(a, b)
-        if ca < 0 and cb < 0:
-            return kk
-        if ca < 0:
-            return r[cb] / width**2 * kk
-        if cb < 0:
-            return -r[ca] / width**2 * kk
-        return ((ca == cb) / width**2 - r[ca] * r[cb] / width**4) * kk
+        return row_covariance(a, ca, b, cb, width, sp2)
 
     def m0(x):
         return bias if prior is None else float(prior.mean(jnp.asarray(x)))

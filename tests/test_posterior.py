@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP, Sphere, posterior
+from tests.reference import row_covariance
 
 
 def model_and_queries(d, prior=None, seed=0, capacity=None, dtype=np.float64, jitter=None):
@@ -30,15 +31,7 @@ def dense_mean_and_variance(model, x):
     rows = [(p, c) for p, m in zip(pts, mask) for c in range(-1, len(p)) if m[c + 1]]
 
     def cov(a, ca, b, cb):
-        r = a - b
-        k = sp2 * np.exp(-r @ r / (2 * w * w))
-        if ca < 0 and cb < 0:
-            return k
-        if ca < 0:
-            return r[cb] / w**2 * k
-        if cb < 0:
-            return -r[ca] / w**2 * k
-        return ((ca == cb) / w**2 - r[ca] * r[cb] / w**4) * k
+        return row_covariance(a, ca, b, cb, w, sp2)
 
     gram = np.array([[cov(a, ca, b, cb) for b, cb in rows] for a, ca in rows])
     noise = np.asarray(model.noise[:n])[mask]

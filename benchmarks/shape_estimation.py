@@ -57,8 +57,9 @@ ROOT = Path(__file__).resolve().parents[1]
 
 from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.geometry.grid import Grid  # noqa: E402
-from gpjax_isp.model import BIAS_FRACTION, DEFAULT_EXTENT, ML_MIN_POINTS, WIDTH_FRACTION  # noqa: E402
-from gpjax_isp.priors import DEFAULT_CANDIDATES, fit_candidates  # noqa: E402
+from gpjax_isp.hyperparameters import points_extent  # noqa: E402
+from gpjax_isp.model import BIAS_FRACTION, ML_MIN_POINTS, WIDTH_FRACTION  # noqa: E402
+from gpjax_isp.priors import DEFAULT_CANDIDATES, candidate_log_likelihoods, fit_candidates  # noqa: E402
 from gpjax_isp.geometry import random_objects as ro  # noqa: E402
 from gpjax_isp.io.files import save_figure, write_json  # noqa: E402
 
@@ -233,14 +234,13 @@ def fitted_scores(points, normals, truth, axes, cell_volume, point_noise, normal
     """
 
     def one(p, nrm, t):
-        extent = jnp.max(jnp.max(p, axis=0) - jnp.min(p, axis=0))
-        extent = jnp.where(extent > 0, extent, DEFAULT_EXTENT)  # the extent rule, traced
+        extent = points_extent(p)  # the extent rule, traced
         rule = GPISP.fit(p, nrm, width=WIDTH_FRACTION * extent, bias=BIAS_FRACTION * extent,
                          point_noise=point_noise, normal_noise=normal_noise)
         if p.shape[0] < ML_MIN_POINTS:
             return ro.grid_similarity(rule, t, axes, cell_volume), rule.width, jnp.asarray(-1)
         fits = fit_candidates(rule)
-        lml = jnp.stack([jnp.where(jnp.isfinite(r.log_likelihood), r.log_likelihood, -jnp.inf) for _, r in fits])
+        lml = candidate_log_likelihoods(fits)
         sims = jnp.stack([ro.grid_similarity(m, t, axes, cell_volume) for m, _ in fits])
         widths = jnp.stack([m.width for m, _ in fits])
         best = jnp.argmax(lml)

@@ -120,6 +120,7 @@ __all__ = [
     "FitConfig",
     "FitReport",
     "data_extent",
+    "points_extent",
     "contact_spacing",
     "bounds",
     "fit_hyperparameters",
@@ -252,15 +253,21 @@ class FitReport(NamedTuple):
     spacing: jax.Array
 
 
-def data_extent(model: GPISP) -> jax.Array:
-    """L: the largest side of the observed points' bounding box; () (``DEFAULT_EXTENT``
-    when it is zero, e.g. a single point). Traced-safe version of the extent rule."""
-    used = jnp.any(model.mask, axis=1)[:, None]
-    lo = jnp.min(jnp.where(used, model.points, jnp.inf), axis=0)
-    hi = jnp.max(jnp.where(used, model.points, -jnp.inf), axis=0)
+def points_extent(points, used=None) -> jax.Array:
+    """L of points (C, d), rows with ``used`` (C,) False left out: the largest side of
+    their bounding box; () (``DEFAULT_EXTENT`` when it is zero, e.g. a single point).
+    Traced-safe version of the extent rule of :func:`gpjax_isp.model.default_hyperparameters`."""
+    used = jnp.ones(points.shape[:1], bool) if used is None else used
+    lo = jnp.min(jnp.where(used[:, None], points, jnp.inf), axis=0)
+    hi = jnp.max(jnp.where(used[:, None], points, -jnp.inf), axis=0)
     extent = jnp.max(hi - lo)
     ok = jnp.isfinite(extent) & (extent > 0)
-    return jnp.where(ok, extent, jnp.asarray(DEFAULT_EXTENT, model.dtype))
+    return jnp.where(ok, extent, jnp.asarray(DEFAULT_EXTENT, points.dtype))
+
+
+def data_extent(model: GPISP) -> jax.Array:
+    """L of the model's observed points (:func:`points_extent`); ()."""
+    return points_extent(model.points, jnp.any(model.mask, axis=1))
 
 
 def contact_spacing(model: GPISP) -> jax.Array:

@@ -78,6 +78,7 @@ __all__ = [
     "candidate_start",
     "check_candidates",
     "fit_candidates",
+    "candidate_log_likelihoods",
     "fit_prior",
     "fit_default",
 ]
@@ -303,6 +304,13 @@ def fit_candidates(model: GPISP, config: FitConfig = FitConfig(),
     return tuple(fits)
 
 
+def candidate_log_likelihoods(fits) -> jax.Array:
+    """(K,) fitted log marginal likelihood of each of :func:`fit_candidates`' fits, -inf
+    where it is not finite: the argmax is the chosen candidate (jit- and vmap-able)."""
+    values = jnp.stack([report.log_likelihood for _, report in fits])
+    return jnp.where(jnp.isfinite(values), values, -jnp.inf)
+
+
 def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
               candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[GPISP, PriorChoice]:
     """Fits each candidate prior's hyperparameters and keeps the most likely one.
@@ -326,8 +334,7 @@ def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
     if not isinstance(model, GPISP):
         raise TypeError(f"model must be a GPISP, got {type(model).__name__}")
     fits = fit_candidates(model, config, candidates)
-    values = np.array([float(report.log_likelihood) for _, report in fits])
-    values = np.where(np.isfinite(values), values, -np.inf)
+    values = np.asarray(candidate_log_likelihoods(fits))
     best = int(np.argmax(values))
     return fits[best][0], PriorChoice(candidates[best], candidates, values, tuple(r for _, r in fits))
 

@@ -29,6 +29,9 @@ from gpjax_isp.runtime import configure
 __all__ = ["build_parser", "cmd_demo", "cmd_explore", "cmd_fit", "main"]
 
 PICTURE_GRASPS = (0, 1, 3, 5, 10, 15, 20)
+# the explorers' names, spelled here so that --help loads no MuJoCo (a test ties them to
+# grasp_sequences.CONTROLLERS and environment.KINDS)
+EXPLORE_CONTROLLERS = ("naive", "aware", "infogain")
 
 
 # ------------------------------------------------------------------ fit, demo
@@ -219,7 +222,7 @@ def cmd_explore(args) -> int:
     belief = dataclasses.replace(ExploreConfig().belief, sensor_point_noise_std=args.sensor_noise,
                                  refit_every=args.refit_every)
     config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner, belief=belief,
-                           measure_cells=args.resolution)
+                           measure_cells=args.resolution, all_fingers=not args.first_contact_only)
     env = sample_environment(args.seed, args.object)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -252,6 +255,7 @@ def cmd_explore(args) -> int:
         "object": env.kind, "position": np.asarray(env.position).tolist(), "yaw": float(env.yaw),
         "seed": args.seed, "controller": args.controller, "grasps": args.grasps,
         "directions": args.directions, "horizon": args.horizon, "refit_every": args.refit_every,
+        "all_fingers": not args.first_contact_only,
         "final": {"eps": last.eps, "omega": last.omega, "omega_prime": last.omega_prime,
                   "contacts": last.total_contacts, "width": last.width},
         "wall_time_s": time.perf_counter() - t0,
@@ -292,7 +296,12 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("explore", help="one explorative grasp sequence on the embedded default scene")
     p.add_argument("--out", default="gpisp_explore")
     p.add_argument("--object", choices=("small", "lengthy", "big"), default="small")
-    p.add_argument("--controller", choices=("naive", "aware"), default="aware")
+    p.add_argument("--controller", choices=EXPLORE_CONTROLLERS, default="aware",
+                   help="naive: lowest grasp cost; aware: most uncertain fingertip surface within 2x "
+                        "that cost; infogain: largest fantasised variance reduction within 2x (default aware)")
+    p.add_argument("--first-contact-only", action="store_true",
+                   help="the thesis protocol: keep the first contact of a grasp only (default: every "
+                        "finger closes until it touches)")
     p.add_argument("--grasps", type=int, default=10)
     p.add_argument("--seed", type=int, default=0, help="picks the object's pose (and kind if not given)")
     p.add_argument("--directions", type=int, default=8, help="approach directions per plan")

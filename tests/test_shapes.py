@@ -649,7 +649,9 @@ def test_batch_equals_loop_and_shapes(case):
         single = [shape.mean(x), shape.gradient(x), shape.hessian(x), shape.distance(x)]
         assert [s.shape for s in single] == [(), (dim,), (dim, dim), ()]
         for b, s in zip(batch, single):
-            np.testing.assert_allclose(b[i], s, rtol=1e-14, atol=1e-14)
+            # batched and single points compile to different fused loops (FMA use differs
+            # by CPU): agreement to a few hundred ulps, not bit for bit
+            np.testing.assert_allclose(b[i], s, rtol=1e-12, atol=1e-13)
     np.testing.assert_array_equal(shape(pts), batch[0])
     assert shape.dim == len(case.spread[0])
 

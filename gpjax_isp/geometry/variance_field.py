@@ -23,6 +23,18 @@ derivative, so dy_S/dx = dv_t(p): its exact derivative is the tangential law the
 from the data the mean is flat, the clipped step stays off the surface and the fade sends
 y_S to 0.
 
+Fantasised contacts (information gain, beyond the thesis): a touch at x would observe the
+surface near p(x), with outward normal n / |n|. The GP variance does not depend on the
+observed values, so conditioning a copy of the belief on such fantasised contacts
+(:meth:`gpjax_isp.GPISP.add`, O(R^2) per contact) gives exactly the posterior variance
+the touch would leave, and its mean reduction over points E of the belief surface,
+
+    I(x) = mean_e [ v(e) - v(e | p(x), n(x)) ],
+
+ranks candidate touches by what they would teach. A point the projection did not bring
+onto the surface enters with its noise variances divided by the fade of y_S (it
+teaches almost nothing).
+
 Modes: 'explore' (weight 1, target Vmax = k(x, x)) and 'exploit' (weight 0, target 0).
 Everything is jit- and vmap-able; string modes are parsed on the host.
 """
@@ -35,12 +47,15 @@ import jax
 import jax.numpy as jnp
 
 from gpjax_isp import posterior
+from gpjax_isp import validation as V
 from gpjax_isp.geometry.projection import PROJECTION_EPS, newton_step
 
 __all__ = [
     "VARIANCE_MODES",
     "VarianceGradient",
     "explore_mask",
+    "fantasised_contacts",
+    "fantasised_variance_reduction",
     "surface_projection",
     "surface_variance",
     "tangential_variance_gradient",
@@ -157,6 +172,57 @@ def surface_variance(model, x, *, max_step: float = 0.05, band: float = 0.01,
     p = surface_projection(model, x, max_step=max_step, eps=eps)
     m = posterior.mean(model, p)
     return posterior.variance(model, p) * jnp.exp(-0.5 * (m / band) ** 2)
+
+
+def fantasised_contacts(model, x, *, steps: int = 2, max_step: float = 0.05, band: float = 0.01,
+                        eps: float = PROJECTION_EPS):
+    """Where touches near x would land on the belief, and how much each counts.
+
+    Args:
+        model: a GPISP.
+        x: (M, d) points (e.g. fingertips).
+        steps: clipped Newton steps onto m = 0 (:func:`surface_projection`).
+        max_step, band, eps: as :func:`surface_variance`.
+
+    Returns:
+        (points (M, d), unit normals (M, d), weights (M,) in (0, 1]: exp(-m(p)^2 / (2 band^2))).
+    """
+    p = x
+    for _ in range(steps):
+        p = surface_projection(model, p, max_step=max_step, eps=eps)
+    g = posterior.gradient(model, p)
+    normals = g / jnp.sqrt(jnp.sum(g * g, -1, keepdims=True) + eps * eps)
+    weights = jnp.exp(-0.5 * (posterior.mean(model, p) / band) ** 2)
+    return p, normals, weights
+
+
+def fantasised_variance_reduction(model, x, eval_points, *, steps: int = 2, max_step: float = 0.05,
+                                  band: float = 0.01, min_weight: float = 1e-6) -> jax.Array:
+    """I(x) of the module docstring: mean variance reduction at ``eval_points`` if
+    contacts near ``x`` were observed; ().
+
+    The belief needs room for the M contacts (``model.capacity - model.count >= M``);
+    without it the result is 0 (nothing is conditioned on). Jit- and vmap-able.
+
+    Args:
+        model: a GPISP.
+        x: (M, d) points to be touched (projected with :func:`fantasised_contacts`).
+        eval_points: (E, d) points where the variance counts (e.g. on the belief surface).
+        steps, max_step, band: as :func:`fantasised_contacts`.
+        min_weight: floor of the fade, so the noise of an unprojected point stays finite.
+
+    Returns:
+        () reduction in variance units (>= 0 up to rounding).
+    """
+    room = model.count + x.shape[0] <= model.capacity
+    if not V.is_traced(room) and not bool(room):
+        return jnp.zeros((), model.dtype)
+    p, normals, w = fantasised_contacts(model, x, steps=steps, max_step=max_step, band=band)
+    w = jnp.maximum(w, min_weight)
+    after = model.add(p, normals, point_noise=model.default_point_noise / w,
+                      normal_noise=model.default_normal_noise / w)
+    gain = jnp.mean(posterior.variance(model, eval_points) - posterior.variance(after, eval_points))
+    return jnp.where(room & after.ok, gain, 0.0)
 
 
 # --------------------------------------------------------------------------- modes

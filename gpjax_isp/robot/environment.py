@@ -8,8 +8,10 @@ and a yaw about the vertical:
     lengthy  the same cross-section, 24 cm long: explored along its axis
     big      a box of 18 x 15 x 14 cm: needs several approach directions
 
-Custom objects are sequences of MuJoCo primitives (e.g. the capsule objects of
-:mod:`gpjax_isp.robot.objects`). An :class:`Environment` carries the object's pose, its
+Held-out objects (``HELD_OUT_KINDS``: cup, bottle, L-block, torus, blob; primitive unions
+of :func:`gpjax_isp.robot.objects.held_out_primitives`) are placed the same way; a draw
+without a kind takes a thesis kind. Custom objects are sequences of MuJoCo primitives
+(e.g. the capsule objects of :mod:`gpjax_isp.robot.objects`). An :class:`Environment` carries the object's pose, its
 analytic truth (signed distance, occupancy, outward normal, bounds) and the one fictive
 initial contact, drawn area-uniformly from the visible surface
 (:func:`sample_object_surface`: the table hides the surface within ``HIDDEN`` of its top).
@@ -29,12 +31,15 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
-from gpjax_isp.robot.objects import capsule_segments, capsule_signed_distance, union_normal
+from gpjax_isp.robot.objects import (HELD_OUT_KINDS, capsule_segments, capsule_signed_distance,
+                                     held_out_primitives, union_normal)
 from gpjax_isp.robot.model import Robot, load_robot
 from gpjax_isp.robot.scene import Primitive, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
 
 __all__ = [
+    "ALL_KINDS",
+    "HELD_OUT_KINDS",
     "KINDS",
     "Environment",
     "make_environment",
@@ -44,6 +49,7 @@ __all__ = [
 ]
 
 KINDS = ("small", "lengthy", "big")
+ALL_KINDS = KINDS + HELD_OUT_KINDS
 RADIUS = 0.03                        # small and lengthy cross-section
 SMALL_LENGTH, LENGTHY_LENGTH = 0.07, 0.24
 BIG_HALF = (0.09, 0.075, 0.07)
@@ -75,7 +81,9 @@ def object_primitives(kind: str) -> tuple[Primitive, ...]:
                           _LYING),)
     if kind == "big":
         return (Primitive("box", BIG_HALF, (0.0, 0.0, BIG_HALF[2])),)
-    raise ValueError(f"unknown object kind {kind!r}; known: {KINDS}")
+    if kind in HELD_OUT_KINDS:
+        return held_out_primitives(kind)
+    raise ValueError(f"unknown object kind {kind!r}; known: {ALL_KINDS}")
 
 
 def _world_pose(p: Primitive, rot: np.ndarray, pos: np.ndarray):
@@ -101,7 +109,7 @@ class Environment(NamedTuple):
     """One hidden object on the table, with its ground truth for measures.
 
     Attributes:
-        kind: 'small', 'lengthy', 'big' (or 'custom' for :func:`make_environment` with
+        kind: a name of ``ALL_KINDS`` (or 'custom' for :func:`make_environment` with
             given primitives).
         primitives: the object's primitives in the object frame (for ``build_scene``).
         position: (3,) object frame origin in the world (on the table top).
@@ -314,7 +322,7 @@ def make_environment(kind: str | Sequence[Primitive], position, yaw: float = 0.0
     """An environment with the object at a given table position and yaw.
 
     Args:
-        kind: one of ``KINDS``, or a sequence of Primitives (object frame, z = 0 on the
+        kind: one of ``ALL_KINDS``, or a sequence of Primitives (object frame, z = 0 on the
             table) for a custom object.
         position: (2,) table position (x, y) or (3,) frame origin.
         yaw: rotation about the vertical (rad).
@@ -380,7 +388,7 @@ def sample_environment(key, kind: str | None = None, *, robot: Robot | None = No
     Args:
         key: an int seed or a JAX PRNG key (turned into an int seed); same key, same
             environment.
-        kind: one of ``KINDS``, or None to draw it uniformly.
+        kind: one of ``ALL_KINDS``, or None to draw one of ``KINDS`` uniformly.
         robot: the robot (default :func:`load_robot`).
         x_range, y_range: table region (m) of the object centre.
         clearance: least distance (m) between the robot at ``start_q`` and the object.
@@ -394,8 +402,8 @@ def sample_environment(key, kind: str | None = None, *, robot: Robot | None = No
         ValueError: for an unknown kind, bad ranges, or no admissible draw.
     """
     robot = load_robot() if robot is None else robot
-    if kind is not None and kind not in KINDS:
-        raise ValueError(f"unknown object kind {kind!r}; known: {KINDS} (or None)")
+    if kind is not None and kind not in ALL_KINDS:
+        raise ValueError(f"unknown object kind {kind!r}; known: {ALL_KINDS} (or None)")
     for name, r in (("x_range", x_range), ("y_range", y_range)):
         if len(r) != 2 or not r[0] <= r[1]:
             raise ValueError(f"{name} must be (low, high) with low <= high, got {r!r}")

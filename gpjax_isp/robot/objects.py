@@ -1,4 +1,12 @@
-"""Non-convex hidden objects made of capsules (thesis 7.2 T-shape, 7.3 valve handle).
+"""Non-convex hidden objects made of primitive unions: capsules (thesis 7.2 T-shape, 7.3
+valve handle) and the held-out everyday objects of the exploration study.
+
+Held-out objects (``HELD_OUT_KINDS``, :func:`held_out_primitives`), built after the
+thesis kinds were tuned and never tuned on: a cup (a 16-sided wall of boxes on a disc,
+open cavity), a bottle (body, shoulder and neck cylinders), an L-block (two boxes), a
+torus lying on the table (a ring of 12 capsules) and an irregular blob (six overlapping
+spheres). MuJoCo collides convex geoms only, so each non-convex object is a union of
+convex primitives (its own convex decomposition), every one collided exactly.
 
 Objects are tuples of MuJoCo capsule :class:`~gpjax_isp.robot.scene.Primitive` s in the object
 frame (origin on the table top under the object's centre, z up; a capsule's size is
@@ -25,9 +33,11 @@ import numpy as np
 from gpjax_isp.robot.scene import Primitive
 
 __all__ = [
+    "HELD_OUT_KINDS",
     "axis_points",
     "capsule_segments",
     "capsule_signed_distance",
+    "held_out_primitives",
     "hole_centres",
     "sample_capsule_surface",
     "t_shape_corners",
@@ -88,6 +98,48 @@ def valve_primitives(radius: float = 0.08, tube: float = 0.012,
     prims = [_capsule(v[k], v[(k + 1) % 6], tube) for k in range(6)]
     prims += [_capsule(c, v[k], tube) for k in (0, 2, 4)]
     return tuple(prims)
+
+
+HELD_OUT_KINDS = ("cup", "bottle", "l_block", "torus", "blob")
+
+
+def _yawed(yaw: float) -> tuple:
+    return (math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2))
+
+
+def held_out_primitives(kind: str) -> tuple[Primitive, ...]:
+    """The primitives of a held-out object (module docstring) in its object frame (z = 0
+    on the table, the object about the origin).
+
+    Raises:
+        ValueError: for an unknown kind.
+    """
+    if kind == "cup":                         # outer radius 4 cm, 10 cm tall, 6 mm wall
+        r_out, wall, h, sides = 0.04, 0.006, 0.10, 16
+        half_width = r_out * math.tan(math.pi / sides)
+        prims = [Primitive("cylinder", (r_out, 0.004), (0.0, 0.0, 0.004))]
+        for k in range(sides):
+            a = 2 * math.pi * k / sides
+            r = r_out - wall / 2
+            prims.append(Primitive("box", (wall / 2, half_width, h / 2),
+                                   (r * math.cos(a), r * math.sin(a), h / 2), _yawed(a)))
+        return tuple(prims)
+    if kind == "bottle":                      # 19 cm: body r 3.2 cm, shoulder, neck r 1.3 cm
+        return (Primitive("cylinder", (0.032, 0.055), (0.0, 0.0, 0.055)),
+                Primitive("cylinder", (0.022, 0.014), (0.0, 0.0, 0.119)),  # overlaps: no shared faces
+                Primitive("cylinder", (0.013, 0.03), (0.0, 0.0, 0.16)))
+    if kind == "l_block":                     # 14 x 13 x 5 cm, arms 4 cm wide
+        return (Primitive("box", (0.07, 0.02, 0.025), (-0.01, -0.04, 0.025)),
+                Primitive("box", (0.02, 0.055, 0.025), (0.04, 0.025, 0.025)))
+    if kind == "torus":                       # ring radius 5 cm, tube 1.5 cm
+        ang = 2 * np.pi * np.arange(13) / 12
+        v = np.stack([0.05 * np.cos(ang), 0.05 * np.sin(ang), np.full(13, 0.015)], 1)
+        return tuple(_capsule(v[k], v[k + 1], 0.015) for k in range(12))
+    if kind == "blob":
+        spheres = ((0.0, 0.0, 0.04, 0.04), (0.035, 0.01, 0.03, 0.03), (-0.03, 0.02, 0.035, 0.028),
+                   (0.0, -0.035, 0.03, 0.025), (0.01, 0.0, 0.075, 0.025), (-0.015, -0.02, 0.06, 0.02))
+        return tuple(Primitive("sphere", (r,), (x, y, z)) for x, y, z, r in spheres)
+    raise ValueError(f"unknown held-out kind {kind!r}; known: {HELD_OUT_KINDS}")
 
 
 def hole_centres(radius: float = 0.08, height: float | None = None, tube: float = 0.012):

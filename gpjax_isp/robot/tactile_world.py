@@ -47,10 +47,15 @@ from gpjax_isp.robot.model import Robot, load_robot
 from gpjax_isp.robot.scene import build_scene
 
 __all__ = [
+    "FINGERS",
     "PlayResult",
     "TactileWorld",
     "Touches",
 ]
+
+
+FINGERS = (1, 2, 3)
+_NO_GEOMS = np.zeros(0, int)
 
 
 class Touches(NamedTuple):
@@ -161,6 +166,9 @@ class TactileWorld:
         self._qpos0 = self.model.qpos0.copy()
         self._adr = self.scene.robot_qpos_adr
         self._coupling = self.robot.coupling
+        self._finger_geoms = {f: frozenset(int(g) for g in self.scene.robot_geom_ids
+                                           if self.geom_name(g) in (f"hand_f{f}_prox", f"hand_f{f}_dist"))
+                              for f in FINGERS}
 
     # ------------------------------------------------------------- basics
     def reset_noise(self, seed: int) -> None:
@@ -177,22 +185,28 @@ class TactileWorld:
         mujoco.mj_kinematics(self.model, self.data)
         mujoco.mj_collision(self.model, self.data)
 
-    def _events(self, q) -> tuple[bool, bool, frozenset]:
-        """(object contact, table contact, robot-robot geom pairs) at q."""
+    def _touching(self, q) -> tuple[np.ndarray, np.ndarray, frozenset]:
+        """(robot geoms touching the object, robot geoms touching the table, robot-robot
+        geom pairs) at q."""
         self._set(q)
         ncon = self.data.ncon
         if ncon == 0:
-            return False, False, frozenset()
+            return _NO_GEOMS, _NO_GEOMS, frozenset()
         # struct-of-arrays access: slicing data.contact builds ncon Python objects
         geom = np.asarray(self.data.contact.geom[:ncon])
         r = self._is_robot[geom]
         o = self._is_object[geom]
         t = geom == self._table
-        obj = bool(np.any((r[:, 0] & o[:, 1]) | (r[:, 1] & o[:, 0])))
-        table = bool(np.any((r[:, 0] & t[:, 1]) | (r[:, 1] & t[:, 0])))
+        obj = np.concatenate([geom[r[:, 0] & o[:, 1], 0], geom[r[:, 1] & o[:, 0], 1]])
+        table = np.concatenate([geom[r[:, 0] & t[:, 1], 0], geom[r[:, 1] & t[:, 0], 1]])
         both = r[:, 0] & r[:, 1]
         pairs = frozenset((int(min(a, b)), int(max(a, b))) for a, b in geom[both])
         return obj, table, pairs
+
+    def _events(self, q) -> tuple[bool, bool, frozenset]:
+        """(object contact, table contact, robot-robot geom pairs) at q."""
+        obj, table, pairs = self._touching(q)
+        return bool(len(obj)), bool(len(table)), pairs
 
     def contacts(self, q, *, noise: bool = True) -> Touches:
         """All robot contacts at configuration q.
@@ -302,13 +316,16 @@ class TactileWorld:
             reason = "self"
         else:
             reason = "end"
+        return self._result(c, reason, path, t_stop)
+
+    def _result(self, c: Touches, reason: str, path, time: float) -> PlayResult:
         path = np.asarray(path)
         return PlayResult(
             contact=reason == "object", reason=reason, points=c.points, normals=c.normals,
             true_points=c.true_points, true_normals=c.true_normals, geoms=c.geoms,
             geom_names=tuple(self.geom_name(g) for g in c.geoms),
             table_points=c.table_points, table_geoms=c.table_geoms,
-            step=len(path) - 1, time=float(t_stop), path=path, q=path[-1].copy())
+            step=len(path) - 1, time=float(time), path=path, q=path[-1].copy())
 
     def play(self, trajectory, *, substeps: int = 10, stop_on_table: bool = True
              ) -> PlayResult:
@@ -368,6 +385,86 @@ class TactileWorld:
         q = self.robot.check_q(q)
         return self._run(np.stack([q, self.closed_configuration(q)]), int(steps),
                          stop_on_table, True)
+
+    def finger_of(self, geom: int) -> int:
+        """The finger (1, 2, 3) whose proximal or distal link is ``geom``, else 0."""
+        return next((f for f, gs in self._finger_geoms.items() if int(geom) in gs), 0)
+
+    def close_each_finger(self, q, *, steps: int = 60, refine: int = 20,
+                          stop_on_table: bool = True) -> PlayResult:
+        """Guarded closing of every finger on its own, as a hand with tactile fingertips.
+
+        From q each finger's flexion entries (proximal and distal) move linearly to their
+        upper limits in ``steps`` steps, the arm, the spread and the fingers that already
+        touch the object held fixed. A finger stops at its own first object contact
+        (refined by ``refine`` halvings of the last step), before a step that would
+        make it touch the table (unless ``stop_on_table=False``) or another robot part
+        that it did not touch at q, or at its limit. Contacts made at q (e.g. the first
+        contact of :meth:`play`) are kept.
+
+        Args:
+            q: (n,) start configuration (e.g. ``play(...).q``).
+            steps: steps of each finger from q to closed (>= 1).
+            refine: bisection halvings at a finger's contact.
+            stop_on_table: as in :meth:`play`.
+
+        Returns:
+            PlayResult at the final configuration: every object contact there (any robot
+            geom, ``geom_names`` say which); ``path`` the closing motion (L, n), ``time``
+            the largest fraction of its closing motion a finger went (0..1); reason
+            'object' with any object contact, else 'self' or 'table' when a finger
+            stopped at one, else 'end'.
+
+        Raises:
+            ValueError: for q of the wrong shape, steps < 1 or refine < 0.
+        """
+        for name, v, low in (("steps", steps, 1), ("refine", refine, 0)):
+            if isinstance(v, bool) or not isinstance(v, (int, np.integer)) or v < low:
+                raise ValueError(f"{name} must be an int >= {low}, got {v!r}")
+        start = self.robot.check_q(q)
+        closed = self.closed_configuration(start)
+        layout = self.robot.layout
+        joints = {f: [layout.proximal(f), layout.distal(f)] for f in FINGERS}
+        obj, _, ignored = self._touching(start)
+        active = [f for f in FINGERS if not self._finger_geoms[f] & set(obj.tolist())]
+        blocked = set()
+        reached = dict.fromkeys(FINGERS, 0.0)
+
+        def at(qq, f, s):
+            out = qq.copy()
+            out[joints[f]] = start[joints[f]] + s * (closed[joints[f]] - start[joints[f]])
+            return out
+
+        def touches(qq, f):
+            return bool(self._finger_geoms[f] & set(self._touching(qq)[0].tolist()))
+
+        current, path = start.copy(), [start.copy()]
+        for k in range(1, steps + 1):
+            if not active:
+                break
+            s = k / steps
+            for f in list(active):
+                trial = at(current, f, s)
+                obj, table, pairs = self._touching(trial)
+                mine = self._finger_geoms[f]
+                if mine & set(obj.tolist()):
+                    lo, hi = (k - 1) / steps, s
+                    for _ in range(refine):
+                        mid = 0.5 * (lo + hi)
+                        lo, hi = (lo, mid) if touches(at(current, f, mid), f) else (mid, hi)
+                    current, reached[f] = at(current, f, hi), hi
+                    active.remove(f)
+                elif ((stop_on_table and mine & set(table.tolist()))
+                      or any(a in mine or b in mine for a, b in pairs - ignored)):
+                    blocked.add("table" if stop_on_table and mine & set(table.tolist()) else "self")
+                    active.remove(f)
+                else:
+                    current, reached[f] = trial, s
+            path.append(current.copy())
+        c = self.contacts(current)
+        reason = ("object" if len(c.geoms) else "self" if "self" in blocked
+                  else "table" if "table" in blocked else "end")
+        return self._result(c, reason, path, max(reached.values()))
 
     @staticmethod
     def retract(executed_path) -> np.ndarray:

@@ -1,17 +1,29 @@
 """Explorative grasp sequences (thesis Algorithm 2, 7.1): plan on the belief, play until
-contact, update the GPISP, retract; naive and uncertainty-aware controllers.
+contact, update the GPISP, retract; naive, uncertainty-aware and information-gain
+controllers.
 
 Notation: B environments run in lockstep, G grasps, n = 14 joints, N contacts.
 
 Per grasp and environment:
 
 1. plan a grasp on the current belief (:func:`gpjax_isp.optimisation.planning.planner.make_planner`,
-   batched with ``vmap`` over the B beliefs): the *naive* controller uses the grasp
-   task variables only, the *aware* one adds the fingertip variance task with target
-   Vmax = k(0, 0) (explore-grasp, thesis 6.2), read by default on the belief surface
-   under each tip (``PlannerConfig.variance_point``);
+   batched with ``vmap`` over the B beliefs): the *naive* controller keeps the candidate
+   of lowest grasp cost; the *aware* one (``aware_objective='constraint'``, the default)
+   the candidate whose fingertips rest on the most uncertain belief surface among those
+   within ``planner.selection_cost_factor`` (2) of the lowest cost, so the variance
+   cannot wreck the grasp; with ``aware_objective='weighted'`` it adds the fingertip
+   variance task with target Vmax = k(0, 0) to the grasp objective instead (the thesis'
+   explore-grasp, 6.2; in the committed 2026-12 study its grasps ended at a median
+   task cost of 2.26 against 0.12 for naive); the *infogain* controller keeps, within
+   the same cost constraint, the candidate whose fingertip contacts, fantasised on a
+   copy of the belief, would lower the variance on the belief surface most
+   (``PlannerConfig.selection``);
 2. play the trajectory in the simulator until any robot part touches the hidden
-   object; if nothing touched, close the fingers until contact or self-collision;
+   object; then (``all_fingers``, the default) every finger that does not touch yet
+   keeps closing on its own under guarded control until it touches or reaches its
+   limit (:meth:`~gpjax_isp.robot.tactile_world.TactileWorld.close_each_finger`), as a
+   hand with tactile fingertips would; without ``all_fingers`` (the thesis protocol:
+   the first contact only) the fingers close together only if nothing touched;
 3. every contact becomes a surface point with an outward normal; the GPISP is
    extended incrementally (:meth:`gpjax_isp.GPISP.add`, no refactorisation). With
    ``belief.free_space`` (an extension of Algorithm 2, which updates only on contact) a
@@ -52,7 +64,9 @@ from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
            "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
 
-CONTROLLERS = ("naive", "aware")
+CONTROLLERS = ("naive", "aware", "infogain")
+AWARE_OBJECTIVES = ("constraint", "weighted")
+FANTASY_ROWS = 3  # room for the fantasised fingertip contacts of the infogain controller
 F_SCORE_THRESHOLD = 0.005  # m, as touch-shape studies report it (Smith et al. 2021)
 AGREEMENT_SAMPLES = 4000  # visible true-surface points for Chamfer and F-score
 
@@ -63,7 +77,12 @@ class ExploreConfig:
 
     Attributes:
       grasps: G, number of grasps.
-      controller: 'naive' (no variance task) or 'aware' (explore: fingertip variance -> Vmax).
+      controller: 'naive', 'aware' or 'infogain' (module docstring).
+      aware_objective: 'constraint' (the aware candidate is chosen by variance within the
+        cost constraint) or 'weighted' (the thesis' fingertip variance task in the
+        objective).
+      all_fingers: after the first contact every finger closes until it touches (on by
+        default); False is the thesis protocol (first contact only).
       belief: GP belief and sensor noise. Width 3 cm (at a fixed 4 cm, wider than the
         3 cm radius of the small object, beliefs of small objects grew with contacts:
         mean eps 0.82 -> 1.30 over 20 grasps, 100-pair study; at a fixed 3 cm every
@@ -81,6 +100,8 @@ class ExploreConfig:
 
     grasps: int = 20
     controller: str = "aware"
+    aware_objective: str = "constraint"
+    all_fingers: bool = True
     belief: BeliefConfig = BeliefConfig(width=0.03, bias=0.04)
     max_contacts: int = 6
     measure_cells: int = 32
@@ -90,6 +111,12 @@ class ExploreConfig:
     def __post_init__(self):
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller must be one of {CONTROLLERS}, got {self.controller!r}")
+        if self.aware_objective not in AWARE_OBJECTIVES:
+            raise ValueError(f"aware_objective must be one of {AWARE_OBJECTIVES}, got {self.aware_objective!r}")
+        if not isinstance(self.all_fingers, bool):
+            raise ValueError(f"all_fingers must be a bool, got {self.all_fingers!r}")
+        if not isinstance(self.planner, PlannerConfig):
+            raise TypeError(f"planner must be a PlannerConfig, got {type(self.planner).__name__}")
         if not isinstance(self.belief, BeliefConfig):
             raise TypeError(f"belief must be a BeliefConfig, got {type(self.belief).__name__}")
         for name, low in (("grasps", 1), ("max_contacts", 1), ("measure_cells", 2), ("surface_samples", 1)):
@@ -97,8 +124,22 @@ class ExploreConfig:
 
     @property
     def capacity(self) -> int:
-        """C = 1 + G max_contacts (the initial contact, then at most max_contacts per grasp)."""
-        return 1 + self.grasps * self.max_contacts
+        """C = 1 + G max_contacts + 3 (the initial contact, at most max_contacts per grasp,
+        and room for the infogain controller's fantasised fingertip contacts)."""
+        return 1 + self.grasps * self.max_contacts + FANTASY_ROWS
+
+    @property
+    def weighted_variance(self) -> bool:
+        """Whether the planner gets the fingertip variance task (aware, 'weighted')."""
+        return self.controller == "aware" and self.aware_objective == "weighted"
+
+    def planner_config(self) -> PlannerConfig:
+        """The planner settings of the controller: ``planner`` with its ``selection`` set
+        ('cost' for naive and weighted aware, 'variance' for aware, 'information' for
+        infogain)."""
+        selection = {"naive": "cost", "aware": "cost" if self.weighted_variance else "variance",
+                     "infogain": "information"}[self.controller]
+        return dataclasses.replace(self.planner, selection=selection)
 
 
 class GraspRecord(NamedTuple):
@@ -117,6 +158,11 @@ class GraspRecord(NamedTuple):
     task_cost: float
     plan_status: int
     free_points: int = 0
+    fingers: int = 0  # distinct fingers touching the object at the end of the grasp
+    candidate_cost: float = float("nan")  # stage 1b cost of the chosen candidate
+    lowest_candidate_cost: float = float("nan")  # the lowest (what naive keeps on this belief)
+    score: float = float("nan")  # selection score of the chosen candidate (NaN for 'cost')
+    lowest_cost_score: float = float("nan")  # the score of the lowest-cost candidate
     width: float = float("nan")  # the belief's width after the grasp (m); refit every k grasps
     chamfer: float = float("nan")  # Chamfer distance of the visible belief surface to the object (m)
     f_score: float = float("nan")  # F-score at F_SCORE_THRESHOLD
@@ -286,6 +332,18 @@ def free_space_points(robot: Robot, model: GPISP, qs, limit: int):
     return c[keep], np.full(len(keep), r)
 
 
+def _chosen_candidates(plans, selection: str) -> list:
+    """Per sequence (candidate cost, lowest candidate cost, score, score of the lowest-cost
+    candidate) of a batch of plans; the scores NaN for the 'cost' selection."""
+    costs, scores = np.asarray(plans.candidate_costs), np.asarray(plans.candidate_scores)
+    out = []
+    for c, s, k in zip(costs, scores, np.asarray(plans.candidate_index)):
+        k, low = int(k), int(np.argmin(c))
+        sk, sl = (float("nan"), float("nan")) if selection == "cost" else (float(s[k]), float(s[low]))
+        out.append((float(c[k]), float(c[low]), sk, sl))
+    return out
+
+
 def _stack(models):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
 
@@ -293,8 +351,8 @@ def _stack(models):
 def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool):
     """``plan(beliefs, q0, key, variance_targets) -> GraspPlan`` with a leading (B,) axis:
     one ``vmap`` call, or (``batched=False``) B calls of the same compiled planner."""
-    single = make_planner(robot, config.planner)
-    aware = config.controller == "aware"
+    single = make_planner(robot, config.planner_config())
+    aware = config.weighted_variance
     vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
 
     def plan(batch, q0, key, vt):
@@ -312,6 +370,7 @@ class _Played(NamedTuple):
     model: GPISP
     contacts: int
     free_points: int
+    fingers: int
     reason: str
 
 
@@ -320,8 +379,11 @@ def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
     """Steps 2-4 of the module docstring: play (then close the fingers if nothing
     touched), add the contacts or the free-space values to the belief, retract."""
     played = world.play(trajectory)
-    reach_end = played.q
-    if not played.contact:
+    reach_end, reach_path = played.q, played.path
+    if config.all_fingers:
+        played = world.close_each_finger(played.q)
+        played = played._replace(path=np.concatenate([reach_path, played.path[1:]]))
+    elif not played.contact:
         played = world.close_fingers(played.q)
     n_new = n_free = 0
     if played.contact and len(played.points):
@@ -334,7 +396,8 @@ def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
             model = config.belief.add_free_space(model, pts, vals)
         n_free = len(pts)
     world.retract(played.path)
-    return _Played(model, n_new, n_free, played.reason)
+    fingers = len({world.finger_of(g) for g in played.geoms} - {0})
+    return _Played(model, n_new, n_free, fingers, played.reason)
 
 
 def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, robot: Robot | None = None,
@@ -387,17 +450,18 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
     metrics = measure(_stack(models))
     for i in range(b):
         eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
-        emit(i, 0, eps, omega, omega_p, 1, 1, "initial", 0.0, float("nan"), 0, 0, float(models[i].width),
-             chamfer, f_score)
+        emit(i, 0, eps, omega, omega_p, 1, 1, "initial", 0.0, float("nan"), 0, 0, 0, *[float("nan")] * 4,
+             float(models[i].width), chamfer, f_score)
     for g in range(1, config.grasps + 1):
         batch = _stack(models)
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
-              if config.controller == "aware" else None)
+              if config.weighted_variance else None)
         t0 = time.perf_counter()
         plans = jax.block_until_ready(planner(batch, q0, key, vt))
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
+        chosen = _chosen_candidates(plans, config.planner_config().selection)
         played = [_play_grasp(robot, worlds[i], models[i], trajs[i], config) for i in range(b)]
         models = [p.model for p in played]
         if config.belief.due(g):
@@ -407,7 +471,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
             totals[i] += p.contacts
             eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
             emit(i, g, eps, omega, omega_p, p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
-                 int(status[i]), p.free_points, float(models[i].width), chamfer, f_score)
+                 int(status[i]), p.free_points, p.fingers, *chosen[i], float(models[i].width), chamfer, f_score)
         if progress is not None:
             progress.update(b)
     return ExploreResult(records, models)

@@ -11,7 +11,15 @@ The planner samples K approach directions and, for all of them at once (``vmap``
     (z_palm = -a), fingers open, joint limits and the arm's collisions;
 1b. from it, optimises the full grasp criterion (all grasp task variables of
     :mod:`gpjax_isp.tasks.grasp`, optionally a fingertip variance task);
-1c. keeps the candidate of lowest task cost.
+1c. keeps the candidate of lowest task cost (``selection='cost'``), or, to explore
+    without wrecking the grasp, the candidate of highest score among those whose cost
+    is at most ``selection_cost_factor`` times the lowest (a constraint, not a weighted
+    sum): ``'variance'``, the mean belief-surface variance under the fingertips
+    (:func:`~gpjax_isp.tasks.variance.surface_variance_values`, over Vmax), or
+    ``'information'``, the mean variance reduction on the belief surface if the
+    candidate's fingertip contacts were observed
+    (:func:`~gpjax_isp.geometry.variance_field.fantasised_variance_reduction`; the belief
+    surface sampled where ``information_points`` rays from the centre leave it).
 
 Then (2) kinematic AICO from the start posture q_0 to it, the final posture as
 an end bias, collision and joint-limit TVs along the trajectory (with the margin
@@ -38,6 +46,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.model import GPISP
 from gpjax_isp.potentials import ScaledPotential, unwrap
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
@@ -55,7 +64,9 @@ __all__ = [
     "GraspPlan",
     "PlanStatus",
     "PlannerConfig",
+    "SELECTIONS",
     "approach_directions",
+    "candidate_scores",
     "effective_config",
     "grasp_collision_scale",
     "grasp_residual",
@@ -63,10 +74,12 @@ __all__ = [
     "make_planner",
     "plan_grasp",
     "potential_centre",
+    "select_candidate",
     "surface_point_along",
 ]
 
 VARIANCE_POINTS = ("tips", "surface")
+SELECTIONS = ("cost", "variance", "information")
 
 
 class PlanStatus(StatusCode):
@@ -115,6 +128,12 @@ class PlannerConfig:
         explore-grasp lifts the tips off the belief into free space, where v is largest:
         in a 12-pair CPU study 41 of 240 aware grasps touched nothing (4 naive), and
         without a contact the next plan repeats the grasp.
+      selection: how stage 1c picks the candidate: 'cost' (lowest task cost), 'variance'
+        or 'information' (highest score within ``selection_cost_factor`` of the lowest
+        cost; module docstring; both need a GPISP belief).
+      selection_cost_factor: the constraint of the score selections (>= 1).
+      information_points: rays (over the whole sphere) whose belief-surface points count
+        for 'information'.
       potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
         (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
         analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
@@ -140,6 +159,9 @@ class PlannerConfig:
     ray_length: float = 0.4
     variance_precision: float = 1.0
     variance_point: str = "surface"
+    selection: str = "cost"
+    selection_cost_factor: float = 2.0
+    information_points: int = 64
     potential_scale: float = 10.0
 
     def __post_init__(self):
@@ -151,6 +173,12 @@ class PlannerConfig:
             raise ValueError(f"n_random must be >= 0, got {self.n_random}")
         if self.mode not in tv.GRASP_MODES:
             raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
+        if self.selection not in SELECTIONS:
+            raise ValueError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
+        if not self.selection_cost_factor >= 1:
+            raise ValueError(f"selection_cost_factor must be >= 1, got {self.selection_cost_factor!r}")
+        if not isinstance(self.information_points, int) or self.information_points < 1:
+            raise ValueError(f"information_points must be a positive int, got {self.information_points!r}")
         if self.variance_point not in VARIANCE_POINTS:
             raise ValueError(f"variance_point must be one of {VARIANCE_POINTS}, got {self.variance_point!r}")
         if len(self.open_fingers) != 7:
@@ -172,6 +200,9 @@ class GraspPlan(NamedTuple):
       tv_costs: dict name -> () cost of each TV at the trajectory's end.
       candidate_costs: (K,) grasp task cost of every candidate posture (inf where failed).
       candidate_status: (K,) int32 PlanStatus of every candidate.
+      candidate_index: () int32 index of the chosen candidate (stage 1c).
+      candidate_scores: (K,) the selection score of every candidate (higher is preferred;
+        minus the cost for ``selection='cost'``, -inf where failed).
       candidate_postures: (K, n) the candidate postures.
       directions: (K, 3) the approach directions tried.
       pregrasp: (n,) the chosen candidate's pre-grasp posture.
@@ -189,6 +220,8 @@ class GraspPlan(NamedTuple):
     tv_costs: dict
     candidate_costs: jax.Array
     candidate_status: jax.Array
+    candidate_index: jax.Array
+    candidate_scores: jax.Array
     candidate_postures: jax.Array
     directions: jax.Array
     pregrasp: jax.Array
@@ -370,6 +403,50 @@ def _final_costs(robot, config, q, potential, variance_target):
     return jnp.dot(r, r), tv.tv_costs(tvs)
 
 
+def select_candidate(costs, scores, cost_factor: float) -> jax.Array:
+    """Stage 1c of the score selections: the index of the highest score among the
+    candidates whose cost is finite and at most ``cost_factor`` times the lowest; the
+    lowest cost where no such candidate has a finite score.
+
+    Args:
+      costs: (K,) task costs (inf where failed).
+      scores: (K,) scores (higher preferred).
+      cost_factor: >= 1.
+
+    Returns:
+      () int index.
+    """
+    low = jnp.argmin(costs)
+    ok = jnp.isfinite(costs) & (costs <= cost_factor * costs[low]) & jnp.isfinite(scores)
+    pick = jnp.argmax(jnp.where(ok, scores, -jnp.inf))
+    return jnp.where(jnp.any(ok), pick, low)
+
+
+def candidate_scores(robot: Robot, config: PlannerConfig, potential, postures, costs, centre) -> jax.Array:
+    """(K,) selection scores of the candidate postures (K, n): -cost ('cost'), the mean
+    surface variance under the tips over Vmax ('variance') or the fantasised variance
+    reduction on the belief surface over Vmax ('information'); -inf where the cost is not
+    finite (module docstring)."""
+    if config.selection == "cost":
+        return -costs
+    belief = unwrap(potential)
+    if not isinstance(belief, GPISP):
+        raise TypeError(f"selection {config.selection!r} needs a GPISP belief, got {type(belief).__name__}")
+    tips = jnp.asarray(robot.tip_index)
+    if config.selection == "variance":
+        def score(q):
+            return jnp.mean(surface_variance_values(robot, forward_kinematics(robot, q), belief))
+    else:
+        rays = approach_directions(config.information_points, min_elevation=-np.pi / 2).astype(centre.dtype)
+        surface = jax.vmap(lambda a: surface_point_along(belief, centre, a, config.ray_length))(rays)
+
+        def score(q):
+            x = forward_kinematics(robot, q).site_pos[tips]
+            return fantasised_variance_reduction(belief, x, surface)
+    s = jax.vmap(score)(postures) / belief.max_variance
+    return jnp.where(jnp.isfinite(costs), s, -jnp.inf)
+
+
 def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """Builds a jitted planner ``fn(potential, q0, key, variance_target) -> GraspPlan``.
 
@@ -425,7 +502,9 @@ def _build_planner(robot: Robot, config: PlannerConfig):
             return pre.q, grasp.q, jnp.where(failed, jnp.inf, cost), _plan_status(failed, grasp.status)
 
         pre_q, cand_q, cand_cost, cand_status = jax.vmap(candidate)(dirs)
-        best = jnp.argmin(cand_cost)
+        scores = candidate_scores(robot, config, potential, cand_q, cand_cost, centre)
+        best = (jnp.argmin(cand_cost) if config.selection == "cost"
+                else select_candidate(cand_cost, scores, config.selection_cost_factor))
         q_goal = cand_q[best]
         w = jnp.full((n,), config.transition_metric, q0.dtype)
         task = lambda t, q: traj_r(q, (potential, variance_target, t))  # noqa: E731
@@ -447,7 +526,8 @@ def _build_planner(robot: Robot, config: PlannerConfig):
         return GraspPlan(
             trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
             total_cost=res.cost, tv_costs=costs,
-            candidate_costs=cand_cost, candidate_status=cand_status, candidate_postures=cand_q,
+            candidate_costs=cand_cost, candidate_status=cand_status, candidate_scores=scores,
+            candidate_index=best.astype(jnp.int32), candidate_postures=cand_q,
             directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history, status=status,
         )
 

@@ -11,7 +11,8 @@ import pytest
 
 from gpjax_isp import GPISP, posterior
 from gpjax_isp.geometry.projection import PROJECTION_EPS
-from gpjax_isp.geometry.variance_field import (explore_mask, surface_projection, surface_variance,
+from gpjax_isp.geometry.variance_field import (explore_mask, fantasised_contacts, fantasised_variance_reduction,
+                                               surface_projection, surface_variance,
                                                tangential_variance_gradient, variance_gradient_parts,
                                                variance_targets)
 
@@ -140,3 +141,35 @@ def test_targets_without_a_robot(model):
     np.testing.assert_allclose(explore_mask("exploit", 2), [0.0, 0.0])
     with pytest.raises(ValueError, match="unknown variance mode"):
         explore_mask("explroe")
+
+
+def test_fantasised_variance_reduction_equals_a_refit():
+    """I(x) is the variance the fantasised contacts leave, exactly as a fit on the data and
+    the fantasy; touches on the unseen -y side teach more than on the seen +y side; it
+    batches under vmap; without room in the belief it is 0."""
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(14, 3))
+    u[:, 1] = np.abs(u[:, 1])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pts, nrm = CENTRE + RADIUS * u, u
+    model = GPISP.fit(pts, nrm, width=0.04, bias=0.04, capacity=20)
+    x = CENTRE + np.array([[0.0, -1.2, 0.0], [0.0, -1.0, 0.5], [0.7, -0.9, 0.0]]) * RADIUS
+    evals = CENTRE + RADIUS * np.array([[0, -1, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1.0]])
+    gain = float(jax.jit(fantasised_variance_reduction)(model, x, evals))
+    p, n, w = fantasised_contacts(model, x)
+    # at full weight the fantasy is plain contacts with the model's default noises
+    refit = GPISP.fit(np.vstack([pts, p]), np.vstack([nrm, n]), width=0.04, bias=0.04,
+                      point_noise=np.concatenate([np.full(14, float(model.default_point_noise)),
+                                                  float(model.default_point_noise) / np.maximum(w, 1e-6)]),
+                      normal_noise=np.concatenate([np.full(14, float(model.default_normal_noise)),
+                                                   float(model.default_normal_noise) / np.maximum(w, 1e-6)]))
+    expected = np.mean(np.asarray(model.variance(evals)) - np.asarray(refit.variance(evals)))
+    np.testing.assert_allclose(gain, expected, rtol=1e-8, atol=1e-14)
+    assert gain > 0 and np.all(np.asarray(w) > 0.5)
+    np.testing.assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-9)
+    seen = x * np.array([1.0, -1.0, 1.0]) + CENTRE * np.array([0.0, 2.0, 0.0])
+    batch = jax.vmap(fantasised_variance_reduction, in_axes=(None, 0, None))(model, np.stack([x, seen]), evals)
+    np.testing.assert_allclose(batch[0], gain, rtol=1e-10)
+    assert batch[0] > batch[1] > 0
+    full = GPISP.fit(pts, nrm, width=0.04, bias=0.04, capacity=15)
+    assert float(fantasised_variance_reduction(full, x, evals)) == 0.0

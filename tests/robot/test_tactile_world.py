@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp.robot.model import load_robot
-from gpjax_isp.robot.environment import KINDS, make_environment
+from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, make_environment, sample_environment, sample_object_surface
 from gpjax_isp.robot.tactile_world import PlayResult, TactileWorld, Touches
 
 SURFACE_TOL = 2e-3      # m, contact point to the true surface, no noise
@@ -167,6 +167,55 @@ def test_close_fingers(robot, down):
     assert 0 < res.time < 1
     with pytest.raises(ValueError, match="steps"):
         world.close_fingers(robot.q_home, steps=0)
+
+
+@pytest.mark.parametrize("kind", HELD_OUT_KINDS)
+def test_held_out_objects_are_touched_on_their_true_surface(robot, down, kind):
+    """The held-out primitive unions (cup, bottle, L-block, torus, blob): the palm moving
+    down meets each at a contact on the union's true surface, and surface samples lie
+    on it with the union's outward normals (no shared internal faces)."""
+    env = make_environment(kind, (0.56, 0.01), 0.3, robot=robot)
+    res = TactileWorld(env, robot=robot).play(down, substeps=5)
+    assert res.contact and len(res.true_points) >= 1
+    assert np.max(np.abs(env.signed_distance(res.true_points))) < SURFACE_TOL
+    drawn = sample_environment(11, kind, robot=robot)
+    pts, nrm = sample_object_surface(drawn, 400, 0, robot=robot)
+    assert np.max(np.abs(drawn.signed_distance(pts))) < 1e-6
+    assert np.min(np.sum(drawn.outward_normal(pts) * nrm, 1)) > 0.99
+    lo, hi = drawn.bounds()
+    assert np.all(pts >= lo - 1e-9) and np.all(pts <= hi + 1e-9)
+
+
+def test_close_each_finger(robot):
+    """Each finger closes on its own until it touches: around the small cylinder every
+    finger ends on the true surface, the first finger's contact is kept, nothing but
+    finger flexion moves, and a finger that touches nothing reaches its limit."""
+    env = make_environment("small", (0.5575, 0.0), np.pi / 2, robot=robot)
+    world = TactileWorld(env, robot=robot)
+    q_open = robot.q_home.copy()
+    q_open[[robot.layout.proximal(f) for f in (1, 2, 3)]] = -0.7
+    q_open[[robot.layout.distal(f) for f in (1, 2, 3)]] = 0.3
+    first = world.play(move_palm(robot, q_open, (0.0, 0.0, -0.14)), substeps=5)
+    together = world.close_fingers(first.q, steps=60)
+    each = world.close_each_finger(together.q, steps=60)
+    assert each.contact and each.reason == "object"
+    fingers = {world.finger_of(g) for g in each.geoms}
+    assert fingers == {1, 2, 3}, each.geom_names
+    assert {world.finger_of(g) for g in together.geoms} <= fingers   # first contacts kept
+    assert np.max(np.abs(env.signed_distance(each.true_points))) < SURFACE_TOL
+    flexion = robot.layout.flexion
+    np.testing.assert_array_equal(each.q[:flexion.start], together.q[:flexion.start])
+    assert np.all(each.q[flexion] >= together.q[flexion] - 1e-12)
+    assert each.path.shape[1] == robot.n and 0 < each.time <= 1
+    assert world.finger_of(world.scene.table_geom_id) == 0
+    # far from the object: no contact; every finger stops at its limit or at another
+    far = make_environment("lengthy", (0.45, -0.3), 0.0, robot=robot)
+    res = TactileWorld(far, robot=robot).close_each_finger(robot.q_home, steps=20)
+    assert not res.contact and res.reason in ("self", "end")
+    with pytest.raises(ValueError, match="steps"):
+        world.close_each_finger(robot.q_home, steps=0)
+    with pytest.raises(ValueError, match="refine"):
+        world.close_each_finger(robot.q_home, refine=-1)
 
 
 def test_noise_and_determinism(robot, down):

@@ -21,6 +21,12 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     assert widths[0] == widths[1] == pytest.approx(0.03)
     assert np.isfinite(widths[2]) and 0.0 < widths[2] < 1.0
     assert int(rows[-1]["total_contacts"]) >= 1
+    # every finger's contact: a grasp that touched reports how many fingers did
+    assert all(int(r["fingers"]) <= int(r["contacts"]) for r in rows[1:])
+    # the aware choice keeps the grasp: its candidate within 2x of the lowest cost
+    for r in rows[1:]:
+        assert float(r["candidate_cost"]) <= 2 * float(r["lowest_candidate_cost"]) + 1e-12
+        assert float(r["score"]) >= float(r["lowest_cost_score"])
     for r in rows:
         assert np.isfinite(float(r["eps"])) and float(r["omega"]) > 0
     # contacts make the belief more certain on the true surface
@@ -35,12 +41,21 @@ def test_config_checks_and_its_own_belief_defaults():
     from gpjax_isp.optimisation.exploration.belief import BeliefConfig
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig
 
+    from gpjax_isp.optimisation.exploration.grasp_sequences import CONTROLLERS
+
+    assert cli.EXPLORE_CONTROLLERS == CONTROLLERS
     cfg = ExploreConfig(grasps=3, max_contacts=4)
-    assert cfg.capacity == 13
+    assert cfg.capacity == 16 and cfg.all_fingers            # 1 + 3 x 4 + 3 fantasy rows
+    assert [ExploreConfig(controller=c).planner_config().selection for c in CONTROLLERS] == [
+        "cost", "variance", "information"]
+    weighted = ExploreConfig(aware_objective="weighted")
+    assert weighted.weighted_variance and weighted.planner_config().selection == "cost"
+    assert not ExploreConfig(controller="naive", aware_objective="weighted").weighted_variance
     assert (cfg.belief.width, cfg.belief.bias) == (0.03, 0.04)  # the fingertip explorer's differ
     assert cfg.belief.free_space and cfg.measure_cells == 32
     for kwargs, name in (({"controller": "greedy"}, "controller"), ({"grasps": 0}, "grasps"),
-                         ({"max_contacts": 0}, "max_contacts"), ({"measure_cells": 1.5}, "measure_cells")):
+                         ({"max_contacts": 0}, "max_contacts"), ({"measure_cells": 1.5}, "measure_cells"),
+                         ({"aware_objective": "sum"}, "aware_objective"), ({"all_fingers": 1}, "all_fingers")):
         with pytest.raises(ValueError, match=name):
             ExploreConfig(**kwargs)
     with pytest.raises(TypeError, match="belief"):

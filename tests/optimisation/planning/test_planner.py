@@ -193,3 +193,52 @@ def test_explore_grasp_touches_more_uncertain_surface_than_an_exploit_grasp(robo
         assert float(jnp.max(jnp.abs(belief.mean(tips)))) < 0.01, name
         out[name] = float(jnp.mean(surface_variance(belief, tips))) / vmax
     assert out["explore"] > 1.5 * out["exploit"] and out["explore"] > out["exploit"] + 0.05, out
+
+
+def test_select_candidate_is_a_constraint_not_a_weighted_sum():
+    costs = jnp.asarray([0.10, 0.15, 0.30, jnp.inf, 0.19])
+    scores = jnp.asarray([0.0, 0.2, 5.0, 9.0, 0.5])
+    # 0.30 and the failed candidate are out (beyond 2 x 0.10), the best score within wins
+    assert int(P.select_candidate(costs, scores, 2.0)) == 4
+    assert int(P.select_candidate(costs, scores, 1.0)) == 0
+    assert int(P.select_candidate(costs, scores, 3.0)) == 2
+    nan_scores = jnp.full(5, jnp.nan)
+    assert int(P.select_candidate(costs, nan_scores, 2.0)) == 0   # no usable score: lowest cost
+    batch = jax.vmap(P.select_candidate, in_axes=(0, 0, None))(jnp.stack([costs, costs[::-1]]),
+                                                               jnp.stack([scores, scores[::-1]]), 2.0)
+    np.testing.assert_array_equal(batch, [4, 0])
+    with pytest.raises(ValueError, match="selection"):
+        P.PlannerConfig(selection="random")
+    with pytest.raises(ValueError, match="selection_cost_factor"):
+        P.PlannerConfig(selection_cost_factor=0.5)
+
+
+def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
+    """Two hand postures over a half-observed dome: the one whose tips sit over its unseen
+    side scores higher by variance and by fantasised information; failed candidates
+    score -inf; 'cost' scores are minus the costs. No planner is compiled."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.robot.kinematics import forward_kinematics
+
+    q = np.asarray(robot.q_home, float)
+    tips = np.asarray(forward_kinematics(robot, jnp.asarray(q)).site_pos)[np.asarray(robot.tip_index)]
+    centre = tips.mean(0) - np.array([0.0, 0.0, 0.05])
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(20, 3))
+    u[:, 1] = np.abs(u[:, 1])                  # only +y of the sphere seen
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    costs = jnp.asarray([0.1, 0.1, jnp.inf])
+    out = {}
+    for side in (1.0, -1.0):                   # sphere shifted to +y (tips over its unseen -y side) / -y
+        belief = GPISP.fit(centre + np.array([0.0, side * 0.04, 0.0]) + 0.05 * u, u,
+                           width=0.03, bias=0.04, capacity=32)
+        postures = jnp.stack([jnp.asarray(q)] * 3)
+        for selection in ("variance", "information"):
+            cfg = dataclasses.replace(planner_config, selection=selection, information_points=16)
+            s = np.asarray(jax.jit(lambda b, p, c: P.candidate_scores(robot, cfg, b, p, c, jnp.asarray(centre)))(
+                belief, postures, costs))
+            assert s[2] == -np.inf and np.all(np.isfinite(s[:2])) and s[0] >= 0
+            out[selection, side] = s[0]
+    for selection in ("variance", "information"):
+        assert out[selection, 1.0] > 2 * out[selection, -1.0], out
+    np.testing.assert_array_equal(P.candidate_scores(robot, planner_config, None, None, costs, None), -costs)

@@ -1,20 +1,27 @@
-"""The naive vs uncertainty-aware exploration study (thesis 7.1.4, fig. 7.4).
+"""The exploration study (thesis 7.1.4, fig. 7.4): naive, uncertainty-aware and
+information-gain controllers on paired runs over the thesis kinds and held-out objects.
 
-N paired runs: the same hidden object, pose and initial contact for both
-controllers, G grasps each. Runs are batched across environments (one ``vmap``
-planner call per grasp for a whole batch) and every finished grasp is appended to
-a JSONL file, so an interrupted study resumes where it stopped.
+Run r is object kind ``STUDY_KINDS[r % 8]`` (small, lengthy, big, then the held-out cup,
+bottle, L-block, torus, blob) drawn with seed ``seed0 + r``; every controller sees the same
+object, pose and initial contact. The committed study uses ``--seed0 100000``, far from
+the seeds the controllers were developed on (< 1000). Runs are batched across environments
+(one ``vmap`` planner call per grasp for a whole batch; on the CPU one after another) and
+every grasp is appended to a JSONL file as it ends, so an interrupted study resumes: a
+sequence cut short is rerun and its later records win, a last line cut mid-write is
+skipped.
 
 Usage:
-  python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 8] [--out DIR]
-  python -m benchmarks.explore_study --out DIR --summarise naive.json aware.json
-The second form runs nothing: it summarises a JSONL that runs of one controller each
-(e.g. one per device call, ``--controllers naive``) appended to, keeping their
-summaries' devices and times.
-Writes ``explore_study.jsonl`` (records), ``explore_study.json`` (summary with the
-thesis's claims beside ours and Wilcoxon tests at grasp 10 and 20) and
-``explore_study.png`` (mean eps and omega per grasp with standard errors, and the
-paired differences) and ``claims.md`` into ``benchmarks/results/explore_study/`` (or DIR).
+  python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 100] [--out DIR]
+      [--controllers naive aware infogain] [--runs A B] [--jsonl NAME] [--first-contact-only]
+  python -m benchmarks.explore_study --out DIR --summarise [SOURCES.json ...]
+The second form runs nothing: it summarises ``explore_study.jsonl`` (and any
+``explore_study_part*.jsonl`` beside it, written by processes that split the runs with
+``--runs`` / ``--jsonl``), keeping the given run summaries' devices and times.
+Writes into ``benchmarks/results/explore_study/`` (or DIR): ``explore_study.jsonl``
+(records: run, controller, grasp, kind, eps, omega, contacts, fingers, Chamfer, F-score,
+costs), ``explore_study.json`` (curves, paired Wilcoxon tests, per-kind tables, contacts
+per grasp, task costs, the claims and targets), ``claims.md``, ``explore_study.png``
+(thesis kinds, fig. 7.4), ``explore_study_kinds.png`` (every kind) and ``tradeoff.png``.
 """
 
 from __future__ import annotations
@@ -25,241 +32,388 @@ import json
 import time
 from pathlib import Path
 
-
 from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp.robot.environment import KINDS, sample_environment  # noqa: E402
-from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, explore_sequences  # noqa: E402
+from gpjax_isp.io.files import save_figure  # noqa: E402
+
+from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment  # noqa: E402
+from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, ExploreConfig,  # noqa: E402
+                                                                 explore_sequences)
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 
-CLAIMS = [
-    "error curves agree for the first 4-5 grasps",
-    "aware after 10 grasps beats naive after 20 (eps)",
-    "aware omega after 6-7 grasps equals naive omega after 20",
-    "eps does not fall below about 0.2 (the table hides the underside)",
-]
+STUDY_KINDS = KINDS + HELD_OUT_KINDS
+METRICS = ("eps", "omega", "chamfer", "f_score", "contacts", "fingers")
+COLOURS = {"naive": "tab:orange", "aware": "tab:blue", "infogain": "tab:green"}
 
 
-def load_done(path: Path):
+def kind_of(run: int) -> str:
+    return STUDY_KINDS[run % len(STUDY_KINDS)]
+
+
+def load_records(paths) -> dict:
+    """{(run, controller): {grasp: record}} from JSONL files; later lines win, a line that
+    does not parse (a write cut by a kill) is skipped."""
     done = {}
-    if path.exists():
-        for line in path.read_text().splitlines():
-            if line.strip():
+    for path in paths:
+        if not Path(path).exists():
+            continue
+        for line in Path(path).read_text().splitlines():
+            try:
                 r = json.loads(line)
-                # a rerun of an interrupted sequence writes its grasps again: keep the last
-                done.setdefault((r["run"], r["controller"]), {})[r["grasp"]] = r
+            except json.JSONDecodeError:
+                continue
+            done.setdefault((r["run"], r["controller"]), {})[r["grasp"]] = r
     return done
 
 
-def run_study(pairs, grasps, batch, out_dir: Path, directions, horizon, seed0=0,
-              controllers=("naive", "aware"), time_limit=None, width=None, bias=None,
-              variance_precision=None, variance_point=None):
-    """Runs the missing sequences in batches; with ``time_limit`` (s) no new batch starts
-    once the time a batch took so far would overrun it."""
+def study_files(out: Path) -> list:
+    return [out / "explore_study.jsonl"] + sorted(out.glob("explore_study_part*.jsonl"))
+
+
+def run_study(args) -> dict:
+    """Runs the missing sequences of ``args.runs`` in batches; returns wall seconds per
+    controller. No new batch starts once the longest batch so far would overrun
+    ``args.time_limit``."""
     from tqdm import tqdm
 
-    jsonl = out_dir / "explore_study.jsonl"
-    done = load_done(jsonl)
-    extra = {k: v for k, v in (("variance_precision", variance_precision), ("variance_point", variance_point))
-             if v is not None}
-    planner = PlannerConfig(n_directions=directions, horizon=horizon, **extra)
-    timings = {}
-    start_time = time.perf_counter()
-    for controller in controllers:
-        gp = {k: v for k, v in (("width", width), ("bias", bias)) if v is not None}
-        belief = dataclasses.replace(ExploreConfig().belief, **gp)
-        cfg = ExploreConfig(grasps=grasps, controller=controller, planner=planner, belief=belief)
-        todo = [r for r in range(pairs) if len(done.get((r, controller), {})) < grasps + 1]
-        t0 = time.perf_counter()
-        with tqdm(total=len(todo) * grasps, desc=controller) as bar:
-            longest = 0.0
-            for start in range(0, len(todo), batch):
-                elapsed = time.perf_counter() - start_time
-                if time_limit is not None and elapsed + longest > time_limit:
+    jsonl = args.out / args.jsonl
+    done = load_records(study_files(args.out))
+    planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
+    belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every)
+    timings, start_time = {}, time.perf_counter()
+    first, last = args.runs if args.runs else (0, args.pairs)
+    for controller in args.controllers:
+        cfg = ExploreConfig(grasps=args.grasps, controller=controller, planner=planner, belief=belief,
+                            all_fingers=not args.first_contact_only)
+        todo = [r for r in range(first, last) if len(done.get((r, controller), {})) < args.grasps + 1]
+        t0, longest = time.perf_counter(), 0.0
+        with tqdm(total=len(todo) * args.grasps, desc=controller) as bar:
+            for start in range(0, len(todo), args.batch):
+                if args.time_limit is not None and time.perf_counter() - start_time + longest > args.time_limit:
                     print(f"time limit: stopping {controller} after {start} of {len(todo)} runs", flush=True)
                     break
                 t_batch = time.perf_counter()
-                runs = todo[start:start + batch]
-                envs = [sample_environment(seed0 + r, KINDS[r % len(KINDS)]) for r in runs]
+                runs = todo[start:start + args.batch]
+                envs = [sample_environment(args.seed0 + r, kind_of(r)) for r in runs]
 
-                def append(rec, model, i):
+                def append(rec, model, i, runs=runs):
                     with jsonl.open("a") as f:
-                        f.write(json.dumps(rec._asdict()) + "\n")
+                        f.write(json.dumps(rec._asdict() | {"kind": kind_of(runs[i])}) + "\n")
 
-                explore_sequences(envs, cfg, seeds=[seed0 + r for r in runs], run_ids=runs,
+                explore_sequences(envs, cfg, seeds=[args.seed0 + r for r in runs], run_ids=runs,
                                   on_grasp=append, progress=bar)
                 longest = max(longest, time.perf_counter() - t_batch)
         timings[controller] = time.perf_counter() - t0
     return timings
 
 
-def summarise(jsonl: Path, grasps: int):
-    from scipy.stats import wilcoxon
+def run_parallel(args) -> dict:
+    """Runs the study as ``args.processes`` processes per controller, each a share of the
+    runs appending to its own ``explore_study_part*.jsonl`` (on one accelerator they
+    share it, and the host work of playing grasps and meshing beliefs runs on as many
+    cores); returns the wall seconds of the whole."""
+    import os
+    import subprocess
+    import sys
 
-    done = load_done(jsonl)
-    runs = sorted({r for (r, c) in done if len(done[(r, c)]) >= grasps + 1
-                   and len(done.get((r, "naive" if c == "aware" else "aware"), {})) >= grasps + 1})
+    first, last = args.runs if args.runs else (0, args.pairs)
+    bounds = np.linspace(first, last, args.processes + 1).round().astype(int)
+    keep = ["--pairs", str(args.pairs), "--grasps", str(args.grasps), "--batch", str(args.batch),
+            "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
+            "--out", str(args.out), "--refit-every", str(args.refit_every)]
+    keep += ["--first-contact-only"] if args.first_contact_only else []
+    keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
+    env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
+    logs = args.out / "logs"
+    logs.mkdir(exist_ok=True)
+    t0, procs = time.perf_counter(), []
+    for c in args.controllers:
+        for k in range(args.processes):
+            name = f"explore_study_part_{c}_{k}"
+            cmd = [sys.executable, "-m", "benchmarks.explore_study", *keep, "--controllers", c,
+                   "--runs", str(bounds[k]), str(bounds[k + 1]), "--jsonl", f"{name}.jsonl"]
+            procs.append(subprocess.Popen(cmd, env=env, stdout=(logs / f"{name}.log").open("w"),
+                                          stderr=subprocess.STDOUT))
+    codes = [p.wait() for p in procs]
+    if any(codes):
+        print(f"some processes failed: exit codes {codes} (logs in {logs})", flush=True)
+    return {"parallel_wall_s": time.perf_counter() - t0, "processes": len(procs)}
+
+
+def arrays(done, grasps):
+    """(runs, {(controller, metric): (P, G + 1)}) over the runs complete for every
+    controller present."""
+    controllers = [c for c in CONTROLLERS if any(k[1] == c for k in done)]
+    runs = sorted({r for (r, _) in done
+                   if all(len(done.get((r, c), {})) >= grasps + 1 for c in controllers)})
     arr = {}
-    for c in ("naive", "aware"):
-        for key in ("eps", "omega", "omega_prime"):
+    for c in controllers:
+        for key in METRICS + ("task_cost", "candidate_cost", "lowest_candidate_cost"):
             m = np.full((len(runs), grasps + 1), np.nan)
             for i, r in enumerate(runs):
-                for gi, rec in done[(r, c)].items():
-                    if gi <= grasps:
-                        m[i, gi] = rec[key]
+                for g, rec in done[(r, c)].items():
+                    if g <= grasps and rec.get(key) is not None:
+                        m[i, g] = rec[key]
             arr[(c, key)] = m
-    out = {"pairs": len(runs), "grasps": grasps, "claims": CLAIMS, "curves": {}}
+    return runs, controllers, arr
+
+
+def paired(a, b):
+    from scipy.stats import wilcoxon
+
+    d = a - b
+    d = d[np.isfinite(d)]
+    if len(d) < 6 or not np.any(d != 0):
+        return None
+    return {"median": float(np.median(d)), "wilcoxon_p": float(wilcoxon(d).pvalue), "pairs": int(len(d))}
+
+
+def summarise(done, grasps, seed0=None) -> tuple[dict, list, dict]:
+    runs, controllers, arr = arrays(done, grasps)
+    kinds = np.asarray([kind_of(r) for r in runs])
+    thesis = np.isin(kinds, KINDS)
+    out = {"pairs": len(runs), "grasps": grasps, "controllers": controllers, "seed0": seed0,
+           "kinds": {k: int(np.sum(kinds == k)) for k in STUDY_KINDS}, "curves": {}, "tests": {}}
     for (c, key), m in arr.items():
-        out["curves"][f"{c}_{key}_mean"] = np.nanmean(m, 0).tolist()
-        out["curves"][f"{c}_{key}_sem"] = (np.nanstd(m, 0) / np.sqrt(max(len(runs), 1))).tolist()
-    tests = {}
-    for g in (5, 10, 20):
-        if g <= grasps and len(runs) >= 6:
-            for key in ("eps", "omega"):
-                d = arr[("aware", key)][:, g] - arr[("naive", key)][:, g]
-                d = d[np.isfinite(d)]
-                if len(d) >= 6 and np.any(d != 0):
-                    tests[f"{key}_grasp{g}"] = {"median_aware_minus_naive": float(np.median(d)),
-                                                "wilcoxon_p": float(wilcoxon(d).pvalue)}
-    out["paired_tests"] = tests
-    if grasps >= 10:
-        ours = {
-            "eps_aware_at_10": float(np.nanmean(arr[("aware", "eps")][:, 10])),
-            "eps_naive_at_last": float(np.nanmean(arr[("naive", "eps")][:, -1])),
-            "omega_naive_at_last": float(np.nanmean(arr[("naive", "omega")][:, -1])),
-            "omega_aware_curve": np.nanmean(arr[("aware", "omega")], 0).tolist(),
-            "eps_min_aware": float(np.nanmin(np.nanmean(arr[("aware", "eps")], 0))),
-        }
-        for key in ("eps", "omega"):
-            target = np.nanmean(arr[("naive", key)][:, -1])
-            below = np.flatnonzero(np.nanmean(arr[("aware", key)], 0) <= target)
-            ours[f"aware_grasp_reaching_naive_final_{key}"] = int(below[0]) if len(below) else None
-        out["ours"] = ours
+        if key in ("eps", "omega", "chamfer", "f_score"):
+            for name, rows in (("thesis", thesis), ("all", np.ones(len(runs), bool))):
+                out["curves"][f"{name}_{c}_{key}_mean"] = np.nanmean(m[rows], 0).tolist() if rows.any() else []
+    g10, g7 = min(10, grasps), min(7, grasps)
+    for name, rows in (("thesis", thesis), ("held_out", ~thesis), ("all", np.ones(len(runs), bool))):
+        if not rows.any():
+            continue
+        t = {}
+        get = lambda c, key, g: arr[(c, key)][rows, g]  # noqa: E731
+        for a, b in (("aware", "naive"), ("infogain", "naive"), ("infogain", "aware")):
+            if a in controllers and b in controllers:
+                for key in ("eps", "omega", "chamfer"):
+                    for g in sorted({min(5, grasps), g10, grasps}):
+                        t[f"{key}_{a}{g}_minus_{b}{g}"] = paired(get(a, key, g), get(b, key, g))
+        if "aware" in controllers and "naive" in controllers:
+            t["eps_aware10_minus_naive20"] = paired(get("aware", "eps", g10), get("naive", "eps", grasps))
+            t["omega_aware7_minus_naive20"] = paired(get("aware", "omega", g7), get("naive", "omega", grasps))
+        if "infogain" in controllers and "naive" in controllers:
+            t["eps_infogain10_minus_naive20"] = paired(get("infogain", "eps", g10), get("naive", "eps", grasps))
+        out["tests"][name] = t
     out["per_kind"] = {}
-    for k, kind in enumerate(KINDS):
-        rows = np.asarray([r % len(KINDS) == k for r in runs], bool)
-        out["per_kind"][kind] = {
-            f"{c}_{key}_mean": np.nanmean(arr[(c, key)][rows], 0)[[0, min(5, grasps), min(10, grasps), grasps]].tolist()
-            for c in ("naive", "aware") for key in ("eps", "omega")} | {"pairs": int(rows.sum()),
-                                                                          "grasps_listed": [0, 5, 10, grasps]}
-    out["outcomes"] = {c: {} for c in ("naive", "aware")}
+    listed = sorted({0, min(5, grasps), g10, grasps})
+    for kind in STUDY_KINDS:
+        rows = kinds == kind
+        if rows.any():
+            out["per_kind"][kind] = {"pairs": int(rows.sum()), "grasps_listed": listed} | {
+                f"{c}_{key}_mean": np.nanmean(arr[(c, key)][rows], 0)[listed].tolist()
+                for c in controllers for key in ("eps", "omega", "chamfer", "f_score")} | {
+                f"{c}_contacts_per_grasp": float(np.nanmean(arr[(c, "contacts")][rows, 1:]))
+                for c in controllers}
+    out["grasps_summary"] = {}
+    for c in controllers:
+        contacts = arr[(c, "contacts")][:, 1:]
+        ratio = arr[(c, "candidate_cost")][:, 1:] / arr[(c, "lowest_candidate_cost")][:, 1:]
+        out["grasps_summary"][c] = {
+            "contacts_per_grasp_mean": float(np.nanmean(contacts)),
+            "contacts_histogram": {int(k): int(np.sum(contacts == k)) for k in np.unique(contacts[np.isfinite(contacts)])},
+            "fingers_per_grasp_mean": float(np.nanmean(arr[(c, "fingers")][:, 1:])),
+            "task_cost_median": float(np.nanmedian(arr[(c, "task_cost")][:, 1:])),
+            "candidate_cost_median": float(np.nanmedian(arr[(c, "candidate_cost")][:, 1:])),
+            "lowest_candidate_cost_median": float(np.nanmedian(arr[(c, "lowest_candidate_cost")][:, 1:])),
+            "candidate_cost_ratio_median": float(np.nanmedian(ratio)),
+        }
+    out["outcomes"] = {c: {} for c in controllers}
     for (r, c), recs in done.items():
-        if r in runs:
+        if r in set(runs) and c in controllers:
             for g, rec in recs.items():
                 if 0 < g <= grasps:
                     o = out["outcomes"][c]
                     o[rec["reason"]] = o.get(rec["reason"], 0) + 1
-                    o["free_points"] = o.get("free_points", 0) + rec.get("free_points", 0)
-    return out, arr
+    out["targets"] = targets(out, arr, thesis, grasps)
+    return out, runs, arr
+
+
+def targets(out, arr, thesis, grasps) -> list:
+    """The study's targets (the exploration issue) with this study's numbers."""
+    rows = []
+    t = out["tests"].get("thesis", {})
+
+    def add(name, value, ok):
+        rows.append({"target": name, "value": value, "met": bool(ok)})
+
+    if "aware" in out["controllers"] and thesis.any():
+        final = arr[("aware", "eps")][thesis, grasps]
+        add("aware mean eps at the last grasp <= 0.35 (thesis kinds)", float(np.nanmean(final)),
+            np.nanmean(final) <= 0.35)
+        kinds_mean = {k: v["aware_eps_mean"][-1] for k, v in out["per_kind"].items() if k in KINDS}
+        add("each thesis kind's aware mean eps < 0.5", kinds_mean, all(v < 0.5 for v in kinds_mean.values()))
+    for key, name in (("eps_aware10_minus_naive20", "aware@10 vs naive@20 eps: paired median <= 0, p <= 0.05"),
+                      ("omega_aware7_minus_naive20", "aware@7 vs naive@20 omega: paired median <= 0")):
+        r = t.get(key)
+        if r is not None:
+            ok = r["median"] <= 0 and (r["wilcoxon_p"] <= 0.05 if key.startswith("eps") else True)
+            add(name, r, ok)
+    g10 = min(10, grasps)
+    r = t.get(f"eps_infogain{g10}_minus_aware{g10}")
+    if r is not None:
+        add("infogain@10 at least as good as aware@10 (paired eps median <= 0)", r, r["median"] <= 0)
+    gs = out["grasps_summary"]
+    if "aware" in gs and "naive" in gs:
+        ratio = gs["aware"]["task_cost_median"] / gs["naive"]["task_cost_median"]
+        add("aware median task cost within 2x of naive", ratio, ratio <= 2)
+    return rows
+
+
+def _fmt(r) -> str:
+    if r is None:
+        return "n/a"
+    if isinstance(r, dict) and "median" in r:
+        return f"paired median {r['median']:+.3g}, Wilcoxon p = {r['wilcoxon_p']:.2g} ({r['pairs']} pairs)"
+    if isinstance(r, dict):
+        return ", ".join(f"{k} {v:.3f}" for k, v in r.items())
+    return f"{r:.3g}"
 
 
 def claims_table(summary) -> str:
-    """A Markdown table of the thesis's claims beside this study's numbers."""
-    t, o, pairs = summary.get("paired_tests", {}), summary.get("ours", {}), summary["pairs"]
-
-    def test(key):
-        r = t.get(key)
-        return "n/a" if r is None else f"paired median {r['median_aware_minus_naive']:+.3g}, Wilcoxon p = {r['wilcoxon_p']:.2g}"
-
-    curve = summary["curves"]
-    rows = [
-        (CLAIMS[0], f"eps at grasp 5: {test('eps_grasp5')}"),
-        (CLAIMS[1], f"mean eps aware@10 {o.get('eps_aware_at_10', float('nan')):.3f} vs naive@last "
-                    f"{o.get('eps_naive_at_last', float('nan')):.3f}; aware reaches naive's final eps at grasp "
-                    f"{o.get('aware_grasp_reaching_naive_final_eps')}; at grasp 10: {test('eps_grasp10')}; "
-                    f"at grasp 20: {test('eps_grasp20')}"),
-        (CLAIMS[2], f"aware reaches naive's final omega {o.get('omega_naive_at_last', float('nan')):.3g} at grasp "
-                    f"{o.get('aware_grasp_reaching_naive_final_omega')}; at grasp 10: {test('omega_grasp10')}; "
-                    f"at grasp 20: {test('omega_grasp20')}"),
-        (CLAIMS[3], f"lowest mean eps: aware {min(curve['aware_eps_mean']):.3f}, naive {min(curve['naive_eps_mean']):.3f}"),
-    ]
-    lines = [f"{pairs} pairs x {summary['grasps']} grasps", "", "| thesis claim | this study |", "| --- | --- |"]
-    lines += [f"| {a} | {b} |" for a, b in rows]
+    """claims.md: the targets, the paired tests, per-kind eps and Chamfer, contacts per grasp."""
+    lines = [f"{summary['pairs']} paired runs x {summary['grasps']} grasps, controllers "
+             f"{', '.join(summary['controllers'])}, seeds from {summary.get('seed0')}", "",
+             "| target | this study | met |", "| --- | --- | --- |"]
+    lines += [f"| {r['target']} | {_fmt(r['value'])} | {'yes' if r['met'] else 'no'} |" for r in summary["targets"]]
+    for name, tests in summary["tests"].items():
+        lines += ["", f"Paired tests, {name} kinds (negative: the first controller is better)", "",
+                  "| comparison | result |", "| --- | --- |"]
+        lines += [f"| {k} | {_fmt(v)} |" for k, v in tests.items()]
+    cs = summary["controllers"]
+    listed = next(iter(summary["per_kind"].values()))["grasps_listed"]
+    lines += ["", f"Per kind: mean eps at grasps {listed}; Chamfer (mm) and F-score at 5 mm at the last grasp; "
+                  "contacts per grasp", "",
+              "| kind | pairs | " + " | ".join(f"{c} eps" for c in cs) + " | "
+              + " | ".join(f"{c} Chamfer / F" for c in cs) + " | " + " | ".join(f"{c} contacts" for c in cs) + " |",
+              "| --- " * (2 + 3 * len(cs)) + "|"]
+    for kind, v in summary["per_kind"].items():
+        eps = " | ".join("/".join(f"{x:.2f}" for x in v[f"{c}_eps_mean"]) for c in cs)
+        cham = " | ".join(f"{1000 * v[f'{c}_chamfer_mean'][-1]:.1f} / {v[f'{c}_f_score_mean'][-1]:.2f}" for c in cs)
+        cont = " | ".join(f"{v[f'{c}_contacts_per_grasp']:.2f}" for c in cs)
+        lines.append(f"| {kind} | {v['pairs']} | {eps} | {cham} | {cont} |")
+    lines += ["", "Grasps: contacts per grasp, fingers touching, median task cost of the trajectory's end "
+                  "and the chosen candidate's stage 1b cost over the lowest (what naive keeps)", "",
+              "| controller | contacts / grasp | fingers / grasp | median task cost | median cost ratio | outcomes |",
+              "| --- | --- | --- | --- | --- | --- |"]
+    for c, g in summary["grasps_summary"].items():
+        lines.append(f"| {c} | {g['contacts_per_grasp_mean']:.2f} | {g['fingers_per_grasp_mean']:.2f} | "
+                     f"{g['task_cost_median']:.3g} | {g['candidate_cost_ratio_median']:.2f} | "
+                     f"{summary['outcomes'][c]} |")
     return "\n".join(lines) + "\n"
 
 
-def plot(arr, grasps, path: Path):
+def _curves(ax, arr, controllers, key, rows, grasps, ylabel):
+    g = np.arange(grasps + 1)
+    for c in controllers:
+        m = arr[(c, key)][rows]
+        mu, se = np.nanmean(m, 0), np.nanstd(m, 0) / np.sqrt(max(len(m), 1))
+        ax.plot(g, mu, "o-", ms=3, color=COLOURS[c], label=c)
+        ax.fill_between(g, mu - se, mu + se, color=COLOURS[c], alpha=0.2)
+    ax.set_xlabel("grasps")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+
+
+LABELS = {"eps": "eps = 1 - similarity", "omega": "omega, mean variance on the object (m^2)",
+          "chamfer": "Chamfer distance (m)", "f_score": "F-score at 5 mm"}
+
+
+def plot(summary, runs, arr, out: Path):
     from matplotlib.figure import Figure
 
-    g = np.arange(grasps + 1)
-    fig = Figure(figsize=(12, 8))
+    grasps, cs = summary["grasps"], summary["controllers"]
+    kinds = np.asarray([kind_of(r) for r in runs])
+    thesis = np.isin(kinds, KINDS)
+    fig = Figure(figsize=(13, 8))
     axes = fig.subplots(2, 2)
-    for col, key in enumerate(("eps", "omega")):
-        ax = axes[0, col]
-        for c, colour in (("naive", "tab:orange"), ("aware", "tab:blue")):
-            m = arr[(c, key)]
-            mu, se = np.nanmean(m, 0), np.nanstd(m, 0) / np.sqrt(max(len(m), 1))
-            ax.plot(g, mu, "o-", color=colour, label=c)
-            ax.fill_between(g, mu - se, mu + se, color=colour, alpha=0.2)
-        ax.set_title(f"mean {key} per grasp (+- s.e.)")
-        ax.set_xlabel("grasps")
+    for ax, key in zip(axes.ravel(), ("eps", "omega", "chamfer", "f_score")):
+        _curves(ax, arr, cs, key, thesis, grasps, LABELS[key])
+        ax.set_title(f"thesis kinds: mean {key} (+- s.e., {int(thesis.sum())} runs)")
         ax.legend()
-        ax.grid(alpha=0.3)
-        ax = axes[1, col]
-        d = arr[("aware", key)] - arr[("naive", key)]
-        mu, se = np.nanmean(d, 0), np.nanstd(d, 0) / np.sqrt(max(len(d), 1))
-        ax.plot(g, mu, "o-", color="tab:green")
-        ax.fill_between(g, mu - se, mu + se, color="tab:green", alpha=0.2)
-        ax.axhline(0, color="k", lw=0.8)
-        ax.set_title(f"paired difference aware - naive ({key})")
-        ax.set_xlabel("grasps")
-        ax.grid(alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
+    save_figure(fig, out / "explore_study.png")
+    present = [k for k in STUDY_KINDS if np.any(kinds == k)]
+    fig = Figure(figsize=(3.2 * len(present), 6))
+    axes = fig.subplots(2, len(present), squeeze=False)
+    for j, kind in enumerate(present):
+        for i, key in enumerate(("eps", "chamfer")):
+            _curves(axes[i, j], arr, cs, key, kinds == kind, grasps, LABELS[key] if j == 0 else "")
+            axes[i, j].set_title(f"{kind} ({int(np.sum(kinds == kind))} runs)")
+    axes[0, 0].legend()
+    fig.tight_layout()
+    save_figure(fig, out / "explore_study_kinds.png")
+    fig = Figure(figsize=(12, 4.5))
+    ax1, ax2 = fig.subplots(1, 2)
+    for c in cs:
+        ratio = (arr[(c, "candidate_cost")] / arr[(c, "lowest_candidate_cost")])[:, 1:].ravel()
+        ax1.hist(ratio[np.isfinite(ratio)], bins=np.linspace(1, 2.05, 22), alpha=0.5, color=COLOURS[c], label=c)
+    ax1.set_xlabel("chosen candidate's stage 1b cost / lowest candidate cost")
+    ax1.set_ylabel("grasps")
+    ax1.set_title("the constraint: every choice within 2x of the best grasp")
+    ax1.legend()
+    for c in cs:
+        cost = np.nanmedian(arr[(c, "task_cost")][:, 1:], 0)
+        ax2.plot(np.arange(1, grasps + 1), cost, "o-", ms=3, color=COLOURS[c], label=c)
+    ax2.set_yscale("log")
+    ax2.set_xlabel("grasp")
+    ax2.set_ylabel("median task cost at the trajectory's end")
+    ax2.set_title("grasp quality per grasp")
+    ax2.grid(alpha=0.3)
+    ax2.legend()
+    fig.tight_layout()
+    save_figure(fig, out / "tradeoff.png")
 
 
-def write_results(summary, arr, out: Path):
-    """explore_study.json, and with finished pairs claims.md and explore_study.png."""
+def write_results(summary, runs, arr, out: Path):
     T.write_json(out / "explore_study.json", summary)
     if summary["pairs"]:
         (out / "claims.md").write_text(claims_table(summary))
-        plot(arr, summary["grasps"], out / "explore_study.png")
-    print(json.dumps({k: v for k, v in summary.items() if k not in ("curves", "sources")}, indent=1,
-                     default=float))
+        plot(summary, runs, arr, out)
+    print(json.dumps({"targets": summary["targets"], "grasps": summary["grasps_summary"]}, indent=1, default=str))
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--pairs", type=int, default=200)
+    p.add_argument("--runs", type=int, nargs=2, default=None, metavar=("FIRST", "END"),
+                   help="run only pairs FIRST..END-1 (to split a study over processes)")
     p.add_argument("--grasps", type=int, default=20)
-    p.add_argument("--batch", type=int, default=8)
+    p.add_argument("--batch", type=int, default=100)
     p.add_argument("--directions", type=int, default=8)
     p.add_argument("--horizon", type=int, default=16)
+    p.add_argument("--seed0", type=int, default=100000, help="run r draws its object with seed seed0 + r")
     p.add_argument("--out", type=Path, default=T.RESULTS / "explore_study")
-    p.add_argument("--controllers", nargs="+", default=["naive", "aware"], choices=["naive", "aware"])
-    p.add_argument("--width", type=float, default=None, help="GPISP width (default ExploreConfig's)")
-    p.add_argument("--bias", type=float, default=None, help="GPISP bias (default ExploreConfig's)")
-    p.add_argument("--variance-precision", type=float, default=None,
-                   help="precision of the aware controller's fingertip variance task (default PlannerConfig's)")
-    p.add_argument("--variance-point", choices=["tips", "surface"], default=None,
-                   help="where the aware controller reads the variance (default PlannerConfig's)")
-    p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON",
-                   help="run nothing: summarise the JSONL in --out; the given summary JSONs of the "
-                        "runs that wrote it (e.g. one per controller) lend their environment and times")
+    p.add_argument("--jsonl", default="explore_study.jsonl", help="file (in --out) this process appends to")
+    p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
+    p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
+    p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON")
+    p.add_argument("--processes", type=int, default=1,
+                   help="split each controller's runs over this many processes (run at once)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="start no new batch that would end after this many seconds")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    if args.summarise is not None:
-        summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
+    if args.processes > 1 and args.summarise is None:
+        parallel = run_parallel(args)
+        sources = [json.loads(f.read_text()) for f in sorted(args.out.glob("run_explore_study_part*.json"))]
+        sources.append(parallel)
+    elif args.summarise is None:
+        t0 = time.perf_counter()
+        timings = run_study(args)
+        source = {"environment": T.environment(), "wall_s": time.perf_counter() - t0, "controller_wall_s": timings,
+                  "batch": args.batch, "runs": args.runs, "controllers": args.controllers}
+        T.write_json(args.out / f"run_{Path(args.jsonl).stem}.json", source)
+        sources = [source]
+    else:
         sources = [json.loads(Path(f).read_text()) for f in args.summarise]
-        keep = ("width", "bias", "variance_precision", "variance_point", "environment", "wall_s",
-                "controller_wall_s", "batch", "directions", "horizon")
-        summary["sources"] = [{k: src.get(k) for k in keep} for src in sources]
-        write_results(summary, arr, args.out)
-        return
-    t0 = time.perf_counter()
-    timings = run_study(args.pairs, args.grasps, args.batch, args.out, args.directions, args.horizon,
-                        controllers=args.controllers, time_limit=args.time_limit, width=args.width,
-                        bias=args.bias, variance_precision=args.variance_precision,
-                        variance_point=args.variance_point)
-    summary, arr = summarise(args.out / "explore_study.jsonl", args.grasps)
-    summary.update(width=args.width, bias=args.bias, variance_precision=args.variance_precision,
-                   variance_point=args.variance_point, environment=T.environment(), wall_s=time.perf_counter() - t0, controller_wall_s=timings,
-                   batch=args.batch, directions=args.directions, horizon=args.horizon)
-    write_results(summary, arr, args.out)
+    summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
+    summary.update(directions=args.directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
+                   refit_every=args.refit_every, sources=sources)
+    write_results(summary, runs, arr, args.out)
 
 
 if __name__ == "__main__":

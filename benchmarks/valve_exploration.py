@@ -152,17 +152,21 @@ def main(argv=None):
     ap.add_argument("--contacts", type=int, default=20)
     ap.add_argument("--exploit-seeds", type=int, default=2)
     ap.add_argument("--quick", action="store_true", help="2 seeds, 8 contacts, no T-shape")
+    ap.add_argument("--refit-every", type=int, default=0,
+                    help="re-estimate the belief's width by marginal likelihood every K contacts (default 0: off)")
+    ap.add_argument("--out", type=Path, default=T.RESULTS, help="results folder")
     args = ap.parse_args(argv)
     if args.quick:
         args.seeds, args.contacts, args.exploit_seeds = 2, 8, 1
-    out = T.RESULTS
+    out = args.out
     out.mkdir(parents=True, exist_ok=True)
+    belief = dataclasses.replace(FingertipConfig().belief, refit_every=args.refit_every)
     robot = load_robot()
     runs = []
     t_all = time.perf_counter()
     for mode, n_seeds in (("explore", args.seeds), ("exploit", args.exploit_seeds)):
         cfg = FingertipConfig(controller=TipControllerConfig(mode=mode), max_contacts=args.contacts,
-                              max_steps=150 * args.contacts)
+                              max_steps=150 * args.contacts, belief=belief)
         for seed in range(n_seeds):
             env = _environment(valve_primitives(), seed, robot)
             t0 = time.perf_counter()
@@ -198,8 +202,8 @@ def main(argv=None):
     _plot_curves(runs, out / "valve_exploration.png")
     T.write_json(out / "valve_exploration.json", {
         "benchmark": "valve_exploration", "environment": T.environment(),
-        "config": dataclasses.asdict(FingertipConfig()),
-        "contacts": args.contacts, "summary": summary, "runs": runs, "t_shape": t_run,
+        "config": dataclasses.asdict(FingertipConfig()), "belief": dataclasses.asdict(belief),
+        "contacts": args.contacts, "refit_every": args.refit_every, "summary": summary, "runs": runs, "t_shape": t_run,
         "wall_seconds": time.perf_counter() - t_all})
     print(summary)
 

@@ -40,7 +40,7 @@ tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian thro
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, NamedTuple
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

@@ -1,5 +1,7 @@
-"""The study's summary pipeline on the committed 200-pair results: paired tests,
-per-kind means, outcomes and the claims table are recomputed from the JSONL."""
+"""The study's record and summary pipeline on synthetic records: resume-safe reading (a
+cut last line, reruns), pairing across three controllers, paired tests, per-kind tables,
+targets, the claims table and the plots; then the committed study's JSON is recomputed
+from its JSONL."""
 
 import json
 from pathlib import Path
@@ -8,7 +10,7 @@ import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-RESULTS = ROOT / "benchmarks" / "results" / "explore_study_gpu200"
+RESULTS = ROOT / "benchmarks" / "results" / "explore_study"
 
 
 @pytest.fixture(scope="module")
@@ -18,21 +20,65 @@ def study():
     return explore_study
 
 
-def test_summary_recomputes_the_committed_study(study):
-    summary, arr = study.summarise(RESULTS / "explore_study.jsonl", 20)
-    saved = json.loads((RESULTS / "explore_study.json").read_text())
-    assert summary["pairs"] == 200 and arr[("aware", "eps")].shape == (200, 21)
-    for key, test in saved["paired_tests"].items():
-        assert summary["paired_tests"][key]["wilcoxon_p"] == pytest.approx(test["wilcoxon_p"], rel=1e-12)
-    # the paired eps difference at grasp 20 is its own median, recomputed from the arrays
-    d = arr[("aware", "eps")][:, 20] - arr[("naive", "eps")][:, 20]
-    assert summary["paired_tests"]["eps_grasp20"]["median_aware_minus_naive"] == pytest.approx(np.median(d))
-    # grasp 0 is the same initial belief for both controllers of a pair
-    np.testing.assert_array_equal(arr[("aware", "eps")][:, 0], arr[("naive", "eps")][:, 0])
-    assert sum(k["pairs"] for k in summary["per_kind"].values()) == 200
-    for c in ("naive", "aware"):
-        out = summary["outcomes"][c]
-        assert sum(v for k, v in out.items() if k != "free_points") == 200 * 20
+def synthetic(study, pairs=16, grasps=10, seed=0):
+    """Records where infogain < aware < naive in eps by construction."""
+    rng = np.random.default_rng(seed)
+    lines = []
+    for r in range(pairs):
+        base = rng.uniform(0.8, 1.0)
+        for k, c in enumerate(("naive", "aware", "infogain")):
+            for g in range(grasps + 1):
+                eps = base * np.exp(-g * (0.05 + 0.03 * k)) + 0.01 * rng.normal() * (g > 0)
+                lines.append({"run": r, "controller": c, "grasp": g, "kind": study.kind_of(r), "eps": eps,
+                              "omega": 1e-3 * eps, "chamfer": 0.01 * eps, "f_score": 1 - eps,
+                              "contacts": 1 if g == 0 else 3, "fingers": 0 if g == 0 else 2,
+                              "reason": "initial" if g == 0 else "object", "task_cost": 0.1 * (1 + k),
+                              "candidate_cost": 0.1 * (1 + 0.3 * k), "lowest_candidate_cost": 0.1})
+    return lines
+
+
+def test_records_resume_and_summary(study, tmp_path):
+    lines = synthetic(study)
+    path = tmp_path / "explore_study.jsonl"
+    text = "\n".join(json.dumps(x) for x in lines)
+    rerun = dict(lines[5], eps=-1.0)               # a rerun of run 0 naive grasp 5 wins
+    part = tmp_path / "explore_study_part1.jsonl"
+    part.write_text(json.dumps(rerun) + "\n")
+    path.write_text(text + "\n" + json.dumps(lines[0])[:17])   # last line cut mid-write
+    done = study.load_records(study.study_files(tmp_path))
+    assert done[(0, "naive")][5]["eps"] == -1.0 and len(done) == 16 * 3
+    done[(0, "naive")][5] = lines[5]
+    del done[(3, "aware")][10]                      # an unfinished run drops out of the pairs
+    summary, runs, arr = study.summarise(done, 10, seed0=7)
+    assert summary["pairs"] == 15 and 3 not in runs and summary["seed0"] == 7
+    assert arr[("infogain", "eps")].shape == (15, 11)
+    d = arr[("aware", "eps")][:, 10] - arr[("naive", "eps")][:, 10]
+    test = summary["tests"]["all"]["eps_aware10_minus_naive10"]
+    assert test["median"] == pytest.approx(np.median(d)) and test["median"] < 0 and test["wilcoxon_p"] < 0.01
+    assert summary["tests"]["all"]["eps_infogain10_minus_aware10"]["median"] < 0
+    assert sum(v["pairs"] for v in summary["per_kind"].values()) == 15
+    assert set(summary["per_kind"]) == set(study.STUDY_KINDS)
+    g = summary["grasps_summary"]["aware"]
+    assert g["contacts_per_grasp_mean"] == 3 and g["candidate_cost_ratio_median"] == pytest.approx(1.3)
+    assert g["task_cost_median"] == pytest.approx(0.2)
+    met = {t["target"]: t["met"] for t in summary["targets"]}
+    assert met["aware median task cost within 2x of naive"]
+    assert met["infogain@10 at least as good as aware@10 (paired eps median <= 0)"]
     table = study.claims_table(summary)
-    assert table.count("\n| ") == 6 and "Wilcoxon p = 0.0073" in table
-    assert (RESULTS / "claims.md").read_text() == table
+    assert "| cup |" in table and "Wilcoxon" in table
+    study.write_results(summary, runs, arr, tmp_path)
+    for name in ("explore_study.json", "claims.md", "explore_study.png", "explore_study_kinds.png", "tradeoff.png"):
+        assert (tmp_path / name).stat().st_size > 0, name
+
+
+def test_summary_recomputes_the_committed_study(study):
+    if not (RESULTS / "explore_study.jsonl").exists():
+        pytest.skip("no committed study yet")
+    saved = json.loads((RESULTS / "explore_study.json").read_text())
+    summary, runs, arr = study.summarise(study.load_records(study.study_files(RESULTS)), saved["grasps"],
+                                         saved["seed0"])
+    assert summary["pairs"] == saved["pairs"] and summary["targets"] == saved["targets"]
+    assert summary["tests"] == saved["tests"]
+    for c in summary["controllers"]:
+        np.testing.assert_array_equal(arr[(c, "eps")][:, 0], arr[("naive", "eps")][:, 0])  # same initial belief
+    assert (RESULTS / "claims.md").read_text() == study.claims_table(summary)

@@ -32,6 +32,7 @@ PICTURE_GRASPS = (0, 1, 3, 5, 10, 15, 20)
 # the explorers' names, spelled here so that --help loads no MuJoCo (a test ties them to
 # grasp_sequences.CONTROLLERS and environment.KINDS)
 EXPLORE_CONTROLLERS = ("naive", "aware", "infogain")
+EXPLORE_OBJECTS = ("small", "lengthy", "big", "cup", "bottle", "l_block", "torus", "blob")
 
 
 # ------------------------------------------------------------------ fit, demo
@@ -295,7 +296,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("explore", help="one explorative grasp sequence on the embedded default scene")
     p.add_argument("--out", default="gpisp_explore")
-    p.add_argument("--object", choices=("small", "lengthy", "big"), default="small")
+    p.add_argument("--object", choices=EXPLORE_OBJECTS, default="small",
+                   help="hidden object: a thesis kind (small, lengthy, big) or a held-out one (default small)")
     p.add_argument("--controller", choices=EXPLORE_CONTROLLERS, default="aware",
                    help="naive: lowest grasp cost; aware: most uncertain fingertip surface within 2x "
                         "that cost; infogain: largest fantasised variance reduction within 2x (default aware)")

@@ -43,7 +43,9 @@ def test_config_checks_and_its_own_belief_defaults():
 
     from gpjax_isp.optimisation.exploration.grasp_sequences import CONTROLLERS
 
-    assert cli.EXPLORE_CONTROLLERS == CONTROLLERS
+    from gpjax_isp.robot.environment import ALL_KINDS
+
+    assert cli.EXPLORE_CONTROLLERS == CONTROLLERS and cli.EXPLORE_OBJECTS == ALL_KINDS
     cfg = ExploreConfig(grasps=3, max_contacts=4)
     assert cfg.capacity == 16 and cfg.all_fingers            # 1 + 3 x 4 + 3 fantasy rows
     assert [ExploreConfig(controller=c).planner_config().selection for c in CONTROLLERS] == [

@@ -228,15 +228,16 @@ def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
     u[:, 1] = np.abs(u[:, 1])                  # only +y of the sphere seen
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     costs = jnp.asarray([0.1, 0.1, jnp.inf])
+    selections = ("variance", "information")
+    cfgs = [dataclasses.replace(planner_config, selection=s, information_points=16) for s in selections]
+    scores = jax.jit(lambda b, p, c: [P.candidate_scores(robot, cfg, b, p, c, jnp.asarray(centre)) for cfg in cfgs])
     out = {}
     for side in (1.0, -1.0):                   # sphere shifted to +y (tips over its unseen -y side) / -y
         belief = GPISP.fit(centre + np.array([0.0, side * 0.04, 0.0]) + 0.05 * u, u,
                            width=0.03, bias=0.04, capacity=32)
         postures = jnp.stack([jnp.asarray(q)] * 3)
-        for selection in ("variance", "information"):
-            cfg = dataclasses.replace(planner_config, selection=selection, information_points=16)
-            s = np.asarray(jax.jit(lambda b, p, c: P.candidate_scores(robot, cfg, b, p, c, jnp.asarray(centre)))(
-                belief, postures, costs))
+        for selection, s in zip(selections, scores(belief, postures, costs)):
+            s = np.asarray(s)
             assert s[2] == -np.inf and np.all(np.isfinite(s[:2])) and s[0] >= 0
             out[selection, side] = s[0]
     for selection in ("variance", "information"):

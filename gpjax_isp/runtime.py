@@ -11,6 +11,13 @@ The library never changes global JAX configuration on import; an entry point cal
   (it slows one dense GP solve by about 1.5x). The XLA of jaxlib 0.11 no longer knows
   the flag and aborts the process on it (seen with 0.11.2), so it is left out there.
 
+* JAX's persistent compilation cache (:func:`enable_compilation_cache`): compiled
+  programs (the planner takes about a minute to compile on two CPU cores) are kept on
+  disk, so a second process with the same programs and flags loads them instead. The
+  folder is ``$GPJAX_ISP_CACHE`` if set (empty: no cache), else
+  ``$XDG_CACHE_HOME/gpjax_isp`` (default ``~/.cache/gpjax_isp``). Python users call
+  :func:`enable_compilation_cache` themselves.
+
 The flag only takes effect if it is set before JAX starts its backend, so call
 :func:`configure` before any array is made.
 """
@@ -19,7 +26,8 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["CPU_XLA_FLAGS", "configure", "cpu_xla_flags", "jaxlib_version", "quiet_mjx_import"]
+__all__ = ["CPU_XLA_FLAGS", "cache_directory", "configure", "cpu_xla_flags", "enable_compilation_cache",
+           "jaxlib_version", "quiet_mjx_import"]
 
 CPU_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 FLAG_LAST_JAXLIB = (0, 10)  # newest jaxlib (major, minor) whose XLA accepts CPU_XLA_FLAGS
@@ -41,13 +49,57 @@ def cpu_xla_flags(*extra: str) -> str:
     return " ".join(flags + list(extra))
 
 
-def configure(*, x64: bool = True, cpu_flags: bool = True) -> None:
-    """Sets float64 and the CPU XLA flag (module docstring); idempotent."""
+def cache_directory():
+    """The default compilation cache folder (module docstring), or None when
+    ``GPJAX_ISP_CACHE`` is set empty."""
+    from pathlib import Path
+
+    if "GPJAX_ISP_CACHE" in os.environ:
+        given = os.environ["GPJAX_ISP_CACHE"].strip()
+        return Path(given).expanduser() if given else None
+    base = os.environ.get("XDG_CACHE_HOME", "").strip() or Path.home() / ".cache"
+    return Path(base) / "gpjax_isp"
+
+
+def enable_compilation_cache(directory=None, *, min_compile_seconds: float = 1.0):
+    """Turns on JAX's persistent compilation cache in ``directory`` (default
+    :func:`cache_directory`); programs that compiled in less than
+    ``min_compile_seconds`` are not stored. Returns the folder, or None when disabled.
+
+    Raises:
+        ValueError: if the folder cannot be created.
+    """
+    from pathlib import Path
+
+    folder = cache_directory() if directory is None else Path(directory).expanduser()
+    if folder is None:
+        return None
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as err:
+        raise ValueError(f"directory: cannot create the compilation cache {str(folder)!r}: {err}") from err
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", float(min_compile_seconds))
+    return folder
+
+
+def configure(*, x64: bool = True, cpu_flags: bool = True, compilation_cache: bool = True) -> None:
+    """Sets float64, the CPU XLA flag and the persistent compilation cache (module
+    docstring); idempotent. An unusable cache folder only prints a warning."""
     if cpu_flags and cpu_xla_flags():
         os.environ.setdefault("XLA_FLAGS", cpu_xla_flags())
     import jax
 
     jax.config.update("jax_enable_x64", bool(x64))
+    if compilation_cache:
+        try:
+            enable_compilation_cache()
+        except ValueError as err:
+            import warnings
+
+            warnings.warn(f"no compilation cache: {err}", stacklevel=2)
 
 
 def quiet_mjx_import():

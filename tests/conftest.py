@@ -8,12 +8,9 @@ the same machine reuses them. ``GPISP_TEST_JAX_CACHE=0`` turns it off.
 import os
 from pathlib import Path
 
-from gpjax_isp.runtime import configure
+from gpjax_isp.runtime import configure, enable_compilation_cache
 
-configure()
+configure(compilation_cache=False)
 
 if os.environ.get("GPISP_TEST_JAX_CACHE", "1") != "0":
-    import jax
-
-    jax.config.update("jax_compilation_cache_dir", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"))
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    enable_compilation_cache(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax", min_compile_seconds=0.5)

@@ -2,22 +2,23 @@
 
 Formats (the README documents them):
 
-* ``.csv`` / ``.txt``: one contact per line, fields separated by commas,
-  semicolons, tabs or spaces; ``#`` starts a comment. Without a header the
-  column count decides:
+* ``.csv`` / ``.txt``: one contact per line (UTF-8, a byte-order mark is skipped),
+  fields separated by one comma, semicolon or tab each (an empty field is an error),
+  or by spaces; ``#`` starts a comment. Without a header the column count decides
+  (:func:`column_layout`):
 
   ====  ====================================================
   2     x y                      (2-D points, value observations)
   3     x y z                    (3-D points)
   4     x y nx ny                (2-D with normals)
-  5     x y nx ny point_noise
   6     x y z nx ny nz           (3-D with normals)
   7     x y z nx ny nz point_noise
   8     x y z nx ny nz point_noise normal_noise
   ====  ====================================================
 
-  An optional first line of names from ``x y z nx ny nz point_noise
-  normal_noise`` (any order) overrides the count, e.g. for 2-D with both noises.
+  Five columns are ambiguous and need a header. An optional first line of distinct
+  names from ``x y z nx ny nz point_noise normal_noise`` (any order) overrides the
+  count, e.g. ``x,y,nx,ny,point_noise`` or 2-D with both noises.
 * ``.npz``: arrays ``points`` (N, d), optional ``normals`` (N, d),
   ``point_noise`` (N,) or (), ``normal_noise`` (N,) or ().
 
@@ -35,14 +36,13 @@ import numpy as np
 
 from gpjax_isp.io.files import atomic_path
 
-__all__ = ["Contacts", "load_contacts", "save_contacts"]
+__all__ = ["Contacts", "column_layout", "load_contacts", "save_contacts"]
 
 _NAMES = ("x", "y", "z", "nx", "ny", "nz", "point_noise", "normal_noise")
 _BY_COUNT = {
     2: ("x", "y"),
     3: ("x", "y", "z"),
     4: ("x", "y", "nx", "ny"),
-    5: ("x", "y", "nx", "ny", "point_noise"),
     6: ("x", "y", "z", "nx", "ny", "nz"),
     7: ("x", "y", "z", "nx", "ny", "nz", "point_noise"),
     8: ("x", "y", "z", "nx", "ny", "nz", "point_noise", "normal_noise"),
@@ -65,42 +65,81 @@ class Contacts(NamedTuple):
     normal_noise: np.ndarray | None
 
 
-_SPLIT = re.compile(r"[,;\s]+")
+_DELIMITED = re.compile(r"[,;\t]")
 
 
-def _columns_from_header(fields, path, lineno):
-    names = tuple(f.strip().lower() for f in fields)
-    unknown = [n for n in names if n not in _NAMES]
-    if unknown:
-        raise ValueError(f"{path}:{lineno}: unknown column name(s) {unknown}; expected names from {_NAMES}")
-    return names
+def column_layout(count: int, header=None, where: str = "") -> tuple:
+    """The column names of a text contact file: the header's (lower case, distinct names
+    of the module docstring) or, without one, those of the column count.
+
+    Args:
+      count: fields in the first data row.
+      header: the header's fields, or None.
+      where: ``'file:line'`` for the messages.
+
+    Raises:
+      ValueError: for an unknown or repeated name, a header whose length differs from
+        ``count``, or a count without a layout (5 is ambiguous: give a header).
+    """
+    if header is not None:
+        names = tuple(f.strip().lower() for f in header)
+        unknown = [n for n in names if n not in _NAMES]
+        if unknown:
+            raise ValueError(f"{where}: unknown column name(s) {unknown}; expected names from {_NAMES}")
+        repeated = sorted({n for n in names if names.count(n) > 1})
+        if repeated:
+            raise ValueError(f"{where}: column name(s) {repeated} given more than once")
+        return names
+    if count == 5:
+        raise ValueError(f"{where}: 5 columns are ambiguous; add a header line naming them "
+                         "(e.g. x,y,nx,ny,point_noise)")
+    if count not in _BY_COUNT:
+        raise ValueError(f"{where}: {count} columns; expected 2, 3, 4, 6, 7 or 8 (see the README)")
+    return _BY_COUNT[count]
+
+
+def _fields(line: str, path, lineno) -> list:
+    """The fields of one line: split at each comma, semicolon or tab if it has any (an
+    empty field is an error), else at runs of spaces."""
+    if _DELIMITED.search(line):
+        fields = [f.strip() for f in _DELIMITED.split(line)]
+        if "" in fields:
+            raise ValueError(f"{path}:{lineno}: empty field {fields.index('') + 1} in {line!r}")
+        return fields
+    return line.split()
 
 
 def _parse_text(path: Path):
     columns = None
     rows = []
-    for lineno, raw in enumerate(path.read_text().splitlines(), start=1):
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"{path}: not a UTF-8 text file ({err.reason} at byte {err.start})") from None
+    header = None
+    for lineno, raw in enumerate(text.splitlines(), start=1):
         line = raw.split("#", 1)[0].strip()
         if not line:
             continue
-        fields = [f for f in _SPLIT.split(line) if f]
+        fields = _fields(line, path, lineno)
         try:
             values = [float(f) for f in fields]
         except ValueError:
-            if columns is None and not rows:
-                columns = _columns_from_header(fields, path, lineno)
+            if header is None and not rows:
+                header = (lineno, fields)
                 continue
             raise ValueError(f"{path}:{lineno}: cannot read numbers from {raw.strip()!r}") from None
         if columns is None:
-            if len(values) not in _BY_COUNT:
-                raise ValueError(f"{path}:{lineno}: {len(values)} columns; expected 2-8 (see the README)")
-            columns = _BY_COUNT[len(values)]
+            hline = header[0] if header else lineno
+            columns = column_layout(len(values), header[1] if header else None, f"{path}:{hline}")
         if len(values) != len(columns):
             raise ValueError(f"{path}:{lineno}: {len(values)} columns, expected {len(columns)} like the first row")
         if not np.all(np.isfinite(values)):
             raise ValueError(f"{path}:{lineno}: NaN or inf in {raw.strip()!r}")
         rows.append((lineno, values))
     if not rows:
+        if header is not None:
+            column_layout(len(header[1]), header[1], f"{path}:{header[0]}")
         raise ValueError(f"{path}: no contacts found")
     data = np.asarray([v for _, v in rows], float)
     return columns, data, [ln for ln, _ in rows]

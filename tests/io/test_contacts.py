@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from gpjax_isp.io.contacts import load_contacts, save_contacts
+from gpjax_isp.io.contacts import column_layout, load_contacts, save_contacts
 
 
 def test_roundtrip_csv_txt_npz(tmp_path):
@@ -21,7 +21,7 @@ def test_roundtrip_csv_txt_npz(tmp_path):
 
 
 @pytest.mark.parametrize("ncols, dim, has_normals", [(2, 2, False), (3, 3, False), (4, 2, True),
-                                                     (5, 2, True), (6, 3, True), (7, 3, True), (8, 3, True)])
+                                                     (6, 3, True), (7, 3, True), (8, 3, True)])
 def test_columns_by_count(tmp_path, ncols, dim, has_normals):
     path = tmp_path / "c.txt"
     path.write_text("# a comment\n" + "\n".join(" ".join(["1.0"] * ncols) for _ in range(3)) + "\n")
@@ -43,6 +43,13 @@ def test_header_decides_for_2d_with_noises(tmp_path):
     ("0 0 0 1 0 0\n0 0 0 1 0\n", ":2:"),
     ("0 0 0 1 0 0\nnan 0 0 1 0 0\n", ":2:"),
     ("x,y,q\n1,2,3\n", "unknown column"),
+    ("0.1,,0.3,1,0,0\n", ":1: empty field 2"),          # was read as 2-D with a noise column
+    ("0.1;0.2;0.3;;1;0\n", "empty field 4"),
+    ("x,y,z,z\n1,2,3,4\n", ":1: .*'z'.* more than once"),
+    ("1 2 3 4 5\n", ":1: 5 columns are ambiguous"),       # was silently x y nx ny point_noise
+    ("x,y,z\n1,2,3,4\n", ":2: 4 columns, expected 3"),
+    ("x,y,z,z\n", "more than once"),                       # a header alone still says what is wrong
+    ("1 2 3 4 5 6 7 8 9\n", "9 columns"),
 ])
 def test_bad_rows_name_the_line(tmp_path, body, match):
     path = tmp_path / "bad.txt"
@@ -60,3 +67,23 @@ def test_bad_files(tmp_path):
     np.savez(tmp_path / "c.npz", normals=np.ones((2, 3)))
     with pytest.raises(ValueError, match="points"):
         load_contacts(tmp_path / "c.npz")
+
+
+def test_every_documented_layout_and_a_bom(tmp_path):
+    """column_layout on every documented form; UTF-8 with a byte-order mark (Excel's
+    "CSV UTF-8"), tabs and semicolons read like commas; a 5-column file reads with a header."""
+    assert column_layout(2) == ("x", "y") and column_layout(3) == ("x", "y", "z")
+    assert column_layout(4) == ("x", "y", "nx", "ny") and column_layout(6)[3:] == ("nx", "ny", "nz")
+    assert column_layout(7)[-1] == "point_noise" and column_layout(8)[-2:] == ("point_noise", "normal_noise")
+    assert column_layout(5, ["X", " y", "nx", "ny", "point_noise"]) == ("x", "y", "nx", "ny", "point_noise")
+    for text in ("\ufeffx,y,z,nx,ny,nz\n0,0,1,0,0,1\n", "x\ty\tz\tnx\tny\tnz\n0\t0\t1\t0\t0\t1\n",
+                 "x;y;z;nx;ny;nz\n0;0;1;0;0;1\n", "\ufeff0, 0, 1, 0, 0, 1\n"):
+        path = tmp_path / "c.csv"
+        path.write_text(text, encoding="utf-8")
+        c = load_contacts(path)
+        np.testing.assert_array_equal(c.points, [[0, 0, 1]]) and np.testing.assert_array_equal(c.normals, [[0, 0, 1]])
+    path.write_text("x,y,nx,ny,point_noise\n0,1,0,1,1e-4\n")
+    assert load_contacts(path).point_noise.tolist() == [1e-4]
+    path.write_bytes(b"\xff\xfe1,2,3\n")
+    with pytest.raises(ValueError, match="UTF-8"):
+        load_contacts(path)

@@ -192,6 +192,8 @@ def _fit_arrays(kernel, bias, prior, points, mask, targets, noise, jitter):
 @jax.jit
 def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise):
     """Extends the factor and the weights by b new rows; O(R^2 b), never refactorises.
+    Past the capacity (under jit, where it cannot raise) the observations stay as they
+    were and only ``ok`` turns False.
 
     With G12 the covariance of held and new rows, V = L^-1 G12 and the Schur
     complement S = G22 - V^T V = L22 L22^T, the weights follow from the block
@@ -220,9 +222,12 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     targets = jax.lax.dynamic_update_slice(model.targets, new_targets, (start, zero))
     noise = jax.lax.dynamic_update_slice(model.noise, new_noise, (start, zero))
     ok = model.ok & fits & jnp.all(jnp.isfinite(l22)) & jnp.all(jnp.isfinite(alpha))
+    keep = lambda new, old: jnp.where(fits, new, old)  # noqa: E731  (past capacity: unchanged)
     return dataclasses.replace(
-        model, points=points, mask=mask, targets=targets, noise=noise, cholesky=chol,
-        alpha=alpha, count=start + b, ok=ok,
+        model, points=keep(points, model.points), mask=keep(mask, model.mask),
+        targets=keep(targets, model.targets), noise=keep(noise, model.noise),
+        cholesky=keep(chol, model.cholesky), alpha=keep(alpha, model.alpha),
+        count=keep(start + b, start), ok=ok,
     )
 
 

@@ -28,6 +28,7 @@ from __future__ import annotations
 from functools import partial
 
 import jax
+import numpy as np
 import jax.numpy as jnp
 
 from gpjax_isp.kernels import cross_covariance
@@ -62,6 +63,12 @@ def _default_chunk(chunk, cpu, accelerator):
 
 
 def _as_batch(model, x):
+    if isinstance(x, (str, bytes)) or x is None:
+        raise TypeError(f"x must be an array of numbers, got {type(x).__name__}")
+    if not isinstance(x, jax.core.Tracer):
+        kind = np.asarray(x).dtype.kind
+        if kind not in "biuf":
+            raise TypeError(f"x must hold real numbers, got dtype {np.asarray(x).dtype}")
     x = jnp.asarray(x, model.dtype)
     if x.ndim not in (1, 2) or x.shape[-1] != model.dim:
         raise ValueError(f"x must have shape ({model.dim},) or (M, {model.dim}), got {tuple(x.shape)}")
@@ -82,6 +89,8 @@ def map_chunks(fn, x, chunk):
 
 def _query(model, x, fn, chunk):
     single, xb = _as_batch(model, x)
+    if xb.shape[0] == 0:  # empty results of the right shapes and dtypes
+        return jax.tree_util.tree_map(lambda a: a[:0], fn(model, jnp.zeros((1, model.dim), xb.dtype)))
     chunk = _default_chunk(chunk, 1024, 8192)
     out = map_chunks(partial(fn, model), xb, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
@@ -142,7 +151,8 @@ def _hessian_chunk(model, x):
 def _variance_chunk(model, x, with_gradient):
     kx = cross_covariance(model.kernel, x, model.points, model.mask)  # (M, R)
     v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)  # (R, M)
-    var = model.kernel.prior_variance - jnp.sum(v * v, 0)
+    raw = model.kernel.prior_variance - jnp.sum(v * v, 0)
+    var = jnp.maximum(raw, 0.0)
     if not with_gradient:
         return var
     beta = jax.scipy.linalg.solve_triangular(model.cholesky.T, v, lower=False)  # (R, M)
@@ -153,7 +163,7 @@ def _variance_chunk(model, x, with_gradient):
     b_v, b_g = beta[..., 0], beta[..., 1:]
     b = k * (b_v + jnp.sum(r * b_g, -1) / w2)
     grad_kx_beta = (jnp.sum(k[..., None] * b_g, 1) - jnp.sum(b[..., None] * r, 1)) / w2
-    return var, -2.0 * grad_kx_beta
+    return var, jnp.where((raw > 0)[:, None], -2.0 * grad_kx_beta, 0.0)
 
 
 # ------------------------------------------------------------------ public API
@@ -183,7 +193,12 @@ def hessian(model, x, *, chunk: int = 1024):
 
 
 def variance(model, x, *, chunk: int = VARIANCE_CHUNK):
-    """Posterior variance v(x) = sp2 - k_x^T G^-1 k_x; (d,) -> (), (M, d) -> (M,)."""
+    """Posterior variance v(x) = max(sp2 - k_x^T G^-1 k_x, 0); (d,) -> (), (M, d) -> (M,).
+
+    The clamp at 0 only acts on rounding: at observed points with (near) zero noise the
+    difference of two nearly equal terms came out down to -2e-6 sp2 in float32 (about 1 %
+    of 10^4 queries near the data), and a square root downstream would be NaN. Its
+    gradient is 0 where the clamp acts, as autodiff of the clamp gives."""
     return _query(model, x, partial(_variance_chunk, with_gradient=False), chunk)
 
 
@@ -207,7 +222,7 @@ def variance_single(model, x):
     """v(x) of one point (d,) -> () = sp2 - |L^-1 k_x|^2; autodiff base."""
     kx = cross_covariance(model.kernel, x[None], model.points, model.mask)[0]
     v = jax.scipy.linalg.solve_triangular(model.cholesky, kx, lower=True)
-    return model.kernel.prior_variance - v @ v
+    return jnp.maximum(model.kernel.prior_variance - v @ v, 0.0)
 
 
 def _autodiff(model, x, single_fn):

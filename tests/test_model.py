@@ -156,6 +156,12 @@ def test_add_past_capacity_raises_and_leaves_model_unchanged():
     assert int(model.count) == 4
     model2 = model.add(pts[4], nrm[4])  # a single point (d,) is accepted
     assert int(model2.count) == 5 and int(model.count) == 4
+    # under jit it cannot raise: only the flag changes, the observations stay intact
+    over = jax.jit(lambda m, p, n: m.add(p, n))(model, pts[:2], nrm[:2])
+    assert not bool(over.ok) and int(over.count) == 4
+    for name in ("points", "mask", "targets", "noise", "cholesky", "alpha"):
+        np.testing.assert_array_equal(getattr(over, name), getattr(model, name), err_msg=name)
+    assert bool(jax.jit(lambda m, p, n: m.add(p, n))(model, pts[4:5], nrm[4:5]).ok)
 
 
 def test_pytree_jit_and_vmap_over_widths_and_noises():

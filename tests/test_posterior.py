@@ -124,3 +124,29 @@ def test_queries_name_a_bad_x():
     for bad in (np.zeros(2), np.zeros((4, 2)), np.zeros((2, 2, 3))):
         with pytest.raises(ValueError, match="^x must have shape"):
             posterior.mean(model, bad)
+
+
+def test_queries_bad_and_empty_inputs_and_a_nonnegative_variance():
+    """(0, d) batches give empty results of the right shapes; strings and object arrays
+    are TypeErrors naming x; the float32 variance of a zero-noise belief never goes below 0
+    (it did at ~1 % of queries near the data) and its gradient is finite."""
+    import jax.numpy as jnp
+
+    from gpjax_isp import GPISP
+
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(40, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    model = GPISP.fit(0.05 * u, u, width=0.03, bias=0.04, point_noise=1e-12, normal_noise=1e-12)
+    empty = np.zeros((0, 3))
+    assert model.mean(empty).shape == (0,) and model.gradient(empty).shape == (0, 3)
+    assert model.variance(empty).shape == (0,) and model.variance_gradient(empty).shape == (0, 3)
+    assert model.hessian(empty).shape == (0, 3, 3)
+    for bad in ("0,0,0", np.array([["a", "b", "c"]]), np.array([[object(), 1, 2]], dtype=object)):
+        with pytest.raises(TypeError, match="x"):
+            model.variance(bad)
+    m32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if a.dtype == jnp.float64 else a, model)
+    x = (0.05 * u[None] + 1e-4 * rng.normal(size=(250, 40, 3))).reshape(-1, 3).astype(np.float32)
+    v = np.asarray(m32.variance(x))
+    assert v.dtype == np.float32 and np.all(v >= 0) and np.all(np.isfinite(v))
+    assert np.all(np.isfinite(np.asarray(m32.variance_gradient(x))))

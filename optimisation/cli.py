@@ -17,8 +17,11 @@ every ``--help`` load no MuJoCo. Every file goes through :mod:`gpjax_isp.io.file
 from __future__ import annotations
 
 import argparse
+import contextlib
 import csv
 import dataclasses
+import os
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -26,13 +29,67 @@ from pathlib import Path
 from gpjax_isp.io.files import save_figure, write_json
 from gpjax_isp.runtime import configure
 
-__all__ = ["build_parser", "cmd_demo", "cmd_explore", "cmd_fit", "main"]
+__all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "main", "output_folder",
+           "positive_int"]
 
 PICTURE_GRASPS = (0, 1, 3, 5, 10, 15, 20)
 # the explorers' names, spelled here so that --help loads no MuJoCo (a test ties them to
 # grasp_sequences.CONTROLLERS and environment.KINDS)
 EXPLORE_CONTROLLERS = ("naive", "aware", "infogain")
 EXPLORE_OBJECTS = ("small", "lengthy", "big", "cup", "bottle", "l_block", "torus", "blob")
+
+
+# ------------------------------------------------------------------ output folder
+def check_out(path) -> Path:
+    """The ``--out`` folder, checked before any work: not a file, not below a file, and
+    its nearest existing folder writable.
+
+    Raises:
+        ValueError: naming --out and the reason.
+    """
+    out = Path(path)
+    if out.exists() and not out.is_dir():
+        raise ValueError(f"--out {str(out)!r} is a file, not a folder")
+    parent = out
+    while not parent.exists():
+        parent = parent.parent
+    if not parent.is_dir():
+        raise ValueError(f"--out {str(out)!r}: {str(parent)!r} is a file, not a folder")
+    if not os.access(parent, os.W_OK | os.X_OK):
+        raise ValueError(f"--out {str(out)!r}: cannot write in {str(parent)!r}")
+    return out
+
+
+@contextlib.contextmanager
+def output_folder(path):
+    """Creates the checked ``--out`` folder for a command's writes; when the command fails,
+    removes what this call created (nothing the folder held before is touched)."""
+    out = check_out(path)
+    created = []
+    top = out
+    while not top.exists():
+        created.append(top)
+        top = top.parent
+    out.mkdir(parents=True, exist_ok=True)
+    try:
+        yield out
+    except BaseException:
+        if created:
+            shutil.rmtree(created[-1], ignore_errors=True)
+        raise
+
+
+def positive_int(low: int):
+    """argparse type: an int >= low."""
+    def parse(text):
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer, got {text!r}") from None
+        if value < low:
+            raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
+        return value
+    return parse
 
 
 # ------------------------------------------------------------------ fit, demo
@@ -119,14 +176,14 @@ def cmd_fit(args) -> int:
     configure()
     from gpjax_isp.io.contacts import load_contacts
 
+    check_out(args.out)
     contacts = load_contacts(args.contacts)  # raises naming the line before anything is written
     model, fit_s = fit_from_args(args, contacts.points, contacts.normals, contacts.point_noise,
                                  contacts.normal_noise)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    result = surface_outputs(model, out, args.resolution, "belief")
-    extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s}
-    write_json(out / "summary.json", model_summary(model, {**extra, **result}))
+    with output_folder(args.out) as out:
+        result = surface_outputs(model, out, args.resolution, "belief")
+        extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s}
+        write_json(out / "summary.json", model_summary(model, {**extra, **result}))
     print(f"fitted {int(model.count)} contacts in {model.dim}-D; wrote {out}")
     return 0
 
@@ -139,18 +196,18 @@ def cmd_demo(args) -> int:
     from gpjax_isp.geometry import measures
     from gpjax_isp.io.contacts import save_contacts
 
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    check_out(args.out)
     truth = demo.default_object()
     points, normals = demo.sample_contacts(truth, args.contacts, seed=args.seed)
     model, fit_s = fit_from_args(args, points, normals)
-    result = surface_outputs(model, out, args.resolution, "belief")
-    sim = measures.similarity(model, truth, demo.default_bounds(), args.resolution)
-    extra = {"object": "finite cylinder r=4 cm, h=12 cm (embedded default)", "contacts": args.contacts,
-             "seed": args.seed, "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
-             "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
-    write_json(out / "summary.json", model_summary(model, extra))
-    save_contacts(out / "contacts.csv", np.asarray(points), np.asarray(normals))
+    with output_folder(args.out) as out:
+        result = surface_outputs(model, out, args.resolution, "belief")
+        sim = measures.similarity(model, truth, demo.default_bounds(), args.resolution)
+        extra = {"object": "finite cylinder r=4 cm, h=12 cm (embedded default)", "contacts": args.contacts,
+                 "seed": args.seed, "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
+                 "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
+        write_json(out / "summary.json", model_summary(model, extra))
+        save_contacts(out / "contacts.csv", np.asarray(points), np.asarray(normals))
     print(f"demo: {args.contacts} contacts on the default object, similarity {float(sim.similarity):.3f}; "
           f"wrote {out}")
     return 0
@@ -224,8 +281,8 @@ def cmd_explore(args) -> int:
                                  refit_every=args.refit_every)
     config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner, belief=belief,
                            measure_cells=args.resolution, all_fingers=not args.first_contact_only)
+    out = check_out(args.out)
     env = sample_environment(args.seed, args.object)
-    out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     truth_points = sample_object_surface(env, 600, args.seed + 7)[0]
     bounds = env.bounds(margin=0.08)
@@ -277,7 +334,7 @@ def add_fit_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--prior-variance", type=float, default=None, help="default: bias^2 or fitted")
     p.add_argument("--point-noise", type=float, default=None, help="value noise variance (default (0.03 bias)^2)")
     p.add_argument("--normal-noise", type=float, default=None, help="normal noise variance (default 0.01)")
-    p.add_argument("--resolution", type=int, default=64, help="grid points per axis for the surface")
+    p.add_argument("--resolution", type=positive_int(2), default=64, help="grid points per axis for the surface (default 64)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -289,9 +346,10 @@ def build_parser() -> argparse.ArgumentParser:
     add_fit_flags(p)
     p.set_defaults(func=cmd_fit)
     p = sub.add_parser("demo", help="fit contacts on the embedded default object; mesh, PNG, summary")
-    p.add_argument("--out", default="gpisp_demo")
-    p.add_argument("--contacts", type=int, default=30)
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--out", default="gpisp_demo", help="output folder (default gpisp_demo)")
+    p.add_argument("--contacts", type=positive_int(1), default=30,
+                   help="contacts drawn on the default object (default 30)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the drawn contacts (default 0)")
     add_fit_flags(p)
     p.set_defaults(func=cmd_demo)
     p = sub.add_parser("explore", help="one explorative grasp sequence on the embedded default scene")
@@ -304,14 +362,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--first-contact-only", action="store_true",
                    help="the thesis protocol: keep the first contact of a grasp only (default: every "
                         "finger closes until it touches)")
-    p.add_argument("--grasps", type=int, default=10)
+    p.add_argument("--grasps", type=positive_int(1), default=10, help="grasps (default 10)")
     p.add_argument("--seed", type=int, default=0, help="picks the object's pose (and kind if not given)")
-    p.add_argument("--directions", type=int, default=8, help="approach directions per plan")
-    p.add_argument("--horizon", type=int, default=16, help="trajectory steps")
+    p.add_argument("--directions", type=positive_int(1), default=8, help="approach directions per plan (default 8)")
+    p.add_argument("--horizon", type=positive_int(1), default=16, help="trajectory steps (default 16)")
     p.add_argument("--sensor-noise", type=float, default=0.0, help="contact position noise std (m)")
     p.add_argument("--refit-every", type=int, default=0,
                    help="re-estimate the belief's width by marginal likelihood every K grasps (default 0: keep 3 cm)")
-    p.add_argument("--resolution", type=int, default=32, help="voxels per axis for measures and meshes")
+    p.add_argument("--resolution", type=positive_int(2), default=32,
+                   help="voxels per axis for measures and meshes (default 32)")
     p.set_defaults(func=cmd_explore)
     return parser
 
@@ -321,7 +380,7 @@ def main(argv=None) -> int:
     args = build_parser().parse_args(argv)
     try:
         return args.func(args)
-    except ValueError as err:
+    except (ValueError, OSError) as err:
         print(f"gpisp {args.command}: error: {err}", file=sys.stderr)
         return 2
 

@@ -150,9 +150,15 @@ def load_contacts(path) -> Contacts:
     path = Path(path)
     if not path.exists():
         raise ValueError(f"contacts file {path} does not exist")
+    if path.is_dir():
+        raise ValueError(f"contacts file {path} is a folder")
     suffix = path.suffix.lower()
     if suffix == ".npz":
-        with np.load(path) as f:
+        try:
+            archive = np.load(path)
+        except Exception as err:  # zipfile.BadZipFile, OSError, ValueError, EOFError, ...
+            raise ValueError(f"{path}: not a readable .npz archive ({type(err).__name__}: {err})") from None
+        with archive as f:
             if "points" not in f:
                 raise ValueError(f"{path}: an .npz needs an array 'points'")
             pts = np.asarray(f["points"], float)

@@ -56,3 +56,47 @@ def test_fit_bad_row_names_line_and_writes_nothing(tmp_path, capsys):
     assert cli.main(["fit", str(path), "--out", str(out)]) == 2
     assert "line 2" in capsys.readouterr().err
     assert not out.exists()
+
+
+def test_bad_out_and_inputs_are_one_line_and_leave_nothing(tmp_path, capsys, monkeypatch):
+    """--out a file, below a file, unwritable; a contacts path that is a folder; a corrupt
+    .npz; --resolution 0 and --contacts 0: exit 2 with one line naming the problem, no
+    traceback, no folder left behind; a failure after the folder was made removes it."""
+    import os
+
+    good = tmp_path / "good.csv"
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(8, 3))
+    save_contacts(good, 0.05 * u, u)
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    (tmp_path / "corrupt.npz").write_bytes(b"PK\x03\x04 not a zip")
+    cases = [
+        (["fit", str(good), "--out", str(afile)], "is a file"),
+        (["fit", str(good), "--out", str(afile / "below")], "is a file"),
+        (["fit", str(tmp_path), "--out", str(tmp_path / "o1")], "is a folder"),
+        (["fit", str(tmp_path / "corrupt.npz"), "--out", str(tmp_path / "o2")], "npz"),
+        (["demo", "--out", str(afile)], "is a file"),
+    ]
+    if os.geteuid() != 0:  # root writes anywhere
+        locked = tmp_path / "locked"
+        locked.mkdir(mode=0o500)
+        cases.append((["fit", str(good), "--out", str(locked / "o")], "cannot write"))
+    for argv, match in cases:
+        assert cli.main(argv) == 2, argv
+        err = capsys.readouterr().err
+        assert match in err and "Traceback" not in err and err.count("\n") == 1, (argv, err)
+    for argv in (["demo", "--out", str(tmp_path / "o3"), "--resolution", "0"],
+                 ["demo", "--out", str(tmp_path / "o4"), "--contacts", "0"]):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(argv)
+        assert exit_.value.code == 2 and "must be >=" in capsys.readouterr().err
+    # a failure while writing: the folder this run created is gone again
+    def fail(*args, **kwargs):
+        raise ValueError("no zero level set")
+    monkeypatch.setattr(cli, "surface_outputs", fail)
+    out = tmp_path / "new" / "deeper"
+    assert cli.main(["fit", str(good), "--out", str(out), "--hyperparameters", "rule"]) == 2
+    assert not (tmp_path / "new").exists()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "corrupt.npz", "good.csv"] + (
+        ["locked"] if os.geteuid() != 0 else [])

@@ -73,28 +73,37 @@ __all__ = [
     "kinematic_residual",
     "make_planner",
     "plan_grasp",
+    "plan_status",
     "potential_centre",
     "select_candidate",
     "surface_point_along",
 ]
 
 VARIANCE_POINTS = ("tips", "surface")
+LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
 SELECTIONS = ("cost", "variance", "information")
 
 
 class PlanStatus(StatusCode):
     """Status of a plan and of each of its candidates (``GraspPlan.status``,
-    ``GraspPlan.candidate_status``).
+    ``GraspPlan.candidate_status``): whether it is a usable grasp, decided by the grasp
+    task cost (the weighted squared residuals of every grasp task variable, the joint
+    limits and collisions, :func:`grasp_residual`) against ``PlannerConfig.max_task_cost``.
+    Whether the solvers used up their budgets says nothing about that (planned grasps that
+    replayed as successes in MuJoCo mostly ended with AICO unconverged); it is
+    ``GraspPlan.converged``.
 
     Members:
-      OK (0): the solver converged (AICO for a plan, stage 1b Gauss-Newton for a candidate).
-      NOT_CONVERGED (1): a finite result, but the solver's budget ran out first.
+      OK (0): finite, and the task cost (of the trajectory's end; of the candidate
+        posture) is at most ``max_task_cost``.
+      NO_GRASP (1): finite, but the task cost stays above ``max_task_cost``: the hand does
+        not reach a grasp (e.g. the object is out of reach).
       FAILED (2): a candidate: a stage met a non-finite value (its cost is inf); a plan:
         no finite candidate or a non-finite trajectory (it is replaced by q_0).
     """
 
     OK = 0
-    NOT_CONVERGED = 1
+    NO_GRASP = 1
     FAILED = 2
 
 
@@ -134,6 +143,9 @@ class PlannerConfig:
       selection_cost_factor: the constraint of the score selections (>= 1).
       information_points: rays (over the whole sphere) whose belief-surface points count
         for 'information'.
+      max_task_cost: the largest grasp task cost of a usable grasp (:class:`PlanStatus`):
+        on the analytic validation shapes, planned grasps that pass the MuJoCo grasp
+        check end near 0.01-0.3; a belief 3.5 m away ends at 12.
       potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
         (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
         analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
@@ -162,6 +174,7 @@ class PlannerConfig:
     selection: str = "cost"
     selection_cost_factor: float = 2.0
     information_points: int = 64
+    max_task_cost: float = 1.0
     potential_scale: float = 10.0
 
     def __post_init__(self):
@@ -183,7 +196,8 @@ class PlannerConfig:
             raise ValueError(f"variance_point must be one of {VARIANCE_POINTS}, got {self.variance_point!r}")
         if len(self.open_fingers) != 7:
             raise ValueError(f"open_fingers must have 7 entries, got {len(self.open_fingers)}")
-        for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length"):
+        for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
+                     "max_task_cost"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 
@@ -208,8 +222,9 @@ class GraspPlan(NamedTuple):
       pregrasp: (n,) the chosen candidate's pre-grasp posture.
       candidate_pregrasps: (K, n) every candidate's pre-grasp posture (stage 1a).
       aico_cost_history: (sweeps,) accepted AICO cost per sweep.
-      status: () int32 PlanStatus: OK, NOT_CONVERGED (AICO did not converge) or FAILED (no
-        finite candidate or a non-finite plan).
+      status: () int32 PlanStatus: OK (a usable grasp), NO_GRASP (task cost above
+        ``max_task_cost``) or FAILED (no finite candidate or a non-finite plan).
+      converged: () bool, whether AICO converged within its sweep budget.
     """
 
     trajectory: jax.Array
@@ -228,6 +243,7 @@ class GraspPlan(NamedTuple):
     candidate_pregrasps: jax.Array
     aico_cost_history: jax.Array
     status: jax.Array
+    converged: jax.Array
 
 
 # ------------------------------------------------------------------ directions
@@ -386,12 +402,12 @@ def grasp_collision_scale(config: PlannerConfig) -> jax.Array:
     return collision_profile(config.horizon, config.horizon)
 
 
-def _plan_status(failed, solver_status) -> jax.Array:
-    """() int32 PlanStatus: FAILED where ``failed``, else OK when the solver's
-    SolverStatus is CONVERGED and NOT_CONVERGED otherwise."""
-    converged = solver_status == SolverStatus.CONVERGED
+def plan_status(failed, task_cost, max_task_cost: float) -> jax.Array:
+    """() int32 PlanStatus: FAILED where ``failed``, else OK when ``task_cost`` is at most
+    ``max_task_cost`` and NO_GRASP otherwise."""
+    usable = task_cost <= max_task_cost
     return jnp.where(failed, PlanStatus.FAILED,
-                     jnp.where(converged, PlanStatus.OK, PlanStatus.NOT_CONVERGED)).astype(jnp.int32)
+                     jnp.where(usable, PlanStatus.OK, PlanStatus.NO_GRASP)).astype(jnp.int32)
 
 
 def _final_costs(robot, config, q, potential, variance_target):
@@ -499,7 +515,8 @@ def _build_planner(robot: Robot, config: PlannerConfig):
             cost = grasp.cost  # task cost plus the (small) posture metric term
             failed = ((grasp.status == SolverStatus.NON_FINITE) | (pre.status == SolverStatus.NON_FINITE)
                       | ~jnp.isfinite(cost))
-            return pre.q, grasp.q, jnp.where(failed, jnp.inf, cost), _plan_status(failed, grasp.status)
+            return (pre.q, grasp.q, jnp.where(failed, jnp.inf, cost),
+                    plan_status(failed, cost, config.max_task_cost))
 
         pre_q, cand_q, cand_cost, cand_status = jax.vmap(candidate)(dirs)
         scores = candidate_scores(robot, config, potential, cand_q, cand_cost, centre)
@@ -521,7 +538,7 @@ def _build_planner(robot: Robot, config: PlannerConfig):
         q_end = traj[-1]
         task_cost, costs = _final_costs(robot, config, q_end, potential, variance_target)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
-        status = _plan_status(~finite, res.status)
+        status = plan_status(~finite, task_cost, config.max_task_cost)
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
         return GraspPlan(
             trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
@@ -529,6 +546,7 @@ def _build_planner(robot: Robot, config: PlannerConfig):
             candidate_costs=cand_cost, candidate_status=cand_status, candidate_scores=scores,
             candidate_index=best.astype(jnp.int32), candidate_postures=cand_q,
             directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history, status=status,
+            converged=res.status == SolverStatus.CONVERGED,
         )
 
     return jax.jit(plan)
@@ -570,9 +588,20 @@ def plan_grasp(robot: Robot, potential, q0, *, n_directions: int | None = None, 
 
     Returns:
       :class:`GraspPlan`. Failures are status codes, never NaN.
+
+    Raises:
+      ValueError: for q0 of the wrong shape or outside the joint limits (beyond
+        ``LIMIT_TOLERANCE``), a variance target without a GPISP, a bad config.
     """
     cfg = effective_config(config, n_directions=n_directions, horizon=horizon)
-    q0 = jnp.asarray(robot.check_q(q0))
+    q0 = robot.check_q(q0)
+    lower, upper = robot.q_limits[:, 0], robot.q_limits[:, 1]
+    outside = np.flatnonzero((q0 < lower - LIMIT_TOLERANCE) | (q0 > upper + LIMIT_TOLERANCE))
+    if len(outside):
+        j = int(outside[0])
+        raise ValueError(f"q0: joint {j} is {q0[j]:.4g} rad, outside its limits [{lower[j]:.4g}, {upper[j]:.4g}] "
+                         f"({len(outside)} joint(s) outside)")
+    q0 = jnp.asarray(q0)
     if variance_target is not None:
         if not hasattr(potential, "variance"):
             raise ValueError("variance_target needs a potential with a variance (a GPISP)")

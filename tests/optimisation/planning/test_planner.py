@@ -62,13 +62,15 @@ def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere, planne
 
 
 def test_plan_status_codes_are_fixed():
-    assert {m.name: int(m) for m in P.PlanStatus} == {"OK": 0, "NOT_CONVERGED": 1, "FAILED": 2}
+    assert {m.name: int(m) for m in P.PlanStatus} == {"OK": 0, "NO_GRASP": 1, "FAILED": 2}
+    s = P.plan_status(jnp.asarray([False, False, True]), jnp.asarray([0.5, 1.5, 0.1]), 1.0)
+    np.testing.assert_array_equal(s, [P.PlanStatus.OK, P.PlanStatus.NO_GRASP, P.PlanStatus.FAILED])
 
 
 def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan, planner_config):
     assert plan.trajectory.shape == (planner_config.horizon + 1, robot.n)
     np.testing.assert_allclose(plan.trajectory[0], robot.q_home, atol=1e-9)
-    assert int(plan.status) in (P.PlanStatus.OK, P.PlanStatus.NOT_CONVERGED)
+    assert int(plan.status) == P.PlanStatus.OK and plan.converged.dtype == bool   # a usable grasp
     assert np.all(np.isfinite(plan.trajectory))
     hist = np.asarray(plan.aico_cost_history)
     assert np.all(np.diff(hist) <= 1e-9 * hist[0])
@@ -82,6 +84,18 @@ def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan
     assert np.abs(dist).max() < 0.02, dist  # fingertips within 2 cm of the surface
     assert float(plan.task_cost) < 1.0, plan.tv_costs
     assert float(plan.task_cost) <= float(np.min(costs)) * 3 + 0.1
+
+
+def test_a_plan_that_cannot_reach_is_no_grasp(robot, sphere, planner):
+    """A sphere 3.5 m away (out of reach) gives finite plans whose status says they are
+    not grasps (it was OK); same compiled planner (the sphere's centre is an array leaf)."""
+    from gpjax_isp import Sphere
+
+    far = Sphere.create(np.array([3.5, 0.0, 0.045]), 0.045, scale=10.0)
+    plan = planner(far, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), None)
+    assert int(plan.status) == P.PlanStatus.NO_GRASP and float(plan.task_cost) > 1.0
+    assert np.all(np.asarray(plan.candidate_status) == P.PlanStatus.NO_GRASP)
+    assert np.all(np.isfinite(np.asarray(plan.trajectory)))
 
 
 def test_planned_grasp_replays_in_mujoco(robot, sphere, plan):
@@ -135,6 +149,13 @@ def test_bad_config_and_inputs(robot, sphere, planner_config):
     with pytest.raises(ValueError, match="variance"):
         P.plan_grasp(robot, sphere, robot.q_home, variance_target=0.0, config=planner_config, n_directions=4,
                      horizon=10)
+    for delta in (1.0, 100.0):                   # outside the joint limits: not accepted
+        q = np.array(robot.q_home)
+        q[0] = robot.q_limits[0, 1] + delta
+        with pytest.raises(ValueError, match="q0: joint 0"):
+            P.plan_grasp(robot, sphere, q, config=planner_config)
+    with pytest.raises(ValueError, match="max_task_cost"):
+        P.PlannerConfig(max_task_cost=-1.0)
 
 
 @pytest.fixture(scope="module")

@@ -1,0 +1,60 @@
+"""Saving and loading a GPISP: bit-for-bit round trips with the constant and the
+ellipsoid prior, the loaded model answers like the saved one, bad files are ValueErrors."""
+
+import numpy as np
+import pytest
+
+from gpjax_isp import GPISP
+from gpjax_isp.io.models import load_model, save_model
+
+
+def _same(a, b):
+    import jax
+
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta == tb
+    for x, y in zip(la, lb):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        assert np.asarray(x).dtype == np.asarray(y).dtype
+
+
+def test_roundtrip_bit_for_bit(tmp_path):
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(12, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pts = 0.05 * u * np.array([1.5, 1.0, 0.7])
+    for model in (GPISP.fit(pts, u, width=0.03, bias=0.04, capacity=20),
+                  GPISP.fit(pts, u, capacity=16)):             # fitted: the ellipsoid prior
+        path = save_model(tmp_path / "m.npz", model)
+        loaded = load_model(path)
+        _same(model, loaded)
+        x = rng.normal(scale=0.05, size=(7, 3))
+        np.testing.assert_array_equal(model.variance(x), loaded.variance(x))
+        grown = loaded.add(pts[:2] * 1.1, u[:2])               # and it keeps working
+        assert int(grown.count) == 14
+    assert type(GPISP.fit(pts, u, capacity=16).prior).__name__ == "Ellipsoid"
+
+
+def test_bad_model_files(tmp_path):
+    with pytest.raises(ValueError, match="does not exist"):
+        load_model(tmp_path / "none.npz")
+    (tmp_path / "bad.npz").write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="readable"):
+        load_model(tmp_path / "bad.npz")
+    np.savez(tmp_path / "other.npz", points=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="format"):
+        load_model(tmp_path / "other.npz")
+    np.savez(tmp_path / "partial.npz", format=np.asarray(1), points=np.zeros((2, 3)))
+    with pytest.raises(ValueError, match="lacks"):
+        load_model(tmp_path / "partial.npz")
+    model = GPISP.fit(np.eye(3) * 0.05, np.eye(3), width=0.03, bias=0.04)
+    with np.load(save_model(tmp_path / "real.npz", model)) as f:
+        data = {k: f[k] for k in f.files}
+    np.savez(tmp_path / "evil.npz", **data, **{"prior.class": np.asarray("os:system")})
+    with pytest.raises(ValueError, match="not a gpjax_isp class"):
+        load_model(tmp_path / "evil.npz")
+    with pytest.raises(TypeError, match="model"):
+        save_model(tmp_path / "x.npz", {"points": 1})
+    with pytest.raises(ValueError, match="npz"):
+        save_model(tmp_path / "x.json", model)

@@ -20,13 +20,14 @@ import argparse
 import contextlib
 import csv
 import dataclasses
+import io
 import os
 import shutil
 import sys
 import time
 from pathlib import Path
 
-from gpjax_isp.io.files import save_figure, write_json
+from gpjax_isp.io.files import save_figure, write_json, write_text
 from gpjax_isp.runtime import configure
 
 __all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "main", "output_folder",
@@ -265,6 +266,66 @@ def plot_belief(model, bounds, truth_points, path: Path, title: str, resolution:
     save_figure(fig, path, dpi=100)
 
 
+RUN_SETTINGS = ("object", "controller", "grasps", "seed", "directions", "horizon", "sensor_noise", "refit_every",
+                "resolution", "first_contact_only")  # a resumed run must have them all equal
+
+
+def read_records(csv_path: Path) -> list:
+    """The GraspRecords of a metrics.csv, up to the first row that does not parse (a row
+    cut by a kill) and without it."""
+    from gpjax_isp.optimisation.exploration.grasp_sequences import GraspRecord
+
+    import typing
+
+    hints = typing.get_type_hints(GraspRecord)
+    kinds = [hints[f] for f in GraspRecord._fields]
+    records = []
+    with csv_path.open(newline="") as f:
+        rows = csv.reader(f)
+        if next(rows, None) != list(GraspRecord._fields):
+            raise ValueError(f"{csv_path}: not a metrics.csv of this version (header differs)")
+        for row in rows:
+            try:
+                if len(row) != len(kinds):
+                    break
+                records.append(GraspRecord(*(k(v) for k, v in zip(kinds, row))))
+            except ValueError:
+                break
+    return records
+
+
+def resume_state(out: Path, settings: dict):
+    """(records, [ResumeState]) of the run in ``out``; rewrites its metrics.csv without a
+    torn last row.
+
+    Raises:
+        ValueError: if ``out`` holds no run, one of other settings, or no belief file for
+            its last grasp.
+    """
+    import json
+
+    from gpjax_isp.io.models import load_model
+    from gpjax_isp.optimisation.exploration.grasp_sequences import GraspRecord, ResumeState
+
+    run_path, csv_path = out / "run.json", out / "metrics.csv"
+    if not run_path.exists() or not csv_path.exists():
+        raise ValueError(f"--resume: {str(out)!r} holds no run (run.json and metrics.csv)")
+    saved = json.loads(run_path.read_text())
+    differ = {k: (saved.get(k), v) for k, v in settings.items() if saved.get(k) != v}
+    if differ:
+        raise ValueError(f"--resume: the run in {str(out)!r} has other settings (saved, given): {differ}")
+    records = read_records(csv_path)
+    if not records:
+        raise ValueError(f"--resume: {csv_path} holds no finished grasp; start again without --resume")
+    last = records[-1]
+    rows = [list(GraspRecord._fields)] + [list(r) for r in records]
+    buffer = io.StringIO()
+    csv.writer(buffer).writerows(rows)
+    write_text(csv_path, buffer.getvalue())
+    model = load_model(out / f"belief_{last.grasp:02d}.npz")
+    return records, [ResumeState(last.grasp, model, last.total_contacts)]
+
+
 def cmd_explore(args) -> int:
     configure()
     import numpy as np
@@ -272,6 +333,7 @@ def cmd_explore(args) -> int:
 
     from gpjax_isp.geometry.meshing import marching_cubes
     from gpjax_isp.io.meshes import export_mesh
+    from gpjax_isp.io.models import save_model
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
     from gpjax_isp.robot.environment import sample_environment, sample_object_surface
@@ -282,17 +344,26 @@ def cmd_explore(args) -> int:
     config = ExploreConfig(grasps=args.grasps, controller=args.controller, planner=planner, belief=belief,
                            measure_cells=args.resolution, all_fingers=not args.first_contact_only)
     out = check_out(args.out)
+    csv_path, run_path = out / "metrics.csv", out / "run.json"
+    settings = {k: getattr(args, k) for k in RUN_SETTINGS}
+    records, resume = [], None
+    if args.resume:
+        records, resume = resume_state(out, settings)
+    elif csv_path.exists():
+        raise ValueError(f"--out {str(out)!r} already holds a run (metrics.csv); pass --resume to continue it "
+                         "or choose another --out")
     env = sample_environment(args.seed, args.object)
     out.mkdir(parents=True, exist_ok=True)
     truth_points = sample_object_surface(env, 600, args.seed + 7)[0]
     bounds = env.bounds(margin=0.08)
-    csv_path = out / "metrics.csv"
-    with csv_path.open("w", newline="") as f:
-        csv.writer(f).writerow(GraspRecord._fields)
-    records = []
+    if resume is None:
+        write_json(run_path, settings)
+        with csv_path.open("w", newline="") as f:
+            csv.writer(f).writerow(GraspRecord._fields)
 
     def on_grasp(rec, model, _):
         records.append(rec)
+        save_model(out / f"belief_{rec.grasp:02d}.npz", model)  # before its row: a row means "resumable"
         with csv_path.open("a", newline="") as f:
             csv.writer(f).writerow(rec)
         try:
@@ -302,11 +373,14 @@ def cmd_explore(args) -> int:
             pass  # no zero level set yet
         if rec.grasp in PICTURE_GRASPS or rec.grasp == args.grasps:
             plot_belief(model, bounds, truth_points, out / f"belief_{rec.grasp:02d}.png",
-                        f"after {rec.grasp} grasps: eps {rec.eps:.2f}", args.resolution)
+                        f"after {rec.grasp} grasp{'s' if rec.grasp != 1 else ''}: eps {rec.eps:.2f}",
+                        args.resolution)
 
     t0 = time.perf_counter()
-    with tqdm(total=args.grasps, desc=f"explore ({args.controller}, {env.kind})") as bar:
-        explore_sequences([env], config, seeds=[args.seed], on_grasp=on_grasp, progress=bar)
+    done = 0 if resume is None else resume[0].grasp
+    with tqdm(total=args.grasps, initial=min(done, args.grasps), desc=f"explore ({args.controller}, {env.kind})") as bar:
+        if done < args.grasps:
+            explore_sequences([env], config, seeds=[args.seed], on_grasp=on_grasp, progress=bar, resume=resume)
     plot_metrics(records, out / "metrics.png")
     last = records[-1]
     summary = {
@@ -371,6 +445,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="re-estimate the belief's width by marginal likelihood every K grasps (default 0: keep 3 cm)")
     p.add_argument("--resolution", type=positive_int(2), default=32,
                    help="voxels per axis for measures and meshes (default 32)")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the run in --out after its last finished grasp (give the same settings)")
     p.set_defaults(func=cmd_explore)
     return parser
 

@@ -61,7 +61,7 @@ from gpjax_isp.optimisation.checks import check_number
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
 
-__all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "initial_belief", "explore_sequences",
+__all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "ResumeState", "initial_belief", "explore_sequences",
            "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
 
 CONTROLLERS = ("naive", "aware", "infogain")
@@ -173,6 +173,17 @@ class ExploreResult(NamedTuple):
 
     records: list
     models: list
+
+
+class ResumeState(NamedTuple):
+    """Where a sequence stopped: its last finished grasp, the belief after it and the
+    contacts it had (``GraspRecord.total_contacts``); :func:`explore_sequences` goes on
+    from there exactly as the uninterrupted run (the planner and the sensor draws depend
+    only on the belief, the seed and the grasp number)."""
+
+    grasp: int
+    model: GPISP
+    total_contacts: int
 
 
 def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
@@ -403,7 +414,8 @@ def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
 def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, robot: Robot | None = None,
                       seeds: Sequence[int] | None = None, run_ids: Sequence[int] | None = None,
                       on_grasp: Callable[[GraspRecord, GPISP, int], None] | None = None,
-                      progress=None, batched: bool | None = None) -> ExploreResult:
+                      progress=None, batched: bool | None = None,
+                      resume: Sequence[ResumeState] | None = None) -> ExploreResult:
     """Runs B explorative grasp sequences in lockstep, planning all B beliefs in one
     batched call per grasp.
 
@@ -419,9 +431,15 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
       batched: plan all B beliefs in one ``vmap`` call (None: on accelerators only;
         on the CPU the B plans run one after another through the same compiled
         planner, which XLA:CPU runs faster than the batched while loops).
+      resume: B :class:`ResumeState` s, all at the same grasp k: the sequences go on
+        from grasp k + 1 (records of grasps k + 1..G only). The sensor of sequence i is
+        reseeded before grasp g from (seed_i, g), so a resumed run draws the same noise.
 
     Returns:
       ExploreResult(records, models): B x G records (grasp 0 is the initial belief).
+
+    Raises:
+      ValueError: for no environments, or resume states of another count or grasp.
     """
     robot = robot or load_robot()
     envs = list(envs)
@@ -433,7 +451,15 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
     worlds = [config.belief.tactile_world(e, robot, s) for e, s in zip(envs, seeds)]
     truth = [sample_object_surface(e, config.surface_samples, 1000 + s, robot=robot)[0]
              for e, s in zip(envs, seeds)]
-    models = [initial_belief(e, config) for e in envs]
+    first = 1
+    if resume is not None:
+        resume = list(resume)
+        if len(resume) != b or len({int(r.grasp) for r in resume}) != 1:
+            raise ValueError(f"resume must hold {b} states at one grasp, got grasps {[r.grasp for r in resume]}")
+        first = int(resume[0].grasp) + 1
+        if not 1 <= first <= config.grasps + 1:
+            raise ValueError(f"resume: grasp {first - 1} is outside 0..{config.grasps}")
+    models = [initial_belief(e, config) for e in envs] if resume is None else [r.model for r in resume]
     planner = _batch_planner(robot, config, b, jax.default_backend() != "cpu" if batched is None else batched)
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
@@ -446,13 +472,16 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         if on_grasp:
             on_grasp(rec, models[i], i)
 
-    totals = [1] * b
-    metrics = measure(_stack(models))
-    for i in range(b):
-        eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
-        emit(i, 0, eps, omega, omega_p, 1, 1, "initial", 0.0, float("nan"), 0, 0, 0, *[float("nan")] * 4,
-             float(models[i].width), chamfer, f_score)
-    for g in range(1, config.grasps + 1):
+    totals = [1] * b if resume is None else [int(r.total_contacts) for r in resume]
+    if resume is None:
+        metrics = measure(_stack(models))
+        for i in range(b):
+            eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
+            emit(i, 0, eps, omega, omega_p, 1, 1, "initial", 0.0, float("nan"), 0, 0, 0, *[float("nan")] * 4,
+                 float(models[i].width), chamfer, f_score)
+    for g in range(first, config.grasps + 1):
+        for i, w in enumerate(worlds):
+            w.reset_noise([seeds[i], g])
         batch = _stack(models)
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
               if config.weighted_variance else None)

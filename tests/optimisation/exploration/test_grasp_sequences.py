@@ -33,8 +33,31 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     assert float(rows[-1]["omega"]) <= float(rows[0]["omega"]) * 1.05
     summary = json.loads((out / "summary.json").read_text())
     assert summary["grasps"] == 2 and summary["controller"] == "aware"
-    for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply"):
+    for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply",
+                 "belief_02.npz", "run.json"):
         assert (out / name).stat().st_size > 0, name
+    # the same folder again: refused without --resume (it truncated metrics.csv)
+    assert cli.main(["explore", "--out", str(out), "--grasps", "2"]) == 2
+    # resume: the run killed after grasp 1 (its grasp-2 files gone, a torn row) and resumed
+    # ends with the same records as the uninterrupted run (same compiled planner)
+    import shutil
+
+    flags = ["--grasps", "2", "--directions", "2", "--horizon", "8", "--resolution", "16", "--seed", "3",
+             "--refit-every", "2"]
+    killed = tmp_path / "killed"
+    shutil.copytree(out, killed)
+    for name in ("belief_02.npz", "belief_02.ply", "belief_02.png"):
+        (killed / name).unlink()
+    lines = (out / "metrics.csv").read_text().splitlines()
+    (killed / "metrics.csv").write_text("\n".join(lines[:3]) + "\n" + lines[3][:25])
+    assert cli.main(["explore", "--out", str(killed), "--resume", *flags]) == 0
+    a, b = (list(csv.DictReader((d / "metrics.csv").open())) for d in (out, killed))
+    assert [r["grasp"] for r in b] == ["0", "1", "2"]
+    for ra, rb in zip(a, b):
+        ra.pop("planning_time"), rb.pop("planning_time")
+        assert ra == rb
+    assert cli.main(["explore", "--out", str(out), "--resume", *flags[:-4], "--seed", "4"]) == 2  # other run
+    assert cli.main(["explore", "--out", str(tmp_path / "none"), "--resume"]) == 2
 
 
 def test_config_checks_and_its_own_belief_defaults():

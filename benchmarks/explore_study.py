@@ -192,10 +192,11 @@ def summarise(done, grasps, seed0=None) -> tuple[dict, list, dict]:
                     for g in sorted({min(5, grasps), g10, grasps}):
                         t[f"{key}_{a}{g}_minus_{b}{g}"] = paired(get(a, key, g), get(b, key, g))
         if "aware" in controllers and "naive" in controllers:
-            t["eps_aware10_minus_naive20"] = paired(get("aware", "eps", g10), get("naive", "eps", grasps))
-            t["omega_aware7_minus_naive20"] = paired(get("aware", "omega", g7), get("naive", "omega", grasps))
+            t[f"eps_aware{g10}_minus_naive{grasps}"] = paired(get("aware", "eps", g10), get("naive", "eps", grasps))
+            t[f"omega_aware{g7}_minus_naive{grasps}"] = paired(get("aware", "omega", g7), get("naive", "omega", grasps))
         if "infogain" in controllers and "naive" in controllers:
-            t["eps_infogain10_minus_naive20"] = paired(get("infogain", "eps", g10), get("naive", "eps", grasps))
+            t[f"eps_infogain{g10}_minus_naive{grasps}"] = paired(get("infogain", "eps", g10),
+                                                                get("naive", "eps", grasps))
         out["tests"][name] = t
     out["per_kind"] = {}
     listed = sorted({0, min(5, grasps), g10, grasps})
@@ -245,16 +246,17 @@ def targets(out, arr, thesis, grasps) -> list:
             np.nanmean(final) <= 0.35)
         kinds_mean = {k: v["aware_eps_mean"][-1] for k, v in out["per_kind"].items() if k in KINDS}
         add("each thesis kind's aware mean eps < 0.5", kinds_mean, all(v < 0.5 for v in kinds_mean.values()))
-    for key, name in (("eps_aware10_minus_naive20", "aware@10 vs naive@20 eps: paired median <= 0, p <= 0.05"),
-                      ("omega_aware7_minus_naive20", "aware@7 vs naive@20 omega: paired median <= 0")):
+    g10, g7 = min(10, grasps), min(7, grasps)
+    for key, name in ((f"eps_aware{g10}_minus_naive{grasps}",
+                       f"aware@{g10} vs naive@{grasps} eps: paired median <= 0, p <= 0.05"),
+                      (f"omega_aware{g7}_minus_naive{grasps}", f"aware@{g7} vs naive@{grasps} omega: paired median <= 0")):
         r = t.get(key)
         if r is not None:
             ok = r["median"] <= 0 and (r["wilcoxon_p"] <= 0.05 if key.startswith("eps") else True)
             add(name, r, ok)
-    g10 = min(10, grasps)
     r = t.get(f"eps_infogain{g10}_minus_aware{g10}")
     if r is not None:
-        add("infogain@10 at least as good as aware@10 (paired eps median <= 0)", r, r["median"] <= 0)
+        add(f"infogain@{g10} at least as good as aware@{g10} (paired eps median <= 0)", r, r["median"] <= 0)
     gs = out["grasps_summary"]
     if "aware" in gs and "naive" in gs:
         ratio = gs["aware"]["task_cost_median"] / gs["naive"]["task_cost_median"]

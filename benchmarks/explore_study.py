@@ -81,7 +81,7 @@ def run_study(args) -> dict:
     jsonl = args.out / args.jsonl
     done = load_records(study_files(args.out))
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
-    belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every)
+    belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior)
     timings, start_time = {}, time.perf_counter()
     first, last = args.runs if args.runs else (0, args.pairs)
     for controller in args.controllers:
@@ -110,7 +110,7 @@ def run_study(args) -> dict:
 
 
 def run_parallel(args) -> dict:
-    """Runs the study as ``args.processes`` processes per controller, each a share of the
+    """Runs the study as ``args.processes`` processes per controller, all at once, each a share of the
     runs appending to its own ``explore_study_part*.jsonl`` (on one accelerator they
     share it, and the host work of playing grasps and meshing beliefs runs on as many
     cores); returns the wall seconds of the whole."""
@@ -122,7 +122,7 @@ def run_parallel(args) -> dict:
     bounds = np.linspace(first, last, args.processes + 1).round().astype(int)
     keep = ["--pairs", str(args.pairs), "--grasps", str(args.grasps), "--batch", str(args.batch),
             "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
-            "--out", str(args.out), "--refit-every", str(args.refit_every)]
+            "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior]
     keep += ["--first-contact-only"] if args.first_contact_only else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
@@ -392,14 +392,17 @@ def main(argv=None):
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
+    p.add_argument("--prior", choices=("constant", "ellipsoid"), default="constant",
+                   help="the beliefs' prior mean (BeliefConfig.prior; default constant)")
     p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON")
-    p.add_argument("--processes", type=int, default=1,
-                   help="split each controller's runs over this many processes (run at once)")
+    p.add_argument("--processes", type=int, default=0,
+                   help="P >= 1: run every controller in P processes of its own, all at once, each a "
+                        "share of the runs (default 0: this process runs everything in turn)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="start no new batch that would end after this many seconds")
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
-    if args.processes > 1 and args.summarise is None:
+    if args.processes >= 1 and args.summarise is None:
         parallel = run_parallel(args)
         sources = [json.loads(f.read_text()) for f in sorted(args.out.glob("run_explore_study_part*.json"))]
         sources.append(parallel)
@@ -414,7 +417,7 @@ def main(argv=None):
         sources = [json.loads(Path(f).read_text()) for f in args.summarise]
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
     summary.update(directions=args.directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
-                   refit_every=args.refit_every, sources=sources)
+                   refit_every=args.refit_every, prior=args.prior, sources=sources)
     write_results(summary, runs, arr, args.out)
 
 

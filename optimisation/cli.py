@@ -40,6 +40,16 @@ EXPLORE_CONTROLLERS = ("naive", "aware", "infogain")
 EXPLORE_OBJECTS = ("small", "lengthy", "big", "cup", "bottle", "l_block", "torus", "blob")
 
 
+def package_version() -> str:
+    """The installed gpjax-isp version ("unknown" when run from an uninstalled tree)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("gpjax-isp")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
 # ------------------------------------------------------------------ output folder
 def check_out(path) -> Path:
     """The ``--out`` folder, checked before any work: not a file, not below a file, and
@@ -413,6 +423,7 @@ def add_fit_flags(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="gpisp", description="GP implicit surface potentials")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("fit", help="fit a GPISP to a contact file and write mesh, PNG and summary")
     p.add_argument("contacts", help=".csv, .txt or .npz contact file (columns in the README)")

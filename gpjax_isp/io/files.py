@@ -18,6 +18,12 @@ from pathlib import Path
 __all__ = ["atomic_path", "save_figure", "write_bytes", "write_json", "write_text"]
 
 
+def _umask() -> int:
+    mask = os.umask(0)
+    os.umask(mask)
+    return mask
+
+
 @contextlib.contextmanager
 def atomic_path(path):
     """Yields a temporary path beside ``path`` (same suffix); renames it onto ``path`` when
@@ -27,6 +33,7 @@ def atomic_path(path):
     os.close(fd)
     try:
         yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp's 0600 would make results unreadable to others
         os.replace(tmp, path)
     except BaseException:
         with contextlib.suppress(FileNotFoundError):

@@ -35,14 +35,19 @@ from __future__ import annotations
 
 import dataclasses
 
+import jax
+
 from gpjax_isp.hyperparameters import FitConfig, FitStatus, fit_hyperparameters
 from gpjax_isp.model import GPISP, ML_MIN_POINTS
+from gpjax_isp.priors import contact_prior
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.environment import Environment
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.optimisation.checks import check_number
 
-__all__ = ["BeliefConfig", "WIDTH_FIT"]
+__all__ = ["BeliefConfig", "PRIORS", "WIDTH_FIT"]
+
+PRIORS = ("constant", "ellipsoid")
 
 WIDTH_FIT = FitConfig(fixed=("prior_variance", "bias", "point_noise", "normal_noise"), follow_width=())
 
@@ -68,6 +73,11 @@ class BeliefConfig:
         refit_every: re-estimate the width by marginal likelihood every this many
             updates (module docstring); 0 (default) keeps ``width`` fixed, the thesis'
             setting.
+        prior: the prior mean: 'constant' (the bias, the thesis') or 'ellipsoid': a
+            shape prior fitted in closed form to the contacts after every update
+            (:func:`gpjax_isp.priors.contact_prior`; a sphere behind the contacts until
+            there are ``ML_MIN_POINTS`` of them), so the belief of a solid stays solid
+            between the touches (module docstring of :mod:`gpjax_isp.priors`).
     """
     width: float = 0.03
     bias: float = 0.04
@@ -78,6 +88,7 @@ class BeliefConfig:
     sensor_point_noise_std: float = 0.0
     sensor_normal_noise_std: float = 0.0
     refit_every: int = 0
+    prior: str = "constant"
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",
@@ -88,6 +99,8 @@ class BeliefConfig:
         if not isinstance(self.free_space, bool):
             raise ValueError(f"free_space must be a bool, got {self.free_space!r}")
         check_number("refit_every", self.refit_every, low=0, integer=True)
+        if self.prior not in PRIORS:
+            raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
 
     def due(self, updates: int) -> bool:
         """Whether the width is re-estimated after update number ``updates`` (1, 2, ...)."""
@@ -104,15 +117,24 @@ class BeliefConfig:
 
     def fit(self, points, normals, capacity: int) -> GPISP:
         """The belief from contacts: points (N, 3), outward normals (N, 3), room for C,
-        with the configured width (the start of later refits)."""
-        return GPISP.fit(points, normals, width=self.width, bias=self.bias,
-                         point_noise=self.point_noise_variance,
-                         normal_noise=self.normal_noise_variance, capacity=capacity)
+        with the configured width (the start of later refits) and prior mean."""
+        belief = GPISP.fit(points, normals, width=self.width, bias=self.bias,
+                           point_noise=self.point_noise_variance,
+                           normal_noise=self.normal_noise_variance, capacity=capacity)
+        return self.update_prior(belief)
+
+    def update_prior(self, belief: GPISP) -> GPISP:
+        """The belief with its shape prior refitted to its contacts ('ellipsoid'; the same
+        Gram matrix, so only the weights change), or unchanged ('constant')."""
+        if self.prior == "constant":
+            return belief
+        return _with_contact_prior(belief, int(belief.count) >= ML_MIN_POINTS)
 
     def add_contacts(self, belief: GPISP, points, normals) -> GPISP:
-        """The belief with contacts (N, 3) points and (N, 3) outward normals added."""
-        return belief.add(points, normals, point_noise=self.point_noise_variance,
-                          normal_noise=self.normal_noise_variance)
+        """The belief with contacts (N, 3) points and (N, 3) outward normals added (and its
+        shape prior refitted, :meth:`update_prior`)."""
+        return self.update_prior(belief.add(points, normals, point_noise=self.point_noise_variance,
+                                            normal_noise=self.normal_noise_variance))
 
     def add_free_space(self, belief: GPISP, points, values) -> GPISP:
         """The belief with free-space values m(points (N, 3)) = values (N,) added."""
@@ -122,3 +144,17 @@ class BeliefConfig:
         """The simulated sensor on ``env`` with this config's noise, seeded."""
         return TactileWorld(env, robot=robot, point_noise_std=self.sensor_point_noise_std,
                             normal_noise_std=self.sensor_normal_noise_std, seed=seed)
+
+
+@jax.jit
+def _ellipsoid_prior(belief: GPISP) -> GPISP:
+    return belief.with_hyperparameters(prior=contact_prior(belief, "ellipsoid"))
+
+
+@jax.jit
+def _sphere_prior(belief: GPISP) -> GPISP:
+    return belief.with_hyperparameters(prior=contact_prior(belief, "sphere"))
+
+
+def _with_contact_prior(belief: GPISP, ellipsoid: bool) -> GPISP:
+    return (_ellipsoid_prior if ellipsoid else _sphere_prior)(belief)

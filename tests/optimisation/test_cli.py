@@ -100,3 +100,9 @@ def test_bad_out_and_inputs_are_one_line_and_leave_nothing(tmp_path, capsys, mon
     assert not (tmp_path / "new").exists()
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "corrupt.npz", "good.csv"] + (
         ["locked"] if os.geteuid() != 0 else [])
+
+
+def test_version(capsys):
+    with pytest.raises(SystemExit) as exit_:
+        cli.main(["--version"])
+    assert exit_.value.code == 0 and capsys.readouterr().out.startswith("gpisp ")

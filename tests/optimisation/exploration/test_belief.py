@@ -86,3 +86,34 @@ def test_refit_fits_the_width_alone_at_a_fixed_capacity_and_never_retraces(monke
     assert len(traces) == traced  # a new belief of the same capacity reuses the compiled fitter
     few = cfg.fit(POINTS[:1], NORMALS[:1], capacity=6)
     assert cfg.refit(few) is few
+
+
+def test_ellipsoid_prior_follows_the_contacts_and_keeps_the_structure():
+    """prior='ellipsoid': a sphere prior behind the first contact, an ellipsoid refitted
+    after every update once there are 5 contacts; the pytree structure never changes (the
+    grasp explorer stacks beliefs); the contacts stay on the zero level set and the
+    variance is that of the constant-prior belief (the prior moves only the mean)."""
+    import jax
+
+    from gpjax_isp.priors import Ellipsoid
+
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(12, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    centre = np.array([0.5, 0.0, 0.1])
+    axes = np.array([0.06, 0.04, 0.03])
+    pts, nrm = centre + u * axes, u / axes                      # an ellipsoid's points and normals
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    cfg, flat = BeliefConfig(prior="ellipsoid"), BeliefConfig()
+    belief, plain = cfg.fit(pts[:1], nrm[:1], capacity=14), flat.fit(pts[:1], nrm[:1], capacity=14)
+    assert isinstance(belief.prior, Ellipsoid) and plain.prior is None
+    structure = jax.tree_util.tree_structure(belief)
+    belief, plain = cfg.add_contacts(belief, pts[1:12], nrm[1:12]), flat.add_contacts(plain, pts[1:12], nrm[1:12])
+    assert jax.tree_util.tree_structure(belief) == structure
+    np.testing.assert_allclose(np.sort(np.asarray(belief.prior.semi_axes)), np.sort(axes), rtol=0.15)
+    assert np.max(np.abs(np.asarray(belief.mean(pts[:12])))) < 3e-3   # 3 point-noise std
+    inner = centre + 0.5 * u[:12] * axes                       # deep inside: solid under the shape prior
+    assert np.all(np.asarray(belief.mean(inner)) < 0)
+    np.testing.assert_allclose(np.asarray(belief.variance(inner)), np.asarray(plain.variance(inner)), rtol=1e-10)
+    with pytest.raises(ValueError, match="prior"):
+        BeliefConfig(prior="box")

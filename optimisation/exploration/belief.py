@@ -77,7 +77,11 @@ class BeliefConfig:
             shape prior fitted in closed form to the contacts after every update
             (:func:`gpjax_isp.priors.contact_prior`; a sphere behind the contacts until
             there are ``ML_MIN_POINTS`` of them), so the belief of a solid stays solid
-            between the touches (module docstring of :mod:`gpjax_isp.priors`).
+            between the touches (module docstring of :mod:`gpjax_isp.priors`). Not the
+            default: in a 16-pair CPU pilot (``benchmarks/results/explore_prior_pilot_cpu``)
+            the naive controller's mean eps after 10 grasps was 1.97 with it against 0.75
+            with the constant bias; an ellipsoid fitted to a few one-sided contacts grows
+            phantom volume (cup 10.8, torus 4.2).
     """
     width: float = 0.03
     bias: float = 0.04

@@ -6,9 +6,9 @@ bottle, L-block, torus, blob) drawn with seed ``seed0 + r``; every controller se
 object, pose and initial contact. The committed study uses ``--seed0 100000``, far from
 the seeds the controllers were developed on (< 1000). Runs are batched across environments
 (one ``vmap`` planner call per grasp for a whole batch; on the CPU one after another) and
-every grasp is appended to a JSONL file as it ends, so an interrupted study resumes: a
-sequence cut short is rerun and its later records win, a last line cut mid-write is
-skipped.
+every grasp is appended to a JSONL file as it ends, with the belief after it saved under
+``state/`` first, so an interrupted study resumes: a sequence cut short goes on after its
+last recorded grasp (as if never stopped), a last line cut mid-write is skipped.
 
 Usage:
   python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 100] [--out DIR]
@@ -37,10 +37,11 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 import numpy as np  # noqa: E402
 
 from gpjax_isp.io.files import save_figure  # noqa: E402
+from gpjax_isp.io.models import load_model, save_model  # noqa: E402
 
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment  # noqa: E402
 from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, ExploreConfig,  # noqa: E402
-                                                                 explore_sequences)
+                                                                 ResumeState, explore_sequences)
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 
 STUDY_KINDS = KINDS + HELD_OUT_KINDS
@@ -72,6 +73,29 @@ def study_files(out: Path) -> list:
     return [out / "explore_study.jsonl"] + sorted(out.glob("explore_study_part*.jsonl"))
 
 
+def state_path(out: Path, controller: str, run: int, grasp: int) -> Path:
+    """The saved belief of one sequence after one grasp (``state/`` in the study folder)."""
+    folder = out / "state"
+    folder.mkdir(exist_ok=True)
+    return folder / f"{controller}_{run}_{grasp}.npz"
+
+
+def resume_point(out: Path, controller: str, run: int, records: dict):
+    """(k, ResumeState) of a sequence whose grasps 0..k are recorded and whose belief after
+    grasp k is saved, else (-1, None): it starts again."""
+    k = -1
+    while k + 1 in records:
+        k += 1
+    path = out / "state" / f"{controller}_{run}_{k}.npz"
+    if k < 0 or not path.exists():
+        return -1, None
+    try:
+        model = load_model(path)
+    except ValueError:
+        return -1, None
+    return k, ResumeState(k, model, int(records[k]["total_contacts"]))
+
+
 def run_study(args) -> dict:
     """Runs the missing sequences of ``args.runs`` in batches; returns wall seconds per
     controller. No new batch starts once the longest batch so far would overrun
@@ -88,22 +112,33 @@ def run_study(args) -> dict:
         cfg = ExploreConfig(grasps=args.grasps, controller=controller, planner=planner, belief=belief,
                             all_fingers=not args.first_contact_only)
         todo = [r for r in range(first, last) if len(done.get((r, controller), {})) < args.grasps + 1]
+        starts = {r: resume_point(args.out, controller, r, done.get((r, controller), {})) for r in todo}
         t0, longest = time.perf_counter(), 0.0
-        with tqdm(total=len(todo) * args.grasps, desc=controller) as bar:
-            for start in range(0, len(todo), args.batch):
+        with tqdm(total=sum(args.grasps - max(k, 0) for k, _ in starts.values()), desc=controller) as bar:
+            groups = {}
+            for r in todo:  # sequences resumed at the same grasp run in lockstep
+                groups.setdefault(starts[r][0], []).append(r)
+            batches = [(k, rs[i:i + args.batch]) for k, rs in sorted(groups.items())
+                       for i in range(0, len(rs), args.batch)]
+            for n_done, (k, runs) in enumerate(batches):
                 if args.time_limit is not None and time.perf_counter() - start_time + longest > args.time_limit:
-                    print(f"time limit: stopping {controller} after {start} of {len(todo)} runs", flush=True)
+                    print(f"time limit: stopping {controller} after {n_done} of {len(batches)} batches", flush=True)
                     break
                 t_batch = time.perf_counter()
-                runs = todo[start:start + args.batch]
                 envs = [sample_environment(args.seed0 + r, kind_of(r)) for r in runs]
 
-                def append(rec, model, i, runs=runs):
+                def append(rec, model, i, runs=runs, controller=controller):
+                    state = state_path(args.out, controller, runs[i], rec.grasp)
+                    save_model(state, model)          # first: a record line means its state exists
                     with jsonl.open("a") as f:
                         f.write(json.dumps(rec._asdict() | {"kind": kind_of(runs[i])}) + "\n")
+                    for old in state.parent.glob(f"{controller}_{runs[i]}_*.npz"):
+                        if old != state:
+                            old.unlink(missing_ok=True)
 
+                resume = None if k < 0 else [starts[r][1] for r in runs]
                 explore_sequences(envs, cfg, seeds=[args.seed0 + r for r in runs], run_ids=runs,
-                                  on_grasp=append, progress=bar)
+                                  on_grasp=append, progress=bar, resume=resume)
                 longest = max(longest, time.perf_counter() - t_batch)
         timings[controller] = time.perf_counter() - t0
     return timings

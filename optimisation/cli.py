@@ -306,7 +306,7 @@ def read_records(csv_path: Path) -> list:
 
 def resume_state(out: Path, settings: dict):
     """(records, [ResumeState]) of the run in ``out``; rewrites its metrics.csv without a
-    torn last row.
+    torn last row; ([], None) when no grasp was finished (the run starts again).
 
     Raises:
         ValueError: if ``out`` holds no run, one of other settings, or no belief file for
@@ -325,8 +325,8 @@ def resume_state(out: Path, settings: dict):
     if differ:
         raise ValueError(f"--resume: the run in {str(out)!r} has other settings (saved, given): {differ}")
     records = read_records(csv_path)
-    if not records:
-        raise ValueError(f"--resume: {csv_path} holds no finished grasp; start again without --resume")
+    if not records or not (out / f"belief_{records[-1].grasp:02d}.npz").exists():
+        return [], None  # killed before its first grasp was kept: start again
     last = records[-1]
     rows = [list(GraspRecord._fields)] + [list(r) for r in records]
     buffer = io.StringIO()

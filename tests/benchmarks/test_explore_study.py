@@ -82,3 +82,18 @@ def test_summary_recomputes_the_committed_study(study):
     for c in summary["controllers"]:
         np.testing.assert_array_equal(arr[(c, "eps")][:, 0], arr[("naive", "eps")][:, 0])  # same initial belief
     assert (RESULTS / "claims.md").read_text() == study.claims_table(summary)
+
+
+def test_resume_point_needs_contiguous_records_and_the_saved_belief(study, tmp_path):
+    from gpjax_isp import GPISP
+    from gpjax_isp.io.models import save_model
+
+    model = GPISP.fit(np.eye(3) * 0.05, np.eye(3), width=0.03, bias=0.04, capacity=8)
+    recs = {g: {"grasp": g, "total_contacts": 1 + 2 * g} for g in range(3)}
+    assert study.resume_point(tmp_path, "aware", 4, recs) == (-1, None)          # no state saved
+    save_model(study.state_path(tmp_path, "aware", 4, 2), model)
+    k, state = study.resume_point(tmp_path, "aware", 4, recs)
+    assert k == 2 and state.grasp == 2 and state.total_contacts == 5 and int(state.model.count) == 3
+    assert study.resume_point(tmp_path, "aware", 4, {0: recs[0], 2: recs[2]}) == (-1, None)  # a gap
+    (tmp_path / "state" / "aware_4_2.npz").write_bytes(b"torn")
+    assert study.resume_point(tmp_path, "aware", 4, recs) == (-1, None)          # unreadable: start again

@@ -6,6 +6,7 @@ import pytest
 
 from gpjax_isp import GPISP
 from gpjax_isp.io.models import load_model, save_model
+from gpjax_isp.priors import Ellipsoid
 
 
 def _same(a, b):
@@ -24,8 +25,9 @@ def test_roundtrip_bit_for_bit(tmp_path):
     u = rng.normal(size=(12, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     pts = 0.05 * u * np.array([1.5, 1.0, 0.7])
+    prior = Ellipsoid.create(np.zeros(3), np.array([0.075, 0.05, 0.035]), amplitude=0.05)
     for model in (GPISP.fit(pts, u, width=0.03, bias=0.04, capacity=20),
-                  GPISP.fit(pts, u, capacity=16)):             # fitted: the ellipsoid prior
+                  GPISP.fit(pts, u, width=0.03, bias=0.04, prior=prior, capacity=16)):
         path = save_model(tmp_path / "m.npz", model)
         loaded = load_model(path)
         _same(model, loaded)
@@ -33,7 +35,7 @@ def test_roundtrip_bit_for_bit(tmp_path):
         np.testing.assert_array_equal(model.variance(x), loaded.variance(x))
         grown = loaded.add(pts[:2] * 1.1, u[:2])               # and it keeps working
         assert int(grown.count) == 14
-    assert type(GPISP.fit(pts, u, capacity=16).prior).__name__ == "Ellipsoid"
+    assert isinstance(loaded.prior, Ellipsoid)
 
 
 def test_bad_model_files(tmp_path):

@@ -50,3 +50,37 @@ def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(tmp_pa
             break
     assert code == 0
     assert _rows(out) == want
+
+
+def _study(out, env, kill_after=None):
+    cmd = [sys.executable, "-m", "benchmarks.explore_study", "--pairs", "2", "--grasps", "3", "--batch", "2",
+           "--directions", "2", "--horizon", "8", "--controllers", "naive", "--seed0", "7", "--out", str(out)]
+    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    if kill_after is None:
+        return proc.wait()
+    time.sleep(kill_after)
+    if proc.poll() is None:
+        proc.send_signal(signal.SIGKILL)
+    return proc.wait()
+
+
+@pytest.mark.slow  # several processes that each load the planner (minutes on 2 cores)
+def test_study_killed_at_random_points_resumes_to_the_uninterrupted_records(tmp_path):
+    """explore_study killed with SIGKILL several times resumes per grasp: the final records
+    (latest per run and grasp) equal an uninterrupted study's, none lost."""
+    from benchmarks.explore_study import load_records, study_files
+
+    env = dict(os.environ, GPJAX_ISP_CACHE=str(tmp_path / "cache"))
+    assert _study(tmp_path / "whole", env) == 0
+    out, rng = tmp_path / "killed", np.random.default_rng(1)
+    for _ in range(3):
+        _study(out, env, kill_after=rng.uniform(6, 18))
+    assert _study(out, env) == 0
+
+    def final(folder):
+        done = load_records(study_files(folder))
+        return {key: {g: {k: v for k, v in r.items() if k != "planning_time"} for g, r in recs.items()}
+                for key, recs in done.items()}
+
+    want, got = final(tmp_path / "whole"), final(out)
+    assert set(want) == {(0, "naive"), (1, "naive")} and got == want

@@ -33,3 +33,21 @@ def test_enable_compilation_cache(tmp_path):
     finally:
         jax.config.update("jax_compilation_cache_dir", before[0])
         jax.config.update("jax_persistent_cache_min_compile_time_secs", before[1])
+
+
+def test_cpu_flags_are_known_to_the_installed_jaxlib_and_never_overwrite_the_users(monkeypatch):
+    """The flag helper's XLA_FLAGS start a JAX process with the installed jaxlib (an
+    unknown flag aborts it); configure keeps a user's own XLA_FLAGS."""
+    import os
+    import subprocess
+    import sys
+
+    flags = runtime.cpu_xla_flags()
+    assert (runtime.CPU_XLA_FLAGS in flags) == (runtime.jaxlib_version() <= runtime.FLAG_LAST_JAXLIB)
+    env = dict(os.environ, XLA_FLAGS=flags, JAX_PLATFORMS="cpu")
+    done = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; print(float(jnp.ones(2).sum()))"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "2.0", done.stderr[-500:]
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nonexistent")
+    runtime.configure(compilation_cache=False)
+    assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/nonexistent"

@@ -178,9 +178,9 @@ def run_parallel(args) -> dict:
 
 
 def arrays(done, grasps):
-    """(runs, {(controller, metric): (P, G + 1)}) over the runs complete for every
-    controller present."""
-    controllers = [c for c in CONTROLLERS if any(k[1] == c for k in done)]
+    """(runs, controllers, {(controller, metric): (P, G + 1)}) over the runs complete for
+    every controller that has a complete run (one still running is left out)."""
+    controllers = [c for c in CONTROLLERS if any(k[1] == c and len(v) >= grasps + 1 for k, v in done.items())]
     runs = sorted({r for (r, _) in done
                    if all(len(done.get((r, c), {})) >= grasps + 1 for c in controllers)})
     arr = {}

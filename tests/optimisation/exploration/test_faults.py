@@ -15,8 +15,8 @@ import pytest
 FLAGS = ["--grasps", "3", "--directions", "2", "--horizon", "8", "--resolution", "16", "--seed", "5"]
 
 
-def _run(out, env, extra=(), kill_after=None):
-    cmd = [sys.executable, "-m", "gpjax_isp.optimisation.cli", "explore", "--out", str(out), *FLAGS, *extra]
+def _spawn(cmd, env, kill_after=None):
+    """Runs cmd; with ``kill_after`` (s) SIGKILLs it then if it still runs. Returns the exit code."""
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     if kill_after is None:
         return proc.wait()
@@ -24,6 +24,11 @@ def _run(out, env, extra=(), kill_after=None):
     if proc.poll() is None:
         proc.send_signal(signal.SIGKILL)
     return proc.wait()
+
+
+def _run(out, env, extra=(), kill_after=None):
+    cmd = [sys.executable, "-m", "gpjax_isp.optimisation.cli", "explore", "--out", str(out), *FLAGS, *extra]
+    return _spawn(cmd, env, kill_after)
 
 
 def _rows(out):
@@ -55,13 +60,7 @@ def test_sigkill_at_random_points_then_resume_equals_an_uninterrupted_run(tmp_pa
 def _study(out, env, kill_after=None):
     cmd = [sys.executable, "-m", "benchmarks.explore_study", "--pairs", "2", "--grasps", "3", "--batch", "2",
            "--directions", "2", "--horizon", "8", "--controllers", "naive", "--seed0", "7", "--out", str(out)]
-    proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    if kill_after is None:
-        return proc.wait()
-    time.sleep(kill_after)
-    if proc.poll() is None:
-        proc.send_signal(signal.SIGKILL)
-    return proc.wait()
+    return _spawn(cmd, env, kill_after)
 
 
 @pytest.mark.slow  # several processes that each load the planner (minutes on 2 cores)

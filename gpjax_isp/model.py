@@ -486,6 +486,18 @@ class GPISP:
                              "increase point_noise, normal_noise or jitter")
         return model
 
+    def with_prior_mean(self, prior: Any) -> "GPISP":
+        """The same observations and kernel under another prior mean, O(R^2): the Gram
+        matrix does not depend on the prior mean, so the held factor is kept and only
+        alpha = G^-1 (y - m0(X)) is solved again. Jit- and vmap-able.
+
+        Args:
+          prior: None (the constant bias) or a shape potential of the model's dimension.
+        """
+        _check_prior(prior, self.dim)
+        alpha = _solve(self.cholesky, _residuals(prior, self.bias, self.points, self.targets, self.mask))
+        return dataclasses.replace(self, prior=prior, alpha=alpha, ok=self.ok & jnp.all(jnp.isfinite(alpha)))
+
     def gram_matrix(self) -> jax.Array:
         """G (R, R): the Gram matrix of the rows plus noise and jitter on observed rows,
         identity rows for unused ones; ``G = L L^T`` with L the held factor."""

@@ -28,9 +28,10 @@ from __future__ import annotations
 from functools import partial
 
 import jax
-import numpy as np
 import jax.numpy as jnp
+import numpy as np
 
+from gpjax_isp import validation as V
 from gpjax_isp.kernels import cross_covariance
 
 __all__ = [
@@ -65,10 +66,8 @@ def _default_chunk(chunk, cpu, accelerator):
 def _as_batch(model, x):
     if isinstance(x, (str, bytes)) or x is None:
         raise TypeError(f"x must be an array of numbers, got {type(x).__name__}")
-    if not isinstance(x, jax.core.Tracer):
-        kind = np.asarray(x).dtype.kind
-        if kind not in "biuf":
-            raise TypeError(f"x must hold real numbers, got dtype {np.asarray(x).dtype}")
+    if not V.is_traced(x) and np.asarray(x).dtype.kind not in "biuf":
+        raise TypeError(f"x must hold real numbers, got dtype {np.asarray(x).dtype}")
     x = jnp.asarray(x, model.dtype)
     if x.ndim not in (1, 2) or x.shape[-1] != model.dim:
         raise ValueError(f"x must have shape ({model.dim},) or (M, {model.dim}), got {tuple(x.shape)}")

@@ -360,3 +360,22 @@ def test_mean_takes_no_autodiff_flag():
     model = GPISP.fit(pts, nrm, hyperparameters="rule")
     with pytest.raises(TypeError):
         model.mean(jnp.zeros(3), autodiff=True)
+
+
+def test_with_prior_mean_keeps_the_factor_and_equals_a_refactorisation():
+    """A new prior mean changes only alpha: the held factor is reused, and the result
+    equals with_hyperparameters(prior=...) (which refactorises), jitted or not."""
+    from gpjax_isp.priors import Ellipsoid
+
+    pts, nrm = sphere_data(10, 3, radius=0.05, seed=4)
+    model = GPISP.fit(pts, nrm, width=0.03, bias=0.04, capacity=12)
+    prior = Ellipsoid.create(np.zeros(3), np.array([0.06, 0.05, 0.04]), amplitude=0.05)
+    fast, slow = model.with_prior_mean(prior), model.with_hyperparameters(prior=prior)
+    np.testing.assert_array_equal(fast.cholesky, model.cholesky)
+    np.testing.assert_allclose(fast.alpha, slow.alpha, rtol=1e-8, atol=1e-10)
+    x = np.random.default_rng(0).normal(scale=0.05, size=(6, 3))
+    np.testing.assert_allclose(fast.mean(x), slow.mean(x), rtol=1e-9, atol=1e-12)
+    jitted = jax.jit(lambda m, p: m.with_prior_mean(p))(model, prior)
+    np.testing.assert_allclose(jitted.alpha, fast.alpha, rtol=1e-9, atol=1e-10)  # jit fuses differently
+    back = fast.with_prior_mean(None)
+    np.testing.assert_allclose(back.alpha, model.alpha, rtol=1e-9, atol=1e-12)

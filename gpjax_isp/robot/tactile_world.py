@@ -447,6 +447,7 @@ class TactileWorld:
                 trial = at(current, f, s)
                 obj, table, pairs = self._touching(trial)
                 mine = self._finger_geoms[f]
+                on_table = stop_on_table and bool(mine & set(table.tolist()))
                 if mine & set(obj.tolist()):
                     lo, hi = (k - 1) / steps, s
                     for _ in range(refine):
@@ -454,9 +455,8 @@ class TactileWorld:
                         lo, hi = (lo, mid) if touches(at(current, f, mid), f) else (mid, hi)
                     current, reached[f] = at(current, f, hi), hi
                     active.remove(f)
-                elif ((stop_on_table and mine & set(table.tolist()))
-                      or any(a in mine or b in mine for a, b in pairs - ignored)):
-                    blocked.add("table" if stop_on_table and mine & set(table.tolist()) else "self")
+                elif on_table or any(a in mine or b in mine for a, b in pairs - ignored):
+                    blocked.add("table" if on_table else "self")
                     active.remove(f)
                 else:
                     current, reached[f] = trial, s

@@ -34,12 +34,14 @@ bounds) belongs with the exploration study that can show it helps.
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import jax
+import jax.numpy as jnp
 
 from gpjax_isp.hyperparameters import FitConfig, FitStatus, fit_hyperparameters
 from gpjax_isp.model import GPISP, ML_MIN_POINTS
-from gpjax_isp.priors import contact_prior
+from gpjax_isp.priors import contact_prior, contact_weights
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.environment import Environment
 from gpjax_isp.robot.tactile_world import TactileWorld
@@ -129,10 +131,12 @@ class BeliefConfig:
 
     def update_prior(self, belief: GPISP) -> GPISP:
         """The belief with its shape prior refitted to its contacts ('ellipsoid'; the same
-        Gram matrix, so only the weights change), or unchanged ('constant')."""
+        factor, only the weights are solved again: :meth:`GPISP.with_prior_mean`), or
+        unchanged ('constant')."""
         if self.prior == "constant":
             return belief
-        return _with_contact_prior(belief, int(belief.count) >= ML_MIN_POINTS)
+        contacts = int(jnp.sum(contact_weights(belief)))
+        return _with_contact_prior(belief, "ellipsoid" if contacts >= ML_MIN_POINTS else "sphere")
 
     def add_contacts(self, belief: GPISP, points, normals) -> GPISP:
         """The belief with contacts (N, 3) points and (N, 3) outward normals added (and its
@@ -150,15 +154,6 @@ class BeliefConfig:
                             normal_noise_std=self.sensor_normal_noise_std, seed=seed)
 
 
-@jax.jit
-def _ellipsoid_prior(belief: GPISP) -> GPISP:
-    return belief.with_hyperparameters(prior=contact_prior(belief, "ellipsoid"))
-
-
-@jax.jit
-def _sphere_prior(belief: GPISP) -> GPISP:
-    return belief.with_hyperparameters(prior=contact_prior(belief, "sphere"))
-
-
-def _with_contact_prior(belief: GPISP, ellipsoid: bool) -> GPISP:
-    return (_ellipsoid_prior if ellipsoid else _sphere_prior)(belief)
+@functools.partial(jax.jit, static_argnames="kind")
+def _with_contact_prior(belief: GPISP, kind: str) -> GPISP:
+    return belief.with_prior_mean(contact_prior(belief, kind))

@@ -238,8 +238,7 @@ def _forward(robot: Robot, q, sites, spheres):
         raise ValueError(f"q must have shape ({robot.n},), got {jnp.shape(q)}; "
                          "use jax.vmap or make_kinematics(...).fk_batch for batches")
     site_ids = robot.site_ids[_site_index(robot, sites)]
-    qpos = robot.q_to_qpos(q)
-    d = mjx.kinematics(robot.mjx_model, robot.mjx_data.replace(qpos=qpos))
+    d = _mjx_kinematics(robot)(robot.q_to_qpos(q))
     site_pos = d.site_xpos[site_ids]
     site_z = d.site_xmat[site_ids, :, 2]
     if spheres:
@@ -249,6 +248,22 @@ def _forward(robot: Robot, q, sites, spheres):
     else:
         sphere_pos = jnp.zeros((0, 3), site_pos.dtype)
     return Kinematics(site_pos, site_z, sphere_pos), d, site_ids
+
+
+def _mjx_kinematics(robot: Robot):
+    """``mjx.kinematics`` of the robot as a jitted function of qpos, one per robot.
+
+    Inside a larger traced function (the planner uses the kinematics in six places)
+    the jit keeps one traced program per input type instead of retracing MJX's
+    per-level body-tree vmaps at each use (about 2 s each on a 2-core CPU)."""
+    def build():
+        @jax.jit
+        def kinematics(qpos):
+            return mjx.kinematics(robot.mjx_model, robot.mjx_data.replace(qpos=qpos))
+
+        return kinematics
+
+    return robot.cached("mjx_kinematics", build)
 
 
 def _joint_ancestor(robot: Robot) -> np.ndarray:

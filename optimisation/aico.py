@@ -223,6 +223,9 @@ class AICOResult(NamedTuple):
         cost repeated after an early stop).
       status: () int32 ``CONVERGED``, ``MAX_ITER`` or ``NON_FINITE``.
       bias_cost: () (q_T - q_b)^T W_b (q_T - q_b).
+      residuals: (T, K) the task residuals r_t at the returned trajectory, row t-1 for
+        t = 1..T in the solve's own time (with ``config.reverse``, row t-1 is forward
+        time T - t): a caller reads the cost of any step without evaluating the task again.
     """
 
     trajectory: jax.Array
@@ -234,6 +237,7 @@ class AICOResult(NamedTuple):
     cost_history: jax.Array
     status: jax.Array
     bias_cost: jax.Array
+    residuals: jax.Array
 
 
 class TrajectoryCost(NamedTuple):
@@ -608,4 +612,5 @@ def aico_solve(config: AICOConfig, task: Task, q0, W, *, q_bias=None, W_bias=Non
         cost_history=jnp.where(ran, state.cost_history, state.cost),
         status=status,
         bias_cost=state.bias_cost,
+        residuals=state.residuals,
     )

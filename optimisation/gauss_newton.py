@@ -47,6 +47,13 @@ Status codes (:class:`~gpjax_isp.optimisation.checks.SolverStatus`, per element,
   the posture is returned unchanged.
 * ``RUNNING = -1``: only inside a ``GaussNewtonState`` that is still iterating.
 
+Staged solves: :func:`gauss_newton_stages` runs S solves one after another in one loop,
+stage s on its own residual ``r(q, s)`` from the posture where stage s-1 ended and
+regularised towards it (``q_ref`` = that posture, metric ``W_s``), each with its own
+budget and tolerances. It gives the iterates of S :func:`gauss_newton` calls, but
+compiles the residual and its Jacobian once for all stages (a planner's pre-grasp and
+grasp stages share one copy of the kinematics instead of two).
+
 Two interfaces: :func:`gauss_newton` runs the whole loop (``lax.while_loop``,
 fixed budget, jit- and vmap-able; its first pass makes the initial linearisation, so
 the residual and its Jacobian are compiled once); :func:`gauss_newton_init` and
@@ -56,6 +63,7 @@ themselves (a step on a finished state is a no-op). Both give the same iterates.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 from typing import Callable, NamedTuple
 
@@ -74,6 +82,7 @@ __all__ = [
     "GaussNewtonResult",
     "gauss_newton",
     "gauss_newton_init",
+    "gauss_newton_stages",
     "gauss_newton_step",
     "least_squares_cost",
 ]
@@ -415,3 +424,86 @@ def gauss_newton(
         converged=status == SolverStatus.CONVERGED,
         status=status,
     )
+
+
+def _stage_settings(configs, stage, dtype):
+    """The numeric settings of ``configs[stage]`` as traced scalars (attribute access as
+    on a GaussNewtonConfig, so :func:`_start` and :func:`_advance` take them)."""
+    fields = [f.name for f in dataclasses.fields(GaussNewtonConfig)]
+    values = {f: jnp.asarray([getattr(c, f) for c in configs], jnp.int32 if f == "max_iter" else dtype)[stage]
+              for f in fields}
+    return collections.namedtuple("StageSettings", fields)(**values)
+
+
+def gauss_newton_stages(
+    residual: Callable[[jax.Array, jax.Array], jax.Array],
+    q_init,
+    configs,
+    *,
+    W=None,
+    lower=None,
+    upper=None,
+) -> GaussNewtonResult:
+    """S Gauss-Newton solves in sequence, in one loop with one compiled linearisation.
+
+    Stage s minimises ``|r(q, s)|^2 + (q - q_s)^T W_s (q - q_s)`` within the box, from
+    q_s, the posture where stage s-1 ended (q_0 = ``q_init`` clipped into the box), with
+    ``configs[s]``; it ends as :func:`gauss_newton` would (converged, budget or
+    non-finite start), and the next stage starts there. The iterates are those of S
+    :func:`gauss_newton` calls with ``q_ref = q_s`` (module docstring); jit- and vmap-able.
+
+    Args:
+      residual: ``r(q, stage) -> (K,)``, stage an int32 scalar in [0, S); the same K for
+        every stage (stack the stages' residuals and mask the inactive ones).
+      q_init: (n,) initial posture.
+      configs: sequence of S GaussNewtonConfig.
+      W: None (0 in every stage) or a sequence of S metrics, each None, a scalar, (n,)
+        or (n, n) positive semi-definite.
+      lower, upper: (n,) or scalar joint limits (default unbounded).
+
+    Returns:
+      ``GaussNewtonResult`` whose fields have a leading (S,) axis: q (S, n) the posture
+      at the end of each stage, cost (S,) its stage cost, iterations, converged, status.
+
+    Raises:
+      ValueError: naming the argument, for bad shapes or settings (host-side).
+    """
+    configs = tuple(configs)
+    if not configs or not all(isinstance(c, GaussNewtonConfig) for c in configs):
+        raise ValueError(f"configs must be a non-empty sequence of GaussNewtonConfig, got {configs!r}")
+    S = len(configs)
+    metrics = (None,) * S if W is None else tuple(W)
+    if len(metrics) != S:
+        raise ValueError(f"W must hold one metric per stage ({S}), got {len(metrics)}")
+    stage0 = jnp.asarray(0, jnp.int32)
+    q, _, _, lo, hi, K = _checked_problem(lambda x: residual(x, stage0), q_init, configs[0], None, None,
+                                          lower, upper)
+    dtype, n = q.dtype, q.shape[0]
+    Ws = jnp.stack([jnp.zeros((n, n), dtype) if w is None else as_metric(f"W[{i}]", w, n, dtype, definite=False)
+                    for i, w in enumerate(metrics)])
+    blank = _start(configs[0], q, jnp.zeros((K,), dtype), jnp.zeros((K, n), dtype), q, Ws[0], lo, hi)
+    out = GaussNewtonResult(q=jnp.zeros((S, n), dtype), cost=jnp.zeros((S,), dtype),
+                            iterations=jnp.zeros((S,), jnp.int32), converged=jnp.zeros((S,), bool),
+                            status=jnp.zeros((S,), jnp.int32))
+
+    def body(carry):
+        state, count, started, out = carry
+        stage = jnp.minimum(count, S - 1)        # finished batch members still run the body
+        cfg = _stage_settings(configs, stage, dtype)
+        q_new, H, g = _proposal(state)           # discarded in a stage's first pass
+        x = jnp.where(started, q_new, state.q)
+        r, J = _linearise(lambda y: residual(y, stage), x, dtype)
+        first = _start(cfg, state.q, r, J, state.q, Ws[stage], state.lower, state.upper)
+        new = tree_where(started, _advance(cfg, state, x, r, J, H, g), first)
+        done = (new.status != SolverStatus.RUNNING) | (new.iteration >= cfg.max_iter)
+        status = jnp.where(new.status == SolverStatus.RUNNING, SolverStatus.MAX_ITER, new.status)
+        record = GaussNewtonResult(q=new.q, cost=new.cost, iterations=new.iteration,
+                                   converged=status == SolverStatus.CONVERGED, status=status.astype(jnp.int32))
+        out = jax.tree_util.tree_map(lambda a, b: a.at[stage].set(jnp.where(done, b, a[stage])), out, record)
+        return new, count + done.astype(jnp.int32), ~done, out
+
+    def cond(carry):
+        return carry[1] < S
+
+    _, _, _, out = jax.lax.while_loop(cond, body, (blank, stage0, jnp.asarray(False), out))
+    return out

@@ -57,7 +57,7 @@ from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
-from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
+from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton_stages
 
 __all__ = [
     "VARIANCE_POINTS",
@@ -75,6 +75,7 @@ __all__ = [
     "plan_grasp",
     "plan_status",
     "potential_centre",
+    "residual_costs",
     "select_candidate",
     "surface_point_along",
 ]
@@ -410,13 +411,10 @@ def plan_status(failed, task_cost, max_task_cost: float) -> jax.Array:
                      jnp.where(usable, PlanStatus.OK, PlanStatus.NO_GRASP)).astype(jnp.int32)
 
 
-def _final_costs(robot, config, q, potential, variance_target):
-    """Task cost () and per-TV costs at q from one forward-kinematics pass."""
-    kin = forward_kinematics(robot, q)
-    scale = grasp_collision_scale(config)
-    r = grasp_residual(robot, config, kin, q, potential, variance_target, scale)
-    tvs = tv.task_values(robot, q, potential, config.weights, config.mode, kin=kin, collision_scale=scale)
-    return jnp.dot(r, r), tv.tv_costs(tvs)
+def residual_costs(robot: Robot, r) -> dict:
+    """Per-TV costs (dict name -> (), ``TV_NAMES``) of a :func:`grasp_residual` r (K,):
+    the sums of its squared entries in each TV's rows (:func:`~gpjax_isp.tasks.grasp.task_layout`)."""
+    return {name: jnp.sum(r[rows] ** 2) for name, rows in tv.task_layout(robot).items()}
 
 
 def select_candidate(costs, scores, cost_factor: float) -> jax.Array:
@@ -487,9 +485,13 @@ def _build_planner(robot: Robot, config: PlannerConfig):
     gn_grasp = GaussNewtonConfig(max_iter=config.grasp_iterations, tol=1e-6)
     aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4)
 
-    pre_r = kinematic_residual(robot, lambda kin, q, p: _pregrasp_residual(robot, config, kin, q, *p))
-    grasp_r = kinematic_residual(
-        robot, lambda kin, q, p: grasp_residual(robot, config, kin, q, *p, grasp_collision_scale(config)))
+    def stage_fn(kin, q, p):  # stage 0: the pre-grasp (1a), stage 1: the grasp (1b)
+        target, direction, potential, variance_target, stage = p
+        pre = _pregrasp_residual(robot, config, kin, q, target, direction, potential)
+        grasp = grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config))
+        return jnp.concatenate([(stage == 0) * pre, (stage == 1) * grasp])
+
+    stage_r = kinematic_residual(robot, stage_fn)
 
     def traj_fn(kin, q, p):
         potential, variance_target, t = p
@@ -508,10 +510,10 @@ def _build_planner(robot: Robot, config: PlannerConfig):
         def candidate(a):
             p_a = surface_point_along(potential, centre, a, config.ray_length)
             target = p_a + config.standoff * a
-            pre = gauss_newton(lambda q: pre_r(q, (target, a, potential)), q0, gn_pre,
-                               lower=lower, upper=upper)
-            grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target)), pre.q, gn_grasp,
-                                 q_ref=pre.q, W=config.posture_metric, lower=lower, upper=upper)
+            stages = gauss_newton_stages(lambda q, stage: stage_r(q, (target, a, potential, variance_target, stage)),
+                                         q0, (gn_pre, gn_grasp), W=(None, config.posture_metric),
+                                         lower=lower, upper=upper)
+            pre, grasp = jax.tree_util.tree_map(lambda x: x[0], stages), jax.tree_util.tree_map(lambda x: x[1], stages)
             cost = grasp.cost  # task cost plus the (small) posture metric term
             failed = ((grasp.status == SolverStatus.NON_FINITE) | (pre.status == SolverStatus.NON_FINITE)
                       | ~jnp.isfinite(cost))
@@ -535,8 +537,8 @@ def _build_planner(robot: Robot, config: PlannerConfig):
             better = fwd.cost < res.cost
             traj = jnp.where(better, fwd.trajectory, traj)
             res = tree_where(better, fwd, res)
-        q_end = traj[-1]
-        task_cost, costs = _final_costs(robot, config, q_end, potential, variance_target)
+        r_end = res.residuals[-1]  # the grasp residual at q_T (traj_fn at t = T)
+        task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
         status = plan_status(~finite, task_cost, config.max_task_cost)
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))

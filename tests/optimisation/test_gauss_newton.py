@@ -12,6 +12,7 @@ from gpjax_isp.optimisation.gauss_newton import (
     GaussNewtonResult,
     gauss_newton,
     gauss_newton_init,
+    gauss_newton_stages,
     gauss_newton_step,
 )
 
@@ -198,3 +199,45 @@ def test_bad_input():
         gauss_newton(rosenbrock, jnp.zeros(2), lower=1.0, upper=0.0)
     with pytest.raises(ValueError, match="residual"):
         gauss_newton(lambda q: jnp.sum(q), jnp.zeros(2))
+
+
+def two_stage_residual(q, stage):
+    """Stage 0 reaches one point, stage 1 another (stacked, the inactive one masked)."""
+    first = reach(jnp.array([-0.4, 1.2]))(q)
+    second = reach(jnp.array([1.1, 0.6]), precision=30.0)(q)
+    return jnp.concatenate([(stage == 0) * first, (stage == 1) * second])
+
+
+@pytest.mark.parametrize("budgets", [(50, 50), (3, 4), (1, 60)])
+def test_stages_equal_sequential_solves(budgets):
+    """gauss_newton_stages = gauss_newton per stage, each from the last one's end and
+    regularised towards it, with the stage's own budget and metric."""
+    configs = [GaussNewtonConfig(max_iter=budgets[0]), GaussNewtonConfig(max_iter=budgets[1], damping=1e-2)]
+    q_init = jnp.array([0.3, -0.2])
+    metrics = (None, 0.05)
+    res = jax.jit(lambda q: gauss_newton_stages(two_stage_residual, q, configs, W=metrics,
+                                                lower=-2.5, upper=2.5))(q_init)
+    q = q_init
+    for s, (config, W) in enumerate(zip(configs, metrics)):
+        single = gauss_newton(lambda x: two_stage_residual(x, jnp.asarray(s)), q, config, q_ref=q, W=W,
+                              lower=-2.5, upper=2.5)
+        np.testing.assert_allclose(res.q[s], single.q, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(res.cost[s], single.cost, rtol=1e-12, atol=1e-14)
+        assert int(res.iterations[s]) == int(single.iterations)
+        assert int(res.status[s]) == int(single.status)
+        q = single.q
+    batched = jax.vmap(lambda q: gauss_newton_stages(two_stage_residual, q, configs, W=metrics))(
+        jnp.stack([q_init, q_init + 0.4]))
+    np.testing.assert_allclose(batched.q[0], gauss_newton_stages(two_stage_residual, q_init, configs, W=metrics).q,
+                               rtol=1e-12, atol=1e-14)
+
+
+def test_stages_non_finite_start_and_bad_input():
+    residual = lambda q, s: jnp.array([jnp.log(q[0])])  # noqa: E731
+    res = gauss_newton_stages(residual, jnp.array([-1.0]), [GaussNewtonConfig()] * 2)
+    assert list(np.asarray(res.status)) == [SolverStatus.NON_FINITE] * 2
+    np.testing.assert_array_equal(res.q, [[-1.0], [-1.0]])
+    with pytest.raises(ValueError, match="configs"):
+        gauss_newton_stages(residual, jnp.array([1.0]), [])
+    with pytest.raises(ValueError, match="W must hold"):
+        gauss_newton_stages(residual, jnp.array([1.0]), [GaussNewtonConfig()] * 2, W=[None])

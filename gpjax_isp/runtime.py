@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import os
 
-__all__ = ["CPU_XLA_FLAGS", "cache_directory", "configure", "cpu_xla_flags", "enable_compilation_cache",
-           "jaxlib_version", "quiet_mjx_import"]
+__all__ = ["CPU_XLA_FLAGS", "abstract_signature", "cache_directory", "configure", "cpu_xla_flags",
+           "enable_compilation_cache", "jaxlib_version", "quiet_mjx_import"]
 
 CPU_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 FLAG_LAST_JAXLIB = (0, 10)  # newest jaxlib (major, minor) whose XLA accepts CPU_XLA_FLAGS
@@ -114,3 +114,13 @@ def quiet_mjx_import():
     with contextlib.redirect_stdout(io.StringIO()):
         from mujoco import mjx
     return mjx
+
+
+def abstract_signature(*args) -> tuple:
+    """A hashable key of the arguments' pytree structure, shapes and dtypes: a jitted
+    function compiles again exactly when this key is new."""
+    import jax
+
+    leaves, treedef = jax.tree_util.tree_flatten(args)
+    return treedef, tuple((tuple(getattr(x, "shape", ())), str(getattr(x, "dtype", type(x).__name__)))
+                          for x in leaves)

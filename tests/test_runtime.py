@@ -7,6 +7,7 @@ import jax
 import pytest
 
 from gpjax_isp import runtime
+from gpjax_isp.io.compile_times import COMPILE_TIMES_FILE, compile_notice
 
 
 def test_cache_directory_rules(monkeypatch, tmp_path):
@@ -51,3 +52,34 @@ def test_cpu_flags_are_known_to_the_installed_jaxlib_and_never_overwrite_the_use
     monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nonexistent")
     runtime.configure(compilation_cache=False)
     assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/nonexistent"
+
+
+def test_compile_notice_prints_one_line_and_keeps_the_time_as_the_next_estimate(tmp_path, capsys):
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        with compile_notice("the widget (K=3)", typical_s=42.0) as notice:
+            pass
+        assert capsys.readouterr().err == "compiling the widget (K=3), about 42 s\n"
+        assert notice.seconds >= 0
+        times = (tmp_path / COMPILE_TIMES_FILE).read_text()
+        assert f"{jax.default_backend()}:the widget (K=3)" in times
+        with compile_notice("the widget (K=3)", typical_s=42.0):
+            pass
+        assert capsys.readouterr().err == "compiling the widget (K=3), about 1 s\n"  # measured, not typical
+        (tmp_path / COMPILE_TIMES_FILE).write_text("{torn")
+        with compile_notice("the widget (K=3)", typical_s=7.0):
+            pass
+        assert capsys.readouterr().err.endswith("about 7 s\n")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_abstract_signature_tells_a_new_compile():
+    import jax.numpy as jnp
+
+    a = runtime.abstract_signature(jnp.zeros(3), {"x": jnp.ones((2, 2))})
+    assert a == runtime.abstract_signature(jnp.ones(3), {"x": jnp.zeros((2, 2))})
+    assert a != runtime.abstract_signature(jnp.zeros(4), {"x": jnp.ones((2, 2))})
+    assert a != runtime.abstract_signature(jnp.zeros(3, jnp.int32), {"x": jnp.ones((2, 2))})
+    assert a != runtime.abstract_signature(jnp.zeros(3), {"y": jnp.ones((2, 2))})

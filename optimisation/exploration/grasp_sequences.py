@@ -59,7 +59,9 @@ from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.tasks.variance import surface_projection
 from gpjax_isp.optimisation.checks import check_number
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
-from gpjax_isp.optimisation.planning.planner import PlannerConfig, make_planner
+from gpjax_isp.optimisation.planning.planner import PLANNER_COMPILE_S, PlannerConfig, make_planner, planner_name
+from gpjax_isp.io.compile_times import compile_notice
+from gpjax_isp.runtime import abstract_signature
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "ResumeState", "initial_belief", "explore_sequences",
            "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
@@ -366,12 +368,21 @@ def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool):
     aware = config.weighted_variance
     vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
 
-    def plan(batch, q0, key, vt):
+    def run(batch, q0, key, vt):
         if batched:
             return vmapped(batch, q0, key, vt)
         plans = [single(jax.tree_util.tree_map(lambda a: a[i], batch), q0, key,
                         None if vt is None else vt[i]) for i in range(b)]
         return _stack(plans)
+
+    def plan(batch, q0, key, vt):
+        signature = ("explore_planner_call", config.planner_config(), batched, abstract_signature(batch, q0, key, vt))
+        if signature in robot.compiled:
+            return jax.block_until_ready(run(batch, q0, key, vt))
+        with compile_notice(planner_name(config.planner_config(), b if batched else None), PLANNER_COMPILE_S):
+            plans = jax.block_until_ready(run(batch, q0, key, vt))
+        robot.cached(signature, lambda: True)
+        return plans
 
     return plan
 
@@ -486,7 +497,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
               if config.weighted_variance else None)
         t0 = time.perf_counter()
-        plans = jax.block_until_ready(planner(batch, q0, key, vt))
+        plans = planner(batch, q0, key, vt)
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)

@@ -49,6 +49,8 @@ import numpy as np
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.model import GPISP
 from gpjax_isp.potentials import ScaledPotential, unwrap
+from gpjax_isp.io.compile_times import compile_notice
+from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.tasks import grasp as tv
@@ -60,6 +62,7 @@ from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton_stages
 
 __all__ = [
+    "PLANNER_COMPILE_S",
     "VARIANCE_POINTS",
     "GraspPlan",
     "PlanStatus",
@@ -74,6 +77,7 @@ __all__ = [
     "make_planner",
     "plan_grasp",
     "plan_status",
+    "planner_name",
     "potential_centre",
     "residual_costs",
     "select_candidate",
@@ -81,6 +85,7 @@ __all__ = [
 ]
 
 VARIANCE_POINTS = ("tips", "surface")
+PLANNER_COMPILE_S = 26.0  # s, K = 8, T = 16 on a 2-core CPU (trace 9 s, compile 17 s): the first estimate
 LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
 SELECTIONS = ("cost", "variance", "information")
 
@@ -609,4 +614,17 @@ def plan_grasp(robot: Robot, potential, q0, *, n_directions: int | None = None, 
             raise ValueError("variance_target needs a potential with a variance (a GPISP)")
         variance_target = jnp.broadcast_to(jnp.asarray(variance_target, q0.dtype), (len(robot.tip_index),))
     key = jax.random.PRNGKey(0) if key is None else key
-    return make_planner(robot, cfg)(potential, q0, key, variance_target)
+    planner = make_planner(robot, cfg)
+    signature = ("planner_call", cfg, abstract_signature(potential, q0, key, variance_target))
+    if signature in robot.compiled:
+        return planner(potential, q0, key, variance_target)
+    with compile_notice(planner_name(cfg), PLANNER_COMPILE_S):
+        plan = jax.block_until_ready(planner(potential, q0, key, variance_target))
+    robot.cached(signature, lambda: True)
+    return plan
+
+
+def planner_name(config: PlannerConfig, batch: int | None = None) -> str:
+    """How the compile notice names a planner: ``the planner (K=8, T=16)``."""
+    size = f"K={config.n_directions}, T={config.horizon}" + (f", batch of {batch}" if batch else "")
+    return f"the planner ({size})"

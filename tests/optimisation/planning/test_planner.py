@@ -113,6 +113,19 @@ def test_plan_grasp_shares_the_cached_planner(robot, planner, planner_config):
         P.make_planner(robot, {"n_directions": 4})
 
 
+def test_plan_grasp_says_before_its_first_compile(robot, sphere, plan, planner_config, capsys):
+    """One line before a compile the user would wait on, none once compiled."""
+    capsys.readouterr()
+    P.plan_grasp(robot, sphere, robot.q_home, config=planner_config)
+    assert "compiling" not in capsys.readouterr().err
+    signature = next(k for k in robot.compiled if k[:2] == ("planner_call", planner_config))
+    del robot.compiled[signature]
+    P.plan_grasp(robot, sphere, robot.q_home, config=planner_config)
+    K, T = planner_config.n_directions, planner_config.horizon
+    assert capsys.readouterr().err.startswith(f"compiling the planner (K={K}, T={T}), about ")
+    assert signature in robot.compiled
+
+
 def test_config_wins_unless_a_keyword_is_given(robot, sphere, monkeypatch):
     """The trap: ``plan_grasp(..., config=PlannerConfig(n_directions=64))`` planned with 16
     because the keyword defaults won. Checked without compiling a planner."""

@@ -1,0 +1,67 @@
+"""The one line before a compile the user would wait on (:class:`compile_notice`), with
+an estimate measured on this machine: each notice keeps its time in
+``gpjax_isp_compile_times.json`` beside JAX's persistent compilation cache (when one is
+set, :func:`gpjax_isp.runtime.enable_compilation_cache`), per backend and name."""
+
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import jax
+
+from gpjax_isp.io.files import write_json
+
+__all__ = ["COMPILE_TIMES_FILE", "compile_notice"]
+
+COMPILE_TIMES_FILE = "gpjax_isp_compile_times.json"
+
+
+def _compile_times_path():
+    folder = jax.config.jax_compilation_cache_dir
+    return Path(folder) / COMPILE_TIMES_FILE if folder else None
+
+
+def _read_compile_times() -> dict:
+    path = _compile_times_path()
+    try:
+        return json.loads(path.read_text()) if path is not None else {}
+    except (OSError, ValueError):
+        return {}
+
+
+class compile_notice:
+    """Context manager around a call that compiles: first prints one line to stderr,
+    ``compiling the planner (K=8, T=16), about 25 s``, then times the call and keeps the
+    time (beside JAX's persistent compilation cache, when one is set) as the next
+    estimate for ``name`` on this backend.
+
+    Args:
+        name: what compiles, as the user knows it (``"the planner (K=8, T=16)"``).
+        typical_s: the estimate when none was measured here.
+        stream: where the line goes (default ``sys.stderr``).
+    """
+
+    def __init__(self, name: str, typical_s: float, stream=None):
+        self.name, self.typical_s, self.stream = name, float(typical_s), stream
+        self.key = f"{jax.default_backend()}:{name}"
+        self.seconds = None
+
+    def __enter__(self):
+        estimate = _read_compile_times().get(self.key, self.typical_s)
+        print(f"compiling {self.name}, about {max(1, round(estimate))} s", file=self.stream or sys.stderr,
+              flush=True)
+        self._t0 = time.perf_counter()
+        return self
+
+    def __exit__(self, kind, value, traceback):
+        self.seconds = time.perf_counter() - self._t0
+        path = _compile_times_path()
+        if kind is None and path is not None:
+            try:
+                write_json(path, _read_compile_times() | {self.key: round(self.seconds, 1)})
+            except OSError:
+                pass  # the estimate is a courtesy; a read-only cache folder keeps the old one
+        return False

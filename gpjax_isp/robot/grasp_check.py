@@ -15,6 +15,14 @@ object, not the belief the controller used:
    MuJoCo's own collision detection on the scene (``mj_forward``, ``d.contact[i].dist``)
    over contacts between a robot geom and the table or an object geom.
 
+Beside the four terms it reports the grasp's force closure and Ferrari-Canny quality
+(:mod:`gpjax_isp.geometry.grasp_quality`) from the fingertips that touch (distal geom
+within ``tip_tol`` of the object): each one's contact is the nearest object point
+(``mj_geomDistance``), its normal the true shape's outward normal there (or, without an
+analytic shape, the direction between the two nearest points), the friction MuJoCo
+simulates (the larger of the two geoms' sliding friction) and torques about the object's
+centre of mass.
+
 :func:`physics_check` then simulates the grasp with MuJoCo: the object as a free body
 with friction, the fingers' position targets flexed further by ``close_delta``, the arm
 moved along a short joint trajectory (Jacobian steps of the palm site, orientation
@@ -37,6 +45,7 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
+from gpjax_isp.geometry.grasp_quality import ferrari_canny
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.scene import Primitive, Scene, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
@@ -44,11 +53,13 @@ from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
 __all__ = [
     "GraspCheck",
     "HoldCheck",
+    "TipQuality",
     "check_grasp",
     "physics_check",
     "render_grasp",
     "shape_primitive",
     "shape_scene",
+    "tip_quality",
 ]
 
 _TIP_GEOMS = ("hand_f1_dist", "hand_f2_dist", "hand_f3_dist")
@@ -68,6 +79,9 @@ class GraspCheck(NamedTuple):
         object_penetration: deepest robot-object penetration (m, >= 0).
         no_penetration: both at most penetration_tol.
         success: all four criteria.
+        contacts: number of fingertips touching (distal geom within tip_tol).
+        force_closure: the touching fingertips hold the object in force closure.
+        quality: their Ferrari-Canny epsilon (0 without closure).
     """
     tip_distance: np.ndarray
     tips_on_surface: bool
@@ -79,6 +93,9 @@ class GraspCheck(NamedTuple):
     object_penetration: float
     no_penetration: bool
     success: bool
+    contacts: int
+    force_closure: bool
+    quality: float
 
 
 class HoldCheck(NamedTuple):
@@ -194,6 +211,64 @@ def _geom_distance(model, d, g1: int, g2: int, distmax: float = 0.1) -> tuple[fl
     return float(dist), fromto
 
 
+class TipQuality(NamedTuple):
+    """Outcome of :func:`tip_quality`.
+
+    Attributes:
+        contacts: number of touching fingertips.
+        points: (contacts, 3) their contact points on the object (m).
+        normals: (contacts, 3) unit outward object normals there.
+        mu: the friction coefficient used.
+        force_closure: whether they hold the object in force closure.
+        epsilon: their Ferrari-Canny epsilon (0 without closure).
+    """
+    contacts: int
+    points: np.ndarray
+    normals: np.ndarray
+    mu: float
+    force_closure: bool
+    epsilon: float
+
+
+def tip_quality(scene: Scene, d: mujoco.MjData, shape=None, tip_tol: float = 0.005, mu=None) -> TipQuality:
+    """Force closure and Ferrari-Canny quality of the touching fingertips at the posture
+    in ``d`` (module docstring).
+
+    Args:
+        scene: the scene with the true object.
+        d: its MjData after ``mj_forward`` at the posture.
+        shape: the true analytic shape (normals from its gradient), or None.
+        tip_tol: a fingertip touches when its distal geom is within this distance (m).
+        mu: friction coefficient; None for MuJoCo's (the larger sliding friction of the
+            distal geom and the object geom).
+
+    Returns:
+        TipQuality.
+    """
+    m = scene.model
+    points, normals, frictions = [], [], []
+    for name in _TIP_GEOMS:
+        g = _geom(m, name)
+        dist, fromto, o = min(((*_geom_distance(m, d, g, int(o)), int(o)) for o in scene.object_geom_ids),
+                              key=lambda t: t[0])
+        if abs(dist) > tip_tol:
+            continue
+        point = fromto[3:]
+        if shape is not None:
+            n = np.asarray(shape.gradient(point), float)
+        else:
+            n = np.sign(dist) * (fromto[:3] - point) if abs(dist) > 1e-9 else d.geom_xpos[g] - point
+        points.append(point)
+        normals.append(n / max(np.linalg.norm(n), 1e-300))
+        frictions.append(max(m.geom_friction[g, 0], m.geom_friction[o, 0]))
+    friction = float(max(frictions, default=1.0)) if mu is None else float(mu)
+    if not points:
+        return TipQuality(0, np.zeros((0, 3)), np.zeros((0, 3)), friction, False, 0.0)
+    p, n = np.asarray(points), np.asarray(normals)
+    q = ferrari_canny(p, n, d.xipos[scene.object_body_id], mu=friction)
+    return TipQuality(len(p), p, n, friction, q.force_closure, q.epsilon)
+
+
 def check_grasp(robot: Robot, q, scene: Scene, shape=None, *, tip_tol: float = 0.005,
                 oppose_tol: float = 0.5, axis_tol: float = -0.5,
                 penetration_tol: float = 0.005) -> GraspCheck:
@@ -239,6 +314,7 @@ def check_grasp(robot: Robot, q, scene: Scene, shape=None, *, tip_tol: float = 0
                     for o in scene.object_geom_ids), key=lambda t: t[0])
         normal = x_palm - best[1][3:]
         normal = normal / max(np.linalg.norm(normal), 1e-300)
+    closure = tip_quality(scene, d, shape, tip_tol)
     oppose = float(np.linalg.norm(z_tips.sum(axis=0)))
     axis = float(z_palm @ normal)
     pen_table, pen_obj = _penetrations(scene, d)
@@ -250,7 +326,8 @@ def check_grasp(robot: Robot, q, scene: Scene, shape=None, *, tip_tol: float = 0
                       fingers_oppose=opp_ok, hand_axis=axis, palm_faces=axis_ok,
                       table_penetration=pen_table, object_penetration=pen_obj,
                       no_penetration=pen_ok,
-                      success=bool(tips_ok and opp_ok and axis_ok and pen_ok))
+                      success=bool(tips_ok and opp_ok and axis_ok and pen_ok),
+                      contacts=closure.contacts, force_closure=closure.force_closure, quality=closure.epsilon)
 
 
 # --------------------------------------------------------------------------- physics

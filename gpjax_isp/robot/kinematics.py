@@ -39,10 +39,12 @@ from gpjax_isp.robot.model import Robot
 
 __all__ = [
     "METHODS",
+    "BodyPoint",
     "Kinematics",
     "KinematicsFns",
     "KinematicsJacobian",
     "SiteJacobian",
+    "body_point_jacobian",
     "forward_kinematics",
     "kinematics_jacobian",
     "make_kinematics",
@@ -176,6 +178,50 @@ def kinematics_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None 
         sphere_pos=(point_jacobian(value.sphere_pos, robot.spheres.body) if spheres
                     else jnp.zeros((0, 3, robot.n), value.site_pos.dtype)))
     return KinematicsJacobian(value, jac)
+
+
+class BodyPoint(NamedTuple):
+    """A point fixed on a body, its body's z-axis and their Jacobians with respect to q.
+
+    Attributes:
+        pos: (3,) the point in the world frame.
+        z: (3,) the body's z-axis.
+        pos_jac: (3, n) d pos / d q.
+        z_jac: (3, n) d z / d q.
+    """
+    pos: jax.Array
+    z: jax.Array
+    pos_jac: jax.Array
+    z_jac: jax.Array
+
+
+def body_point_jacobian(robot: Robot, q: jax.Array, body: int, offset) -> BodyPoint:
+    """The point ``x = x_b + R_b offset`` of body ``body`` (a MuJoCo body id), the body's
+    z-axis and their geometric Jacobians (as :func:`kinematics_jacobian`'s
+    ``"geometric"`` method: columns axis_j x (x - anchor_j) and axis_j x z, chained
+    with the hand coupling).
+
+    Args:
+        robot: the robot.
+        q: (n,) configuration.
+        body: MuJoCo body id (static).
+        offset: (3,) the point in the body frame (m).
+
+    Returns:
+        BodyPoint.
+    """
+    if jnp.ndim(q) != 1:
+        raise ValueError(f"q must have shape ({robot.n},), got {jnp.shape(q)}")
+    d = _mjx_kinematics(robot)(robot.q_to_qpos(q))
+    rot = d.xmat[body]
+    pos = d.xpos[body] + rot @ jnp.asarray(offset, rot.dtype)
+    z = rot[:, 2]
+    m = robot.mj_model
+    axes = d.xaxis * _joint_ancestor(robot)[body][:, None]           # (njnt, 3)
+    dqpos_dq = jnp.asarray(robot.coupling[m.jnt_qposadr], rot.dtype)  # (njnt, n)
+    pos_jac = jnp.cross(axes, pos[None] - d.xanchor).T @ dqpos_dq
+    z_jac = jnp.cross(axes, z[None]).T @ dqpos_dq
+    return BodyPoint(pos, z, pos_jac, z_jac)
 
 
 def site_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None = None,

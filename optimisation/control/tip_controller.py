@@ -68,12 +68,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpjax_isp.runtime import quiet_mjx_import
-
-mjx = quiet_mjx_import()
-
 from gpjax_isp import posterior
 from gpjax_isp.model import GPISP
+from gpjax_isp.robot.kinematics import body_point_jacobian
 from gpjax_isp.robot.model import Robot, fingertip_geometry
 from gpjax_isp.optimisation.checks import check_number
 
@@ -318,22 +315,15 @@ class _Arm(NamedTuple):
 
 def _tip(arm: _Arm, q):
     """(p (3,), a (3,)) of the tip at q (n,), MJX kinematics."""
-    robot = arm.robot
-    d = mjx.kinematics(robot.mjx_model, robot.mjx_data.replace(qpos=robot.q_to_qpos(q)))
-    rot = d.xmat[arm.body]
-    return d.xpos[arm.body] + rot @ jnp.asarray(arm.end, rot.dtype), rot[:, 2]
+    k = body_point_jacobian(arm.robot, q, arm.body, arm.end)
+    return k.pos, k.z
 
 
 def _tip_jacobian(arm: _Arm, q):
     """p, a (3,) and their Jacobians J_p, J_a (3, 7) in the arm joints at q (n,)."""
     joints = arm.robot.layout.arm
-
-    def pose(qa):
-        pa = jnp.concatenate(_tip(arm, q.at[joints].set(qa)))
-        return pa, pa
-
-    jac, pa = jax.jacfwd(pose, has_aux=True)(q[joints])  # one kinematics pass for both
-    return pa[:3], pa[3:], jac[:3], jac[3:]
+    k = body_point_jacobian(arm.robot, q, arm.body, arm.end)
+    return k.pos, k.z, k.pos_jac[:, joints], k.z_jac[:, joints]
 
 
 def _joint_step(c: TipControllerConfig, arm: _Arm, q, a, jp, ja, u, a_target, q_rest):

@@ -42,10 +42,14 @@ def test_grasp_check_constructed_success_and_failures(robot, constructed):
     # Without the analytic shape: MuJoCo distances of the tip geoms.
     chk2 = check_grasp(robot, q, shape_scene(robot, ok), None)
     assert chk2.success, chk2
+    # Three tips around a great circle: force closure, the same quality either way.
+    assert chk.contacts == chk2.contacts == 3 and chk.force_closure and chk2.force_closure
+    assert chk.quality > 0.02 and abs(chk2.quality - chk.quality) < 0.1 * chk.quality
     # Object 2 cm off: tips off the surface.
     moved = Sphere.create(jnp.asarray(centre + [0.02, 0.0, 0.0]), radius, scale=10.0)
     chk = check_grasp(robot, q, shape_scene(robot, moved), moved)
     assert not chk.tips_on_surface and not chk.success
+    assert chk.contacts < 3 and not chk.force_closure and chk.quality == 0.0
     # Object 1 cm too big: fingers penetrate it.
     big = Sphere.create(jnp.asarray(centre), radius + 0.01, scale=10.0)
     chk = check_grasp(robot, q, shape_scene(robot, big), big)

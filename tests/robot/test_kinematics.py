@@ -146,6 +146,29 @@ def test_jacobian_matches_mujoco(robot, configs, method, sites):
     assert jacobian._cache_size() == compiled  # no retrace across configurations
 
 
+def test_body_point_jacobian_matches_mujoco(robot, configs):
+    """A point on the distal link of finger 3 (the fingertip controller's tip): position,
+    body z-axis and both Jacobians against mj_jac."""
+    from gpjax_isp.robot.kinematics import body_point_jacobian
+
+    m, nv = robot.mj_model, robot.mj_model.nv
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "hand_f3_dist")
+    offset = np.array([0.004, -0.002, 0.03])
+    point = jax.jit(lambda q: body_point_jacobian(robot, q, body, offset))
+    for q in configs[:3]:
+        k = point(q)
+        d = mj_data(robot, q)
+        mujoco.mj_comPos(m, d)
+        rot = d.xmat[body].reshape(3, 3)
+        x = d.xpos[body] + rot @ offset
+        np.testing.assert_allclose(k.pos, x, atol=TOL)
+        np.testing.assert_allclose(k.z, rot[:, 2], atol=TOL)
+        jp, jr = np.zeros((3, nv)), np.zeros((3, nv))
+        mujoco.mj_jac(m, d, jp, jr, x, body)
+        np.testing.assert_allclose(k.pos_jac, jp @ robot.coupling, atol=JAC_TOL)
+        np.testing.assert_allclose(k.z_jac, np.cross(jr.T, rot[:, 2]).T @ robot.coupling, atol=JAC_TOL)
+
+
 def test_site_jacobian_shapes(robot, configs):
     for method in ("jacfwd", "geometric"):
         sj = jax.eval_shape(lambda q: site_jacobian(robot, q, ["tip2", "palm"], method),

@@ -53,8 +53,10 @@ from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
 __all__ = [
     "GraspCheck",
     "HoldCheck",
+    "PathCheck",
     "TipQuality",
     "check_grasp",
+    "path_check",
     "physics_check",
     "render_grasp",
     "shape_primitive",
@@ -328,6 +330,63 @@ def check_grasp(robot: Robot, q, scene: Scene, shape=None, *, tip_tol: float = 0
                       no_penetration=pen_ok,
                       success=bool(tips_ok and opp_ok and axis_ok and pen_ok),
                       contacts=closure.contacts, force_closure=closure.force_closure, quality=closure.epsilon)
+
+
+class PathCheck(NamedTuple):
+    """Outcome of :func:`path_check`.
+
+    Attributes:
+        object_penetration: deepest robot-object penetration (m, >= 0) before the final
+            approach window.
+        table_penetration: deepest robot-table penetration (m, >= 0) along the whole path.
+        worst_time: the (fractional) trajectory step of the deepest object penetration.
+        collision_free: both at most ``penetration_tol``.
+        profile: (T * substeps + 1,) robot-object penetration at every sub-step (m).
+    """
+    object_penetration: float
+    table_penetration: float
+    worst_time: float
+    collision_free: bool
+    profile: np.ndarray
+
+
+def path_check(robot: Robot, trajectory, scene: Scene, *, substeps: int = 4, approach_steps: int = 1,
+               penetration_tol: float = 0.005) -> PathCheck:
+    """MuJoCo's collision detection along a joint trajectory: does the robot pass through
+    the object (or the table) on the way?
+
+    The trajectory (T+1, n) is interpolated linearly with ``substeps`` sub-steps per step;
+    at each sub-step ``mj_forward`` finds the contacts (as criterion 4). Robot-object
+    contacts count before the last ``approach_steps`` steps (where the hand closes on
+    the object), robot-table contacts everywhere.
+
+    Raises:
+        ValueError: for a trajectory of the wrong shape or not finite, or bad settings.
+    """
+    traj = np.asarray(trajectory, dtype=float)
+    if traj.ndim != 2 or traj.shape[1] != robot.n or len(traj) < 2 or not np.all(np.isfinite(traj)):
+        raise ValueError(f"trajectory must be a finite (T+1, {robot.n}) array with T >= 1, got {traj.shape}")
+    if not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+    if not isinstance(approach_steps, int) or not 0 <= approach_steps < len(traj):
+        raise ValueError(f"approach_steps must be an int in [0, {len(traj) - 1}], got {approach_steps!r}")
+    m = scene.model
+    d = mujoco.MjData(m)
+    T = len(traj) - 1
+    times = np.linspace(0.0, T, T * substeps + 1)
+    profile, table = np.zeros(len(times)), 0.0
+    for k, t in enumerate(times):
+        i = min(int(t), T - 1)
+        q = traj[i] + (t - i) * (traj[i + 1] - traj[i])
+        d.qpos[:] = scene.qpos(q)
+        mujoco.mj_forward(m, d)
+        pen_table, profile[k] = _penetrations(scene, d)
+        table = max(table, pen_table)
+    before = times <= T - approach_steps + 1e-9
+    worst = int(np.argmax(np.where(before, profile, -1.0)))
+    deepest = float(profile[worst]) if np.any(before) else 0.0
+    return PathCheck(deepest, float(table), float(times[worst]),
+                     bool(deepest <= penetration_tol and table <= penetration_tol), profile)
 
 
 # --------------------------------------------------------------------------- physics

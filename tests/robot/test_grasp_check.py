@@ -7,7 +7,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from gpjax_isp.robot.grasp_check import check_grasp, physics_check, shape_scene
+from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check, shape_scene
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.shapes import Sphere
 
@@ -63,3 +63,26 @@ def test_grasp_check_constructed_success_and_failures(robot, constructed):
         check_grasp(robot, q[:3], shape_scene(robot, ok), ok)
     with pytest.raises(ValueError, match="free joint"):
         physics_check(robot, q, shape_scene(robot, ok))
+
+
+def test_path_check_finds_a_pass_through_the_object_before_the_approach(robot, constructed):
+    """A hand that rests inside a too-big sphere mid-path fails; the same pose in the
+    final approach window is allowed; every sub-step is looked at."""
+    q, centre, radius = constructed
+    big = shape_scene(robot, Sphere.create(jnp.asarray(centre), radius + 0.01, scale=10.0))
+    away = robot.q_home.copy()
+    away[robot.layout.flexion] = [-0.1, 0.1, -0.1, 0.1, -0.1, 0.1]
+    away[1] -= 0.6                               # shoulder up: the hand well above the sphere
+    through = np.stack([away, q, away, q])       # inside the sphere at step 1, the approach ends at step 3
+    chk = path_check(robot, through, big, substeps=3)
+    assert chk.profile.shape == (10,) and not chk.collision_free
+    assert chk.object_penetration > 0.005 and abs(chk.worst_time - 1.0) < 1e-9
+    assert chk.table_penetration < 0.005
+    ends_inside = np.stack([away, away, q])
+    ok = path_check(robot, ends_inside, big, substeps=3, approach_steps=1)
+    assert ok.collision_free and ok.profile[-1] > 0.005  # the approach window is not counted
+    assert not path_check(robot, ends_inside, big, substeps=3, approach_steps=0).collision_free
+    with pytest.raises(ValueError, match="trajectory"):
+        path_check(robot, q[None], big)
+    with pytest.raises(ValueError, match="substeps"):
+        path_check(robot, through, big, substeps=0)

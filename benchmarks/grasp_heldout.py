@@ -1,0 +1,268 @@
+"""Grasps on shapes nobody tuned on: twelve objects at seeded random table placements,
+feedback and planned grasps, scored by the success criterion, force closure, the MuJoCo
+lift test and the path check.
+
+Objects (object frame, z = 0 on the table): spheres of radius 6 and 2.5 cm, cylinders
+standing (r 3, h 12 cm), lying (r 3, l 12 cm) and tall (r 2, h 20 cm), boxes standing
+(4 x 4 x 12 cm), flat (12 x 8 x 3 cm) and a 6 cm cube, a lying capsule (r 2.5 cm,
+l 12 cm), and the held-out kinds cup, bottle and L-block (primitive unions). Each stands
+at ``--placements`` positions (x 0.40-0.80 m, y +-0.25 m, any yaw) of two seed sets:
+``tuning`` (seeds 20000+, for anyone tuning the controllers) and ``held_out`` (seeds
+30000+, to report; nothing is tuned on them).
+
+Methods, each from the home posture:
+
+* ``feedback``: the potential-field controller (FeedbackConfig()) on the true analytic
+  potential (scale 10 /m; single-primitive objects only);
+* ``planned``: the planner (K = 8, T = 16) on the same true potential;
+* ``belief60`` (and ``--contacts`` others): the planner on a GPISP belief fitted to N
+  contacts drawn on the visible true surface (the explorer's belief settings), for
+  every object.
+
+Each final posture gets :func:`~gpjax_isp.robot.grasp_check.check_grasp` (the thesis'
+criterion, plus contacts, force closure and Ferrari-Canny quality of the touching tips),
+:func:`~gpjax_isp.robot.grasp_check.physics_check` (squeeze and lift 10 cm: does the
+object follow?) and, for planned ones, :func:`~gpjax_isp.robot.grasp_check.path_check`
+(robot-object penetration before the final approach step, 4 sub-steps per step).
+
+Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR]``. Records are
+appended to ``grasp_heldout.jsonl`` one grasp at a time (a rerun skips what is there);
+the summary ``grasp_heldout.json`` (per object, method and seed set; confusion matrices
+of each predictor against the lift test) and ``grasp_heldout.png`` are rewritten at the end.
+"""
+
+from benchmarks import common as T  # noqa: I001  (configures JAX first)
+
+import argparse
+import dataclasses
+import json
+import math
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from gpjax_isp.io.files import save_figure
+from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
+from gpjax_isp.optimisation.exploration.belief import BeliefConfig
+from gpjax_isp.optimisation.planning import planner as P
+from gpjax_isp.robot.environment import make_environment, sample_object_surface
+from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
+from gpjax_isp.robot.model import load_robot
+from gpjax_isp.robot.objects import held_out_primitives
+from gpjax_isp.robot.scene import Primitive, build_scene
+
+LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z -> world x
+OBJECTS = {
+    "sphere_r6": (Primitive("sphere", (0.06,), (0.0, 0.0, 0.06)),),
+    "sphere_r2.5": (Primitive("sphere", (0.025,), (0.0, 0.0, 0.025)),),
+    "cylinder_standing": (Primitive("cylinder", (0.03, 0.06), (0.0, 0.0, 0.06)),),
+    "cylinder_lying": (Primitive("cylinder", (0.03, 0.06), (0.0, 0.0, 0.03), LYING),),
+    "cylinder_tall": (Primitive("cylinder", (0.02, 0.10), (0.0, 0.0, 0.10)),),
+    "box_standing": (Primitive("box", (0.02, 0.02, 0.06), (0.0, 0.0, 0.06)),),
+    "box_flat": (Primitive("box", (0.06, 0.04, 0.015), (0.0, 0.0, 0.015)),),
+    "cube_6": (Primitive("box", (0.03, 0.03, 0.03), (0.0, 0.0, 0.03)),),
+    "capsule_lying": (Primitive("capsule", (0.025, 0.06), (0.0, 0.0, 0.025), LYING),),
+    "cup": held_out_primitives("cup"),
+    "bottle": held_out_primitives("bottle"),
+    "l_block": held_out_primitives("l_block"),
+}
+SEED_SETS = {"tuning": 20000, "held_out": 30000}
+SCALE = 10.0  # 1/m, the scale the grasp precisions are tuned for
+BELIEF_CAPACITY = 128
+
+
+def placements(name: str, seed0: int, count: int, robot) -> list:
+    """``count`` environments of object ``name``: uniform (x, y, yaw), kept when the scene
+    builder accepts them (on the table, within reach)."""
+    rng = np.random.default_rng(seed0 + 1000 * list(OBJECTS).index(name))
+    out = []
+    while len(out) < count:
+        x, y, yaw = rng.uniform(0.40, 0.80), rng.uniform(-0.25, 0.25), rng.uniform(-np.pi, np.pi)
+        env = make_environment(OBJECTS[name], (x, y), yaw, contact_seed=rng, robot=robot)
+        try:
+            build_scene(env.primitives, env.position, env.quat, robot=robot)
+        except ValueError:
+            continue
+        out.append(env)
+    return out
+
+
+def true_potential(env):
+    """The object's analytic potential at scale 10 /m, or None for capsules and unions."""
+    if len(env.potentials) != 1 or env.potentials[0] is None:
+        return None
+    pot = env.potentials[0]
+    return dataclasses.replace(pot, scale=jnp.asarray(SCALE, pot.scale.dtype))
+
+
+def score(robot, q, traj, scene, shape) -> dict:
+    """Criterion, quality, lift test and (for a trajectory) the path check of a posture."""
+    chk = check_grasp(robot, q, scene, shape)
+    hold = physics_check(robot, q, scene)
+    out = dict(success=chk.success, tips_on_surface=chk.tips_on_surface, fingers_oppose=chk.fingers_oppose,
+               palm_faces=chk.palm_faces, no_penetration=chk.no_penetration, oppose=chk.oppose,
+               tip_distance_max=float(np.max(np.abs(chk.tip_distance))), contacts=chk.contacts,
+               force_closure=chk.force_closure, quality=chk.quality, holds=hold.holds,
+               object_rise=hold.object_rise)
+    if traj is not None:
+        path = path_check(robot, traj, scene)
+        out.update(path_penetration=path.object_penetration, path_free=path.collision_free,
+                   path_table=path.table_penetration)
+    return out
+
+
+def run(args) -> None:
+    robot = load_robot()
+    q0 = jnp.asarray(robot.q_home)
+    cfg = P.PlannerConfig(n_directions=8, horizon=16)
+    planner = P.make_planner(robot, cfg)
+    belief_cfg = BeliefConfig()
+    jsonl = args.out / "grasp_heldout.jsonl"
+    done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_records(jsonl)}
+    methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
+    for set_name, seed0 in SEED_SETS.items():
+        for name in args.objects:
+            envs = placements(name, seed0, args.placements, robot)
+            for i, env in enumerate(envs):
+                scene = build_scene(env.primitives, env.position, env.quat, robot=robot, free_joint=True)
+                shape = true_potential(env)
+                for method in methods:
+                    key = (name, set_name, i, method)
+                    if key in done or (shape is None and method in ("feedback", "planned")):
+                        continue
+                    rec = dict(object=name, set=set_name, placement=i, method=method,
+                               x=float(env.position[0]), y=float(env.position[1]), yaw=env.yaw)
+                    t0 = time.perf_counter()
+                    if method == "feedback":
+                        res = run_feedback(robot, shape, q0, FeedbackConfig())
+                        q, traj = np.asarray(res.q_final), None
+                        rec.update(feedback_status=int(res.status))
+                    else:
+                        if method == "planned":
+                            potential = shape
+                        else:
+                            n = int(method[len("belief"):])
+                            pts, nrm = sample_object_surface(env, n, seed0 + 7919 * i + n, robot=robot)
+                            potential = belief_cfg.fit(pts, nrm, BELIEF_CAPACITY)
+                        plan = jax.block_until_ready(planner(potential, q0, jax.random.PRNGKey(0), None))
+                        q, traj = np.asarray(plan.trajectory[-1]), np.asarray(plan.trajectory)
+                        rec.update(plan_status=int(plan.status), converged=bool(plan.converged),
+                                   task_cost=float(plan.task_cost))
+                    rec["solve_s"] = time.perf_counter() - t0
+                    rec.update(score(robot, q, traj, scene, shape))
+                    with jsonl.open("a") as f:
+                        f.write(json.dumps(rec) + "\n")
+                    print(f"{set_name} {name} {i} {method}: success {rec['success']} closure "
+                          f"{rec['force_closure']} holds {rec['holds']}"
+                          + (f" path {rec['path_penetration'] * 1e3:.1f} mm" if traj is not None else ""),
+                          flush=True)
+
+
+def read_records(path: Path) -> list:
+    """The records of a JSONL file; a torn last line (an interrupted run) is skipped."""
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
+
+
+def confusion(records, predictor: str) -> dict:
+    """2 x 2 counts of a predictor (a record field, or 'criterion_and_closure') against
+    the lift test, with precision and recall of 'holds'."""
+    pred = [bool(r["success"] and r["force_closure"]) if predictor == "criterion_and_closure"
+            else bool(r[predictor]) for r in records]
+    held = [bool(r["holds"]) for r in records]
+    tp = sum(p and h for p, h in zip(pred, held))
+    fp = sum(p and not h for p, h in zip(pred, held))
+    fn = sum(h and not p for p, h in zip(pred, held))
+    tn = len(held) - tp - fp - fn
+    return dict(true_positive=tp, false_positive=fp, false_negative=fn, true_negative=tn,
+                precision=tp / (tp + fp) if tp + fp else None, recall=tp / (tp + fn) if tp + fn else None)
+
+
+def summarise(records) -> dict:
+    table = {}
+    for r in records:
+        row = table.setdefault(r["set"], {}).setdefault(r["object"], {}).setdefault(r["method"], [])
+        row.append(r)
+    out = {"sets": {}}
+    for set_name, objects in table.items():
+        out["sets"][set_name] = {}
+        for name, methods in objects.items():
+            out["sets"][set_name][name] = {}
+            for method, rows in methods.items():
+                entry = dict(n=len(rows), success=sum(r["success"] for r in rows),
+                             force_closure=sum(r["force_closure"] for r in rows),
+                             holds=sum(r["holds"] for r in rows),
+                             median_quality=float(np.median([r["quality"] for r in rows])))
+                if "path_free" in rows[0]:
+                    entry.update(path_free=sum(r["path_free"] for r in rows),
+                                 max_path_penetration_mm=1e3 * max(r["path_penetration"] for r in rows),
+                                 status_ok=sum(r["plan_status"] == 0 for r in rows),
+                                 ok_and_holds=sum(r["plan_status"] == 0 and r["holds"] for r in rows),
+                                 converged=sum(r["converged"] for r in rows),
+                                 median_solve_s=float(np.median([r["solve_s"] for r in rows])))
+                out["sets"][set_name][name][method] = entry
+    out["confusion_vs_lift"] = {p: confusion(records, p) for p in
+                                ("success", "force_closure", "criterion_and_closure")}
+    return out
+
+
+def plot(summary, path: Path, set_name: str = "held_out") -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    objects = list(summary["sets"].get(set_name, {}))
+    methods = sorted({m for o in objects for m in summary["sets"][set_name][o]})
+    fig, axes = plt.subplots(1, 2, figsize=(13, 4.5), sharey=True)
+    width = 0.8 / max(len(methods), 1)
+    for ax, field, title in zip(axes, ("success", "holds"), ("criterion success", "lift test holds")):
+        for k, m in enumerate(methods):
+            rates = [summary["sets"][set_name][o][m][field] / summary["sets"][set_name][o][m]["n"]
+                     if m in summary["sets"][set_name][o] else np.nan for o in objects]
+            ax.bar(np.arange(len(objects)) + (k - (len(methods) - 1) / 2) * width, rates, width, label=m)
+        ax.set_xticks(np.arange(len(objects)), objects, rotation=45, ha="right")
+        ax.set_title(f"{title} ({set_name} placements)")
+        ax.set_ylim(0, 1.05)
+        ax.axhline(0.8 if field == "holds" else 0.9, color="k", lw=0.8, ls="--")
+    axes[0].set_ylabel("fraction of placements")
+    axes[1].legend(title="method")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--placements", type=int, default=10)
+    p.add_argument("--objects", nargs="+", default=list(OBJECTS), choices=list(OBJECTS))
+    p.add_argument("--contacts", nargs="*", type=int, default=[60], help="belief sizes to plan on")
+    p.add_argument("--out", type=Path, default=T.RESULTS / "grasp_heldout")
+    p.add_argument("--summarise", action="store_true", help="only rewrite the summary and figure")
+    args = p.parse_args(argv)
+    if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
+        p.error(f"--placements must be >= 1 and --contacts in 1..{BELIEF_CAPACITY}")
+    args.out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    if not args.summarise:
+        run(args)
+    summary = summarise(read_records(args.out / "grasp_heldout.jsonl"))
+    summary.update(environment=T.environment(), wall_s=time.perf_counter() - t0,
+                   planner=dict(n_directions=8, horizon=16), feedback="FeedbackConfig()",
+                   seed_sets=SEED_SETS, placements=args.placements)
+    T.write_json(args.out / "grasp_heldout.json", summary)
+    plot(summary, args.out / "grasp_heldout.png")
+
+
+if __name__ == "__main__":
+    main()

@@ -4,10 +4,14 @@ Measures, on a GPISP belief of a 10 cm sphere on the table (30 contacts):
 * latency of one plan (compile apart) for K in {1, 8, 64, 256};
 * throughput of a batch of B plans (``vmap`` over B beliefs) at K = 8;
 * stage 1b posture optimisation by damped Gauss-Newton against optax Adam on the
-  same grasp residual (cost reached and time), the benchmark that picks the solver.
+  same grasp residual (cost reached and time), the benchmark that picks the solver;
+* ``--compile-profile``: trace (lowering) and XLA compile seconds, StableHLO and
+  optimised HLO sizes of the whole planner and of its stages apart
+  (:func:`~gpjax_isp.optimisation.planning.planner.planner_stages`) at K = 8, T = 16.
 
 Usage:
   python -m benchmarks.planning [--ks 1 8 64 256] [--batch 64] [--horizon 24] [--out PATH]
+  python -m benchmarks.planning --compile-profile   (writes planning_compile_<cpu|gpu>.json)
 Writes ``benchmarks/results/planning_<cpu|gpu>.json`` (after every measurement) and a PNG.
 """
 
@@ -128,6 +132,39 @@ def run(ks, batch, horizon, out_path, compare):
     return result
 
 
+def lowered_sizes(fn, *args) -> dict:
+    """Seconds to trace (lower) and to compile ``jax.jit(fn)`` at ``args``, and the sizes
+    (characters) of its StableHLO and optimised HLO text."""
+    t0 = time.perf_counter()
+    lowered = jax.jit(fn).lower(*args)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    return {"lower_s": t1 - t0, "compile_s": t2 - t1, "stablehlo_chars": len(lowered.as_text()),
+            "hlo_chars": len(compiled.as_text())}
+
+
+def compile_profile(out_path, k: int = 8, horizon: int = 16) -> dict:
+    """Compile cost of the planner and of each stage on the belief (module docstring)."""
+    robot = load_robot()
+    cfg = P.PlannerConfig(n_directions=k, horizon=horizon)
+    model = belief()
+    q0 = jnp.asarray(robot.q_home)
+    key = jax.random.PRNGKey(0)
+    stages = P.planner_stages(robot, cfg)
+    potential = P.planning_potential(model, cfg, q0.dtype)
+    dirs = P.approach_directions(k, min_elevation=cfg.min_elevation).astype(q0.dtype)
+    result = {"environment": T.environment(), "K": k, "horizon": horizon, "belief_contacts": 30}
+    parts = {"planner": (P.make_planner(robot, cfg).__wrapped__, (model, q0, key, None)),
+             "stage_1_candidates": (stages.candidates, (potential, q0, dirs, None)),
+             "stage_2_trajectory": (stages.trajectory, (potential, q0, q0, None))}
+    for name, (fn, args) in parts.items():
+        result[name] = lowered_sizes(fn, *args)
+        T.write_json(out_path, result)
+        print(name, result[name], flush=True)
+    return result
+
+
 def plot(result, path):
     from matplotlib.figure import Figure
 
@@ -156,7 +193,13 @@ def main(argv=None):
     p.add_argument("--horizon", type=int, default=24)
     p.add_argument("--no-compare", action="store_true")
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--compile-profile", action="store_true", help="only the compile profile at K = 8, T = 16")
     args = p.parse_args(argv)
+    if args.compile_profile:
+        out = args.out or T.RESULTS / f"planning_compile_{T.device_tag()}.json"
+        compile_profile(out)
+        print(f"wrote {out}")
+        return
     out = args.out or T.RESULTS / f"planning_{T.device_tag()}.json"
     result = run(args.ks, args.batch, args.horizon, out, not args.no_compare)
     try:

@@ -40,7 +40,7 @@ tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian thro
 from __future__ import annotations
 
 import dataclasses
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -67,6 +67,7 @@ __all__ = [
     "GraspPlan",
     "PlanStatus",
     "PlannerConfig",
+    "PlannerStages",
     "SELECTIONS",
     "approach_directions",
     "candidate_scores",
@@ -77,6 +78,8 @@ __all__ = [
     "make_planner",
     "plan_grasp",
     "plan_status",
+    "planner_stages",
+    "planning_potential",
     "planner_name",
     "potential_centre",
     "residual_costs",
@@ -482,7 +485,32 @@ def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     return robot.cached(("planner", config), lambda: _build_planner(robot, config))
 
 
-def _build_planner(robot: Robot, config: PlannerConfig):
+class PlannerStages(NamedTuple):
+    """The planner's stages as pure functions of the potential the planner plans on
+    (:func:`planning_potential`), to jit, time or profile apart (``benchmarks/planning.py``).
+
+    Attributes:
+      candidates: ``(potential, q0 (n,), directions (K, 3), variance_target) ->
+        (pregrasps (K, n), postures (K, n), costs (K,), status (K,))``: stages 1a and 1b
+        for every direction (costs inf where a stage failed).
+      trajectory: ``(potential, q0 (n,), q_goal (n,), variance_target) -> AICOResult``:
+        stage 2 (and 3 with ``config.reverse``), the end biased to q_goal.
+    """
+
+    candidates: Callable
+    trajectory: Callable
+
+
+def planning_potential(potential, config: PlannerConfig, dtype):
+    """The potential the stages plan on: a GPISP as ``potential_scale * m(x)``
+    (:class:`~gpjax_isp.potentials.ScaledPotential`), any other potential as given."""
+    if isinstance(potential, GPISP):
+        return ScaledPotential(potential, jnp.asarray(config.potential_scale, dtype))
+    return potential
+
+
+def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
+    """The stages of :func:`make_planner`'s planner (module docstring), unjitted."""
     lower = jnp.asarray(robot.q_limits[:, 0])
     upper = jnp.asarray(robot.q_limits[:, 1])
     n = robot.n
@@ -506,10 +534,7 @@ def _build_planner(robot: Robot, config: PlannerConfig):
 
     traj_r = kinematic_residual(robot, traj_fn)
 
-    def plan(potential, q0, key, variance_target=None):
-        if isinstance(potential, GPISP):
-            potential = ScaledPotential(potential, jnp.asarray(config.potential_scale, q0.dtype))
-        dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
+    def candidates(potential, q0, dirs, variance_target):
         centre = potential_centre(potential).astype(q0.dtype)
 
         def candidate(a):
@@ -525,23 +550,37 @@ def _build_planner(robot: Robot, config: PlannerConfig):
             return (pre.q, grasp.q, jnp.where(failed, jnp.inf, cost),
                     plan_status(failed, cost, config.max_task_cost))
 
-        pre_q, cand_q, cand_cost, cand_status = jax.vmap(candidate)(dirs)
+        return jax.vmap(candidate)(dirs)
+
+    def trajectory(potential, q0, q_goal, variance_target):
+        w = jnp.full((n,), config.transition_metric, q0.dtype)
+        bias = jnp.full((n,), config.bias_metric, q0.dtype)
+        task = lambda t, q: traj_r(q, (potential, variance_target, t))  # noqa: E731
+        res = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal, W_bias=bias)
+        if config.reverse:
+            rev = aico_solve(dataclasses.replace(aico_cfg, reverse=True), task, q0, w, q_bias=q_goal,
+                             W_bias=bias, init=res.trajectory)
+            fwd = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal, W_bias=bias, init=rev.trajectory)
+            res = tree_where(fwd.cost < res.cost, fwd, res)
+        return res
+
+    return PlannerStages(candidates, trajectory)
+
+
+def _build_planner(robot: Robot, config: PlannerConfig):
+    stages = planner_stages(robot, config)
+
+    def plan(potential, q0, key, variance_target=None):
+        potential = planning_potential(potential, config, q0.dtype)
+        dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
+        pre_q, cand_q, cand_cost, cand_status = stages.candidates(potential, q0, dirs, variance_target)
+        centre = potential_centre(potential).astype(q0.dtype)
         scores = candidate_scores(robot, config, potential, cand_q, cand_cost, centre)
         best = (jnp.argmin(cand_cost) if config.selection == "cost"
                 else select_candidate(cand_cost, scores, config.selection_cost_factor))
         q_goal = cand_q[best]
-        w = jnp.full((n,), config.transition_metric, q0.dtype)
-        task = lambda t, q: traj_r(q, (potential, variance_target, t))  # noqa: E731
-        res = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal, W_bias=jnp.full((n,), config.bias_metric, q0.dtype))
+        res = stages.trajectory(potential, q0, q_goal, variance_target)
         traj = res.trajectory
-        if config.reverse:
-            rev = aico_solve(dataclasses.replace(aico_cfg, reverse=True), task, q0, w, q_bias=q_goal,
-                             W_bias=jnp.full((n,), config.bias_metric, q0.dtype), init=traj)
-            fwd = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal,
-                             W_bias=jnp.full((n,), config.bias_metric, q0.dtype), init=rev.trajectory)
-            better = fwd.cost < res.cost
-            traj = jnp.where(better, fwd.trajectory, traj)
-            res = tree_where(better, fwd, res)
         r_end = res.residuals[-1]  # the grasp residual at q_T (traj_fn at t = T)
         task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
@@ -552,8 +591,8 @@ def _build_planner(robot: Robot, config: PlannerConfig):
             total_cost=res.cost, tv_costs=costs,
             candidate_costs=cand_cost, candidate_status=cand_status, candidate_scores=scores,
             candidate_index=best.astype(jnp.int32), candidate_postures=cand_q,
-            directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history, status=status,
-            converged=res.status == SolverStatus.CONVERGED,
+            directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history,
+            status=status, converged=res.status == SolverStatus.CONVERGED,
         )
 
     return jax.jit(plan)

@@ -36,7 +36,7 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
-from gpjax_isp.io.files import save_figure  # noqa: E402
+from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure  # noqa: E402
 from gpjax_isp.io.models import load_model, save_model  # noqa: E402
 
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment  # noqa: E402
@@ -58,13 +58,7 @@ def load_records(paths) -> dict:
     does not parse (a write cut by a kill) is skipped."""
     done = {}
     for path in paths:
-        if not Path(path).exists():
-            continue
-        for line in Path(path).read_text().splitlines():
-            try:
-                r = json.loads(line)
-            except json.JSONDecodeError:
-                continue
+        for r in read_jsonl(path):
             done.setdefault((r["run"], r["controller"]), {})[r["grasp"]] = r
     return done
 
@@ -130,8 +124,7 @@ def run_study(args) -> dict:
                 def append(rec, model, i, runs=runs, controller=controller):
                     state = state_path(args.out, controller, runs[i], rec.grasp)
                     save_model(state, model)          # first: a record line means its state exists
-                    with jsonl.open("a") as f:
-                        f.write(json.dumps(rec._asdict() | {"kind": kind_of(runs[i])}) + "\n")
+                    append_jsonl(jsonl, rec._asdict() | {"kind": kind_of(runs[i])})
                     for old in state.parent.glob(f"{controller}_{runs[i]}_*.npz"):
                         if old != state:
                             old.unlink(missing_ok=True)

@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpjax_isp.io.files import save_figure
+from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
@@ -121,7 +121,7 @@ def run(args) -> None:
     planner = P.make_planner(robot, cfg)
     belief_cfg = BeliefConfig()
     jsonl = args.out / "grasp_heldout.jsonl"
-    done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_records(jsonl)}
+    done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
     methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
     for set_name, seed0 in SEED_SETS.items():
         for name in args.objects:
@@ -153,25 +153,11 @@ def run(args) -> None:
                                    task_cost=float(plan.task_cost))
                     rec["solve_s"] = time.perf_counter() - t0
                     rec.update(score(robot, q, traj, scene, shape))
-                    with jsonl.open("a") as f:
-                        f.write(json.dumps(rec) + "\n")
+                    append_jsonl(jsonl, rec)
                     print(f"{set_name} {name} {i} {method}: success {rec['success']} closure "
                           f"{rec['force_closure']} holds {rec['holds']}"
                           + (f" path {rec['path_penetration'] * 1e3:.1f} mm" if traj is not None else ""),
                           flush=True)
-
-
-def read_records(path: Path) -> list:
-    """The records of a JSONL file; a torn last line (an interrupted run) is skipped."""
-    if not path.exists():
-        return []
-    out = []
-    for line in path.read_text().splitlines():
-        try:
-            out.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return out
 
 
 def confusion(records, predictor: str) -> dict:
@@ -234,7 +220,7 @@ def plot(summary, path: Path, set_name: str = "held_out") -> None:
         ax.set_xticks(np.arange(len(objects)), objects, rotation=45, ha="right")
         ax.set_title(f"{title} ({set_name} placements)")
         ax.set_ylim(0, 1.05)
-        ax.axhline(0.8 if field == "holds" else 0.9, color="k", lw=0.8, ls="--")
+        ax.axhline(0.8 if field == "holds" else 0.9, color="k", lw=0.8, ls="--", label="issue target")
     axes[0].set_ylabel("fraction of placements")
     axes[1].legend(title="method")
     fig.tight_layout()
@@ -254,11 +240,14 @@ def main(argv=None):
         p.error(f"--placements must be >= 1 and --contacts in 1..{BELIEF_CAPACITY}")
     args.out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
+    previous = args.out / "grasp_heldout.json"
+    run_info = {k: v for k, v in (json.loads(previous.read_text()) if previous.exists() else {}).items()
+                if k in ("environment", "run_wall_s")}
     if not args.summarise:
         run(args)
-    summary = summarise(read_records(args.out / "grasp_heldout.jsonl"))
-    summary.update(environment=T.environment(), wall_s=time.perf_counter() - t0,
-                   planner=dict(n_directions=8, horizon=16), feedback="FeedbackConfig()",
+        run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
+    summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
+    summary.update(run_info, planner=dict(n_directions=8, horizon=16), feedback="FeedbackConfig()",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
     plot(summary, args.out / "grasp_heldout.png")

@@ -15,7 +15,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["atomic_path", "save_figure", "write_bytes", "write_json", "write_text"]
+__all__ = ["append_jsonl", "atomic_path", "read_jsonl", "save_figure", "write_bytes", "write_json", "write_text"]
 
 
 def _umask() -> int:
@@ -56,6 +56,28 @@ def write_text(path, text: str) -> Path:
 def write_json(path, data, *, indent: int = 2) -> Path:
     """Writes ``data`` as JSON atomically (NumPy scalars become floats); returns the path."""
     return write_text(path, json.dumps(data, indent=indent, default=float) + "\n")
+
+
+def append_jsonl(path, record: dict) -> None:
+    """Appends one JSON line (a record of a long job, written as it goes: a kill loses at
+    most this line, which :func:`read_jsonl` then skips)."""
+    with Path(path).open("a") as f:
+        f.write(json.dumps(record, default=float) + "\n")
+
+
+def read_jsonl(path) -> list:
+    """The records of a JSON-lines file, [] when it does not exist; a line that does not
+    parse (a write cut by a kill) is skipped."""
+    path = Path(path)
+    if not path.exists():
+        return []
+    out = []
+    for line in path.read_text().splitlines():
+        try:
+            out.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return out
 
 
 def save_figure(fig, path, **savefig_kwargs) -> Path:

@@ -1,0 +1,63 @@
+"""The held-out grasp benchmark's objects and placements (seeded, inside the workspace, two
+disjoint seed sets), its confusion matrices on synthetic records, and the committed
+summary recomputed from the committed raw records."""
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+ROOT = Path(__file__).resolve().parents[2]
+RESULTS = ROOT / "benchmarks" / "results" / "grasp_heldout"
+
+
+@pytest.fixture(scope="module")
+def bench():
+    from benchmarks import grasp_heldout
+
+    return grasp_heldout
+
+
+def test_objects_and_placements(bench):
+    from gpjax_isp.robot.model import load_robot
+
+    robot = load_robot()
+    assert len(bench.OBJECTS) >= 10
+    a = bench.placements("cylinder_lying", bench.SEED_SETS["tuning"], 3, robot)
+    b = bench.placements("cylinder_lying", bench.SEED_SETS["tuning"], 3, robot)
+    c = bench.placements("cylinder_lying", bench.SEED_SETS["held_out"], 3, robot)
+    assert [e.position.tolist() for e in a] == [e.position.tolist() for e in b]        # seeded
+    assert not {tuple(e.position) for e in a} & {tuple(e.position) for e in c}         # disjoint sets
+    for env in a + c:
+        assert 0.40 <= env.position[0] <= 0.80 and abs(env.position[1]) <= 0.25
+    shape = bench.true_potential(a[0])
+    assert float(shape.scale) == bench.SCALE
+    assert bench.true_potential(bench.placements("cup", 30000, 1, robot)[0]) is None   # a union
+
+
+def test_confusion_counts(bench):
+    rows = [dict(success=s, force_closure=c, holds=h) for s, c, h in
+            [(1, 1, 1), (1, 1, 0), (1, 0, 0), (0, 1, 1), (0, 0, 0), (1, 1, 1)]]
+    m = bench.confusion(rows, "success")
+    assert (m["true_positive"], m["false_positive"], m["false_negative"], m["true_negative"]) == (2, 2, 1, 1)
+    m = bench.confusion(rows, "criterion_and_closure")
+    assert (m["true_positive"], m["false_positive"], m["false_negative"], m["true_negative"]) == (2, 1, 1, 2)
+    assert m["precision"] == pytest.approx(2 / 3) and m["recall"] == pytest.approx(2 / 3)
+
+
+def test_committed_summary_is_recomputed_from_its_records(bench):
+    from gpjax_isp.io.files import read_jsonl
+
+    records = read_jsonl(RESULTS / "grasp_heldout.jsonl")
+    if not records:
+        pytest.skip("no committed benchmark records")
+    committed = json.loads((RESULTS / "grasp_heldout.json").read_text())
+    summary = bench.summarise(records)
+    assert summary["confusion_vs_lift"] == committed["confusion_vs_lift"]
+    assert summary["sets"].keys() == committed["sets"].keys()
+    for set_name, objects in summary["sets"].items():
+        for name, methods in objects.items():
+            for method, entry in methods.items():
+                for field, value in entry.items():
+                    np.testing.assert_allclose(value, committed["sets"][set_name][name][method][field])

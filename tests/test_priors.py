@@ -277,8 +277,9 @@ def test_default_fit_names_bad_choices_and_refuses_jit():
 
 def test_default_fit_in_float32_stays_float32_and_close_to_float64():
     """optax's line search can step in float64 and the ellipsoid features were float64:
-    a float32 model must fit without dtype errors and stay float32."""
-    pts, nrm = traced_square(12)
+    a float32 model must fit without dtype errors and stay float32 (36 contacts: the
+    float64 fit is the one test_default_fit_is_the_marginal_likelihood_choice compiled)."""
+    pts, nrm = traced_square(36)
     m64 = GPISP.fit(pts, nrm)
     m32 = GPISP.fit(pts.astype(np.float32), nrm.astype(np.float32))
     assert type(m32.prior) is type(m64.prior) is Ellipsoid

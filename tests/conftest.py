@@ -3,7 +3,9 @@
 Compiled executables go to a persistent cache under ``.pytest_cache/jax`` (JAX's own
 compilation cache, keyed by the program and the flags), so the two xdist workers, which
 compile many of the same kinematics and GP programs, compile each once, and a rerun on
-the same machine reuses them. ``GPISP_TEST_JAX_CACHE=0`` turns it off.
+the same machine reuses them. ``GPISP_TEST_JAX_CACHE=0`` turns it off. The command line
+under test gets the same folder (``GPJAX_ISP_CACHE``), so tests never write to the
+user's own cache.
 """
 import os
 from pathlib import Path
@@ -12,5 +14,9 @@ from gpjax_isp.runtime import configure, enable_compilation_cache
 
 configure(compilation_cache=False)
 
+TEST_CACHE = Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"
 if os.environ.get("GPISP_TEST_JAX_CACHE", "1") != "0":
-    enable_compilation_cache(Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax", min_compile_seconds=0.5)
+    enable_compilation_cache(TEST_CACHE, min_compile_seconds=0.5)
+    os.environ["GPJAX_ISP_CACHE"] = str(TEST_CACHE)  # the CLI under test: this cache, never the user's
+else:
+    os.environ["GPJAX_ISP_CACHE"] = ""

@@ -102,10 +102,8 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
-import numpy as np
-
 from gpjax_isp.optimisation.checks import (SolverStatus, all_finite, as_metric, as_vector, check_number,
-                                          float_dtype, is_traced, tree_where)
+                                          float_dtype, tree_where)
 
 __all__ = [
     "SolverStatus",

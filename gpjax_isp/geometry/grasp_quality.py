@@ -33,6 +33,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from gpjax_isp.geometry.scales import disc_polygons
+
 __all__ = ["GraspQuality", "contact_wrenches", "ferrari_canny", "friction_cone_edges"]
 
 
@@ -50,22 +52,12 @@ class GraspQuality(NamedTuple):
     wrenches: np.ndarray
 
 
-def _tangents(n: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Two unit vectors (C, 3) spanning the plane orthogonal to each unit n (C, 3)."""
-    helper = np.where(np.abs(n[:, :1]) < 0.9, np.array([[1.0, 0.0, 0.0]]), np.array([[0.0, 1.0, 0.0]]))
-    t = np.cross(n, helper)
-    t /= np.linalg.norm(t, axis=1, keepdims=True)
-    return t, np.cross(n, t)
-
-
 def friction_cone_edges(normals, mu: float, edges: int = 8) -> np.ndarray:
     """Unit edge forces (C, m, 3) of the linearised friction cones (module docstring),
     pushing against the outward normals (C, 3)."""
     n = np.asarray(normals, dtype=float)
     n = n / np.linalg.norm(n, axis=1, keepdims=True)
-    t, s = _tangents(n)
-    a = 2.0 * np.pi * np.arange(edges) / edges
-    f = -n[:, None] + mu * (np.cos(a)[None, :, None] * t[:, None] + np.sin(a)[None, :, None] * s[:, None])
+    f = disc_polygons(-n, n, mu, edges)  # the cone's rim: a circle of radius mu about -n
     return f / np.linalg.norm(f, axis=2, keepdims=True)
 
 

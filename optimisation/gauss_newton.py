@@ -378,10 +378,10 @@ def gauss_newton(
     :func:`gauss_newton_init` followed by :func:`gauss_newton_step` in a
     ``lax.while_loop`` until convergence or ``config.max_iter`` steps; jit-able (close
     over ``residual`` and ``config``) and vmap-able (each batch member keeps its own
-    status). The loop's first pass is the initial linearisation (its proposal is
-    discarded), so the compiled graph holds one copy of ``r`` and its Jacobian, not
-    two: half the compile time when ``r`` runs MJX kinematics. Same results as the
-    init/step pair.
+    status): the one-stage case of :func:`gauss_newton_stages`, whose loop's first pass is
+    the initial linearisation (its proposal is discarded), so the compiled graph holds
+    one copy of ``r`` and its Jacobian, not two: half the compile time when ``r`` runs
+    MJX kinematics. Same results as the init/step pair.
 
     Args:
       residual: ``r(q) -> (K,)``, precision-weighted residual, differentiable by ``jacfwd``.
@@ -398,41 +398,22 @@ def gauss_newton(
     Raises:
       ValueError: naming the argument, for bad shapes or settings (host-side).
     """
-    q, q_ref, W, lo, hi, K = _checked_problem(residual, q_init, config, q_ref, W, lower, upper)
-    dtype, n = q.dtype, q.shape[0]
-    blank = _start(config, q, jnp.zeros((K,), dtype), jnp.zeros((K, n), dtype), q_ref, W, lo, hi)
-
-    def body(carry):
-        state, started = carry
-        q_new, H, g = _proposal(state)           # discarded in the first pass
-        x = jnp.where(started, q_new, state.q)
-        r, J = _linearise(residual, x, dtype)
-        first = _start(config, state.q, r, J, state.q_ref, state.W, state.lower, state.upper)
-        return tree_where(started, _advance(config, state, x, r, J, H, g), first), jnp.asarray(True)
-
-    def cond(carry):
-        state, started = carry
-        return ~started | ((state.status == SolverStatus.RUNNING) & (state.iteration < config.max_iter))
-
-    state, _ = jax.lax.while_loop(cond, body, (blank, jnp.asarray(False)))
-    running = state.status == SolverStatus.RUNNING
-    status = jnp.where(running, SolverStatus.MAX_ITER, state.status).astype(jnp.int32)
-    return GaussNewtonResult(
-        q=state.q,
-        cost=state.cost,
-        iterations=state.iteration,
-        converged=status == SolverStatus.CONVERGED,
-        status=status,
-    )
+    if not isinstance(config, GaussNewtonConfig):
+        raise ValueError(f"config must be a GaussNewtonConfig, got {type(config).__name__}")
+    staged = gauss_newton_stages(lambda q, stage: residual(q), q_init, (config,), W=(W,), q_ref=q_ref,
+                                 lower=lower, upper=upper)
+    return jax.tree_util.tree_map(lambda x: x[0], staged)
 
 
-def _stage_settings(configs, stage, dtype):
+_SETTINGS = tuple(f.name for f in dataclasses.fields(GaussNewtonConfig))
+_StageSettings = collections.namedtuple("_StageSettings", _SETTINGS)
+
+
+def _stage_settings(configs, stage, dtype) -> _StageSettings:
     """The numeric settings of ``configs[stage]`` as traced scalars (attribute access as
     on a GaussNewtonConfig, so :func:`_start` and :func:`_advance` take them)."""
-    fields = [f.name for f in dataclasses.fields(GaussNewtonConfig)]
-    values = {f: jnp.asarray([getattr(c, f) for c in configs], jnp.int32 if f == "max_iter" else dtype)[stage]
-              for f in fields}
-    return collections.namedtuple("StageSettings", fields)(**values)
+    return _StageSettings(*(jnp.asarray([getattr(c, f) for c in configs],
+                                        jnp.int32 if f == "max_iter" else dtype)[stage] for f in _SETTINGS))
 
 
 def gauss_newton_stages(
@@ -441,6 +422,7 @@ def gauss_newton_stages(
     configs,
     *,
     W=None,
+    q_ref=None,
     lower=None,
     upper=None,
 ) -> GaussNewtonResult:
@@ -459,6 +441,8 @@ def gauss_newton_stages(
       configs: sequence of S GaussNewtonConfig.
       W: None (0 in every stage) or a sequence of S metrics, each None, a scalar, (n,)
         or (n, n) positive semi-definite.
+      q_ref: (n,) the reference posture of stage 0 (default ``q_init``); every later
+        stage regularises towards its own start.
       lower, upper: (n,) or scalar joint limits (default unbounded).
 
     Returns:
@@ -476,12 +460,13 @@ def gauss_newton_stages(
     if len(metrics) != S:
         raise ValueError(f"W must hold one metric per stage ({S}), got {len(metrics)}")
     stage0 = jnp.asarray(0, jnp.int32)
-    q, _, _, lo, hi, K = _checked_problem(lambda x: residual(x, stage0), q_init, configs[0], None, None,
-                                          lower, upper)
+    q, q_ref0, _, lo, hi, K = _checked_problem(lambda x: residual(x, stage0), q_init, configs[0], q_ref, None,
+                                               lower, upper)
     dtype, n = q.dtype, q.shape[0]
-    Ws = jnp.stack([jnp.zeros((n, n), dtype) if w is None else as_metric(f"W[{i}]", w, n, dtype, definite=False)
+    Ws = jnp.stack([jnp.zeros((n, n), dtype) if w is None else as_metric("W" if S == 1 else f"W[{i}]", w, n, dtype,
+                                                                               definite=False)
                     for i, w in enumerate(metrics)])
-    blank = _start(configs[0], q, jnp.zeros((K,), dtype), jnp.zeros((K, n), dtype), q, Ws[0], lo, hi)
+    blank = _start(configs[0], q, jnp.zeros((K,), dtype), jnp.zeros((K, n), dtype), q_ref0, Ws[0], lo, hi)
     out = GaussNewtonResult(q=jnp.zeros((S, n), dtype), cost=jnp.zeros((S,), dtype),
                             iterations=jnp.zeros((S,), jnp.int32), converged=jnp.zeros((S,), bool),
                             status=jnp.zeros((S,), jnp.int32))
@@ -493,7 +478,8 @@ def gauss_newton_stages(
         q_new, H, g = _proposal(state)           # discarded in a stage's first pass
         x = jnp.where(started, q_new, state.q)
         r, J = _linearise(lambda y: residual(y, stage), x, dtype)
-        first = _start(cfg, state.q, r, J, state.q, Ws[stage], state.lower, state.upper)
+        reference = jnp.where(count == 0, q_ref0, state.q)
+        first = _start(cfg, state.q, r, J, reference, Ws[stage], state.lower, state.upper)
         new = tree_where(started, _advance(cfg, state, x, r, J, H, g), first)
         done = (new.status != SolverStatus.RUNNING) | (new.iteration >= cfg.max_iter)
         status = jnp.where(new.status == SolverStatus.RUNNING, SolverStatus.MAX_ITER, new.status)

@@ -158,26 +158,34 @@ def kinematics_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None 
         return KinematicsJacobian(value, jac)
     _check_method(method)
     value, d, site_ids = _forward(robot, q, sites, spheres)
-    m = robot.mj_model
-    ancestor = _joint_ancestor(robot)                # (nbody, njnt) static 0/1
-    dqpos_dq = robot.coupling[m.jnt_qposadr]         # (njnt, n); hinges: 1 qpos each
-
-    def axes(bodies):                                # (K, njnt, 3) axes moving K bodies
-        return d.xaxis[None] * ancestor[bodies][..., None]
-
-    def chain(columns):                              # (K, njnt, 3) -> (K, 3, n)
-        return jnp.einsum("kjc,jn->kcn", columns, dqpos_dq)
-
-    def point_jacobian(x, bodies):                   # x (K, 3)
-        return chain(jnp.cross(axes(bodies), x[:, None] - d.xanchor[None]))
-
-    site_body = m.site_bodyid[site_ids]
+    site_body = robot.mj_model.site_bodyid[site_ids]
     jac = Kinematics(
-        site_pos=point_jacobian(value.site_pos, site_body),
-        site_z=chain(jnp.cross(axes(site_body), value.site_z[:, None])),
-        sphere_pos=(point_jacobian(value.sphere_pos, robot.spheres.body) if spheres
+        site_pos=_point_jacobian(robot, d, value.site_pos, site_body),
+        site_z=_axis_jacobian(robot, d, value.site_z, site_body),
+        sphere_pos=(_point_jacobian(robot, d, value.sphere_pos, robot.spheres.body) if spheres
                     else jnp.zeros((0, 3, robot.n), value.site_pos.dtype)))
     return KinematicsJacobian(value, jac)
+
+
+def _moving_axes(robot: Robot, d, bodies) -> jax.Array:
+    """(K, njnt, 3) world joint axes, zero for the joints that do not move body k."""
+    return d.xaxis[None] * _joint_ancestor(robot)[bodies][..., None]
+
+
+def _chain(robot: Robot, columns) -> jax.Array:
+    """(K, njnt, 3) columns per joint -> (K, 3, n) per q entry (the hand coupling)."""
+    dqpos_dq = robot.coupling[robot.mj_model.jnt_qposadr]   # (njnt, n); hinges: 1 qpos each
+    return jnp.einsum("kjc,jn->kcn", columns, jnp.asarray(dqpos_dq, columns.dtype))
+
+
+def _point_jacobian(robot: Robot, d, x, bodies) -> jax.Array:
+    """(K, 3, n) d x / d q of points x (K, 3) fixed on bodies (K,): axis_j x (x - anchor_j)."""
+    return _chain(robot, jnp.cross(_moving_axes(robot, d, bodies), x[:, None] - d.xanchor[None]))
+
+
+def _axis_jacobian(robot: Robot, d, z, bodies) -> jax.Array:
+    """(K, 3, n) d z / d q of unit vectors z (K, 3) fixed on bodies (K,): axis_j x z."""
+    return _chain(robot, jnp.cross(_moving_axes(robot, d, bodies), z[:, None]))
 
 
 class BodyPoint(NamedTuple):
@@ -216,12 +224,9 @@ def body_point_jacobian(robot: Robot, q: jax.Array, body: int, offset) -> BodyPo
     rot = d.xmat[body]
     pos = d.xpos[body] + rot @ jnp.asarray(offset, rot.dtype)
     z = rot[:, 2]
-    m = robot.mj_model
-    axes = d.xaxis * _joint_ancestor(robot)[body][:, None]           # (njnt, 3)
-    dqpos_dq = jnp.asarray(robot.coupling[m.jnt_qposadr], rot.dtype)  # (njnt, n)
-    pos_jac = jnp.cross(axes, pos[None] - d.xanchor).T @ dqpos_dq
-    z_jac = jnp.cross(axes, z[None]).T @ dqpos_dq
-    return BodyPoint(pos, z, pos_jac, z_jac)
+    bodies = np.array([body])
+    return BodyPoint(pos, z, _point_jacobian(robot, d, pos[None], bodies)[0],
+                     _axis_jacobian(robot, d, z[None], bodies)[0])
 
 
 def site_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None = None,
@@ -299,7 +304,7 @@ def _forward(robot: Robot, q, sites, spheres):
 def _mjx_kinematics(robot: Robot):
     """``mjx.kinematics`` of the robot as a jitted function of qpos, one per robot.
 
-    Inside a larger traced function (the planner uses the kinematics in six places)
+    Inside a larger traced function (the planner uses the kinematics in several places)
     the jit keeps one traced program per input type instead of retracing MJX's
     per-level body-tree vmaps at each use (about 2 s each on a 2-core CPU)."""
     def build():

@@ -14,7 +14,7 @@ import jax
 
 from gpjax_isp.io.files import write_json
 
-__all__ = ["COMPILE_TIMES_FILE", "compile_notice"]
+__all__ = ["COMPILE_TIMES_FILE", "compile_notice", "noted_call"]
 
 COMPILE_TIMES_FILE = "gpjax_isp_compile_times.json"
 
@@ -65,3 +65,16 @@ class compile_notice:
             except OSError:
                 pass  # the estimate is a courtesy; a read-only cache folder keeps the old one
         return False
+
+
+def noted_call(seen: dict, key, name: str, typical_s: float, fn, *args):
+    """``fn(*args)``, finished (``block_until_ready``); the first time ``key`` is seen in
+    ``seen`` (e.g. ``Robot.compiled``, keyed by the function and
+    :func:`gpjax_isp.runtime.abstract_signature` of the arguments, i.e. whenever it
+    compiles) inside a :class:`compile_notice`, after which ``key`` is recorded."""
+    if key in seen:
+        return jax.block_until_ready(fn(*args))
+    with compile_notice(name, typical_s):
+        out = jax.block_until_ready(fn(*args))
+    seen[key] = True
+    return out

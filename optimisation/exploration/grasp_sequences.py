@@ -60,7 +60,7 @@ from gpjax_isp.tasks.variance import surface_projection
 from gpjax_isp.optimisation.checks import check_number
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning.planner import PLANNER_COMPILE_S, PlannerConfig, make_planner, planner_name
-from gpjax_isp.io.compile_times import compile_notice
+from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "ResumeState", "initial_belief", "explore_sequences",
@@ -377,12 +377,8 @@ def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool):
 
     def plan(batch, q0, key, vt):
         signature = ("explore_planner_call", config.planner_config(), batched, abstract_signature(batch, q0, key, vt))
-        if signature in robot.compiled:
-            return jax.block_until_ready(run(batch, q0, key, vt))
-        with compile_notice(planner_name(config.planner_config(), b if batched else None), PLANNER_COMPILE_S):
-            plans = jax.block_until_ready(run(batch, q0, key, vt))
-        robot.cached(signature, lambda: True)
-        return plans
+        name = planner_name(config.planner_config(), b if batched else None)
+        return noted_call(robot.compiled, signature, name, PLANNER_COMPILE_S, run, batch, q0, key, vt)
 
     return plan
 

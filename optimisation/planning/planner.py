@@ -49,7 +49,7 @@ import numpy as np
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.model import GPISP
 from gpjax_isp.potentials import ScaledPotential, unwrap
-from gpjax_isp.io.compile_times import compile_notice
+from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.robot.model import Robot
@@ -653,14 +653,9 @@ def plan_grasp(robot: Robot, potential, q0, *, n_directions: int | None = None, 
             raise ValueError("variance_target needs a potential with a variance (a GPISP)")
         variance_target = jnp.broadcast_to(jnp.asarray(variance_target, q0.dtype), (len(robot.tip_index),))
     key = jax.random.PRNGKey(0) if key is None else key
-    planner = make_planner(robot, cfg)
-    signature = ("planner_call", cfg, abstract_signature(potential, q0, key, variance_target))
-    if signature in robot.compiled:
-        return planner(potential, q0, key, variance_target)
-    with compile_notice(planner_name(cfg), PLANNER_COMPILE_S):
-        plan = jax.block_until_ready(planner(potential, q0, key, variance_target))
-    robot.cached(signature, lambda: True)
-    return plan
+    args = (potential, q0, key, variance_target)
+    return noted_call(robot.compiled, ("planner_call", cfg, abstract_signature(*args)), planner_name(cfg),
+                      PLANNER_COMPILE_S, make_planner(robot, cfg), *args)
 
 
 def planner_name(config: PlannerConfig, batch: int | None = None) -> str:

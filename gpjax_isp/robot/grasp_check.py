@@ -232,6 +232,18 @@ class TipQuality(NamedTuple):
     epsilon: float
 
 
+def _tip_geom_ids(model) -> list:
+    return [_geom(model, name) for name in _TIP_GEOMS]
+
+
+def _nearest_object_points(scene: Scene, d: mujoco.MjData, geoms=None) -> list:
+    """Per fingertip distal geom (or per given geom id): (distance (m), fromto (6,): its
+    nearest point then the object's, the nearest object geom id), ``mj_geomDistance``."""
+    m = scene.model
+    return [min(((*_geom_distance(m, d, g, int(o)), int(o)) for o in scene.object_geom_ids), key=lambda t: t[0])
+            for g in (_tip_geom_ids(m) if geoms is None else geoms)]
+
+
 def tip_quality(scene: Scene, d: mujoco.MjData, shape=None, tip_tol: float = 0.005, mu=None) -> TipQuality:
     """Force closure and Ferrari-Canny quality of the touching fingertips at the posture
     in ``d`` (module docstring).
@@ -247,12 +259,14 @@ def tip_quality(scene: Scene, d: mujoco.MjData, shape=None, tip_tol: float = 0.0
     Returns:
         TipQuality.
     """
+    return _tip_quality(scene, d, _nearest_object_points(scene, d), shape, tip_tol, mu)
+
+
+def _tip_quality(scene, d, nearest, shape, tip_tol, mu) -> TipQuality:
+    """:func:`tip_quality` from the tips' nearest object points (:func:`_nearest_object_points`)."""
     m = scene.model
     points, normals, frictions = [], [], []
-    for name in _TIP_GEOMS:
-        g = _geom(m, name)
-        dist, fromto, o = min(((*_geom_distance(m, d, g, int(o)), int(o)) for o in scene.object_geom_ids),
-                              key=lambda t: t[0])
+    for g, (dist, fromto, o) in zip(_tip_geom_ids(m), nearest):
         if abs(dist) > tip_tol:
             continue
         point = fromto[3:]
@@ -302,21 +316,18 @@ def check_grasp(robot: Robot, q, scene: Scene, shape=None, *, tip_tol: float = 0
     z_tips = d.site_xmat[tips].reshape(3, 3, 3)[:, :, 2]
     x_palm = d.site_xpos[palm].copy()
     z_palm = d.site_xmat[palm].reshape(3, 3)[:, 2]
+    nearest = _nearest_object_points(scene, d)
     if shape is not None:
         scale = float(shape.scale)
         tip_dist = np.asarray(shape.distance(x_tips), float) / scale
         g = np.asarray(shape.gradient(x_palm), float)
         normal = g / max(np.linalg.norm(g), 1e-300)
     else:
-        tip_dist = np.empty(3)
-        for k, name in enumerate(_TIP_GEOMS):
-            tip_dist[k] = min(_geom_distance(m, d, _geom(m, name), int(o))[0]
-                              for o in scene.object_geom_ids)
-        best = min((_geom_distance(m, d, _geom(m, "hand_palm"), int(o))
-                    for o in scene.object_geom_ids), key=lambda t: t[0])
-        normal = x_palm - best[1][3:]
+        tip_dist = np.array([dist for dist, _, _ in nearest])
+        _, fromto, _ = _nearest_object_points(scene, d, [_geom(m, "hand_palm")])[0]
+        normal = x_palm - fromto[3:]
         normal = normal / max(np.linalg.norm(normal), 1e-300)
-    closure = tip_quality(scene, d, shape, tip_tol)
+    closure = _tip_quality(scene, d, nearest, shape, tip_tol, None)
     oppose = float(np.linalg.norm(z_tips.sum(axis=0)))
     axis = float(z_palm @ normal)
     pen_table, pen_obj = _penetrations(scene, d)
@@ -356,7 +367,7 @@ def path_check(robot: Robot, trajectory, scene: Scene, *, substeps: int = 4, app
     the object (or the table) on the way?
 
     The trajectory (T+1, n) is interpolated linearly with ``substeps`` sub-steps per step;
-    at each sub-step ``mj_forward`` finds the contacts (as criterion 4). Robot-object
+    at each sub-step ``mj_fwdPosition`` finds the contacts (as criterion 4). Robot-object
     contacts count before the last ``approach_steps`` steps (where the hand closes on
     the object), robot-table contacts everywhere.
 
@@ -379,7 +390,7 @@ def path_check(robot: Robot, trajectory, scene: Scene, *, substeps: int = 4, app
         i = min(int(t), T - 1)
         q = traj[i] + (t - i) * (traj[i + 1] - traj[i])
         d.qpos[:] = scene.qpos(q)
-        mujoco.mj_forward(m, d)
+        mujoco.mj_fwdPosition(m, d)  # kinematics and contacts; no velocities or forces needed
         pen_table, profile[k] = _penetrations(scene, d)
         table = max(table, pen_table)
     before = times <= T - approach_steps + 1e-9

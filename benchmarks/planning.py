@@ -30,6 +30,7 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 from gpjax_isp import GPISP  # noqa: E402
+from gpjax_isp.io.files import save_figure  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.optimisation.planning import planner as P  # noqa: E402
 
@@ -165,6 +166,25 @@ def compile_profile(out_path, k: int = 8, horizon: int = 16) -> dict:
     return result
 
 
+def plot_compile_profile(result, path) -> None:
+    """Stacked bars: trace and XLA compile seconds of the planner and of its stages."""
+    from matplotlib.figure import Figure
+
+    parts = [k for k in ("planner", "stage_1_candidates", "stage_2_trajectory") if k in result]
+    lower = [result[k]["lower_s"] for k in parts]
+    comp = [result[k]["compile_s"] for k in parts]
+    fig = Figure(figsize=(6.5, 4))
+    ax = fig.subplots()
+    ax.bar(parts, lower, label="trace (lowering)")
+    ax.bar(parts, comp, bottom=lower, label="XLA compile")
+    ax.set_ylabel("seconds")
+    env = result["environment"]
+    ax.set_title(f"planner compile, K = {result['K']}, T = {result['horizon']}, {env['device']} ({env['backend']})")
+    ax.legend()
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+
+
 def plot(result, path):
     from matplotlib.figure import Figure
 
@@ -197,8 +217,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.compile_profile:
         out = args.out or T.RESULTS / f"planning_compile_{T.device_tag()}.json"
-        compile_profile(out)
-        print(f"wrote {out}")
+        plot_compile_profile(compile_profile(out), out.with_suffix(".png"))
+        print(f"wrote {out} and its PNG")
         return
     out = args.out or T.RESULTS / f"planning_{T.device_tag()}.json"
     result = run(args.ks, args.batch, args.horizon, out, not args.no_compare)

@@ -8,12 +8,15 @@ the seeds the controllers were developed on (< 1000). Runs are batched across en
 (one ``vmap`` planner call per grasp for a whole batch; on the CPU one after another) and
 every grasp is appended to a JSONL file as it ends, with the belief after it saved under
 ``state/`` first, so an interrupted study resumes: a sequence cut short goes on after its
-last recorded grasp (as if never stopped), a last line cut mid-write is skipped.
+last recorded grasp (as if never stopped), a last line cut mid-write is skipped. Each batch
+is split over the process's local devices (:mod:`gpjax_isp.sharding`); ``--distributed``
+spreads the runs over the hosts of a ``jax.distributed`` job, one process per host.
 
 Usage:
   python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 100] [--out DIR]
       [--controllers naive aware infogain] [--runs A B] [--jsonl NAME] [--first-contact-only]
   python -m benchmarks.explore_study --out DIR --summarise [SOURCES.json ...]
+  python -m benchmarks.explore_study --distributed [--coordinator HOST:PORT --num-hosts N --host-index I]
 The second form runs nothing: it summarises ``explore_study.jsonl`` (and any
 ``explore_study_part*.jsonl`` beside it, written by processes that split the runs with
 ``--runs`` / ``--jsonl``), keeping the given run summaries' devices and times.
@@ -39,6 +42,7 @@ import numpy as np  # noqa: E402
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure  # noqa: E402
 from gpjax_isp.io.models import load_model, save_model  # noqa: E402
 
+from gpjax_isp.sharding import process_share  # noqa: E402
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment  # noqa: E402
 from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, ExploreConfig,  # noqa: E402
                                                                  ResumeState, explore_sequences)
@@ -147,7 +151,6 @@ def run_parallel(args) -> dict:
     import sys
 
     first, last = args.runs if args.runs else (0, args.pairs)
-    bounds = np.linspace(first, last, args.processes + 1).round().astype(int)
     keep = ["--pairs", str(args.pairs), "--grasps", str(args.grasps), "--batch", str(args.batch),
             "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior]
@@ -160,14 +163,61 @@ def run_parallel(args) -> dict:
     for c in args.controllers:
         for k in range(args.processes):
             name = f"explore_study_part_{c}_{k}"
+            a, b = process_share(first, last, k, args.processes)
             cmd = [sys.executable, "-m", "benchmarks.explore_study", *keep, "--controllers", c,
-                   "--runs", str(bounds[k]), str(bounds[k + 1]), "--jsonl", f"{name}.jsonl"]
+                   "--runs", str(a), str(b), "--jsonl", f"{name}.jsonl"]
             procs.append(subprocess.Popen(cmd, env=env, stdout=(logs / f"{name}.log").open("w"),
                                           stderr=subprocess.STDOUT))
     codes = [p.wait() for p in procs]
     if any(codes):
         print(f"some processes failed: exit codes {codes} (logs in {logs})", flush=True)
     return {"parallel_wall_s": time.perf_counter() - t0, "processes": len(procs)}
+
+
+def run_and_record(args) -> dict:
+    """Runs this process's study (:func:`run_study`) and writes its run summary beside the records."""
+    t0 = time.perf_counter()
+    timings = run_study(args)
+    source = {"environment": T.environment(), "wall_s": time.perf_counter() - t0, "controller_wall_s": timings,
+              "batch": args.batch, "runs": args.runs, "controllers": args.controllers}
+    T.write_json(args.out / f"run_{Path(args.jsonl).stem}.json", source)
+    return source
+
+
+def run_distributed(args):
+    """One host of a ``jax.distributed`` job: its share of the runs
+    (:func:`gpjax_isp.sharding.process_share`), every batch split over its local devices,
+    appended to ``explore_study_part_host<i>.jsonl``. Host 0 then waits (``--wait``) for every
+    host's run file in the shared ``--out`` and returns the run summaries; the others return None.
+
+    Raises:
+      TimeoutError: on host 0, if some hosts' run files do not appear in time.
+    """
+    import jax
+
+    given = {"coordinator_address": args.coordinator, "num_processes": args.num_hosts,
+             "process_id": args.host_index}
+    jax.distributed.initialize(**{k: v for k, v in given.items() if v is not None})
+    index, count = jax.process_index(), jax.process_count()
+    first, last = args.runs if args.runs else (0, args.pairs)
+    args.runs = list(process_share(first, last, index, count))
+    args.jsonl = f"explore_study_part_host{index}.jsonl"
+    started = time.time()
+    run_and_record(args)
+    if index != 0:
+        return None
+    files = [args.out / f"run_explore_study_part_host{i}.json" for i in range(count)]
+    deadline = time.perf_counter() + args.wait
+    def finished(f):  # written by this job, not left by an earlier one
+        return f.exists() and f.stat().st_mtime >= started - 60.0
+
+    while not all(map(finished, files)):
+        if time.perf_counter() > deadline:
+            missing = [f.name for f in files if not finished(f)]
+            raise TimeoutError(f"hosts did not finish within --wait {args.wait} s: no {missing} in {args.out}; "
+                               "gather the part files there and run --summarise")
+        time.sleep(5.0)
+    return [json.loads(f.read_text()) for f in files]
 
 
 def arrays(done, grasps):
@@ -428,19 +478,29 @@ def main(argv=None):
                         "share of the runs (default 0: this process runs everything in turn)")
     p.add_argument("--time-limit", type=float, default=None,
                    help="start no new batch that would end after this many seconds")
+    p.add_argument("--distributed", action="store_true",
+                   help="one host of a jax.distributed job: runs its share of the runs over its local devices "
+                        "into its own part file; host 0 summarises once every host's run file is in --out")
+    p.add_argument("--coordinator", default=None, help="with --distributed: the coordinator's host:port "
+                   "(default: from the cluster's environment, e.g. SLURM)")
+    p.add_argument("--num-hosts", type=int, default=None, help="with --distributed: the number of processes")
+    p.add_argument("--host-index", type=int, default=None, help="with --distributed: this process's index")
+    p.add_argument("--wait", type=float, default=3600.0,
+                   help="with --distributed: how long host 0 waits for the other hosts' run files (s)")
     args = p.parse_args(argv)
+    if args.distributed and (args.processes or args.summarise is not None):
+        p.error("--distributed runs one process per host: leave out --processes and --summarise")
     args.out.mkdir(parents=True, exist_ok=True)
-    if args.processes >= 1 and args.summarise is None:
+    if args.distributed:
+        sources = run_distributed(args)
+        if sources is None:
+            return
+    elif args.processes >= 1 and args.summarise is None:
         parallel = run_parallel(args)
         sources = [json.loads(f.read_text()) for f in sorted(args.out.glob("run_explore_study_part*.json"))]
         sources.append(parallel)
     elif args.summarise is None:
-        t0 = time.perf_counter()
-        timings = run_study(args)
-        source = {"environment": T.environment(), "wall_s": time.perf_counter() - t0, "controller_wall_s": timings,
-                  "batch": args.batch, "runs": args.runs, "controllers": args.controllers}
-        T.write_json(args.out / f"run_{Path(args.jsonl).stem}.json", source)
-        sources = [source]
+        sources = [run_and_record(args)]
     else:
         sources = [json.loads(Path(f).read_text()) for f in args.summarise]
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)

@@ -54,6 +54,7 @@ from gpjax_isp import GPISP
 from gpjax_isp.geometry import measures
 from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.robot.model import Robot, fingertip_centres, fingertip_geometry, load_robot
+from gpjax_isp.sharding import BatchMesh, batch_mesh, sharded_vmap
 from gpjax_isp.robot.environment import HIDDEN, Environment, sample_object_surface
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.tasks.variance import surface_projection
@@ -219,25 +220,37 @@ def measure_grid(env: Environment, config: ExploreConfig) -> Grid:
     return Grid(env.bounds(margin=0.06), config.measure_cells)
 
 
-def _mean_grids(models, axes):
-    return jax.vmap(measures.mean_on_grid)(models, axes)
-
-
-def _surface_variances(models, points, weights, newton_steps):
-    """Weighted mean variance on padded surface points (B, K, 3), weights (B, K) (0 = pad),
+def _surface_variance(model, x, w, newton_steps: int):
+    """Weighted mean variance on padded surface points x (K, 3), weights (K,) (0 = pad),
     after unclipped Newton steps onto m = 0 as in :func:`gpjax_isp.geometry.measures.surface_points`."""
-
-    def one(model, x, w):
-        for _ in range(newton_steps):
-            x = surface_projection(model, x, max_step=jnp.inf)
-        v = model.variance(x)
-        return jnp.sum(w * v) / jnp.maximum(jnp.sum(w), 1e-300)
-
-    return jax.vmap(one)(models, points, weights)
+    for _ in range(newton_steps):
+        x = surface_projection(model, x, max_step=jnp.inf)
+    v = model.variance(x)
+    return jnp.sum(w * v) / jnp.maximum(jnp.sum(w), 1e-300)
 
 
-_mean_grids_jit = jax.jit(_mean_grids)
-_surface_variances_jit = jax.jit(_surface_variances, static_argnums=3)
+class _BatchFunctions(NamedTuple):
+    """The measures' per-belief functions, batched over the beliefs and sharded over ``mesh``."""
+    mean_grids: Callable
+    surface_variances: Callable
+    projected_surface_variances: Callable
+
+
+def _batch_functions(mesh: BatchMesh | None, newton_steps: int) -> _BatchFunctions:
+    return _BatchFunctions(
+        sharded_vmap(measures.mean_on_grid, (0, 0), mesh),
+        sharded_vmap(lambda m, x, w: _surface_variance(m, x, w, 0), (0, 0, 0), mesh),
+        sharded_vmap(lambda m, x, w: _surface_variance(m, x, w, newton_steps), (0, 0, 0), mesh))
+
+
+_LOCAL_FUNCTIONS = {}
+
+
+def _local_batch_functions(newton_steps: int) -> _BatchFunctions:
+    """One set per process for the local devices' mesh, so every explorer shares its compiles."""
+    if newton_steps not in _LOCAL_FUNCTIONS:
+        _LOCAL_FUNCTIONS[newton_steps] = _batch_functions(None, newton_steps)
+    return _LOCAL_FUNCTIONS[newton_steps]
 
 
 class _BatchMeasures:
@@ -256,14 +269,17 @@ class _BatchMeasures:
     distance can get.
     """
 
-    def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig, robot: Robot):
+    def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig, robot: Robot,
+                 mesh: BatchMesh | None = None):
+        self.newton_steps = 2
+        self.batched = (_local_batch_functions(self.newton_steps) if mesh is None
+                        else _batch_functions(mesh, self.newton_steps))
         self.grids = [measure_grid(e, config) for e in envs]
         self.axes = [jnp.stack([jnp.asarray(g.axes()[k]) for g in self.grids]) for k in range(3)]
         self.truth_inside = jnp.stack([jnp.asarray(e.inside(g.centres())) for e, g in zip(envs, self.grids)])
         self.cell_volume = jnp.asarray([g.cell_volume for g in self.grids])
         tp = [np.asarray(t, float) for t in truth_points]
         self.truth_points, self.truth_weights = self._pad(tp, [np.ones(len(t)) for t in tp])
-        self.newton_steps = 2
         self.table_tops = [float(e.position[2]) for e in envs]
         self.truth_dense = [measures.Surface(p, np.ones(len(p))) for p in
                             (sample_object_surface(e, AGREEMENT_SAMPLES, 2000 + i, robot=robot)[0]
@@ -285,14 +301,14 @@ class _BatchMeasures:
     def __call__(self, models: GPISP) -> np.ndarray:
         """(B, 5) eps, omega, omega', Chamfer (m) and F-score of the stacked beliefs (omega'
         NaN and Chamfer infinite without a surface)."""
-        vals = _mean_grids_jit(models, self.axes)
+        vals = self.batched.mean_grids(models, self.axes)
         b = vals.shape[0]
         sim = measures.similarity_from_occupancy((vals < 0).reshape(b, -1), self.truth_inside, self.cell_volume)
-        omega = _surface_variances_jit(models, self.truth_points, self.truth_weights, 0)
+        omega = self.batched.surface_variances(models, self.truth_points, self.truth_weights)
         vals = np.asarray(vals).reshape(b, -1)
         surfaces = [measures.level_set(v, g) for v, g in zip(vals, self.grids)]
         pts, wts = self._pad([s.points for s in surfaces], [s.weights for s in surfaces])
-        omega_p = np.array(_surface_variances_jit(models, pts, wts, self.newton_steps))
+        omega_p = np.array(self.batched.projected_surface_variances(models, pts, wts))
         omega_p[[len(s.points) == 0 for s in surfaces]] = np.nan
         agree = [measures.surface_agreement(self.visible(s, top), truth, F_SCORE_THRESHOLD)
                  for s, top, truth in zip(surfaces, self.table_tops, self.truth_dense)]
@@ -361,12 +377,13 @@ def _stack(models):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
 
 
-def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool):
+def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool, mesh: BatchMesh | None = None):
     """``plan(beliefs, q0, key, variance_targets) -> GraspPlan`` with a leading (B,) axis:
-    one ``vmap`` call, or (``batched=False``) B calls of the same compiled planner."""
+    one ``vmap`` call split over the devices of ``mesh`` (default: the local ones), or
+    (``batched=False``) B calls of the same compiled planner."""
     single = make_planner(robot, config.planner_config())
     aware = config.weighted_variance
-    vmapped = jax.jit(jax.vmap(single, in_axes=(0, None, None, 0 if aware else None)))
+    vmapped = sharded_vmap(single, (0, None, None, 0 if aware else None), mesh)
 
     def run(batch, q0, key, vt):
         if batched:
@@ -422,7 +439,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
                       seeds: Sequence[int] | None = None, run_ids: Sequence[int] | None = None,
                       on_grasp: Callable[[GraspRecord, GPISP, int], None] | None = None,
                       progress=None, batched: bool | None = None,
-                      resume: Sequence[ResumeState] | None = None) -> ExploreResult:
+                      resume: Sequence[ResumeState] | None = None, devices=None) -> ExploreResult:
     """Runs B explorative grasp sequences in lockstep, planning all B beliefs in one
     batched call per grasp.
 
@@ -441,6 +458,8 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
       resume: B :class:`ResumeState` s, all at the same grasp k: the sequences go on
         from grasp k + 1 (records of grasps k + 1..G only). The sensor of sequence i is
         reseeded before grasp g from (seed_i, g), so a resumed run draws the same noise.
+      devices: the devices the batched calls split the B beliefs over
+        (:mod:`gpjax_isp.sharding`; default: this process's local devices).
 
     Returns:
       ExploreResult(records, models): B x G records (grasp 0 is the initial belief).
@@ -467,10 +486,11 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         if not 1 <= first <= config.grasps + 1:
             raise ValueError(f"resume: grasp {first - 1} is outside 0..{config.grasps}")
     models = [initial_belief(e, config) for e in envs] if resume is None else [r.model for r in resume]
-    planner = _batch_planner(robot, config, b, jax.default_backend() != "cpu" if batched is None else batched)
+    mesh = None if devices is None else batch_mesh(devices)
+    planner = _batch_planner(robot, config, b, jax.default_backend() != "cpu" if batched is None else batched, mesh)
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
-    measure = _BatchMeasures(envs, truth, config, robot)
+    measure = _BatchMeasures(envs, truth, config, robot, mesh)
     records = []
 
     def emit(i, *fields):

@@ -97,3 +97,43 @@ def test_resume_point_needs_contiguous_records_and_the_saved_belief(study, tmp_p
     assert study.resume_point(tmp_path, "aware", 4, {0: recs[0], 2: recs[2]}) == (-1, None)  # a gap
     (tmp_path / "state" / "aware_4_2.npz").write_bytes(b"torn")
     assert study.resume_point(tmp_path, "aware", 4, recs) == (-1, None)          # unreadable: start again
+
+
+@pytest.mark.slow
+def test_a_two_host_distributed_study_writes_the_records_of_one_process(tmp_path):
+    """Two processes of one jax.distributed job on this machine (a coordinator on a local
+    port) split the runs, each into its own part file; host 0 summarises both. The records
+    equal a single-process run of the same runs."""
+    import os
+    import socket
+    import subprocess
+    import sys
+
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        port = s.getsockname()[1]
+    tiny = ["--pairs", "3", "--grasps", "1", "--directions", "4", "--horizon", "12", "--controllers", "naive"]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", GPJAX_ISP_CACHE="")
+    cmd = [sys.executable, "-m", "benchmarks.explore_study", *tiny, "--distributed",
+           "--coordinator", f"127.0.0.1:{port}", "--num-hosts", "2", "--out", str(tmp_path / "two")]
+    procs = [subprocess.Popen(cmd + ["--host-index", str(i)], cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                              stderr=subprocess.STDOUT, text=True) for i in range(2)]
+    logs = [p.communicate(timeout=1500)[0] for p in procs]
+    assert [p.returncode for p in procs] == [0, 0], "\n".join(x[-2000:] for x in logs)
+    one = subprocess.run([sys.executable, "-m", "benchmarks.explore_study", *tiny, "--out", str(tmp_path / "one")],
+                         cwd=ROOT, env=env, capture_output=True, text=True, timeout=1500)
+    assert one.returncode == 0, one.stderr[-2000:]
+    from benchmarks import explore_study
+
+    parts = sorted(p.name for p in (tmp_path / "two").glob("explore_study_part_host*.jsonl"))
+    assert parts == ["explore_study_part_host0.jsonl", "explore_study_part_host1.jsonl"]
+    two = explore_study.load_records(explore_study.study_files(tmp_path / "two"))
+    single = explore_study.load_records(explore_study.study_files(tmp_path / "one"))
+    assert sorted(two) == sorted(single) == [(r, "naive") for r in range(3)]
+    for key in single:
+        for g, rec in single[key].items():
+            other = two[key][g]
+            assert (rec["contacts"], rec["reason"]) == (other["contacts"], other["reason"])
+            assert rec["eps"] == pytest.approx(other["eps"], rel=1e-6, abs=1e-9)
+    summary = json.loads((tmp_path / "two" / "explore_study.json").read_text())
+    assert summary["pairs"] == 0 and len(summary["sources"]) == 2

@@ -197,7 +197,9 @@ def run_distributed(args):
 
     given = {"coordinator_address": args.coordinator, "num_processes": args.num_hosts,
              "process_id": args.host_index}
-    jax.distributed.initialize(**{k: v for k, v in given.items() if v is not None})
+    # hosts end apart by as much as their shares' run times differ: the exit barrier waits as long as host 0 does
+    jax.distributed.initialize(**{k: v for k, v in given.items() if v is not None},
+                               shutdown_timeout_seconds=int(args.wait) + 300)
     index, count = jax.process_index(), jax.process_count()
     first, last = args.runs if args.runs else (0, args.pairs)
     args.runs = list(process_share(first, last, index, count))

@@ -463,9 +463,10 @@ def _load_robot(path: str, sphere_sag: float) -> Robot:
     centres = d.xpos[spheres.body] + np.einsum("pij,pj->pi", xmat, spheres.offset)
     reach = float(np.max(np.linalg.norm(centres - shoulder, axis=1) + spheres.radius))
 
-    mx = mjx.put_model(m, impl="jax")
+    device = jax.local_devices()[0]  # MJX's default, jax.devices()[0], belongs to host 0 in a multi-host job
+    mx = mjx.put_model(m, device=device, impl="jax")
     return Robot(
-        mj_model=m, mjx_model=mx, mjx_data=mjx.make_data(mx, impl="jax"), xml_path=path,
+        mj_model=m, mjx_model=mx, mjx_data=mjx.make_data(mx, device=device, impl="jax"), xml_path=path,
         q_names=Q_NAMES, joint_names=tuple(sorted(joint_names, key=qadr.get)),
         site_names=SITE_NAMES, site_ids=site_ids,
         tip_index=tuple(SITE_NAMES.index(t) for t in ("tip1", "tip2", "tip3")),

@@ -136,4 +136,4 @@ def test_a_two_host_distributed_study_writes_the_records_of_one_process(tmp_path
             assert (rec["contacts"], rec["reason"]) == (other["contacts"], other["reason"])
             assert rec["eps"] == pytest.approx(other["eps"], rel=1e-6, abs=1e-9)
     summary = json.loads((tmp_path / "two" / "explore_study.json").read_text())
-    assert summary["pairs"] == 0 and len(summary["sources"]) == 2
+    assert summary["pairs"] == 3 and len(summary["sources"]) == 2

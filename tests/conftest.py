@@ -1,4 +1,9 @@
-"""Test configuration: float64 and the CPU XLA flag, before any array is made.
+"""Test configuration: float64 and the CPU XLA flags, before any array is made.
+
+Besides the library's flag, the tests compile with LLVM optimisation level 0
+(``--xla_backend_optimization_level=0``): the suite spends most of its time compiling
+small programs that then run briefly, and on two CPU cores this cut the planner tests from
+97 to 77 s and the prior tests from 76 to 47 s. A user's own XLA_FLAGS are kept.
 
 Compiled executables go to a persistent cache under ``.pytest_cache/jax`` (JAX's own
 compilation cache, keyed by the program and the flags), so the two xdist workers, which
@@ -10,8 +15,9 @@ user's own cache.
 import os
 from pathlib import Path
 
-from gpjax_isp.runtime import configure, enable_compilation_cache
+from gpjax_isp.runtime import configure, cpu_xla_flags, enable_compilation_cache
 
+os.environ.setdefault("XLA_FLAGS", cpu_xla_flags("--xla_backend_optimization_level=0"))
 configure(compilation_cache=False)
 
 TEST_CACHE = Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"

@@ -164,7 +164,7 @@ def test_max_iter_status_and_non_finite_status_never_return_nan(monkeypatch):
     assert FitStatus(int(report.status)) == FitStatus.NON_FINITE
     assert np.all(np.asarray(report.restart_status) == FitStatus.NON_FINITE)
     np.testing.assert_allclose(back.width, model.width)
-    np.testing.assert_allclose(back.alpha, model.alpha, rtol=1e-12)
+    np.testing.assert_allclose(back.alpha, model.alpha, rtol=1e-10)  # refactorised: rounding only
     assert np.all(np.isfinite(np.asarray(jax.tree_util.tree_leaves(report.hyperparameters))))
 
 

@@ -91,7 +91,7 @@ def test_closed_forms_match_autodiff(d, prior_kind):
 @pytest.mark.parametrize("d", [1, 2, 3])
 def test_closed_forms_match_finite_differences(d):
     model, x = random_model(d, "shape", seed=d + 3)
-    h = 1e-6
+    h = 1e-5  # rounding error of the mean (~1e-14) over h stays below the tolerances; truncation ~h^2
     eye = np.eye(d) * h
     fd_grad = np.stack([(model.mean(x + e) - model.mean(x - e)) / (2 * h) for e in eye], -1)
     fd_hess = np.stack([(model.gradient(x + e) - model.gradient(x - e)) / (2 * h) for e in eye], -1)

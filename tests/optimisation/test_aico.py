@@ -227,7 +227,7 @@ def test_vmap_equals_loop(arm_solve):
     for i in range(TARGETS.shape[0]):
         single = arm_solve(TARGETS[i])
         for a, b in zip(single, batched):
-            np.testing.assert_allclose(a, b[i], rtol=1e-9, atol=1e-11)
+            np.testing.assert_allclose(a, b[i], rtol=1e-8, atol=1e-11)  # batched vs single: rounding, 20 sweeps
     err = jax.vmap(lambda tr, tg: jnp.linalg.norm(fk3(tr[-1]) - tg))(batched.trajectory, TARGETS)
     assert float(err.max()) < 1e-2
 

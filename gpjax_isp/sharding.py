@@ -4,10 +4,14 @@ A study of B environments plans all B beliefs in one ``vmap`` call. With D local
 the batch is padded to a multiple of D (the last element repeated), placed with a
 :class:`jax.sharding.NamedSharding` that splits axis 0 over a one-axis
 :class:`jax.sharding.Mesh` (axis name :data:`BATCH_AXIS`) and the unbatched arguments
-replicated; XLA's partitioner runs each device's share, with no device loop here, and the
-padding is cut off the outputs. Every element's computation is the one it has in a single
-device call, so the results agree with the single-device run (to rounding: XLA may fuse a
-per-device batch of another size differently).
+replicated, and :func:`jax.shard_map` runs the vmapped function on each device's share
+(no device loop here; the padding is cut off the outputs). Each device runs its own
+program: the vmapped while loops of the solvers stop per device instead of waiting, step
+by step, on an all-reduce of every device's loop condition, as XLA's automatic
+partitioning of one vmapped program would. With B/D elements per device each runs the
+per-element program of a single-device call at batch B/D; XLA may still round the
+partitioned module differently in the last bits, and the planner's iterative solvers
+can carry such differences into different local minima (see the slow sharding test).
 
 On one device this is ``jax.jit(jax.vmap(f))``. Over several hosts, each process
 (``jax.distributed``) takes its own share of the environments (:func:`process_share`) and
@@ -90,13 +94,21 @@ def sharded_vmap(fn: Callable, in_axes: Sequence[int | None], mesh: BatchMesh | 
     in_axes = tuple(in_axes)
     if any(a not in (0, None) for a in in_axes) or all(a is None for a in in_axes):
         raise ValueError(f"in_axes must be 0 or None per argument with at least one 0, got {in_axes}")
-    batched = jax.jit(jax.vmap(fn, in_axes=in_axes))
-    held = [mesh]
+    vmapped = jax.vmap(fn, in_axes=in_axes)
+    batched = jax.jit(vmapped)
+    held = {"mesh": mesh, "split": None}
+
+    def split_call(m: BatchMesh):
+        if held["split"] is None:
+            specs = tuple(PartitionSpec(BATCH_AXIS) if a == 0 else PartitionSpec() for a in in_axes)
+            held["split"] = jax.jit(jax.shard_map(vmapped, mesh=m.mesh, in_specs=specs,
+                                                  out_specs=PartitionSpec(BATCH_AXIS), check_vma=False))
+        return held["split"]
 
     def call(*args):
         if len(args) != len(in_axes):
             raise ValueError(f"in_axes has {len(in_axes)} entries for {len(args)} arguments")
-        m = held[0] = held[0] or batch_mesh()
+        m = held["mesh"] = held["mesh"] or batch_mesh()
         if m.size == 1:
             return batched(*args)
         split = [a for a, ax in zip(args, in_axes) if ax == 0]
@@ -104,7 +116,7 @@ def sharded_vmap(fn: Callable, in_axes: Sequence[int | None], mesh: BatchMesh | 
         padded = iter(jax.device_put(padded, m.split))
         placed = [next(padded) if ax == 0 else (None if a is None else jax.device_put(a, m.replicated))
                   for a, ax in zip(args, in_axes)]
-        out = batched(*placed)
+        out = split_call(m)(*placed)
         return jax.tree_util.tree_map(lambda x: x[:n], out)
 
     return call

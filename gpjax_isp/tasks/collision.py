@@ -39,12 +39,12 @@ The margins, hinge widths and the joint-limit precision are fields of
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
-from gpjax_isp.robot.kinematics import Kinematics
+from gpjax_isp.robot.kinematics import Kinematics, forward_kinematics
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.tasks.common import TaskValue, safe_norm, smooth_hinge, smoothstep
 
@@ -57,6 +57,8 @@ __all__ = [
     "collision_values",
     "joint_limit_task",
     "joint_limit_values",
+    "PathClearance",
+    "path_clearance",
     "sphere_table_distance",
     "sphere_target_distance",
 ]
@@ -191,3 +193,72 @@ def collision_profile(t, T, *, hand_target_end: float = 0.0,
     one = jnp.ones_like(s)
     return jnp.stack([one, one, one, 1.0 + (hand_target_end - 1.0) * s,
                       1.0 + (hand_hand_end - 1.0) * s], axis=-1)
+
+
+class PathClearance(NamedTuple):
+    """Result of :func:`path_clearance` (a leading batch axis when vmapped).
+
+    Attributes:
+        times: (S,) path parameter of each sub-step, in steps (0..T).
+        target: (S,) smallest signed distance (m) of any robot sphere to the target.
+        table: (S,) smallest signed distance (m) of any robot sphere to the table.
+        target_penetration: () deepest target penetration (m, >= 0) before the final
+            ``approach_steps`` steps, where the hand closes on the object.
+        table_penetration: () deepest table penetration (m, >= 0) anywhere.
+    """
+    times: jax.Array
+    target: jax.Array
+    table: jax.Array
+    target_penetration: jax.Array
+    table_penetration: jax.Array
+
+
+def path_clearance(robot: Robot, trajectory: jax.Array, potential, *, substeps: int = 4,
+                   approach_steps: int = 1, eps: float = 1e-9) -> PathClearance:
+    """The robot's clearance to the target and the table along a joint trajectory.
+
+    The trajectory (T+1, n) is interpolated linearly with ``substeps`` sub-steps per
+    step, S = T substeps + 1 postures; at each the collision spheres' signed distances to
+    the table box (:func:`sphere_table_distance`) and to the target's potential
+    (:func:`sphere_target_distance`, first order) are taken, the minimum over the
+    spheres kept. The JAX counterpart of MuJoCo's
+    :func:`gpjax_isp.robot.grasp_check.path_check` on the robot's sphere model and the
+    planner's potential (a belief when planning on one). Jit- and vmap-able.
+
+    Args:
+        robot: the robot.
+        trajectory: (T+1, n) joint trajectory, T >= 1.
+        potential: the target's potential (``mean`` and ``gradient``).
+        substeps: sub-steps per step (static, >= 1).
+        approach_steps: final steps whose target contacts are allowed (static, 0..T).
+        eps: gradient floor of the target distance.
+
+    Returns:
+        PathClearance.
+
+    Raises:
+        ValueError: for a trajectory of the wrong shape or bad settings (at trace time).
+    """
+    traj = jnp.asarray(trajectory)
+    if traj.ndim != 2 or traj.shape[1] != robot.n or traj.shape[0] < 2:
+        raise ValueError(f"trajectory must be (T+1, {robot.n}) with T >= 1, got {traj.shape}")
+    T = traj.shape[0] - 1
+    if not isinstance(substeps, int) or substeps < 1:
+        raise ValueError(f"substeps must be a positive int, got {substeps!r}")
+    if not isinstance(approach_steps, int) or not 0 <= approach_steps <= T:
+        raise ValueError(f"approach_steps must be an int in [0, {T}], got {approach_steps!r}")
+    times = jnp.linspace(0.0, T, T * substeps + 1, dtype=traj.dtype)
+    i = jnp.minimum(jnp.floor(times).astype(jnp.int32), T - 1)
+    q = traj[i] + (times - i)[:, None] * (traj[i + 1] - traj[i])
+    radii = jnp.asarray(robot.spheres.radius, traj.dtype)
+
+    def clearance(qq):
+        c = forward_kinematics(robot, qq, sites=()).sphere_pos
+        return (jnp.min(sphere_target_distance(potential, c, radii, eps)),
+                jnp.min(sphere_table_distance(robot, c, radii)))
+
+    target, table = jax.vmap(clearance)(q)
+    before = times <= T - approach_steps + 1e-9
+    return PathClearance(times, target, table,
+                         jnp.maximum(-jnp.min(jnp.where(before, target, jnp.inf)), 0.0),
+                         jnp.maximum(-jnp.min(table), 0.0))

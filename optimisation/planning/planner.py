@@ -54,7 +54,8 @@ from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.tasks import grasp as tv
-from gpjax_isp.tasks.collision import collision_profile, collision_values, joint_limit_task
+from gpjax_isp.tasks.collision import (PathClearance, collision_profile, collision_values, joint_limit_task,
+                                       path_clearance)
 from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
@@ -103,17 +104,23 @@ class PlanStatus(StatusCode):
     ``GraspPlan.converged``.
 
     Members:
-      OK (0): finite, and the task cost (of the trajectory's end; of the candidate
-        posture) is at most ``max_task_cost``.
+      OK (0): finite, the task cost (of the trajectory's end; of the candidate posture) is
+        at most ``max_task_cost`` and (a plan) the path keeps clear.
       NO_GRASP (1): finite, but the task cost stays above ``max_task_cost``: the hand does
         not reach a grasp (e.g. the object is out of reach).
       FAILED (2): a candidate: a stage met a non-finite value (its cost is inf); a plan:
         no finite candidate or a non-finite trajectory (it is replaced by q_0).
+      COLLISION (3): a plan whose grasp is usable but whose path, checked at
+        ``path_substeps`` sub-steps per step (:func:`~gpjax_isp.tasks.collision.path_clearance`),
+        penetrates the planning potential before the final ``approach_steps`` steps, or
+        the table anywhere, by more than ``path_tolerance``: a real arm would knock the
+        object over or hit the table on the way.
     """
 
     OK = 0
     NO_GRASP = 1
     FAILED = 2
+    COLLISION = 3
 
 
 @dataclasses.dataclass(frozen=True)
@@ -155,6 +162,9 @@ class PlannerConfig:
       max_task_cost: the largest grasp task cost of a usable grasp (:class:`PlanStatus`):
         on the analytic validation shapes, planned grasps that pass the MuJoCo grasp
         check end near 0.01-0.3; a belief 3.5 m away ends at 12.
+      path_substeps: sub-steps per trajectory step of the path check (COLLISION status).
+      approach_steps: final steps of the trajectory where the hand may touch the target.
+      path_tolerance: deepest penetration (m) of the path check that is not a collision.
       potential_scale: a GPISP belief is planned on as ``potential_scale * m(x)``
         (:class:`~gpjax_isp.potentials.ScaledPotential`): the precisions are tuned on
         analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
@@ -184,10 +194,14 @@ class PlannerConfig:
     selection_cost_factor: float = 2.0
     information_points: int = 64
     max_task_cost: float = 1.0
+    path_substeps: int = 4
+    approach_steps: int = 1
+    path_tolerance: float = 0.005
     potential_scale: float = 10.0
 
     def __post_init__(self):
-        for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps"):
+        for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
+                     "path_substeps"):
             v = getattr(self, name)
             if not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
@@ -205,8 +219,10 @@ class PlannerConfig:
             raise ValueError(f"variance_point must be one of {VARIANCE_POINTS}, got {self.variance_point!r}")
         if len(self.open_fingers) != 7:
             raise ValueError(f"open_fingers must have 7 entries, got {len(self.open_fingers)}")
+        if not isinstance(self.approach_steps, int) or not 0 <= self.approach_steps <= self.horizon:
+            raise ValueError(f"approach_steps must be an int in [0, horizon], got {self.approach_steps!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
-                     "max_task_cost"):
+                     "max_task_cost", "path_tolerance"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
 
@@ -231,9 +247,11 @@ class GraspPlan(NamedTuple):
       pregrasp: (n,) the chosen candidate's pre-grasp posture.
       candidate_pregrasps: (K, n) every candidate's pre-grasp posture (stage 1a).
       aico_cost_history: (sweeps,) accepted AICO cost per sweep.
-      status: () int32 PlanStatus: OK (a usable grasp), NO_GRASP (task cost above
-        ``max_task_cost``) or FAILED (no finite candidate or a non-finite plan).
+      status: () int32 PlanStatus: OK (a usable grasp on a clear path), NO_GRASP (task
+        cost above ``max_task_cost``), FAILED (no finite candidate or a non-finite plan)
+        or COLLISION (the path penetrates the potential or the table).
       converged: () bool, whether AICO converged within its sweep budget.
+      clearance: PathClearance of the trajectory (sub-step profiles, penetrations in m).
     """
 
     trajectory: jax.Array
@@ -253,6 +271,7 @@ class GraspPlan(NamedTuple):
     aico_cost_history: jax.Array
     status: jax.Array
     converged: jax.Array
+    clearance: PathClearance
 
 
 # ------------------------------------------------------------------ directions
@@ -411,12 +430,12 @@ def grasp_collision_scale(config: PlannerConfig) -> jax.Array:
     return collision_profile(config.horizon, config.horizon)
 
 
-def plan_status(failed, task_cost, max_task_cost: float) -> jax.Array:
-    """() int32 PlanStatus: FAILED where ``failed``, else OK when ``task_cost`` is at most
-    ``max_task_cost`` and NO_GRASP otherwise."""
+def plan_status(failed, task_cost, max_task_cost: float, collides=False) -> jax.Array:
+    """() int32 PlanStatus: FAILED where ``failed``, else NO_GRASP when ``task_cost`` is
+    above ``max_task_cost``, else COLLISION where ``collides``, else OK."""
     usable = task_cost <= max_task_cost
-    return jnp.where(failed, PlanStatus.FAILED,
-                     jnp.where(usable, PlanStatus.OK, PlanStatus.NO_GRASP)).astype(jnp.int32)
+    clear = jnp.where(collides, PlanStatus.COLLISION, PlanStatus.OK)
+    return jnp.where(failed, PlanStatus.FAILED, jnp.where(usable, clear, PlanStatus.NO_GRASP)).astype(jnp.int32)
 
 
 def residual_costs(robot: Robot, r) -> dict:
@@ -584,15 +603,18 @@ def _build_planner(robot: Robot, config: PlannerConfig):
         r_end = res.residuals[-1]  # the grasp residual at q_T (traj_fn at t = T)
         task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
-        status = plan_status(~finite, task_cost, config.max_task_cost)
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
+        clear = path_clearance(robot, traj, potential, substeps=config.path_substeps,
+                               approach_steps=config.approach_steps, eps=config.weights.gradient_eps)
+        collides = jnp.maximum(clear.target_penetration, clear.table_penetration) > config.path_tolerance
+        status = plan_status(~finite, task_cost, config.max_task_cost, collides)
         return GraspPlan(
             trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
             total_cost=res.cost, tv_costs=costs,
             candidate_costs=cand_cost, candidate_status=cand_status, candidate_scores=scores,
             candidate_index=best.astype(jnp.int32), candidate_postures=cand_q,
             directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history,
-            status=status, converged=res.status == SolverStatus.CONVERGED,
+            status=status, converged=res.status == SolverStatus.CONVERGED, clearance=clear,
         )
 
     return jax.jit(plan)

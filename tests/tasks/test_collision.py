@@ -106,3 +106,44 @@ def test_joint_limit_cost(robot):
     c = robot.layout.coupled
     q = jnp.asarray(robot.q_home).at[c].set(robot.q_limits[c, 0] + 0.04)
     assert 0 < float(col.joint_limit_values(robot, q, w)[c]) < 0.01
+
+
+def test_path_clearance_finds_a_pass_through_and_agrees_with_mujoco(robot):
+    """The construction of the MuJoCo path check's test (a hand inside a too-big sphere at
+    step 1, or only in the final approach window): the sphere model's clearance finds the
+    same pass, allows the approach window, and its profile follows MuJoCo's penetration
+    depths at every sub-step within the sphere model's sag (1 cm); vmap over trajectories
+    equals single calls."""
+    import jax
+    import mujoco
+
+    from gpjax_isp.robot.grasp_check import path_check, shape_scene
+
+    q = robot.q_home.copy()
+    q[robot.layout.flexion] = [-0.1, 0.1, -0.1, 0.1, -0.1, 0.1]
+    d = mujoco.MjData(robot.mj_model)
+    d.qpos[:] = robot.coupling @ q
+    mujoco.mj_kinematics(robot.mj_model, d)
+    tips = d.site_xpos[robot.site_ids[list(robot.tip_index)]]
+    centre = tips.mean(axis=0)
+    radius = float(np.linalg.norm(tips - centre, axis=1).mean()) + 0.01
+    big = Sphere.create(jnp.asarray(centre), radius, scale=10.0)
+    away = q.copy()
+    away[1] -= 0.6
+    through = jnp.asarray(np.stack([away, q, away, q]))
+    ends_inside = jnp.asarray(np.stack([away, away, q, q]))
+    clear = col.path_clearance(robot, through, big, substeps=3)
+    assert clear.times.shape == clear.target.shape == (10,)
+    assert clear.target_penetration > 0.005 and float(clear.times[jnp.argmin(clear.target)]) == 1.0
+    assert clear.table_penetration == 0.0
+    ok = col.path_clearance(robot, ends_inside, big, substeps=3, approach_steps=2)
+    assert ok.target_penetration == 0.0 and ok.target[-1] < -0.005
+    assert col.path_clearance(robot, ends_inside, big, substeps=3, approach_steps=0).target_penetration > 0.005
+    mj = path_check(robot, np.asarray(through), shape_scene(robot, big), substeps=3, approach_steps=0)
+    np.testing.assert_allclose(np.maximum(-np.asarray(clear.target), 0.0), mj.profile, atol=0.01)
+    both = jax.vmap(lambda tr: col.path_clearance(robot, tr, big, substeps=3))(jnp.stack([through, ends_inside]))
+    np.testing.assert_allclose(both.target[0], clear.target, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="trajectory"):
+        col.path_clearance(robot, through[:1], big)
+    with pytest.raises(ValueError, match="approach_steps"):
+        col.path_clearance(robot, through, big, approach_steps=4)

@@ -62,9 +62,13 @@ def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere, planne
 
 
 def test_plan_status_codes_are_fixed():
-    assert {m.name: int(m) for m in P.PlanStatus} == {"OK": 0, "NO_GRASP": 1, "FAILED": 2}
+    assert {m.name: int(m) for m in P.PlanStatus} == {"OK": 0, "NO_GRASP": 1, "FAILED": 2, "COLLISION": 3}
     s = P.plan_status(jnp.asarray([False, False, True]), jnp.asarray([0.5, 1.5, 0.1]), 1.0)
     np.testing.assert_array_equal(s, [P.PlanStatus.OK, P.PlanStatus.NO_GRASP, P.PlanStatus.FAILED])
+    # a usable grasp on a colliding path is COLLISION; no grasp and failure stay what they are
+    s = P.plan_status(jnp.asarray([False, False, True]), jnp.asarray([0.5, 1.5, 0.1]), 1.0,
+                      jnp.asarray([True, True, True]))
+    np.testing.assert_array_equal(s, [P.PlanStatus.COLLISION, P.PlanStatus.NO_GRASP, P.PlanStatus.FAILED])
 
 
 def test_plan_reaches_a_grasp_and_never_raises_accepted_cost(robot, sphere, plan, planner_config):
@@ -101,9 +105,19 @@ def test_a_plan_that_cannot_reach_is_no_grasp(robot, sphere, planner):
 def test_planned_grasp_replays_in_mujoco(robot, sphere, plan):
     from gpjax_isp.robot.grasp_check import check_grasp, shape_scene
 
+    from gpjax_isp.robot.grasp_check import path_check
+    from gpjax_isp.tasks.collision import path_clearance
+
     scene = shape_scene(robot, sphere)
     check = check_grasp(robot, np.asarray(plan.trajectory[-1]), scene, shape=sphere)
     assert check.success, check  # tips within 5 mm, fingers oppose, palm faces, no penetration
+    # the plan's own path check: the planned path's clearance, and it agrees with MuJoCo's
+    clear = path_clearance(robot, plan.trajectory, sphere, substeps=4, approach_steps=1)
+    np.testing.assert_allclose(plan.clearance.target, clear.target, rtol=1e-9, atol=1e-12)
+    mj = path_check(robot, np.asarray(plan.trajectory), scene, substeps=4, approach_steps=1)
+    assert abs(float(plan.clearance.target_penetration) - mj.object_penetration) < 0.01
+    collides = max(float(plan.clearance.target_penetration), float(plan.clearance.table_penetration)) > 0.005
+    assert (int(plan.status) == P.PlanStatus.COLLISION) == collides
 
 
 def test_plan_grasp_shares_the_cached_planner(robot, planner, planner_config):

@@ -150,7 +150,9 @@ def run(args) -> None:
                         plan = jax.block_until_ready(planner(potential, q0, jax.random.PRNGKey(0), None))
                         q, traj = np.asarray(plan.trajectory[-1]), np.asarray(plan.trajectory)
                         rec.update(plan_status=int(plan.status), converged=bool(plan.converged),
-                                   task_cost=float(plan.task_cost))
+                                   task_cost=float(plan.task_cost),
+                                   plan_path_penetration=float(plan.clearance.target_penetration),
+                                   plan_table_penetration=float(plan.clearance.table_penetration))
                     rec["solve_s"] = time.perf_counter() - t0
                     rec.update(score(robot, q, traj, scene, shape))
                     append_jsonl(jsonl, rec)
@@ -160,12 +162,19 @@ def run(args) -> None:
                           flush=True)
 
 
-def confusion(records, predictor: str) -> dict:
-    """2 x 2 counts of a predictor (a record field, or 'criterion_and_closure') against
-    the lift test, with precision and recall of 'holds'."""
-    pred = [bool(r["success"] and r["force_closure"]) if predictor == "criterion_and_closure"
-            else bool(r[predictor]) for r in records]
-    held = [bool(r["holds"]) for r in records]
+def confusion(records, predictor: str, truth: str = "holds") -> dict:
+    """2 x 2 counts of a predictor (a record field, 'criterion_and_closure', or
+    'plan_path_clear': the plan status is not COLLISION) against a true outcome (the lift
+    test, or 'path_free': MuJoCo's path check), with precision and recall of the truth."""
+    def predicted(r):
+        if predictor == "criterion_and_closure":
+            return bool(r["success"] and r["force_closure"])
+        if predictor == "plan_path_clear":
+            return r["plan_status"] != P.PlanStatus.COLLISION
+        return bool(r[predictor])
+
+    pred = [predicted(r) for r in records]
+    held = [bool(r[truth]) for r in records]
     tp = sum(p and h for p, h in zip(pred, held))
     fp = sum(p and not h for p, h in zip(pred, held))
     fn = sum(h and not p for p, h in zip(pred, held))
@@ -193,12 +202,16 @@ def summarise(records) -> dict:
                     entry.update(path_free=sum(r["path_free"] for r in rows),
                                  max_path_penetration_mm=1e3 * max(r["path_penetration"] for r in rows),
                                  status_ok=sum(r["plan_status"] == 0 for r in rows),
+                                 status_collision=sum(r["plan_status"] == P.PlanStatus.COLLISION for r in rows),
                                  ok_and_holds=sum(r["plan_status"] == 0 and r["holds"] for r in rows),
                                  converged=sum(r["converged"] for r in rows),
                                  median_solve_s=float(np.median([r["solve_s"] for r in rows])))
                 out["sets"][set_name][name][method] = entry
     out["confusion_vs_lift"] = {p: confusion(records, p) for p in
                                 ("success", "force_closure", "criterion_and_closure")}
+    planned = [r for r in records if "plan_path_penetration" in r]
+    if planned:  # the planner's own path status against MuJoCo's sub-stepped path check
+        out["path_status_vs_mujoco"] = confusion(planned, "plan_path_clear", truth="path_free")
     return out
 
 

@@ -7,7 +7,8 @@
   scene. It writes ``metrics.csv`` (one row per grasp, appended as each grasp ends, so an
   interrupted run keeps what it did), ``belief_XX.ply`` meshes with variance colours,
   ``belief_XX.png`` pictures of the belief against the hidden object (thesis fig. 7.2),
-  ``metrics.png`` and ``summary.json``.
+  ``metrics.png``, ``summary.json`` and ``scene.xml`` (robot, table and the hidden object,
+  for MuJoCo's own viewer).
 
 Commands configure JAX through :func:`gpjax_isp.runtime.configure` (they are entry
 points; the library never does) and import only what they need: ``fit``, ``demo`` and
@@ -347,6 +348,7 @@ def cmd_explore(args) -> int:
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
     from gpjax_isp.robot.environment import sample_environment, sample_object_surface
+    from gpjax_isp.robot.scene import build_scene
 
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
     belief = dataclasses.replace(ExploreConfig().belief, sensor_point_noise_std=args.sensor_noise,
@@ -364,6 +366,7 @@ def cmd_explore(args) -> int:
                          "or choose another --out")
     env = sample_environment(args.seed, args.object)
     out.mkdir(parents=True, exist_ok=True)
+    write_text(out / "scene.xml", build_scene(env.primitives, env.position, env.quat).to_xml())
     truth_points = sample_object_surface(env, 600, args.seed + 7)[0]
     bounds = env.bounds(margin=0.08)
     if resume is None:

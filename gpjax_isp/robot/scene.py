@@ -85,6 +85,7 @@ class Scene(NamedTuple):
         object_body_id: id of the object body.
         robot_qpos_adr: (nq,) qpos addresses of the robot joints, in robot qpos order.
         object_qpos_adr: address of the object's free joint (7 entries), or -1.
+        spec: the MjSpec the model was compiled from (for :meth:`to_xml`), or None.
     """
     model: mujoco.MjModel
     robot: Robot
@@ -95,6 +96,18 @@ class Scene(NamedTuple):
     object_body_id: int
     robot_qpos_adr: np.ndarray
     object_qpos_adr: int
+    spec: mujoco.MjSpec | None = None
+
+    def to_xml(self) -> str:
+        """The scene (robot, table, object) as MJCF text that MuJoCo loads on its own, e.g.
+        ``python -m mujoco.viewer --mjcf scene.xml``.
+
+        Raises:
+            ValueError: for a scene built without its MjSpec.
+        """
+        if self.spec is None:
+            raise ValueError("this scene keeps no MjSpec (build it with build_scene)")
+        return self.spec.to_xml()
 
     @property
     def robot_geom_ids(self) -> np.ndarray:
@@ -158,7 +171,7 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
     _check_workspace(robot, lowest, nearest, table_tolerance)
     spec = mujoco.MjSpec.from_file(robot.xml_path)
     _add_object(spec, parts, pos, quat, free_joint=free_joint, density=density, rgba=rgba)
-    return _scene_of(spec.compile(), robot)
+    return _scene_of(spec.compile(), robot)._replace(spec=spec)
 
 
 def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -136,3 +136,21 @@ def test_rejects_bad_pose(robot):
         scene.qpos(robot.q_home, object_pose=np.r_[0.6, 0, 0.1, 1, 0, 0, 0])
     with pytest.raises(ValueError, match="shape"):
         scene.qpos(np.zeros(15))
+
+
+def test_scene_exports_mjcf_that_mujoco_loads_alone():
+    """Scene.to_xml from the kept MjSpec: the same model sizes, the object where it was
+    built, a free joint kept; a scene without its spec says so."""
+    import mujoco
+
+    from gpjax_isp.robot.scene import Primitive, build_scene
+
+    scene = build_scene(Primitive("sphere", (0.04,), (0.0, 0.0, 0.04)), (0.55, 0.05, 0.0), free_joint=True)
+    m = mujoco.MjModel.from_xml_string(scene.to_xml())
+    assert (m.nq, m.nbody, m.ngeom, m.nu) == (scene.model.nq, scene.model.nbody, scene.model.ngeom, scene.model.nu)
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "object")
+    np.testing.assert_allclose(d.xpos[body], [0.55, 0.05, 0.0], atol=1e-9)
+    with pytest.raises(ValueError, match="MjSpec"):
+        scene._replace(spec=None).to_xml()

@@ -34,8 +34,12 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     summary = json.loads((out / "summary.json").read_text())
     assert summary["grasps"] == 2 and summary["controller"] == "aware"
     for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply",
-                 "belief_02.npz", "run.json"):
+                 "belief_02.npz", "run.json", "scene.xml"):
         assert (out / name).stat().st_size > 0, name
+    import mujoco
+
+    scene = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))  # MuJoCo loads it on its own
+    assert mujoco.mj_name2id(scene, mujoco.mjtObj.mjOBJ_BODY, "object") >= 0
     # the same folder again: refused without --resume (it truncated metrics.csv)
     assert cli.main(["explore", "--out", str(out), "--grasps", "2"]) == 2
     # resume: the run killed after grasp 1 (its grasp-2 files gone, a torn row) and resumed

@@ -19,8 +19,13 @@ Formats (the README documents them):
   Five columns are ambiguous and need a header. An optional first line of distinct
   names from ``x y z nx ny nz point_noise normal_noise`` (any order) overrides the
   count, e.g. ``x,y,nx,ny,point_noise`` or 2-D with both noises.
+* ``.xyz``: a point-cloud text file, read like ``.txt`` (``x y z`` or ``x y z nx ny nz``).
 * ``.npz``: arrays ``points`` (N, d), optional ``normals`` (N, d),
   ``point_noise`` (N,) or (), ``normal_noise`` (N,) or ().
+* ``.ply``, ``.obj``, ``.off``, ``.stl``, ``.glb`` (:data:`GEOMETRY_SUFFIXES`, read with
+  trimesh): a point cloud gives its vertices, with the ``nx ny nz`` vertex properties as
+  normals where a PLY has them (else points only); a mesh gives its vertices with trimesh's
+  vertex normals (outward for a consistently wound closed mesh). 3-D only.
 
 Normals of any non-zero length are accepted (the model normalises them).
 A bad row raises ``ValueError`` naming the file and the line number.
@@ -36,7 +41,10 @@ import numpy as np
 
 from gpjax_isp.io.files import atomic_path
 
-__all__ = ["Contacts", "column_layout", "load_contacts", "save_contacts"]
+__all__ = ["Contacts", "GEOMETRY_SUFFIXES", "column_layout", "load_contacts", "save_contacts"]
+
+GEOMETRY_SUFFIXES = (".ply", ".obj", ".off", ".stl", ".glb")
+TEXT_SUFFIXES = (".csv", ".txt", ".xyz")
 
 _NAMES = ("x", "y", "z", "nx", "ny", "nz", "point_noise", "normal_noise")
 _BY_COUNT = {
@@ -146,7 +154,7 @@ def _parse_text(path: Path):
 
 
 def load_contacts(path) -> Contacts:
-    """Reads contacts from ``.csv``, ``.txt`` or ``.npz`` (formats in the module docstring)."""
+    """Reads contacts from a contact, point-cloud or mesh file (formats in the module docstring)."""
     path = Path(path)
     if not path.exists():
         raise ValueError(f"contacts file {path} does not exist")
@@ -172,7 +180,11 @@ def load_contacts(path) -> Contacts:
         for name, arr in (("points", pts), ("normals", nrm)):
             if arr is not None and not np.all(np.isfinite(arr)):
                 raise ValueError(f"{path}: {name} row {int(np.argwhere(~np.isfinite(arr))[0, 0])} has NaN or inf")
-    elif suffix in (".csv", ".txt"):
+    elif suffix in GEOMETRY_SUFFIXES:
+        pts, nrm = _read_geometry(path)
+        pn = nn = None
+        lines = list(range(len(pts)))
+    elif suffix in TEXT_SUFFIXES:
         columns, data, lines = _parse_text(path)
         col = {name: data[:, i] for i, name in enumerate(columns)}
         if "x" not in col or "y" not in col:
@@ -187,21 +199,47 @@ def load_contacts(path) -> Contacts:
         pn = col.get("point_noise")
         nn = col.get("normal_noise")
     else:
-        raise ValueError(f"contacts file {path}: unsupported suffix {suffix!r}; use .csv, .txt or .npz")
+        raise ValueError(f"contacts file {path}: unsupported suffix {suffix!r}; use one of "
+                         f"{', '.join(TEXT_SUFFIXES + ('.npz',) + GEOMETRY_SUFFIXES)}")
     if nrm is not None:
         if nrm.shape != pts.shape:
             raise ValueError(f"{path}: normals shape {nrm.shape} differs from points {pts.shape}")
         zero = np.linalg.norm(nrm, axis=1) <= 1e-12
         if np.any(zero):
             i = int(np.argmax(zero))
-            where = f"line {lines[i]}" if suffix != ".npz" else f"row {i}"
+            where = f"line {lines[i]}" if suffix in TEXT_SUFFIXES else f"row {i}"
             raise ValueError(f"{path}: {where} has a zero-length normal")
     for name, arr in (("point_noise", pn), ("normal_noise", nn)):
         if arr is not None and np.any(arr < 0):
             i = int(np.argmax(arr < 0))
-            where = f"line {lines[i]}" if suffix != ".npz" else f"row {i}"
+            where = f"line {lines[i]}" if suffix in TEXT_SUFFIXES else f"row {i}"
             raise ValueError(f"{path}: {where} has a negative {name}")
     return Contacts(points=pts, normals=nrm, point_noise=pn, normal_noise=nn)
+
+
+def _read_geometry(path: Path):
+    """(points (N, 3), normals (N, 3) or None) of a point cloud or mesh file (module docstring)."""
+    import trimesh
+
+    try:
+        geometry = trimesh.load(path)
+    except Exception as err:  # trimesh raises many types for unreadable files
+        raise ValueError(f"{path}: not a readable point cloud or mesh ({type(err).__name__}: {err})") from None
+    if isinstance(geometry, trimesh.Scene):
+        geometry = geometry.to_geometry() if len(geometry.geometry) else None
+    if geometry is None or not hasattr(geometry, "vertices") or len(geometry.vertices) == 0:
+        raise ValueError(f"{path}: no points found")
+    pts = np.asarray(geometry.vertices, float)
+    if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+        nrm = np.asarray(geometry.vertex_normals, float)
+    else:
+        data = geometry.metadata.get("_ply_raw", {}).get("vertex", {}).get("data", {})
+        have = all(k in getattr(data, "keys", lambda: ())() for k in ("nx", "ny", "nz"))
+        nrm = np.stack([np.asarray(data[k], float).ravel() for k in ("nx", "ny", "nz")], 1) if have else None
+    for name, arr in (("points", pts), ("normals", nrm)):
+        if arr is not None and not np.all(np.isfinite(arr)):
+            raise ValueError(f"{path}: {name} row {int(np.argwhere(~np.isfinite(arr))[0, 0])} has NaN or inf")
+    return pts, nrm
 
 
 def save_contacts(path, points, normals=None, point_noise=None, normal_noise=None) -> None:

@@ -87,3 +87,40 @@ def test_every_documented_layout_and_a_bom(tmp_path):
     path.write_bytes(b"\xff\xfe1,2,3\n")
     with pytest.raises(ValueError, match="UTF-8"):
         load_contacts(path)
+
+
+def test_point_clouds_and_meshes_through_trimesh(tmp_path):
+    """A PLY point cloud with normal properties, one without, an OBJ mesh (vertices with
+    outward vertex normals) and an XYZ text cloud; unreadable and empty files name the file."""
+    import trimesh
+
+    rng = np.random.default_rng(0)
+    nrm = rng.normal(size=(30, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    pts = 0.05 * nrm + [0.5, 0.0, 0.05]
+    ply = tmp_path / "cloud.ply"
+    header = ["ply", "format ascii 1.0", "element vertex 30"] + [f"property float {c}" for c in
+                                                               ("x", "y", "z", "nx", "ny", "nz")]
+    ply.write_text("\n".join(header + ["end_header"] + [" ".join(f"{v:.7f}" for v in row)
+                                                        for row in np.hstack([pts, nrm])]) + "\n")
+    got = load_contacts(ply)
+    np.testing.assert_allclose(got.points, pts, atol=1e-6)
+    np.testing.assert_allclose(got.normals, nrm, atol=1e-6)
+    bare = tmp_path / "bare.ply"
+    trimesh.PointCloud(pts).export(bare)
+    got = load_contacts(bare)
+    assert got.normals is None and got.points.shape == (30, 3)
+    sphere = trimesh.creation.icosphere(subdivisions=2, radius=0.04)
+    sphere.export(tmp_path / "ball.obj")
+    got = load_contacts(tmp_path / "ball.obj")
+    assert got.points.shape == (len(sphere.vertices), 3)
+    assert np.all(np.sum(got.normals * got.points, axis=1) > 0)  # outward
+    xyz = tmp_path / "cloud.xyz"
+    np.savetxt(xyz, np.hstack([pts, nrm]))
+    np.testing.assert_allclose(load_contacts(xyz).normals, nrm, atol=1e-12)
+    (tmp_path / "junk.ply").write_text("not a ply file\n")
+    with pytest.raises(ValueError, match="junk.ply"):
+        load_contacts(tmp_path / "junk.ply")
+    (tmp_path / "x.vtk").write_text("1 2 3\n")
+    with pytest.raises(ValueError, match="unsupported suffix"):
+        load_contacts(tmp_path / "x.vtk")

@@ -346,7 +346,7 @@ def cmd_explore(args) -> int:
     from gpjax_isp.io.meshes import export_mesh
     from gpjax_isp.io.models import save_model
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
-    from gpjax_isp.optimisation.planning.planner import PlannerConfig
+    from gpjax_isp.optimisation.planning.planner import PlannerConfig, PlanStatus
     from gpjax_isp.robot.environment import sample_environment, sample_object_surface
     from gpjax_isp.robot.scene import build_scene
 
@@ -403,6 +403,9 @@ def cmd_explore(args) -> int:
         "all_fingers": not args.first_contact_only,
         "final": {"eps": last.eps, "omega": last.omega, "omega_prime": last.omega_prime,
                   "contacts": last.total_contacts, "width": last.width},
+        "plan_status_codes": {str(int(m)): m.name for m in PlanStatus},  # metrics.csv's plan_status
+        "plan_statuses": {name: sum(PlanStatus.names(r.plan_status) == name for r in records[1:])
+                          for name in PlanStatus.__members__},
         "wall_time_s": time.perf_counter() - t0,
     }
     write_json(out / "summary.json", summary)

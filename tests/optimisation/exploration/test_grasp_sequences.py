@@ -33,6 +33,8 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     assert float(rows[-1]["omega"]) <= float(rows[0]["omega"]) * 1.05
     summary = json.loads((out / "summary.json").read_text())
     assert summary["grasps"] == 2 and summary["controller"] == "aware"
+    assert summary["plan_status_codes"] == {"0": "OK", "1": "NO_GRASP", "2": "FAILED", "3": "COLLISION"}
+    assert sum(summary["plan_statuses"].values()) == 2  # one status per grasp, by name
     for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply",
                  "belief_02.npz", "run.json", "scene.xml"):
         assert (out / name).stat().st_size > 0, name

@@ -7,8 +7,10 @@
   scene. It writes ``metrics.csv`` (one row per grasp, appended as each grasp ends, so an
   interrupted run keeps what it did), ``belief_XX.ply`` meshes with variance colours,
   ``belief_XX.png`` pictures of the belief against the hidden object (thesis fig. 7.2),
-  ``metrics.png``, ``summary.json`` and ``scene.xml`` (robot, table and the hidden object,
-  for MuJoCo's own viewer).
+  ``metrics.png``, ``summary.json``, ``trajectories.npz`` (``planned_XX`` (T+1, n) and
+  ``executed_XX`` (P, n) joint paths of grasp XX) and ``scene.xml`` (robot, table and the
+  hidden object, with keyframe ``grasp_XX`` at each grasp's end posture, for MuJoCo's own
+  viewer).
 
 Commands configure JAX through :func:`gpjax_isp.runtime.configure` (they are entry
 points; the library never does) and import only what they need: ``fit``, ``demo`` and
@@ -28,7 +30,7 @@ import sys
 import time
 from pathlib import Path
 
-from gpjax_isp.io.files import save_figure, write_json, write_text
+from gpjax_isp.io.files import atomic_path, save_figure, write_json, write_text
 from gpjax_isp.runtime import configure
 
 __all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "main", "output_folder",
@@ -366,13 +368,29 @@ def cmd_explore(args) -> int:
                          "or choose another --out")
     env = sample_environment(args.seed, args.object)
     out.mkdir(parents=True, exist_ok=True)
-    write_text(out / "scene.xml", build_scene(env.primitives, env.position, env.quat).to_xml())
+    scene = build_scene(env.primitives, env.position, env.quat)
+    paths = {}
+    if resume is not None and (out / "trajectories.npz").exists():
+        with np.load(out / "trajectories.npz") as f:
+            paths = {k: f[k] for k in f.files if int(k.rsplit("_", 1)[1]) <= resume[0].grasp}
+    for name in sorted(k for k in paths if k.startswith("executed_")):
+        scene.spec.add_key(name=f"grasp_{name.rsplit('_', 1)[1]}", qpos=scene.qpos(paths[name][-1]).tolist())
+    scene.spec.compile()
+    write_text(out / "scene.xml", scene.to_xml())
     truth_points = sample_object_surface(env, 600, args.seed + 7)[0]
     bounds = env.bounds(margin=0.08)
     if resume is None:
         write_json(run_path, settings)
         with csv_path.open("w", newline="") as f:
             csv.writer(f).writerow(GraspRecord._fields)
+
+    def on_paths(_, grasp, planned, executed):
+        paths[f"planned_{grasp:02d}"], paths[f"executed_{grasp:02d}"] = planned, executed
+        with atomic_path(out / "trajectories.npz") as tmp:
+            np.savez(tmp, **paths)
+        scene.spec.add_key(name=f"grasp_{grasp:02d}", qpos=scene.qpos(executed[-1]).tolist())
+        scene.spec.compile()
+        write_text(out / "scene.xml", scene.to_xml())
 
     def on_grasp(rec, model, _):
         records.append(rec)
@@ -393,7 +411,8 @@ def cmd_explore(args) -> int:
     done = 0 if resume is None else resume[0].grasp
     with tqdm(total=args.grasps, initial=min(done, args.grasps), desc=f"explore ({args.controller}, {env.kind})") as bar:
         if done < args.grasps:
-            explore_sequences([env], config, seeds=[args.seed], on_grasp=on_grasp, progress=bar, resume=resume)
+            explore_sequences([env], config, seeds=[args.seed], on_grasp=on_grasp, progress=bar, resume=resume,
+                              on_paths=on_paths)
     plot_metrics(records, out / "metrics.png")
     last = records[-1]
     summary = {

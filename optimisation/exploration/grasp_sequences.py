@@ -407,6 +407,7 @@ class _Played(NamedTuple):
     free_points: int
     fingers: int
     reason: str
+    path: np.ndarray  # (P, n) the executed path: the reach until contact, then the close
 
 
 def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
@@ -432,14 +433,15 @@ def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
         n_free = len(pts)
     world.retract(played.path)
     fingers = len({world.finger_of(g) for g in played.geoms} - {0})
-    return _Played(model, n_new, n_free, fingers, played.reason)
+    return _Played(model, n_new, n_free, fingers, played.reason, np.asarray(played.path))
 
 
 def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, robot: Robot | None = None,
                       seeds: Sequence[int] | None = None, run_ids: Sequence[int] | None = None,
                       on_grasp: Callable[[GraspRecord, GPISP, int], None] | None = None,
                       progress=None, batched: bool | None = None,
-                      resume: Sequence[ResumeState] | None = None, devices=None) -> ExploreResult:
+                      resume: Sequence[ResumeState] | None = None, devices=None,
+                      on_paths: Callable[[int, int, np.ndarray, np.ndarray], None] | None = None) -> ExploreResult:
     """Runs B explorative grasp sequences in lockstep, planning all B beliefs in one
     batched call per grasp.
 
@@ -460,6 +462,9 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         reseeded before grasp g from (seed_i, g), so a resumed run draws the same noise.
       devices: the devices the batched calls split the B beliefs over
         (:mod:`gpjax_isp.sharding`; default: this process's local devices).
+      on_paths: called as ``on_paths(b, grasp, planned (T+1, n), executed (P, n))`` after
+        every grasp, before ``on_grasp``: the planned trajectory and the path the robot
+        played (the reach until contact, then the fingers' close), joint configurations.
 
     Returns:
       ExploreResult(records, models): B x G records (grasp 0 is the initial belief).
@@ -524,6 +529,8 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
             models = [config.belief.refit(m) for m in models]
         metrics = measure(_stack(models))
         for i, p in enumerate(played):
+            if on_paths:
+                on_paths(i, g, trajs[i], p.path)
             totals[i] += p.contacts
             eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
             emit(i, g, eps, omega, omega_p, p.contacts, totals[i], p.reason, dt, float(task_cost[i]),

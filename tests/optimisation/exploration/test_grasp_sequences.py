@@ -42,6 +42,17 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
 
     scene = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))  # MuJoCo loads it on its own
     assert mujoco.mj_name2id(scene, mujoco.mjtObj.mjOBJ_BODY, "object") >= 0
+    keys = [mujoco.mj_id2name(scene, mujoco.mjtObj.mjOBJ_KEY, i) for i in range(scene.nkey)]
+    assert keys == ["home", "grasp_01", "grasp_02"]
+    with np.load(out / "trajectories.npz") as f:
+        paths = {k: f[k] for k in f.files}
+    assert sorted(paths) == ["executed_01", "executed_02", "planned_01", "planned_02"]
+    assert paths["planned_01"].shape == (9, 14) and paths["executed_02"].shape[1] == 14
+    d = mujoco.MjData(scene)
+    mujoco.mj_resetDataKeyframe(scene, d, 2)  # the keyframe is the executed path's end
+    from gpjax_isp.robot.model import load_robot
+
+    np.testing.assert_allclose(d.qpos, load_robot().coupling @ paths["executed_02"][-1], atol=1e-5)  # MJCF: 6 digits
     # the same folder again: refused without --resume (it truncated metrics.csv)
     assert cli.main(["explore", "--out", str(out), "--grasps", "2"]) == 2
     # resume: the run killed after grasp 1 (its grasp-2 files gone, a torn row) and resumed
@@ -62,6 +73,11 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     for ra, rb in zip(a, b):
         ra.pop("planning_time"), rb.pop("planning_time")
         assert ra == rb
+    with np.load(killed / "trajectories.npz") as f:  # the resumed run's paths and keyframes
+        assert sorted(f.files) == sorted(paths)
+        np.testing.assert_allclose(f["executed_02"], paths["executed_02"])
+    resumed = mujoco.MjModel.from_xml_path(str(killed / "scene.xml"))
+    assert [mujoco.mj_id2name(resumed, mujoco.mjtObj.mjOBJ_KEY, i) for i in range(resumed.nkey)] == keys
     assert cli.main(["explore", "--out", str(out), "--resume", *flags[:-4], "--seed", "4"]) == 2  # other run
     assert cli.main(["explore", "--out", str(tmp_path / "none"), "--resume"]) == 2
 

@@ -246,34 +246,44 @@ def plot_metrics(records, path: Path) -> None:
 
 
 def plot_belief(model, bounds, truth_points, path: Path, title: str, resolution: int) -> None:
-    """The belief's zero level set (variance colours) against points of the hidden object."""
+    """The belief's zero level set coloured by its posterior standard deviation (mm, a
+    perceptual colour map with a colour bar) against points of the hidden object."""
     import numpy as np
+    from matplotlib import cm, colors
     from matplotlib.figure import Figure
     from mpl_toolkits.mplot3d.art3d import Poly3DCollection
 
     from gpjax_isp.geometry.meshing import marching_cubes
 
-    fig = Figure(figsize=(6, 6))
+    fig = Figure(figsize=(7, 6))
     ax = fig.add_subplot(projection="3d")
+    shown = [np.asarray(truth_points, float)]
     try:
         mesh = marching_cubes(model, bounds=bounds, resolution=resolution)
         tri = mesh.vertices[mesh.faces]
-        colours = mesh.colors[mesh.faces].mean(axis=1) / 255.0
-        ax.add_collection3d(Poly3DCollection(tri, facecolors=colours, edgecolor="none", alpha=0.85))
+        shown.append(np.asarray(mesh.vertices, float))
+        std_mm = 1e3 * np.sqrt(np.maximum(np.asarray(model.variance(tri.mean(axis=1))), 0.0))
+        norm = colors.Normalize(0.0, max(float(std_mm.max()), 1e-3))
+        ax.add_collection3d(Poly3DCollection(tri, facecolors=cm.viridis(norm(std_mm)), edgecolor="none",
+                                             alpha=0.85))
+        bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap="viridis"), ax=ax, shrink=0.6, pad=0.1)
+        bar.set_label("posterior std of the potential on the surface (mm)")
     except ValueError:
         pass  # no zero level set yet
-    ax.scatter(*truth_points.T, s=2, c="tab:red", alpha=0.35, label="hidden object")
+    ax.scatter(*truth_points.T, s=3, c="tab:red", alpha=0.5, label="hidden object (surface samples)")
     pts, nrm, _ = model.observed()
     touched = np.all(np.isfinite(nrm), axis=1)  # free-space values carry no normal
     ax.scatter(*pts[touched].T, s=14, c="tab:blue", label="contacts")
     if not touched.all():
         ax.scatter(*pts[~touched].T, s=14, c="tab:gray", marker="x", label="free space")
-    for setter, lim in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), bounds.T):
+    shown = np.concatenate(shown + [pts])
+    view = np.clip(np.stack([shown.min(axis=0) - 0.01, shown.max(axis=0) + 0.01]), bounds[0], bounds[1])
+    for setter, lim in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), view.T):  # tight: 1 cm around what is drawn
         setter(lim)
-    ax.set_xlabel("x (m)")
-    ax.set_ylabel("y (m)")
-    ax.set_zlabel("z (m)")
-    ax.set_box_aspect(np.ptp(bounds, axis=0))
+    ax.set_xlabel("x (m)", labelpad=8)
+    ax.set_ylabel("y (m)", labelpad=8)
+    ax.set_zlabel("z (m)", labelpad=8)
+    ax.set_box_aspect(np.ptp(view, axis=0))
     ax.set_title(title)
     ax.legend(loc="upper left", fontsize=8)
     save_figure(fig, path, dpi=100)

@@ -229,18 +229,24 @@ def cmd_demo(args) -> int:
 
 # --------------------------------------------------------------------- explore
 def plot_metrics(records, path: Path) -> None:
-    """eps, omega and omega' against the grasp count."""
+    """eps, omega and omega' against the grasp count, each defined on its axis."""
     from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
 
     g = [r.grasp for r in records]
-    fig = Figure(figsize=(11, 3.4))
-    for ax, key, label in zip(fig.subplots(1, 3), ("eps", "omega", "omega_prime"),
-                              ("error eps", "omega (true surface, m²)", "omega' (belief surface, m²)")):
+    fig = Figure(figsize=(12, 3.8))
+    panels = (("eps", "eps = 1 - (Vc - Vo) / Vt", "shape error eps: (missed + extra volume)\n"
+               "over the true volume; 0 = exact"),
+              ("omega", "omega (m²)", "omega: mean posterior variance\non the true surface"),
+              ("omega_prime", "omega' (m²)", "omega': mean posterior variance\non the belief's own surface"))
+    for ax, (key, ylabel, title) in zip(fig.subplots(1, 3), panels):
         ax.plot(g, [getattr(r, key) for r in records], "o-")
         ax.set_xlabel("grasps")
-        ax.set_title(label)
+        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_ylabel(ylabel)
+        ax.set_title(title, fontsize=10)
         ax.grid(alpha=0.3)
-    fig.suptitle(f"explorative grasp sequence ({records[0].controller})")
+    fig.suptitle(f"explorative grasp sequence ({records[0].controller} controller)")
     fig.tight_layout()
     save_figure(fig, path, dpi=110)
 

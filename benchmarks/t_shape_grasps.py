@@ -57,7 +57,8 @@ def main(argv=None):
     env = make_environment(t_shape_primitives(tube=TUBE), (0.58, 0.0), 0.3, contact_seed=args.seed,
                            robot=robot, seed=args.seed)
     cfg = ExploreConfig(grasps=args.grasps, controller="aware", belief=BeliefConfig(width=0.04, bias=0.04),
-                        planner=PlannerConfig(n_directions=args.directions, horizon=args.horizon))
+                        planner=PlannerConfig(n_directions=args.directions, horizon=args.horizon),
+                        aware_objective="weighted")  # fig. 7.5's explore-grasp: the thesis' weighted variance task
     corners, axes = corner_points(env), axis_points(env.primitives, env)
     records, snapshots = [], {}
 

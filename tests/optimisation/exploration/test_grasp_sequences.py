@@ -151,7 +151,11 @@ def test_batched_measures_equal_the_per_environment_measures():
 @pytest.mark.slow
 def test_planned_grasps_capture_the_t_shape_concavity():
     """Thesis fig. 7.5: after a few planned explorative grasps the belief is a T, with the
-    concave corners between bar and stem outside and the capsule axes inside."""
+    concave corners between bar and stem outside and the capsule axes inside. The figure's
+    explore-grasp is the thesis' weighted variance task (6.2), not the default constrained
+    choice: with that one six grasps left 0.56 of the axis points inside. Eight grasps, as in
+    ``benchmarks/t_shape_grasps.py``: after six the fraction was 0.78-0.83 depending on the
+    XLA flags (the planner carries rounding into other grasps), too near the bound."""
     from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world
     from gpjax_isp.robot.environment import make_environment
     from gpjax_isp.optimisation.exploration.belief import BeliefConfig
@@ -159,8 +163,8 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     from gpjax_isp.optimisation.planning.planner import PlannerConfig
 
     env = make_environment(t_shape_primitives(tube=0.02), (0.58, 0.0), 0.3, contact_seed=0, seed=0)
-    cfg = ExploreConfig(grasps=6, controller="aware", belief=BeliefConfig(width=0.04, bias=0.04),
-                        planner=PlannerConfig(n_directions=8, horizon=16))
+    cfg = ExploreConfig(grasps=8, controller="aware", belief=BeliefConfig(width=0.04, bias=0.04),
+                        planner=PlannerConfig(n_directions=8, horizon=16), aware_objective="weighted")
     res = explore_sequences([env], cfg, seeds=[0])
     model = res.models[0]
     assert res.records[-1].eps < 0.8 < res.records[0].eps

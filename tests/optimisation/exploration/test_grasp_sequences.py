@@ -153,9 +153,10 @@ def test_planned_grasps_capture_the_t_shape_concavity():
     """Thesis fig. 7.5: after a few planned explorative grasps the belief is a T, with the
     concave corners between bar and stem outside and the capsule axes inside. The figure's
     explore-grasp is the thesis' weighted variance task (6.2), not the default constrained
-    choice: with that one six grasps left 0.56 of the axis points inside. Eight grasps, as in
-    ``benchmarks/t_shape_grasps.py``: after six the fraction was 0.78-0.83 depending on the
-    XLA flags (the planner carries rounding into other grasps), too near the bound."""
+    choice: with that one six grasps left 0.56 of the axis points inside. Eight grasps (the
+    figure's benchmark reported 94 % inside after eight): after six the fraction was
+    0.78-0.83 depending on the XLA flags (the planner carries rounding into other grasps),
+    too near the bound."""
     from gpjax_isp.robot.objects import axis_points, t_shape_corners, t_shape_primitives, to_world
     from gpjax_isp.robot.environment import make_environment
     from gpjax_isp.optimisation.exploration.belief import BeliefConfig

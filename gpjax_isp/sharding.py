@@ -88,8 +88,9 @@ def sharded_vmap(fn: Callable, in_axes: Sequence[int | None], mesh: BatchMesh | 
       ``call(*args)`` with outputs batched along axis 0, of the callers' batch length.
 
     Raises:
-      ValueError: (at the call) if ``in_axes`` has another length than the arguments, an
-        axis other than 0 or None, or no argument is batched.
+      ValueError: if ``in_axes`` has an axis other than 0 or None or batches nothing; at a
+        call, for another number of arguments than ``in_axes`` has, and on several
+        devices for batched arguments without one common, non-zero leading length.
     """
     in_axes = tuple(in_axes)
     if any(a not in (0, None) for a in in_axes) or all(a is None for a in in_axes):
@@ -112,6 +113,9 @@ def sharded_vmap(fn: Callable, in_axes: Sequence[int | None], mesh: BatchMesh | 
         if m.size == 1:
             return batched(*args)
         split = [a for a, ax in zip(args, in_axes) if ax == 0]
+        sizes = {int(np.shape(x)[0]) for x in jax.tree_util.tree_leaves(split)}
+        if len(sizes) != 1 or 0 in sizes:
+            raise ValueError(f"batched arguments must share one non-zero leading axis, got lengths {sorted(sizes)}")
         padded, n = pad_batch(split, m.size)
         padded = iter(jax.device_put(padded, m.split))
         placed = [next(padded) if ax == 0 else (None if a is None else jax.device_put(a, m.replicated))

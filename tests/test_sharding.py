@@ -79,6 +79,14 @@ FOUR_DEVICES = """
     for k, (m, v) in enumerate(loop):
         np.testing.assert_allclose(four[0][k], m, rtol=1e-10, atol=1e-13)
         np.testing.assert_allclose(four[1][k], v, rtol=1e-10, atol=1e-13)
+    split = sharded_vmap(fn, (0, 0), mesh)
+    for bad in ((batch, queries[:3]), (jax.tree_util.tree_map(lambda a: a[:0], batch), queries[:0])):
+        try:
+            split(*bad)
+        except ValueError as err:
+            assert "leading" in str(err)
+        else:
+            raise AssertionError("mismatched or empty batches must raise")
     print("ok", mesh.size)
 """
 

@@ -268,7 +268,7 @@ def plot_belief(model, bounds, truth_points, path: Path, title: str, resolution:
         mesh = marching_cubes(model, bounds=bounds, resolution=resolution)
         tri = mesh.vertices[mesh.faces]
         shown.append(np.asarray(mesh.vertices, float))
-        std_mm = 1e3 * np.sqrt(np.maximum(np.asarray(model.variance(tri.mean(axis=1))), 0.0))
+        std_mm = 1e3 * np.sqrt(np.maximum(mesh.variance[mesh.faces].mean(axis=1), 0.0))  # the mesh's own
         norm = colors.Normalize(0.0, max(float(std_mm.max()), 1e-3))
         ax.add_collection3d(Poly3DCollection(tri, facecolors=cm.viridis(norm(std_mm)), edgecolor="none",
                                              alpha=0.85))

@@ -43,6 +43,7 @@ surface, the contact count and the planning time (:class:`GraspRecord`).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import time
 from typing import Callable, NamedTuple, Sequence
 
@@ -236,21 +237,13 @@ class _BatchFunctions(NamedTuple):
     projected_surface_variances: Callable
 
 
+@functools.lru_cache(maxsize=None)
 def _batch_functions(mesh: BatchMesh | None, newton_steps: int) -> _BatchFunctions:
+    """One set per mesh (None: the local devices') and step count, so explorers share their compiles."""
     return _BatchFunctions(
         sharded_vmap(measures.mean_on_grid, (0, 0), mesh),
         sharded_vmap(lambda m, x, w: _surface_variance(m, x, w, 0), (0, 0, 0), mesh),
         sharded_vmap(lambda m, x, w: _surface_variance(m, x, w, newton_steps), (0, 0, 0), mesh))
-
-
-_LOCAL_FUNCTIONS = {}
-
-
-def _local_batch_functions(newton_steps: int) -> _BatchFunctions:
-    """One set per process for the local devices' mesh, so every explorer shares its compiles."""
-    if newton_steps not in _LOCAL_FUNCTIONS:
-        _LOCAL_FUNCTIONS[newton_steps] = _batch_functions(None, newton_steps)
-    return _LOCAL_FUNCTIONS[newton_steps]
 
 
 class _BatchMeasures:
@@ -272,8 +265,7 @@ class _BatchMeasures:
     def __init__(self, envs: Sequence[Environment], truth_points, config: ExploreConfig, robot: Robot,
                  mesh: BatchMesh | None = None):
         self.newton_steps = 2
-        self.batched = (_local_batch_functions(self.newton_steps) if mesh is None
-                        else _batch_functions(mesh, self.newton_steps))
+        self.batched = _batch_functions(mesh, self.newton_steps)
         self.grids = [measure_grid(e, config) for e in envs]
         self.axes = [jnp.stack([jnp.asarray(g.axes()[k]) for g in self.grids]) for k in range(3)]
         self.truth_inside = jnp.stack([jnp.asarray(e.inside(g.centres())) for e, g in zip(envs, self.grids)])
@@ -383,7 +375,10 @@ def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool, m
     (``batched=False``) B calls of the same compiled planner."""
     single = make_planner(robot, config.planner_config())
     aware = config.weighted_variance
-    vmapped = sharded_vmap(single, (0, None, None, 0 if aware else None), mesh)
+    # one batched planner per robot, config and mesh: a new explore_sequences call (the
+    # study runs one per batch) reuses its trace and compile instead of a new jit wrapper
+    vmapped = robot.cached(("explore_batched_planner", config.planner_config(), aware, mesh),
+                           lambda: sharded_vmap(single, (0, None, None, 0 if aware else None), mesh))
 
     def run(batch, q0, key, vt):
         if batched:

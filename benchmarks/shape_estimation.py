@@ -58,7 +58,7 @@ ROOT = Path(__file__).resolve().parents[1]
 from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.geometry.grid import Grid  # noqa: E402
 from gpjax_isp.hyperparameters import points_extent  # noqa: E402
-from gpjax_isp.model import BIAS_FRACTION, ML_MIN_POINTS, WIDTH_FRACTION  # noqa: E402
+from gpjax_isp.observations import BIAS_FRACTION, ML_MIN_POINTS, WIDTH_FRACTION  # noqa: E402
 from gpjax_isp.priors import DEFAULT_CANDIDATES, candidate_log_likelihoods, fit_candidates  # noqa: E402
 from gpjax_isp.geometry import random_objects as ro  # noqa: E402
 from gpjax_isp.io.files import save_figure, write_json  # noqa: E402

@@ -112,7 +112,8 @@ import optax
 
 from gpjax_isp import validation as V
 from gpjax_isp.likelihood import log_marginal_likelihood, refactorised_log_marginal_likelihood
-from gpjax_isp.model import DEFAULT_EXTENT, GPISP, Hyperparameters
+from gpjax_isp.model import GPISP
+from gpjax_isp.observations import DEFAULT_EXTENT, Hyperparameters
 
 __all__ = [
     "NAMES",

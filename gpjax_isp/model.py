@@ -83,7 +83,7 @@ from __future__ import annotations
 
 import dataclasses
 from functools import partial
-from typing import Any, NamedTuple
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -91,80 +91,16 @@ import numpy as np
 
 from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
+from gpjax_isp.observations import (HYPERPARAMETER_CHOICES, ML_MIN_POINTS, Hyperparameters, addition, check_prior,
+                                    default_hyperparameters, fit_inputs, hyperparameter_source, noise_diagonal,
+                                    noisy_gram, residual_rows)
 
-__all__ = ["GPISP", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
-           "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS"]
+__all__ = ["AUTO_ROWS", "GPISP", "SOLVERS", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
+           "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS", "check_solver", "solver_kind"]
 
-DEFAULT_EXTENT = 0.1
-HYPERPARAMETER_CHOICES = ("ml", "rule")
-ML_MIN_POINTS = 5  # fewer observation points keep the rule under "ml"
-WIDTH_FRACTION = 1.0 / 3.0
-BIAS_FRACTION = 1.0 / 3.0
-POINT_NOISE_FRACTION = 0.03
-DEFAULT_NORMAL_NOISE = 0.01
-DEFAULT_JITTER = {jnp.dtype(jnp.float64): 1e-10, jnp.dtype(jnp.float32): 1e-6}
+SOLVERS = ("dense", "iterative", "auto")
+AUTO_ROWS = 8192  # "auto" solves iteratively above this many observed rows (2048 3-D contacts with normals)
 _UNCHANGED = object()  # with_hyperparameters: prior not given (None means the constant bias)
-
-
-class Hyperparameters(NamedTuple):
-    """Hyperparameters derived from the data's extent (module docstring rule)."""
-
-    width: float
-    bias: float
-    prior_variance: float
-    point_noise: float
-    normal_noise: float
-
-
-def default_hyperparameters(points) -> Hyperparameters:
-    """Hyperparameters derived from the extent of ``points`` (N, d); see the module rule."""
-    pts = np.asarray(points, dtype=float)
-    extent = float(np.max(np.ptp(pts, axis=0))) if pts.shape[0] > 1 else 0.0
-    if not extent > 0.0:
-        extent = DEFAULT_EXTENT
-    width = WIDTH_FRACTION * extent
-    bias = BIAS_FRACTION * extent
-    return Hyperparameters(
-        width=width,
-        bias=bias,
-        prior_variance=bias**2,
-        point_noise=(POINT_NOISE_FRACTION * bias) ** 2,
-        normal_noise=DEFAULT_NORMAL_NOISE,
-    )
-
-
-def hyperparameter_source(hyperparameters: str, n: int, *, width=None, bias=None,
-                          prior_variance=None) -> str:
-    """How ``GPISP.fit`` sets the hyperparameters of n points: ``"given"`` (a width,
-    bias or prior variance was passed: no fit), ``"ml"`` (fitted) or ``"rule"`` (asked
-    for, or fewer than :data:`ML_MIN_POINTS` points under ``"ml"``)."""
-    if width is not None or bias is not None or prior_variance is not None:
-        return "given"
-    return "ml" if hyperparameters == "ml" and n >= ML_MIN_POINTS else "rule"
-
-
-def _prior_mean_and_gradient(prior, bias, points):
-    """m0 (N,) and grad m0 (N, d) at points (N, d)."""
-    if prior is None:
-        n, d = points.shape
-        return jnp.full((n,), bias, points.dtype), jnp.zeros((n, d), points.dtype)
-    return prior.mean(points), prior.gradient(points)
-
-
-def _diagonal(kernel, noise, mask, jitter):
-    """Noise plus jitter on observed rows, one on unobserved rows; (C, d+1) -> (R,)."""
-    d = noise.shape[-1] - 1
-    row_var = jnp.concatenate(
-        [kernel.prior_variance[None], jnp.full((d,), 1.0, noise.dtype) * kernel.prior_variance / kernel.width**2]
-    )
-    diag = jnp.where(mask, noise + jitter * row_var, 1.0)
-    return diag.reshape(-1)
-
-
-def _residuals(prior, bias, points, targets, mask):
-    m0, dm0 = _prior_mean_and_gradient(prior, bias, points)
-    prior_rows = jnp.concatenate([m0[:, None], dm0], axis=1)
-    return jnp.where(mask, targets - prior_rows, 0.0).reshape(-1)
 
 
 def _solve(cholesky, rhs):
@@ -172,19 +108,15 @@ def _solve(cholesky, rhs):
     return jax.scipy.linalg.solve_triangular(cholesky.T, z, lower=False)
 
 
-def _noisy_gram(kernel, points, mask, noise, jitter):
-    return gram(kernel, points, mask) + jnp.diag(_diagonal(kernel, noise, mask, jitter))
-
-
 @partial(jax.jit)
 def _factorise(kernel, points, mask, noise, jitter):
-    return jnp.linalg.cholesky(_noisy_gram(kernel, points, mask, noise, jitter))
+    return jnp.linalg.cholesky(noisy_gram(kernel, points, mask, noise, jitter))
 
 
 @jax.jit
 def _fit_arrays(kernel, bias, prior, points, mask, targets, noise, jitter):
     chol = _factorise(kernel, points, mask, noise, jitter)
-    alpha = _solve(chol, _residuals(prior, bias, points, targets, mask))
+    alpha = _solve(chol, residual_rows(prior, bias, points, targets, mask))
     ok = jnp.all(jnp.isfinite(chol)) & jnp.all(jnp.isfinite(alpha))
     return chol, alpha, ok
 
@@ -209,9 +141,9 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     kernel = model.kernel
     cross = gram(kernel, model.points, model.mask, new_points, new_mask)  # (R, b d1)
     v = jax.scipy.linalg.solve_triangular(model.cholesky, cross, lower=True)
-    block = gram(kernel, new_points, new_mask) + jnp.diag(_diagonal(kernel, new_noise, new_mask, model.jitter))
+    block = gram(kernel, new_points, new_mask) + jnp.diag(noise_diagonal(kernel, new_noise, new_mask, model.jitter))
     l22 = jnp.linalg.cholesky(block - v.T @ v)
-    y2 = _residuals(model.prior, model.bias, new_points, new_targets, new_mask)
+    y2 = residual_rows(model.prior, model.bias, new_points, new_targets, new_mask)
     alpha2 = _solve(l22, y2 - cross.T @ model.alpha)
     alpha1 = model.alpha - jax.scipy.linalg.solve_triangular(model.cholesky.T, v @ alpha2, lower=False)
     alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
@@ -229,6 +161,30 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
         cholesky=keep(chol, model.cholesky), alpha=keep(alpha, model.alpha),
         count=keep(start + b, start), ok=ok,
     )
+
+
+def check_solver(solver) -> str:
+    """``solver`` if it is one of :data:`SOLVERS`, else ``ValueError`` naming it."""
+    if not isinstance(solver, str) or solver not in SOLVERS:
+        raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+    return solver
+
+
+def solver_kind(solver: str, points, normals=None) -> str:
+    """``"dense"`` or ``"iterative"``: the solver ``GPISP.fit`` uses for N points (N, d),
+    with ``"auto"`` iterative above :data:`AUTO_ROWS` observed rows (N (d + 1) with
+    normals, N without). The dense factor of 8192 rows holds 537 MB in float64 and takes
+    about 10 s on two CPU cores, 11 ms on an H100; its memory grows as the square and its
+    time as the cube of the rows."""
+    check_solver(solver)
+    if solver != "auto":
+        return solver
+    shape = np.shape(points)
+    if len(shape) != 2:  # fit's validation names the error
+        return "dense"
+    n, d = shape
+    rows = n * (d + 1) if normals is not None else n
+    return "iterative" if rows > AUTO_ROWS else "dense"
 
 
 @jax.tree_util.register_dataclass
@@ -312,6 +268,8 @@ class GPISP:
         capacity: int | None = None,
         jitter=None,
         hyperparameters: str = "ml",
+        solver: str = "auto",
+        solver_config=None,
     ) -> "GPISP":
         """Conditions the GP prior on surface points, normals and values.
 
@@ -332,58 +290,40 @@ class GPISP:
           hyperparameters: ``"ml"`` (default): fitted by marginal likelihood, prior
             chosen, unless width, bias or prior_variance is given; ``"rule"``: the
             extent rule for every value not given (module docstring, with the cost).
+          solver: ``"dense"`` (Cholesky factor), ``"iterative"`` (matrix-free conjugate
+            gradients, :class:`~gpjax_isp.iterative.IterativeGPISP`) or ``"auto"`` (the
+            default: iterative above :data:`AUTO_ROWS` observed rows).
+          solver_config: an :class:`~gpjax_isp.iterative.IterativeConfig` for the
+            iterative solver (None: its defaults).
 
         Returns:
-          The posterior model. Raises ``ValueError`` naming the argument for bad
+          The posterior model (an ``IterativeGPISP`` from the iterative solver). Raises ``ValueError`` naming the argument for bad
           input and when the Gram matrix is not positive definite.
         """
-        dtype = V.float_dtype(points, normals, values)
-        pts = V.as_float_array("points", points, dtype, ndim=2)
-        n, d = pts.shape
-        if n == 0 or d == 0:
-            raise ValueError(f"points must have shape (N, d) with N, d >= 1, got {tuple(pts.shape)}")
-        if hyperparameters not in HYPERPARAMETER_CHOICES:
-            raise ValueError(f"hyperparameters must be one of {HYPERPARAMETER_CHOICES}, got {hyperparameters!r}")
-        traced = V.is_traced(points, width, prior_variance, bias, point_noise, normal_noise)
-        # The extent rule reads the points on the host, and only when a value is missing, so
-        # fit runs under jit (closed-over or traced points) once every hyperparameter is given.
-        needs_rule = width is None or bias is None
-        defaults = default_hyperparameters(points) if needs_rule and not V.is_traced(points) else None
+        solver = check_solver(solver)
+        args = dict(values=values, width=width, prior_variance=prior_variance, bias=bias, prior=prior,
+                    point_noise=point_noise, normal_noise=normal_noise, capacity=capacity, jitter=jitter,
+                    hyperparameters=hyperparameters)
+        if solver_kind(solver, points, normals) == "iterative":
+            from gpjax_isp.iterative import IterativeGPISP  # the matrix-free solver builds on this module
 
-        def resolve(name, given, default_of):
-            if given is not None:
-                V.check_positive(name, given)
-                return V.as_float_array(name, given, dtype, ndim=0)
-            if defaults is None:
-                raise ValueError(f"{name} must be given when points are traced (no extent on the host)")
-            return jnp.asarray(default_of(defaults), dtype)
-
-        w = resolve("width", width, lambda h: h.width)
-        b = resolve("bias", bias, lambda h: h.bias)
-        sp2 = b**2 if prior_variance is None else resolve("prior_variance", prior_variance, None)
-        pn_default, nn_default = _noise_defaults(point_noise, normal_noise, b, dtype)
-        capacity = _check_capacity(capacity, n)
-        jit_value = DEFAULT_JITTER[jnp.dtype(dtype)] if jitter is None else jitter
-        V.check_positive("jitter", jit_value, allow_zero=True)
-        _check_prior(prior, d)
-
-        obs = _observations(pts, normals, values, point_noise, normal_noise, pn_default, nn_default, dtype)
-        kernel = SquaredExponential(width=w, prior_variance=sp2)
-        points_c, mask_c, targets_c, noise_c = _padded(obs, capacity)
-        jit_arr = jnp.asarray(jit_value, dtype)
-        chol, alpha, ok = _fit_arrays(kernel, b, prior, points_c, mask_c, targets_c, noise_c, jit_arr)
+            return IterativeGPISP.fit(points, normals, config=solver_config, **args)
+        inputs = fit_inputs(points, normals, **args)
+        chol, alpha, ok = _fit_arrays(inputs.kernel, inputs.bias, inputs.prior, inputs.points, inputs.mask,
+                                      inputs.targets, inputs.noise, inputs.jitter)
         model = cls(
-            kernel=kernel, bias=b, prior=prior, points=points_c, mask=mask_c, targets=targets_c,
-            noise=noise_c, cholesky=chol, alpha=alpha, count=jnp.asarray(n, jnp.int32), jitter=jit_arr,
-            default_point_noise=pn_default, default_normal_noise=nn_default, ok=ok,
+            kernel=inputs.kernel, bias=inputs.bias, prior=inputs.prior, points=inputs.points, mask=inputs.mask,
+            targets=inputs.targets, noise=inputs.noise, cholesky=chol, alpha=alpha, count=inputs.count,
+            jitter=inputs.jitter, default_point_noise=inputs.default_point_noise,
+            default_normal_noise=inputs.default_normal_noise, ok=ok,
         )
+        traced = inputs.traced
         if not traced and not V.is_traced(ok) and not bool(ok):  # ok is traced for closed-over data under jit
             raise ValueError(
                 "the Gram matrix is not positive definite for these points and noises; "
                 "increase point_noise, normal_noise or jitter"
             )
-        source = hyperparameter_source(hyperparameters, n, width=width, bias=bias, prior_variance=prior_variance)
-        if source == "ml":
+        if inputs.source == "ml":
             if V.is_traced(model.ok):
                 raise ValueError("hyperparameters='ml' fits on the host and cannot run under jax.jit; "
                                  "give width and bias, or pass hyperparameters='rule'")
@@ -402,23 +342,7 @@ class GPISP:
         Returns:
           A new model; ``self`` is unchanged.
         """
-        dtype = self.dtype
-        pts = V.as_float_array("points", points, dtype, ndim=(1, 2))
-        if pts.ndim == 1:
-            pts = pts[None]
-            normals = None if normals is None else jnp.asarray(normals)[None]
-            values = None if values is None else jnp.reshape(jnp.asarray(values), (1,))
-        if pts.shape[1] != self.dim:
-            raise ValueError(f"points must have {self.dim} columns like the model, got shape {tuple(pts.shape)}")
-        if not V.is_traced(self.count):
-            held = int(self.count)
-            if held + pts.shape[0] > self.capacity:
-                raise ValueError(
-                    f"points: adding {pts.shape[0]} to {held} exceeds the capacity of {self.capacity}; "
-                    f"fit with a larger capacity"
-                )
-        obs = _observations(pts, normals, values, point_noise, normal_noise,
-                            self.default_point_noise, self.default_normal_noise, dtype)
+        obs = addition(self, points, normals, values, point_noise, normal_noise)
         model = _append_arrays(self, obs.points, obs.mask, obs.targets, obs.noise)
         if not V.is_traced(model.ok) and not bool(model.ok):
             raise ValueError("the extended Gram matrix is not positive definite; increase the noise or jitter")
@@ -462,7 +386,7 @@ class GPISP:
                 V.as_float_array(name, value, dtype, ndim=0)
                 V.check_positive(name, value, allow_zero=name.endswith("noise"))
         new_prior = self.prior if prior is _UNCHANGED else prior
-        _check_prior(new_prior, self.dim)
+        check_prior(new_prior, self.dim)
 
         def given(value, old):
             return old if value is None else jnp.asarray(value, dtype)
@@ -494,19 +418,19 @@ class GPISP:
         Args:
           prior: None (the constant bias) or a shape potential of the model's dimension.
         """
-        _check_prior(prior, self.dim)
-        alpha = _solve(self.cholesky, _residuals(prior, self.bias, self.points, self.targets, self.mask))
+        check_prior(prior, self.dim)
+        alpha = _solve(self.cholesky, residual_rows(prior, self.bias, self.points, self.targets, self.mask))
         return dataclasses.replace(self, prior=prior, alpha=alpha, ok=self.ok & jnp.all(jnp.isfinite(alpha)))
 
     def gram_matrix(self) -> jax.Array:
         """G (R, R): the Gram matrix of the rows plus noise and jitter on observed rows,
         identity rows for unused ones; ``G = L L^T`` with L the held factor."""
-        return _noisy_gram(self.kernel, self.points, self.mask, self.noise, self.jitter)
+        return noisy_gram(self.kernel, self.points, self.mask, self.noise, self.jitter)
 
     def residuals(self) -> jax.Array:
         """y - m0 (R,) on the observed rows (value rows minus m0(x_j), gradient rows minus
         grad m0(x_j)), 0 on unused rows; the right-hand side of alpha = G^-1 (y - m0)."""
-        return _residuals(self.prior, self.bias, self.points, self.targets, self.mask)
+        return residual_rows(self.prior, self.bias, self.points, self.targets, self.mask)
 
     def refit(self) -> "GPISP":
         """Refactorises from scratch (same arrays); useful to check incremental updates."""
@@ -568,90 +492,3 @@ class GPISP:
         normals = np.where(mask[:, 1:], tg[:, 1:], np.nan)
         return pts, normals, tg[:, 0]
 
-
-def _noise_defaults(point_noise, normal_noise, bias, dtype):
-    """The noise variances ``add`` uses when given none: fit's scalar noises, else the rule
-    (per-point arrays fall back to the rule)."""
-    pn_default = (POINT_NOISE_FRACTION * bias) ** 2
-    if point_noise is not None and np.ndim(point_noise) == 0:
-        pn_default = jnp.asarray(point_noise, dtype)
-    nn_default = jnp.asarray(DEFAULT_NORMAL_NOISE if normal_noise is None or np.ndim(normal_noise) != 0
-                             else normal_noise, dtype)
-    return pn_default, nn_default
-
-
-def _check_capacity(capacity, n: int) -> int:
-    if capacity is None:
-        return n
-    if not isinstance(capacity, (int, np.integer)) or isinstance(capacity, bool):
-        raise TypeError(f"capacity must be an int, got {type(capacity).__name__}")
-    if capacity < n:
-        raise ValueError(f"capacity ({capacity}) is smaller than the number of points ({n})")
-    return int(capacity)
-
-
-def _padded(obs, capacity: int):
-    """Observation arrays padded to ``capacity`` points: unused rows unobserved, noise 1."""
-    n, d = obs.points.shape
-    pad, dtype = capacity - n, obs.points.dtype
-    return (jnp.concatenate([obs.points, jnp.zeros((pad, d), dtype)]),
-            jnp.concatenate([obs.mask, jnp.zeros((pad, d + 1), bool)]),
-            jnp.concatenate([obs.targets, jnp.zeros((pad, d + 1), dtype)]),
-            jnp.concatenate([obs.noise, jnp.ones((pad, d + 1), dtype)]))
-
-
-def _check_prior(prior, d):
-    if prior is None:
-        return
-    for attr in ("mean", "gradient"):
-        if not callable(getattr(prior, attr, None)):
-            raise TypeError(f"prior must be None or a shape potential with .mean/.gradient, got {type(prior).__name__}")
-    pdim = getattr(prior, "dim", d)
-    if pdim != d:
-        raise ValueError(f"prior has dimension {pdim} but points have {d}")
-
-
-@dataclasses.dataclass(frozen=True)
-class _Observations:
-    points: jax.Array
-    mask: jax.Array
-    targets: jax.Array
-    noise: jax.Array
-
-
-def _per_point(name, value, n, dtype):
-    arr = V.as_float_array(name, value, dtype, ndim=(0, 1))
-    if arr.ndim == 1 and arr.shape[0] != n:
-        raise ValueError(f"{name} must be a scalar or have shape ({n},), got {tuple(arr.shape)}")
-    V.check_positive(name, arr, allow_zero=True)
-    return jnp.broadcast_to(arr, (n,))
-
-
-def _observations(pts, normals, values, point_noise, normal_noise, pn_default, nn_default, dtype):
-    """Validates and packs observations into (N, d+1) rows: value, then normal components."""
-    n, d = pts.shape
-    if values is None:
-        vals = jnp.zeros((n,), dtype)
-    else:
-        vals = V.as_float_array("values", values, dtype, ndim=1)
-        if vals.shape[0] != n:
-            raise ValueError(f"values must have shape ({n},), got {tuple(vals.shape)}")
-    pn = _per_point("point_noise", pn_default if point_noise is None else point_noise, n, dtype)
-    nn = _per_point("normal_noise", nn_default if normal_noise is None else normal_noise, n, dtype)
-    if normals is None:
-        nrm = jnp.zeros((n, d), dtype)
-        mask = jnp.concatenate([jnp.ones((n, 1), bool), jnp.zeros((n, d), bool)], axis=1)
-    else:
-        nrm = V.as_float_array("normals", normals, dtype, ndim=2)
-        if nrm.shape != (n, d):
-            raise ValueError(f"normals must have shape {(n, d)} like points, got {tuple(nrm.shape)}")
-        length = jnp.linalg.norm(nrm, axis=1)
-        if not V.is_traced(length):
-            tiny = np.asarray(length) <= 1e-12
-            if np.any(tiny):
-                raise ValueError(f"normals has a zero-length row at index {int(np.argmax(tiny))}")
-        nrm = nrm / length[:, None]
-        mask = jnp.ones((n, d + 1), bool)
-    targets = jnp.concatenate([vals[:, None], nrm], axis=1)
-    noise = jnp.concatenate([pn[:, None], jnp.broadcast_to(nn[:, None], (n, d))], axis=1)
-    return _Observations(points=pts, mask=mask, targets=targets, noise=noise)

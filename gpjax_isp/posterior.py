@@ -32,7 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp import validation as V
-from gpjax_isp.kernels import cross_covariance
+from gpjax_isp.kernels import cross_covariance, cross_covariance_times
 
 __all__ = [
     "map_chunks",
@@ -55,6 +55,7 @@ __all__ = [
 
 MEAN_CHUNK = None  # None: 1024 rows on the CPU (cache-sized), 8192 on accelerators
 VARIANCE_CHUNK = 2048
+CHUNK_ELEMENTS = 2**24  # a chunk holds at most this many query-observation pairs (memory linear in C)
 
 
 def _default_chunk(chunk, cpu, accelerator):
@@ -90,7 +91,7 @@ def _query(model, x, fn, chunk):
     single, xb = _as_batch(model, x)
     if xb.shape[0] == 0:  # empty results of the right shapes and dtypes
         return jax.tree_util.tree_map(lambda a: a[:0], fn(model, jnp.zeros((1, model.dim), xb.dtype)))
-    chunk = _default_chunk(chunk, 1024, 8192)
+    chunk = min(_default_chunk(chunk, 1024, 8192), max(16, CHUNK_ELEMENTS // model.capacity))
     out = map_chunks(partial(fn, model), xb, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
 
@@ -119,19 +120,9 @@ def _weights(model):
 
 def _mean_gradient_chunk(model, x):
     """Mean (M,) and gradient (M, d) by matrix products over the C points."""
-    w2 = model.kernel.width**2
-    c = _centre(model)
-    xq = x - c
-    xo = model.points - c
-    a_v, a_g = _weights(model)
-    sq = jnp.sum(xq * xq, 1)[:, None] + jnp.sum(xo * xo, 1)[None, :] - 2.0 * xq @ xo.T
-    k = model.kernel.prior_variance * jnp.exp(-jnp.maximum(sq, 0.0) / (2.0 * w2))
-    s = xq @ a_g.T - jnp.sum(xo * a_g, 1)[None, :]
-    b = k * (a_v[None, :] + s / w2)
+    s, ds = cross_covariance_times(model.kernel, x, model.points, model.alpha, _centre(model))
     m0, dm0 = _prior_terms(model, x, 1)
-    mean_ = m0 + jnp.sum(b, 1)
-    grad = dm0 + (b @ xo - xq * jnp.sum(b, 1)[:, None] + k @ a_g) / w2
-    return mean_, grad
+    return m0 + s, dm0 + ds
 
 
 def _hessian_chunk(model, x):
@@ -149,12 +140,16 @@ def _hessian_chunk(model, x):
 
 def _variance_chunk(model, x, with_gradient):
     kx = cross_covariance(model.kernel, x, model.points, model.mask)  # (M, R)
-    v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)  # (R, M)
-    raw = model.kernel.prior_variance - jnp.sum(v * v, 0)
+    if hasattr(model, "cholesky"):
+        v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)  # (R, M)
+        raw = model.kernel.prior_variance - jnp.sum(v * v, 0)
+        beta = jax.scipy.linalg.solve_triangular(model.cholesky.T, v, lower=False) if with_gradient else None
+    else:  # a matrix-free model: its preconditioner P <= G in place of G (gpjax_isp.iterative)
+        beta = model.preconditioned(kx.T)
+        raw = model.kernel.prior_variance - jnp.sum(kx.T * beta, 0)
     var = jnp.maximum(raw, 0.0)
     if not with_gradient:
         return var
-    beta = jax.scipy.linalg.solve_triangular(model.cholesky.T, v, lower=False)  # (R, M)
     beta = beta.T.reshape(x.shape[0], model.capacity, model.dim + 1)
     w2 = model.kernel.width**2
     r = x[:, None, :] - model.points[None, :, :]
@@ -218,10 +213,17 @@ def mean_single(model, x):
 
 
 def variance_single(model, x):
-    """v(x) of one point (d,) -> () = sp2 - |L^-1 k_x|^2; autodiff base."""
+    """v(x) of one point (d,) -> () = sp2 - |L^-1 k_x|^2; autodiff base (dense models)."""
+    _dense_only(model, "variance_single")
     kx = cross_covariance(model.kernel, x[None], model.points, model.mask)[0]
     v = jax.scipy.linalg.solve_triangular(model.cholesky, kx, lower=True)
     return jnp.maximum(model.kernel.prior_variance - v @ v, 0.0)
+
+
+def _dense_only(model, what):
+    if not hasattr(model, "cholesky"):
+        raise TypeError(f"{what} needs the dense factor of a GPISP, got {type(model).__name__} "
+                        f"(fit with solver='dense')")
 
 
 def _autodiff(model, x, single_fn):
@@ -246,7 +248,8 @@ def variance_gradient_autodiff(model, x):
 
 
 def posterior_covariance(model, x):
-    """Joint posterior mean (M,) and covariance (M, M) of the values f(x_m), x (M, d)."""
+    """Joint posterior mean (M,) and covariance (M, M) of the values f(x_m), x (M, d) (dense models)."""
+    _dense_only(model, "posterior_covariance")
     _, xb = _as_batch(model, x)
     from gpjax_isp.kernels import gram
 

@@ -17,7 +17,7 @@ import jax.numpy as jnp
 
 from gpjax_isp.kernels.squared_exponential import SquaredExponential
 
-__all__ = ["gram", "cross_covariance", "cross_covariance_gradient", "rows_per_point"]
+__all__ = ["gram", "cross_covariance", "cross_covariance_gradient", "cross_covariance_times", "rows_per_point"]
 
 
 def rows_per_point(dim: int) -> int:
@@ -118,3 +118,45 @@ def cross_covariance_gradient(
     if mask is not None:
         rows = rows * mask.astype(rows.dtype)[None, :, None, :]
     return jnp.transpose(rows, (0, 2, 1, 3)).reshape(m_q, d, -1)
+
+
+def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, points: jax.Array,
+                           weights: jax.Array, centre: jax.Array | None = None):
+    """``cross_covariance(queries, points) @ w`` and its gradient in x, without forming the
+    (M, N (d+1)) matrix beyond one (M, N) kernel block.
+
+    With w reshaped to a value weight a_j and a gradient weight g_j (d,) per point,
+    r_j = x - x_j and k_j = k(x, x_j):
+
+    .. math::
+
+        s(x) = \\sum_j k_j A_j, \\quad A_j = a_j + r_j \\cdot g_j / w^2, \\qquad
+        \\nabla s(x) = \\sum_j k_j (g_j - A_j r_j) / w^2.
+
+    This is the posterior mean's sum (weights alpha) and, at the observation points, the
+    product of the Gram matrix with a vector (rows of unobserved components must carry
+    zero weight).
+
+    Args:
+      kernel: the squared-exponential kernel.
+      queries: (M, d) query points.
+      points: (N, d) observation points.
+      weights: (N (d+1),) or (N, d+1) weights, point-major.
+      centre: optional (d,) reference point subtracted from both point sets first (the
+        squared distances come from inner products, more accurate near the data).
+
+    Returns:
+      (M,) s(x) and (M, d) its gradient.
+    """
+    n, d = points.shape
+    w2 = kernel.width**2
+    c = jnp.zeros((d,), points.dtype) if centre is None else centre
+    xq, xo = queries - c, points - c
+    wts = weights.reshape(n, d + 1)
+    a_v, a_g = wts[:, 0], wts[:, 1:]
+    sq = jnp.sum(xq * xq, 1)[:, None] + jnp.sum(xo * xo, 1)[None, :] - 2.0 * xq @ xo.T
+    k = kernel.prior_variance * jnp.exp(-jnp.maximum(sq, 0.0) / (2.0 * w2))
+    s = xq @ a_g.T - jnp.sum(xo * a_g, 1)[None, :]
+    b = k * (a_v[None, :] + s / w2)
+    total = jnp.sum(b, 1)
+    return total, (b @ xo - xq * total[:, None] + k @ a_g) / w2

@@ -32,6 +32,7 @@ import numpy as np
 
 from gpjax_isp import posterior
 from gpjax_isp.geometry.grid import NodeValues, node_grid
+from gpjax_isp.iterative import GPISP_TYPES
 from gpjax_isp.model import GPISP
 
 __all__ = [
@@ -67,14 +68,14 @@ def _mean_chunk(model: GPISP) -> int:
 
 def mean(potential, x):
     """m(x); (M, d) -> (M,). Traced."""
-    if isinstance(potential, GPISP):
+    if isinstance(potential, GPISP_TYPES):
         return posterior.mean(potential, x, chunk=_mean_chunk(potential))
     return potential.mean(x)
 
 
 def mean_and_gradient(potential, x):
     """(m(x), dm(x)); (M, d) -> ((M,), (M, d)), or a point (d,) where the potential takes one."""
-    if isinstance(potential, GPISP):
+    if isinstance(potential, GPISP_TYPES):
         return posterior.mean_and_gradient(potential, x)
     if callable(getattr(potential, "mean_and_gradient", None)):
         return potential.mean_and_gradient(x)
@@ -88,7 +89,7 @@ def gradient(potential, x):
 
 def variance(potential, x):
     """v(x); (M, d) -> (M,). Traced."""
-    if isinstance(potential, GPISP):
+    if isinstance(potential, GPISP_TYPES):
         return posterior.variance(potential, x)
     return potential.variance(x)
 

@@ -139,10 +139,10 @@ _mean_on_grid_jit = jax.jit(mean_on_grid)
 def grid_values(obj, grid: Grid) -> np.ndarray:
     """Potential values at the cell centres (M,), host NumPy; a GPISP (or an object
     whose ``potential`` is one, like a random object) through :func:`mean_on_grid`."""
-    from gpjax_isp.model import GPISP
+    from gpjax_isp.iterative import GPISP_TYPES
 
     model = getattr(obj, "potential", obj)
-    if isinstance(model, GPISP):
+    if isinstance(model, GPISP_TYPES):
         return np.asarray(_mean_on_grid_jit(model, [jnp.asarray(ax) for ax in grid.axes()])).reshape(-1)
     return evaluate(obj, grid.centres(), "mean")
 

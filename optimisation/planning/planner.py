@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
-from gpjax_isp.model import GPISP
+from gpjax_isp.iterative import GPISP_TYPES
 from gpjax_isp.potentials import ScaledPotential, unwrap
 from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
@@ -471,7 +471,7 @@ def candidate_scores(robot: Robot, config: PlannerConfig, potential, postures, c
     if config.selection == "cost":
         return -costs
     belief = unwrap(potential)
-    if not isinstance(belief, GPISP):
+    if not isinstance(belief, GPISP_TYPES):
         raise TypeError(f"selection {config.selection!r} needs a GPISP belief, got {type(belief).__name__}")
     tips = jnp.asarray(robot.tip_index)
     if config.selection == "variance":
@@ -523,7 +523,7 @@ class PlannerStages(NamedTuple):
 def planning_potential(potential, config: PlannerConfig, dtype):
     """The potential the stages plan on: a GPISP as ``potential_scale * m(x)``
     (:class:`~gpjax_isp.potentials.ScaledPotential`), any other potential as given."""
-    if isinstance(potential, GPISP):
+    if isinstance(potential, GPISP_TYPES):
         return ScaledPotential(potential, jnp.asarray(config.potential_scale, dtype))
     return potential
 

@@ -5,7 +5,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpjax_isp.kernels import SquaredExponential, cross_covariance, cross_covariance_gradient, gram
+from gpjax_isp.kernels import (SquaredExponential, cross_covariance, cross_covariance_gradient,
+                               cross_covariance_times, gram)
 
 DIMS = [1, 2, 3]
 
@@ -143,6 +144,21 @@ def test_cross_covariance_rows(d):
     dk = cross_covariance_gradient(ker, queries, pts)
     auto = jax.vmap(jax.jacfwd(lambda q: cross_covariance(ker, q[None], pts)[0]))(queries)  # (M, R, d)
     np.testing.assert_allclose(dk, jnp.swapaxes(auto, 1, 2), rtol=1e-10, atol=1e-14)
+
+
+@pytest.mark.parametrize("d", DIMS)
+def test_cross_covariance_times_is_the_matrix_product_and_its_gradient(d):
+    rng = np.random.default_rng(d + 11)
+    pts = jnp.asarray(rng.normal(size=(6, d)))
+    queries = jnp.asarray(rng.normal(size=(4, d)))
+    w = jnp.asarray(rng.normal(size=6 * (d + 1)))
+    ker = SquaredExponential(jnp.asarray(0.8), jnp.asarray(1.7))
+    s, ds = cross_covariance_times(ker, queries, pts, w, centre=jnp.asarray(rng.normal(size=d)))
+    np.testing.assert_allclose(s, cross_covariance(ker, queries, pts) @ w, rtol=1e-11, atol=1e-13)
+    auto = jax.vmap(jax.grad(lambda q: (cross_covariance(ker, q[None], pts) @ w)[0]))(queries)
+    np.testing.assert_allclose(ds, auto, rtol=1e-10, atol=1e-13)
+    one = lambda q: cross_covariance_times(ker, q[None], pts, w)[0][0]  # noqa: E731
+    np.testing.assert_allclose(ds[0], fd_jacobian(one, queries[0]), rtol=1e-6, atol=1e-9)
 
 
 def test_kernel_is_pytree_and_vmaps_over_widths():

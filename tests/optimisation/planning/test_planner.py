@@ -291,3 +291,26 @@ def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
     for selection in ("variance", "information"):
         assert out[selection, 1.0] > 2 * out[selection, -1.0], out
     np.testing.assert_array_equal(P.candidate_scores(robot, planner_config, None, None, costs, None), -costs)
+
+
+@pytest.mark.slow  # compiles the planner for a matrix-free belief (about 70 s on 2 cores)
+def test_planner_takes_a_matrix_free_belief(robot, planner):
+    """Issue 18: the planner plans on an IterativeGPISP as on a dense GPISP of the same
+    contacts (the same scaled potential), and its grasp ends on the belief surface."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.iterative import IterativeConfig, IterativeGPISP
+
+    rng = np.random.default_rng(3)
+    u = rng.normal(size=(300, 3))
+    u[:, 2] = np.abs(u[:, 2])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    pts = np.array([0.55, 0.0, 0.045]) + 0.045 * u
+    kw = dict(width=0.03, bias=0.04)
+    belief = IterativeGPISP.fit(pts, u, config=IterativeConfig(inducing_points=64), **kw)
+    dense = GPISP.fit(pts, u, solver="dense", **kw)
+    x = pts[:50] + 0.01 * u[:50]
+    np.testing.assert_allclose(belief.mean(x), dense.mean(x), atol=1e-9)
+    plan = planner(belief, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), None)
+    assert int(plan.status) in (P.PlanStatus.OK, P.PlanStatus.COLLISION), P.PlanStatus.names(plan.status)
+    tips = make_kinematics(robot).fk(plan.final_posture).site_pos[np.asarray(robot.tip_index)]
+    assert float(jnp.max(jnp.abs(belief.mean(tips)))) < 0.01

@@ -1,0 +1,214 @@
+"""Matrix-free solves with the GPISP Gram matrix: products, preconditioner, conjugate gradients.
+
+Notation as in :mod:`gpjax_isp.model`: d dimension, C capacity (points), R = C (d + 1)
+rows, G = K + D the Gram matrix K of the rows plus the diagonal D of noise and jitter
+(one on unused rows). Nothing here forms G:
+
+* :func:`gram_matvec`: ``G v`` from the posterior mean's closed-form sums evaluated at
+  the observation points with weights v (:func:`~gpjax_isp.kernels.cross_covariance_times`),
+  in blocks of points, so memory is linear in C;
+* :func:`nystrom_preconditioner`: ``P = Phi Phi^T + D`` with ``Phi = K_Xu L_uu^-T`` on m
+  inducing points chosen by farthest-point sampling among the observations
+  (:func:`farthest_point_indices`), inverted by the Woodbury identity through the Cholesky
+  factor of ``I + Phi^T D^-1 Phi`` (:func:`apply_preconditioner`);
+* :func:`conjugate_gradients`: preconditioned conjugate gradients with a recomputed
+  residual and a per-solve :class:`CGStatus`.
+
+The model that uses them is :class:`gpjax_isp.iterative.IterativeGPISP`.
+"""
+
+
+from __future__ import annotations
+
+import enum
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from gpjax_isp import posterior
+from gpjax_isp.kernels import SquaredExponential, cross_covariance_times, gram
+
+__all__ = ["CGResult", "CGStatus", "NystromPreconditioner", "apply_preconditioner", "conjugate_gradients",
+           "farthest_point_indices", "gram_matvec", "nystrom_preconditioner"]
+
+class CGStatus(enum.IntEnum):
+    """Outcome of a conjugate-gradient solve (``CGStatus(int(model.cg_status))``).
+
+    CONVERGED (0): the recomputed relative residual is at most the tolerance.
+    MAX_ITER (1): ``max_iterations`` matrix products were spent first; the weights are
+      the last iterate.
+    NON_FINITE (2): a product or step turned non-finite.
+    """
+
+    CONVERGED = 0
+    MAX_ITER = 1
+    NON_FINITE = 2
+
+
+class CGResult(NamedTuple):
+    """Result of :func:`conjugate_gradients`: solution (R,) or (R, B), status () int32
+    :class:`CGStatus`, iterations () int32 products spent, relative_residual () the
+    recomputed ``|A x - b| / |b|``."""
+
+    solution: jax.Array
+    status: jax.Array
+    iterations: jax.Array
+    relative_residual: jax.Array
+
+
+class NystromPreconditioner(NamedTuple):
+    """``P = Phi Phi^T + D`` (:func:`nystrom_preconditioner`).
+
+    Attributes:
+      inducing: (m,) int indices of the inducing points among the observation points.
+      inducing_mask: (m, d+1) bool observed rows of the inducing points (a point chosen
+        twice is observed once).
+      features: (R, m (d+1)) Phi = K_Xu L_uu^-T (zero rows where unobserved).
+      inducing_cholesky: (m (d+1), m (d+1)) L_uu, lower factor of K_uu plus jitter.
+      woodbury_cholesky: (m (d+1), m (d+1)) lower factor of I + Phi^T D^-1 Phi.
+      diagonal: (R,) D.
+    """
+
+    inducing: jax.Array
+    inducing_mask: jax.Array
+    features: jax.Array
+    inducing_cholesky: jax.Array
+    woodbury_cholesky: jax.Array
+    diagonal: jax.Array
+
+
+# ------------------------------------------------------------------ products
+def gram_matvec(kernel: SquaredExponential, points, mask, diagonal, v, chunk: int | None = None) -> jax.Array:
+    """``G v = K v + D v`` (R,) without forming G: the kernel rows of each block of
+    observation points times v (:func:`~gpjax_isp.kernels.cross_covariance_times`), the
+    unobserved rows of K and entries of v masked out.
+
+    Args:
+      kernel: the kernel.
+      points: (C, d) observation points.
+      mask: (C, d+1) bool observed rows.
+      diagonal: (R,) D.
+      v: (R,) vector.
+      chunk: observation points per block (None: by ``posterior.CHUNK_ELEMENTS``).
+    """
+    c, d = points.shape
+    rows = mask.reshape(-1)
+    w = jnp.where(rows, v, 0.0)
+    centre = jnp.mean(points, 0)
+    chunk = chunk or max(16, min(c, posterior.CHUNK_ELEMENTS // c))
+    value, grad = posterior.map_chunks(lambda q: cross_covariance_times(kernel, q, points, w, centre), points, chunk)
+    kv = jnp.concatenate([value[:, None], grad], 1).reshape(-1)
+    return jnp.where(rows, kv, 0.0) + diagonal * v
+
+
+# ------------------------------------------------------------------ preconditioner
+def farthest_point_indices(points, valid, m: int) -> jax.Array:
+    """(m,) indices of a farthest-point sample of the valid points (C, d): the first is
+    the valid point farthest from their mean, each next one the valid point farthest
+    from those chosen. With fewer than m valid points the rest repeat chosen ones.
+    Jit-able (m static)."""
+    big = jnp.asarray(jnp.finfo(points.dtype).max, points.dtype)
+    centre = jnp.sum(jnp.where(valid[:, None], points, 0.0), 0) / jnp.maximum(jnp.sum(valid), 1)
+    dist = jnp.where(valid, jnp.sum((points - centre) ** 2, 1), -big)
+
+    def step(i, state):
+        chosen, dist = state
+        j = jnp.argmax(dist)
+        chosen = chosen.at[i].set(j.astype(jnp.int32))
+        return chosen, jnp.where(valid, jnp.minimum(dist, jnp.sum((points - points[j]) ** 2, 1)), -big)
+
+    chosen, _ = jax.lax.fori_loop(0, m, step, (jnp.zeros((m,), jnp.int32), dist))
+    return chosen
+
+
+def nystrom_preconditioner(kernel, points, mask, diagonal, m: int, jitter: float) -> NystromPreconditioner:
+    """The Nystrom preconditioner of G on m farthest-point inducing points (module
+    docstring): Phi = K_Xu L_uu^-T with L_uu L_uu^T = K_uu + jitter diag(K_uu), and the
+    factor of I + Phi^T D^-1 Phi. Memory R m (d + 1)."""
+    valid = jnp.any(mask, 1)
+    index = farthest_point_indices(points, valid, m)
+    u, u_mask = points[index], mask[index]
+    # a point chosen twice (fewer valid points than m) is observed once
+    first = jnp.arange(m) == jnp.argmax(index[:, None] == index[None, :], 1)
+    u_mask = u_mask & first[:, None]
+    d1 = points.shape[1] + 1
+    k_uu = gram(kernel, u, u_mask)
+    u_rows = u_mask.reshape(-1)
+    k_uu = k_uu + jnp.diag(jnp.where(u_rows, jitter * jnp.diagonal(k_uu), 1.0))
+    l_uu = jnp.linalg.cholesky(k_uu)
+    k_xu = gram(kernel, points, mask, u, u_mask)
+    phi = jax.scipy.linalg.solve_triangular(l_uu, k_xu.T, lower=True).T
+    woodbury = jnp.eye(m * d1, dtype=phi.dtype) + (phi / diagonal[:, None]).T @ phi
+    return NystromPreconditioner(index, u_mask, phi, l_uu, jnp.linalg.cholesky(woodbury), diagonal)
+
+
+def apply_preconditioner(pre: NystromPreconditioner, r) -> jax.Array:
+    """``P^-1 r = D^-1 r - D^-1 Phi (I + Phi^T D^-1 Phi)^-1 Phi^T D^-1 r``; r (R,) or (R, B)."""
+    diagonal = pre.diagonal.reshape(pre.diagonal.shape + (1,) * (r.ndim - 1))
+    z = r / diagonal
+    inner = jax.scipy.linalg.cho_solve((pre.woodbury_cholesky, True), pre.features.T @ z)
+    return z - (pre.features @ inner) / diagonal
+
+
+# ------------------------------------------------------------------ conjugate gradients
+def conjugate_gradients(matvec, rhs, x0, precondition, tolerance: float, max_iterations: int) -> CGResult:
+    """Preconditioned conjugate gradients for ``A x = b`` (A symmetric positive definite).
+
+    Stops when the recursive residual meets ``tolerance |b|``, then recomputes it as
+    ``b - A x`` and restarts from x if that one does not (the recursion drifts in
+    finite precision); the product budget ``max_iterations`` counts every product.
+    Jit- and vmap-able.
+
+    Args:
+      matvec: x (R,) -> A x (R,).
+      rhs: (R,) b.
+      x0: (R,) start (a warm start of an incremental update).
+      precondition: r (R,) -> P^-1 r.
+      tolerance: relative residual.
+      max_iterations: product budget (static).
+
+    Returns:
+      CGResult.
+    """
+    scale = jnp.linalg.norm(rhs)
+    scale = jnp.where(scale > 0, scale, 1.0)
+    goal = tolerance * scale
+
+    def inner(x, r, used):
+        z = precondition(r)
+
+        def cond(s):
+            _, r, _, _, k = s
+            rn = jnp.linalg.norm(r)
+            return (rn > goal) & (k < max_iterations) & jnp.isfinite(rn)
+
+        def body(s):
+            x, r, p, rz, k = s
+            ap = matvec(p)
+            a = rz / jnp.vdot(p, ap)
+            x, r = x + a * p, r - a * ap
+            z = precondition(r)
+            rz_new = jnp.vdot(r, z)
+            return x, r, z + (rz_new / rz) * p, rz_new, k + 1
+
+        x, _, _, _, used = jax.lax.while_loop(cond, body, (x, r, z, jnp.vdot(r, z), used))
+        return x, used
+
+    def outer_cond(s):
+        _, r, used, restarts = s
+        rn = jnp.linalg.norm(r)
+        return (rn > goal) & (used < max_iterations) & jnp.isfinite(rn) & (restarts < 8)
+
+    def outer_body(s):
+        x, r, used, restarts = s
+        x, used = inner(x, r, used)
+        return x, rhs - matvec(x), used + 1, restarts + 1
+
+    r0 = rhs - matvec(x0)
+    x, r, used, _ = jax.lax.while_loop(outer_cond, outer_body, (x0, r0, jnp.ones((), jnp.int32), 0))
+    rel = jnp.linalg.norm(r) / scale
+    finite = jnp.isfinite(rel) & jnp.all(jnp.isfinite(x))
+    status = jnp.where(~finite, CGStatus.NON_FINITE, jnp.where(rel <= tolerance, CGStatus.CONVERGED,
+                                                                 CGStatus.MAX_ITER))
+    return CGResult(x, status.astype(jnp.int32), used, rel)

@@ -1,7 +1,9 @@
 """The ``gpisp`` console script, the one command line of the project.
 
-* ``gpisp fit CONTACTS --out DIR``: fits a GPISP to a contact file (columns in the README)
-  and writes the belief mesh (3-D) or contour plot (2-D), a PNG and ``summary.json``;
+* ``gpisp fit CONTACTS --out DIR``: fits a GPISP to a contact or point-cloud file (formats
+  in the README; ``--voxel`` downsamples, ``--estimate-normals`` estimates normals,
+  ``--solver`` picks the dense or the matrix-free solver) and writes the belief mesh (3-D)
+  or contour plot (2-D), a PNG and ``summary.json``;
 * ``gpisp demo --out DIR``: the same on contacts drawn from an embedded default object;
 * ``gpisp explore --out DIR``: one explorative grasp sequence on the embedded default
   scene. It writes ``metrics.csv`` (one row per grasp, appended as each grasp ends, so an
@@ -28,6 +30,7 @@ import os
 import shutil
 import sys
 import time
+from typing import NamedTuple
 from pathlib import Path
 
 from gpjax_isp.io.files import atomic_path, save_figure, write_json, write_text
@@ -117,9 +120,14 @@ def fit_from_args(args, points, normals, point_noise=None, normal_noise=None):
         points, normals, width=args.width, bias=args.bias, prior_variance=args.prior_variance,
         point_noise=point_noise if point_noise is not None else args.point_noise,
         normal_noise=normal_noise if normal_noise is not None else args.normal_noise,
-        hyperparameters=args.hyperparameters,
+        hyperparameters=args.hyperparameters, solver=getattr(args, "solver", "auto"),
     )
     return model, time.perf_counter() - start
+
+
+def solver_name(model) -> str:
+    """"dense" or "iterative": which solver fitted the model."""
+    return "dense" if hasattr(model, "cholesky") else "iterative"
 
 
 def hyperparameter_source(args, model) -> str:
@@ -152,8 +160,13 @@ def model_summary(model, extra=None) -> dict:
         "prior": prior,
         "point_noise_default": float(model.default_point_noise),
         "normal_noise_default": float(model.default_normal_noise),
-        "log_marginal_likelihood": float(log_marginal_likelihood(model)),
+        "solver": solver_name(model),
     }
+    if hasattr(model, "cholesky"):
+        summary["log_marginal_likelihood"] = float(log_marginal_likelihood(model))
+    else:  # no factor, no determinant: the solve's record instead
+        summary.update(cg_status=int(model.cg_status), cg_iterations=int(model.cg_iterations),
+                       cg_relative_residual=float(model.cg_residual))
     summary.update(extra or {})
     return summary
 
@@ -186,19 +199,70 @@ def surface_outputs(model, out: Path, resolution: int, stem: str, observations=T
             "omega_prime": float(np.mean(mesh.variance))}
 
 
-def cmd_fit(args) -> int:
-    configure()
+class FitCloud(NamedTuple):
+    """The observations ``gpisp fit`` conditions on: points (N, d), normals (N, d) or None,
+    per-point noises (dict of (N,)), how many points the file held, where the normals came
+    from ("file", "estimated" or "none")."""
+
+    points: object
+    normals: object
+    noises: dict
+    read: int
+    normal_source: str
+
+
+def fit_cloud(args) -> FitCloud:
+    """Reads ``args.contacts`` and applies ``--voxel`` and ``--estimate-normals``; raises
+    ``ValueError`` naming the flag before anything is written."""
+    import numpy as np
+
+    from gpjax_isp.geometry.point_clouds import estimate_normals, voxel_downsample
     from gpjax_isp.io.contacts import load_contacts
 
-    check_out(args.out)
+    if args.voxel is not None and not (np.isfinite(args.voxel) and args.voxel > 0):
+        raise ValueError(f"--voxel must be a positive size in metres, got {args.voxel}")
+    if args.viewpoint is not None and args.estimate_normals is None:
+        raise ValueError("--viewpoint needs --estimate-normals (it orients the estimated normals)")
     contacts = load_contacts(args.contacts)  # raises naming the line before anything is written
-    model, fit_s = fit_from_args(args, contacts.points, contacts.normals, contacts.point_noise,
-                                 contacts.normal_noise)
+    points, normals = contacts.points, contacts.normals
+    read, dim = len(points), points.shape[1]
+    if args.viewpoint is not None and dim != 3:
+        raise ValueError(f"--viewpoint is for 3-D points; {args.contacts} has {dim}-D points")
+    replaced = args.estimate_normals is not None and normals is not None
+    if replaced:
+        normals = None
+    noises = {k: v for k, v in (("point_noise", contacts.point_noise), ("normal_noise", contacts.normal_noise))
+              if v is not None}
+    if args.voxel is not None:
+        cloud = voxel_downsample(points, normals, voxel_size=args.voxel, values=noises)
+        points, normals, noises = cloud.points, cloud.normals, cloud.values
+    if args.estimate_normals is not None:
+        k = args.estimate_normals
+        if not dim <= k <= len(points) - 1:
+            raise ValueError(f"--estimate-normals {k}: needs {dim} to {len(points) - 1} neighbours for "
+                             f"{len(points)} points" + (" after --voxel" if args.voxel is not None else ""))
+        normals = estimate_normals(points, k, viewpoint=args.viewpoint)
+    if replaced:
+        print(f"--estimate-normals: replaced the normals of {args.contacts} by normals estimated from {k} neighbours")
+    source = "none" if normals is None else "estimated" if args.estimate_normals is not None else "file"
+    return FitCloud(points, normals, noises, read, source)
+
+
+def cmd_fit(args) -> int:
+    configure()
+    check_out(args.out)
+    cloud = fit_cloud(args)
+    model, fit_s = fit_from_args(args, cloud.points, cloud.normals, cloud.noises.get("point_noise"),
+                                 cloud.noises.get("normal_noise"))
     with output_folder(args.out) as out:
         result = surface_outputs(model, out, args.resolution, "belief")
-        extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s}
+        extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
+                 "voxel_size": args.voxel, "points_read": cloud.read, "points_fitted": len(cloud.points),
+                 "normals": cloud.normal_source}
         write_json(out / "summary.json", model_summary(model, {**extra, **result}))
-    print(f"fitted {int(model.count)} contacts in {model.dim}-D; wrote {out}")
+    kept = f" (of {cloud.read} read, voxel {args.voxel} m)" if args.voxel is not None else ""
+    print(f"fitted {int(model.count)} contacts{kept} in {model.dim}-D with the {solver_name(model)} solver; "
+          f"wrote {out}")
     return 0
 
 
@@ -460,6 +524,9 @@ def add_fit_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--point-noise", type=float, default=None, help="value noise variance (default (0.03 bias)^2)")
     p.add_argument("--normal-noise", type=float, default=None, help="normal noise variance (default 0.01)")
     p.add_argument("--resolution", type=positive_int(2), default=64, help="grid points per axis for the surface (default 64)")
+    p.add_argument("--solver", choices=("auto", "dense", "iterative"), default="auto",
+                   help="dense Cholesky or matrix-free conjugate gradients; auto: iterative above 8192 observed "
+                        "rows, about 2048 3-D contacts with normals (default auto)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -467,8 +534,18 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"%(prog)s {package_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
     p = sub.add_parser("fit", help="fit a GPISP to a contact file and write mesh, PNG and summary")
-    p.add_argument("contacts", help=".csv, .txt or .npz contact file (columns in the README)")
+    p.add_argument("contacts", help="contact or point-cloud file: .csv, .txt, .npz, .xyz, .ply, ... "
+                                    "(formats in the README)")
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--voxel", type=float, default=None, metavar="SIZE",
+                   help="downsample to one point per voxel of edge SIZE metres (mean point, normal and noises) "
+                        "before fitting (default: off)")
+    p.add_argument("--estimate-normals", type=positive_int(1), default=None, metavar="K",
+                   help="estimate normals from each point's K nearest neighbours, oriented outward "
+                        "(replaces the file's normals if it has any; default: off)")
+    p.add_argument("--viewpoint", type=float, nargs=3, default=None, metavar=("X", "Y", "Z"),
+                   help="with --estimate-normals, 3-D points only: orient the normals towards this position "
+                        "(e.g. the depth camera's) instead of outward")
     add_fit_flags(p)
     p.set_defaults(func=cmd_fit)
     p = sub.add_parser("demo", help="fit contacts on the embedded default object; mesh, PNG, summary")

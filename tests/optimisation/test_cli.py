@@ -106,3 +106,111 @@ def test_version(capsys):
     with pytest.raises(SystemExit) as exit_:
         cli.main(["--version"])
     assert exit_.value.code == 0 and capsys.readouterr().out.startswith("gpisp ")
+
+
+def sphere_cloud(n, radius=0.05, seed=0):
+    u = np.random.default_rng(seed).normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    return radius * u, u
+
+
+def write_ply(path, points, normals):
+    header = ["ply", "format ascii 1.0", f"element vertex {len(points)}"]
+    header += [f"property float {name}" for name in ("x", "y", "z", "nx", "ny", "nz")] + ["end_header"]
+    rows = [" ".join(f"{v:.9g}" for v in row) for row in np.concatenate([points, normals], 1)]
+    path.write_text("\n".join(header + rows) + "\n")
+
+
+def test_fit_point_cloud_voxel_and_estimated_normals(tmp_path, capsys, monkeypatch):
+    """A points-only .xyz sphere, downsampled and with estimated normals, gives a belief
+    with outward normals; a PLY's own normals are replaced when asked, facing --viewpoint;
+    noise columns follow the voxels; summary.json records what was done."""
+    seen = {}
+    fit = cli.fit_from_args
+
+    def spy(args, pts, nrm, point_noise=None, normal_noise=None):
+        seen.update(points=pts, normals=nrm, point_noise=point_noise)
+        return fit(args, pts, nrm, point_noise, normal_noise)
+
+    monkeypatch.setattr(cli, "fit_from_args", spy)
+    points, outward = sphere_cloud(400)
+    np.savetxt(tmp_path / "cloud.xyz", points)
+    out = tmp_path / "xyz"
+    assert cli.main(["fit", str(tmp_path / "cloud.xyz"), "--out", str(out), "--voxel", "0.01",
+                     "--estimate-normals", "10", "--hyperparameters", "rule", "--resolution", "24"]) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["voxel_size"] == 0.01 and summary["points_read"] == 400 and summary["normals"] == "estimated"
+    assert 50 < summary["points_fitted"] < 400 and summary["observations"] == summary["points_fitted"]
+    assert summary["with_normals"] == summary["points_fitted"] and (out / "belief.ply").stat().st_size > 0
+    assert "of 400 read" in capsys.readouterr().out
+    assert np.all(np.sum(seen["normals"] * seen["points"], axis=1) > 0)  # outward
+
+    monkeypatch.setattr(cli, "surface_outputs", lambda *args, **kwargs: {})
+    write_ply(tmp_path / "cloud.ply", points, outward)
+    camera = np.array([0, 0, 0.5])
+    assert cli.main(["fit", str(tmp_path / "cloud.ply"), "--out", str(tmp_path / "ply"), "--estimate-normals", "8",
+                     "--viewpoint", *map(str, camera), "--hyperparameters", "rule"]) == 0
+    assert "replaced the normals" in capsys.readouterr().out
+    assert np.all(np.sum(seen["normals"] * (camera - seen["points"]), axis=1) >= 0)
+    assert np.mean(np.sum(seen["normals"] * outward, axis=1) < 0) > 0.3  # not the file's outward normals
+    summary = json.loads((tmp_path / "ply" / "summary.json").read_text())
+    assert summary["normals"] == "estimated" and summary["voxel_size"] is None
+    assert summary["points_read"] == summary["points_fitted"] == 400
+
+    noise = np.linspace(1e-6, 4e-6, 400)
+    save_contacts(tmp_path / "noisy.csv", points, 3.0 * outward, point_noise=noise)
+    assert cli.main(["fit", str(tmp_path / "noisy.csv"), "--out", str(tmp_path / "noisy"), "--voxel", "0.02",
+                     "--hyperparameters", "rule"]) == 0
+    fitted = len(seen["points"])
+    assert fitted < 400 and seen["point_noise"].shape == (fitted,)
+    _, voxel = np.unique(np.floor(points / 0.02), axis=0, return_inverse=True)
+    assert seen["point_noise"][0] == pytest.approx(noise[voxel.reshape(-1) == 0].mean())
+    np.testing.assert_allclose(np.linalg.norm(seen["normals"], axis=1), 1.0)
+    summary = json.loads((tmp_path / "noisy" / "summary.json").read_text())
+    assert summary["normals"] == "file" and summary["points_fitted"] == fitted and summary["voxel_size"] == 0.02
+    assert cli.main(["fit", str(tmp_path / "cloud.xyz"), "--out", str(tmp_path / "plain"), "--voxel", "0.02",
+                     "--hyperparameters", "rule"]) == 0
+    assert json.loads((tmp_path / "plain" / "summary.json").read_text())["normals"] == "none"
+
+
+def test_fit_bad_point_cloud_flags_write_nothing(tmp_path, capsys):
+    points, outward = sphere_cloud(30)
+    np.savetxt(tmp_path / "cloud.xyz", points)
+    cloud = str(tmp_path / "cloud.xyz")
+    cases = [
+        (["--voxel", "0"], "--voxel"),
+        (["--voxel", "-0.01"], "--voxel"),
+        (["--voxel", "nan"], "--voxel"),
+        (["--viewpoint", "0", "0", "1"], "--viewpoint needs --estimate-normals"),
+        (["--estimate-normals", "2"], "--estimate-normals 2"),
+        (["--estimate-normals", "30"], "--estimate-normals 30"),
+        (["--voxel", "0.2", "--estimate-normals", "8"], "after --voxel"),
+    ]
+    for flags, match in cases:
+        out = tmp_path / "never"
+        assert cli.main(["fit", cloud, "--out", str(out), "--hyperparameters", "rule", *flags]) == 2, flags
+        err = capsys.readouterr().err
+        assert match in err and err.count("\n") == 1, (flags, err)
+        assert not out.exists()
+    ring = np.stack([np.cos(np.arange(12.0)), np.sin(np.arange(12.0))], 1)
+    np.savez(tmp_path / "ring.npz", points=0.05 * ring)
+    assert cli.main(["fit", str(tmp_path / "ring.npz"), "--out", str(tmp_path / "never"), "--estimate-normals", "4",
+                     "--viewpoint", "0", "0", "1"]) == 2
+    assert "--viewpoint is for 3-D points" in capsys.readouterr().err and not (tmp_path / "never").exists()
+    for flags, match in ((["--estimate-normals", "0"], "must be >="), (["--viewpoint", "0", "1"], "expected 3")):
+        with pytest.raises(SystemExit) as exit_:
+            cli.main(["fit", cloud, "--out", str(tmp_path / "never"), *flags])
+        assert exit_.value.code == 2 and match in capsys.readouterr().err
+
+
+def test_fit_with_the_iterative_solver_records_the_solve(tmp_path, capsys):
+    points, outward = sphere_cloud(300)
+    np.savetxt(tmp_path / "cloud.xyz", np.concatenate([points, outward], 1))
+    out = tmp_path / "it"
+    assert cli.main(["fit", str(tmp_path / "cloud.xyz"), "--out", str(out), "--solver", "iterative",
+                     "--hyperparameters", "rule", "--resolution", "16"]) == 0
+    assert "iterative solver" in capsys.readouterr().out
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["solver"] == "iterative" and summary["cg_status"] == 0 and summary["cg_iterations"] >= 1
+    assert summary["cg_relative_residual"] <= 1e-10 and "log_marginal_likelihood" not in summary
+    assert summary["omega_prime"] >= 0 and (out / "belief.ply").stat().st_size > 0

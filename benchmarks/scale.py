@@ -168,6 +168,7 @@ def main(argv=None):
     p.add_argument("--variance-queries", type=int, default=2000)
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--plot-only", action="store_true", help="replot the JSON at --out")
     p.add_argument("--one", nargs=2, metavar=("SHAPE", "N"), help=argparse.SUPPRESS)
     args = p.parse_args(argv)
     if args.one:
@@ -175,6 +176,9 @@ def main(argv=None):
         return
     out = args.out or T.RESULTS / f"scale_{T.device_tag()}.json"
     result = json.loads(out.read_text()) if out.exists() else {"rows": []}
+    if args.plot_only:
+        plot(result, out.with_suffix(".png"))
+        return
     result["environment"] = T.environment()
     done = {(r["shape"], r["n"]) for r in result["rows"]}
     keep = [f"--{k}={v}" for k, v in (("dense-max", args.dense_max), ("inducing", args.inducing),
@@ -193,8 +197,11 @@ def main(argv=None):
             result["rows"].append(row)
             T.write_json(out, result)
             print(json.dumps(row), flush=True)
-    plot(result, out.with_suffix(".png"))
-    print(f"wrote {out} and {out.with_suffix('.png')}")
+    try:
+        plot(result, out.with_suffix(".png"))
+    except ImportError:  # matplotlib missing (the GPU image): plot later with --plot-only
+        print("matplotlib not installed: no PNG written")
+    print(f"wrote {out}")
 
 
 if __name__ == "__main__":

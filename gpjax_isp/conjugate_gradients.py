@@ -7,10 +7,12 @@ rows, G = K + D the Gram matrix K of the rows plus the diagonal D of noise and j
 * :func:`gram_matvec`: ``G v`` from the posterior mean's closed-form sums evaluated at
   the observation points with weights v (:func:`~gpjax_isp.kernels.cross_covariance_times`),
   in blocks of points, so memory is linear in C;
-* :func:`nystrom_preconditioner`: ``P = Phi Phi^T + D`` with ``Phi = K_Xu L_uu^-T`` on m
+* :func:`nystrom_preconditioner`: ``P = Phi Phi^T + E`` with ``Phi = K_Xu L_uu^-T`` on m
   inducing points chosen by farthest-point sampling among the observations
-  (:func:`farthest_point_indices`), inverted by the Woodbury identity through the Cholesky
-  factor of ``I + Phi^T D^-1 Phi`` (:func:`apply_preconditioner`);
+  (:func:`farthest_point_indices`) and E = D + diag(K - Phi Phi^T) (P has G's diagonal),
+  inverted by the Woodbury identity through the Cholesky factor of ``I + Phi^T E^-1 Phi``
+  (:func:`apply_preconditioner`); with D alone in place of E it is a lower bound of G
+  (:func:`apply_lower_bound`);
 * :func:`conjugate_gradients`: preconditioned conjugate gradients with a recomputed
   residual and a per-solve :class:`CGStatus`.
 
@@ -29,8 +31,9 @@ import jax.numpy as jnp
 from gpjax_isp import posterior
 from gpjax_isp.kernels import SquaredExponential, cross_covariance_times, gram
 
-__all__ = ["CGResult", "CGStatus", "NystromPreconditioner", "apply_preconditioner", "conjugate_gradients",
-           "farthest_point_indices", "gram_matvec", "nystrom_preconditioner"]
+__all__ = ["CGResult", "CGStatus", "NystromPreconditioner", "apply_lower_bound", "apply_preconditioner",
+           "conjugate_gradients", "farthest_point_indices", "gram_matvec", "nystrom_preconditioner", "row_variances",
+           "woodbury_factor", "woodbury_solve"]
 
 class CGStatus(enum.IntEnum):
     """Outcome of a conjugate-gradient solve (``CGStatus(int(model.cg_status))``).
@@ -58,7 +61,8 @@ class CGResult(NamedTuple):
 
 
 class NystromPreconditioner(NamedTuple):
-    """``P = Phi Phi^T + D`` (:func:`nystrom_preconditioner`).
+    """``P = Phi Phi^T + E`` (:func:`nystrom_preconditioner`) with ``Q = Phi Phi^T`` the
+    Nystrom approximation of K.
 
     Attributes:
       inducing: (m,) int indices of the inducing points among the observation points.
@@ -66,16 +70,21 @@ class NystromPreconditioner(NamedTuple):
         twice is observed once).
       features: (R, m (d+1)) Phi = K_Xu L_uu^-T (zero rows where unobserved).
       inducing_cholesky: (m (d+1), m (d+1)) L_uu, lower factor of K_uu plus jitter.
-      woodbury_cholesky: (m (d+1), m (d+1)) lower factor of I + Phi^T D^-1 Phi.
-      diagonal: (R,) D.
+      noise: (R,) D, the Gram matrix's own diagonal of noise and jitter.
+      diagonal: (R,) E = D + diag(K - Q), so that P and G share their diagonal.
+      woodbury_cholesky: (m (d+1), m (d+1)) lower factor of I + Phi^T E^-1 Phi.
+      bound_cholesky: (m (d+1), m (d+1)) lower factor of I + Phi^T D^-1 Phi, for
+        ``(Q + D)^-1`` (:func:`apply_lower_bound`).
     """
 
     inducing: jax.Array
     inducing_mask: jax.Array
     features: jax.Array
     inducing_cholesky: jax.Array
-    woodbury_cholesky: jax.Array
+    noise: jax.Array
     diagonal: jax.Array
+    woodbury_cholesky: jax.Array
+    bound_cholesky: jax.Array
 
 
 # ------------------------------------------------------------------ products
@@ -122,33 +131,63 @@ def farthest_point_indices(points, valid, m: int) -> jax.Array:
     return chosen
 
 
-def nystrom_preconditioner(kernel, points, mask, diagonal, m: int, jitter: float) -> NystromPreconditioner:
-    """The Nystrom preconditioner of G on m farthest-point inducing points (module
-    docstring): Phi = K_Xu L_uu^-T with L_uu L_uu^T = K_uu + jitter diag(K_uu), and the
-    factor of I + Phi^T D^-1 Phi. Memory R m (d + 1)."""
+def nystrom_preconditioner(kernel, points, mask, noise, m: int, jitter: float) -> NystromPreconditioner:
+    """The Nystrom preconditioner of G = K + D on m farthest-point inducing points
+    (module docstring): Phi = K_Xu L_uu^-T with L_uu L_uu^T = K_uu + jitter diag(K_uu),
+    P = Phi Phi^T + E with E = D + diag(K - Phi Phi^T). The diagonal correction keeps P
+    a Jacobi preconditioner where the inducing points miss the kernel's detail (widths
+    below their spacing), where ``Phi Phi^T + D`` alone would be far smaller than G.
+    Memory R m (d + 1); two (m (d + 1))^2 factors.
+
+    Args:
+      noise: (R,) D (:func:`~gpjax_isp.observations.noise_diagonal`).
+    """
     valid = jnp.any(mask, 1)
     index = farthest_point_indices(points, valid, m)
     u, u_mask = points[index], mask[index]
     # a point chosen twice (fewer valid points than m) is observed once
     first = jnp.arange(m) == jnp.argmax(index[:, None] == index[None, :], 1)
     u_mask = u_mask & first[:, None]
-    d1 = points.shape[1] + 1
     k_uu = gram(kernel, u, u_mask)
-    u_rows = u_mask.reshape(-1)
-    k_uu = k_uu + jnp.diag(jnp.where(u_rows, jitter * jnp.diagonal(k_uu), 1.0))
+    k_uu = k_uu + jnp.diag(jnp.where(u_mask.reshape(-1), jitter * jnp.diagonal(k_uu), 1.0))
     l_uu = jnp.linalg.cholesky(k_uu)
-    k_xu = gram(kernel, points, mask, u, u_mask)
-    phi = jax.scipy.linalg.solve_triangular(l_uu, k_xu.T, lower=True).T
-    woodbury = jnp.eye(m * d1, dtype=phi.dtype) + (phi / diagonal[:, None]).T @ phi
-    return NystromPreconditioner(index, u_mask, phi, l_uu, jnp.linalg.cholesky(woodbury), diagonal)
+    phi = jax.scipy.linalg.solve_triangular(l_uu, gram(kernel, points, mask, u, u_mask).T, lower=True).T
+    diagonal = noise + row_variances(kernel, mask) - jnp.sum(phi * phi, 1)
+    diagonal = jnp.maximum(diagonal, noise)  # rounding: K - Q is positive semi-definite
+    return NystromPreconditioner(index, u_mask, phi, l_uu, noise, diagonal, woodbury_factor(phi, diagonal),
+                                 woodbury_factor(phi, noise))
+
+
+def row_variances(kernel, mask) -> jax.Array:
+    """diag(K) (R,): sp2 on observed value rows, sp2 / w^2 on observed gradient rows, 0 elsewhere."""
+    d1, dtype = mask.shape[1], kernel.prior_variance.dtype
+    per_row = jnp.concatenate([jnp.ones((1,), dtype), jnp.full((d1 - 1,), 1.0, dtype) / kernel.width**2])
+    per_row = per_row * kernel.prior_variance
+    return jnp.where(mask, per_row, 0.0).reshape(-1)
+
+
+def woodbury_factor(phi, diagonal) -> jax.Array:
+    """Lower Cholesky factor of ``I + Phi^T diag(diagonal)^-1 Phi`` (columns of Phi)."""
+    return jnp.linalg.cholesky(jnp.eye(phi.shape[1], dtype=phi.dtype) + (phi / diagonal[:, None]).T @ phi)
+
+
+def woodbury_solve(phi, diagonal, cholesky, r) -> jax.Array:
+    """``(Phi Phi^T + diag(e))^-1 r = E^-1 r - E^-1 Phi (I + Phi^T E^-1 Phi)^-1 Phi^T E^-1 r``
+    with ``cholesky`` the :func:`woodbury_factor`; r (R,) or (R, B)."""
+    e = diagonal.reshape(diagonal.shape + (1,) * (r.ndim - 1))
+    z = r / e
+    return z - (phi @ jax.scipy.linalg.cho_solve((cholesky, True), phi.T @ z)) / e
 
 
 def apply_preconditioner(pre: NystromPreconditioner, r) -> jax.Array:
-    """``P^-1 r = D^-1 r - D^-1 Phi (I + Phi^T D^-1 Phi)^-1 Phi^T D^-1 r``; r (R,) or (R, B)."""
-    diagonal = pre.diagonal.reshape(pre.diagonal.shape + (1,) * (r.ndim - 1))
-    z = r / diagonal
-    inner = jax.scipy.linalg.cho_solve((pre.woodbury_cholesky, True), pre.features.T @ z)
-    return z - (pre.features @ inner) / diagonal
+    """``P^-1 r`` (R,) or (R, B), P = Phi Phi^T + E."""
+    return woodbury_solve(pre.features, pre.diagonal, pre.woodbury_cholesky, r)
+
+
+def apply_lower_bound(pre: NystromPreconditioner, r) -> jax.Array:
+    """``(Q + D)^-1 r`` (R,) or (R, B): Q <= K, so Q + D <= G and ``k^T (Q + D)^-1 k >=
+    k^T G^-1 k`` for every k (the variance's lower bound, :mod:`gpjax_isp.iterative`)."""
+    return woodbury_solve(pre.features, pre.noise, pre.bound_cholesky, r)
 
 
 # ------------------------------------------------------------------ conjugate gradients

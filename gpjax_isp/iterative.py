@@ -13,9 +13,10 @@ time); :class:`IterativeGPISP` holds no factor:
   against the exact posterior is at most ``|k_x| |alpha - alpha*|``, driven by the
   solve's tolerance;
 * the variance is bracketed. :meth:`IterativeGPISP.variance` (and its closed-form
-  gradient) puts the preconditioner P in place of G: ``v_P(x) = sp2 - k_x^T P^-1 k_x``.
-  The Nystrom part of P never exceeds K (``K - K_Xu K_uu^-1 K_uX`` is positive
-  semi-definite), so ``P <= G`` and v_P is a lower bound of the exact variance. The
+  gradient) puts ``Q + D`` in place of G, Q the preconditioner's Nystrom approximation of
+  K: ``v_P(x) = sp2 - k_x^T (Q + D)^-1 k_x``. Q never exceeds K (``K - K_Xu K_uu^-1 K_uX``
+  is positive semi-definite), so ``Q + D <= G`` and v_P is a lower bound of the exact
+  variance, as close as Q is to K where the query looks. The
   variance of an exact GP on the ``local_points`` observations nearest to x
   (:meth:`IterativeGPISP.local_model`) is an upper bound, because conditioning on more
   observations never raises a GP's variance. :func:`variance_bounds` returns both: the
@@ -45,7 +46,8 @@ import numpy as np
 
 from gpjax_isp import posterior
 from gpjax_isp import validation as V
-from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditioner, apply_preconditioner,
+from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditioner, apply_lower_bound,
+                                           apply_preconditioner, row_variances, woodbury_factor,
                                            conjugate_gradients, farthest_point_indices, gram_matvec,
                                            nystrom_preconditioner)
 from gpjax_isp.kernels import SquaredExponential, cross_covariance, gram
@@ -108,7 +110,7 @@ def _solve(kernel, bias, prior, points, mask, targets, noise, jitter, x0, config
 
 def _cg(kernel, points, mask, pre, rhs, x0, config) -> CGResult:
     tolerance = config.tolerance or DEFAULT_TOLERANCE[jnp.dtype(points.dtype)]
-    return conjugate_gradients(lambda v: gram_matvec(kernel, points, mask, pre.diagonal, v, config.chunk), rhs, x0,
+    return conjugate_gradients(lambda v: gram_matvec(kernel, points, mask, pre.noise, v, config.chunk), rhs, x0,
                                partial(apply_preconditioner, pre), tolerance, config.max_iterations)
 
 
@@ -126,14 +128,17 @@ def _extend(model: "IterativeGPISP", new_points, new_mask, new_targets, new_nois
         put = lambda old, new: jax.lax.dynamic_update_slice(old, new, (start, zero))  # noqa: E731
         points, mask = put(model.points, new_points), put(model.mask, new_mask)
         targets, noise = put(model.targets, new_targets), put(model.noise, new_noise)
-        new_diag = noise_diagonal(model.kernel, new_noise, new_mask, model.jitter)
+        new_noise_diag = noise_diagonal(model.kernel, new_noise, new_mask, model.jitter)
         k_nu = gram(model.kernel, new_points, new_mask, model.points[pre.inducing], pre.inducing_mask)
         phi_new = jax.scipy.linalg.solve_triangular(pre.inducing_cholesky, k_nu.T, lower=True).T
-        woodbury = pre.woodbury_cholesky @ pre.woodbury_cholesky.T + (phi_new / new_diag[:, None]).T @ phi_new
-        pre = pre._replace(
-            features=jax.lax.dynamic_update_slice(pre.features, phi_new, (start * d1, zero)),
-            diagonal=jax.lax.dynamic_update_slice(pre.diagonal, new_diag, (start * d1,)),
-            woodbury_cholesky=jnp.linalg.cholesky(woodbury))
+        new_diag = jnp.maximum(new_noise_diag + row_variances(model.kernel, new_mask) - jnp.sum(phi_new**2, 1),
+                               new_noise_diag)
+        features = jax.lax.dynamic_update_slice(pre.features, phi_new, (start * d1, zero))
+        noise_d = jax.lax.dynamic_update_slice(pre.noise, new_noise_diag, (start * d1,))
+        diag = jax.lax.dynamic_update_slice(pre.diagonal, new_diag, (start * d1,))
+        pre = pre._replace(features=features, noise=noise_d, diagonal=diag,
+                           woodbury_cholesky=woodbury_factor(features, diag),
+                           bound_cholesky=woodbury_factor(features, noise_d))
         rhs = residual_rows(model.prior, model.bias, points, targets, mask)
         res = _cg(model.kernel, points, mask, pre, rhs, model.alpha, model.config)
         return dataclasses.replace(model, points=points, mask=mask, targets=targets, noise=noise,
@@ -269,7 +274,7 @@ class IterativeGPISP:
         return posterior.hessian(self, x)
 
     def variance(self, x):
-        """v_P(x) = sp2 - k_x^T P^-1 k_x, a lower bound of the posterior variance
+        """v_P(x) = sp2 - k_x^T (Q + D)^-1 k_x, a lower bound of the posterior variance
         (module docstring; :func:`variance_bounds` for the bracket); (d,) -> (), (M, d) -> (M,)."""
         return posterior.variance(self, x)
 
@@ -278,8 +283,8 @@ class IterativeGPISP:
         return posterior.variance_gradient(self, x)
 
     def preconditioned(self, rhs) -> jax.Array:
-        """P^-1 rhs for rhs (R,) or (R, B): what the variance uses in place of G^-1."""
-        return apply_preconditioner(self.preconditioner, rhs)
+        """(Q + D)^-1 rhs for rhs (R,) or (R, B): what the variance uses in place of G^-1."""
+        return apply_lower_bound(self.preconditioner, rhs)
 
     def prior_mean(self, x):
         return posterior.prior_mean(self, x)

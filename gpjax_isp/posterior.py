@@ -144,7 +144,7 @@ def _variance_chunk(model, x, with_gradient):
         v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)  # (R, M)
         raw = model.kernel.prior_variance - jnp.sum(v * v, 0)
         beta = jax.scipy.linalg.solve_triangular(model.cholesky.T, v, lower=False) if with_gradient else None
-    else:  # a matrix-free model: its preconditioner P <= G in place of G (gpjax_isp.iterative)
+    else:  # a matrix-free model: its Nystrom lower bound Q + D <= G in place of G (gpjax_isp.iterative)
         beta = model.preconditioned(kx.T)
         raw = model.kernel.prior_variance - jnp.sum(kx.T * beta, 0)
     var = jnp.maximum(raw, 0.0)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP
-from gpjax_isp.conjugate_gradients import (CGStatus, apply_preconditioner, conjugate_gradients,
+from gpjax_isp.conjugate_gradients import (CGStatus, apply_lower_bound, apply_preconditioner, conjugate_gradients,
                                            farthest_point_indices, gram_matvec, nystrom_preconditioner)
 from gpjax_isp.iterative import (GPISP_TYPES, IterativeConfig, IterativeGPISP, variance_bounds, variance_cg)
 from gpjax_isp.kernels import gram
@@ -83,14 +83,18 @@ def test_farthest_points_are_spread_and_skip_invalid_points():
     assert spacing > 0.1  # 20 random points of the unit square come as close as ~0.02
 
 
-def test_preconditioner_is_a_lower_bound_of_the_gram_matrix(pair):
+def test_preconditioner_shares_the_diagonal_and_its_bound_is_below_the_gram_matrix(pair):
     _, dense = pair
     diag = noise_diagonal(dense.kernel, dense.noise, dense.mask, dense.jitter)
     pre = nystrom_preconditioner(dense.kernel, dense.points, dense.mask, diag, 24, 1e-6)
-    p = pre.features @ pre.features.T + jnp.diag(diag)
-    assert float(jnp.min(jnp.linalg.eigvalsh(dense.gram_matrix() - p))) > -1e-12
+    g = dense.gram_matrix()
+    q = pre.features @ pre.features.T
+    assert float(jnp.min(jnp.linalg.eigvalsh(g - q - jnp.diag(diag)))) > -1e-12
+    p = q + jnp.diag(pre.diagonal)
+    np.testing.assert_allclose(jnp.diagonal(p), jnp.diagonal(g), rtol=1e-9)
     r = jnp.asarray(np.random.default_rng(5).normal(size=p.shape[0]))
     np.testing.assert_allclose(apply_preconditioner(pre, r), jnp.linalg.solve(p, r), rtol=1e-6)
+    np.testing.assert_allclose(apply_lower_bound(pre, r), jnp.linalg.solve(q + jnp.diag(diag), r), rtol=1e-6)
 
 
 def test_fit_matches_the_dense_posterior(pair, queries):

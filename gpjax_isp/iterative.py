@@ -47,7 +47,7 @@ import numpy as np
 from gpjax_isp import posterior
 from gpjax_isp import validation as V
 from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditioner, apply_lower_bound,
-                                           apply_preconditioner, row_variances, woodbury_factor,
+                                           apply_preconditioner, row_variances,
                                            conjugate_gradients, farthest_point_indices, gram_matvec,
                                            nystrom_preconditioner)
 from gpjax_isp.kernels import SquaredExponential, cross_covariance, gram
@@ -137,8 +137,8 @@ def _extend(model: "IterativeGPISP", new_points, new_mask, new_targets, new_nois
         noise_d = jax.lax.dynamic_update_slice(pre.noise, new_noise_diag, (start * d1,))
         diag = jax.lax.dynamic_update_slice(pre.diagonal, new_diag, (start * d1,))
         pre = pre._replace(features=features, noise=noise_d, diagonal=diag,
-                           woodbury_cholesky=woodbury_factor(features, diag),
-                           bound_cholesky=woodbury_factor(features, noise_d))
+                           woodbury_cholesky=extended_factor(pre.woodbury_cholesky, phi_new, new_diag),
+                           bound_cholesky=extended_factor(pre.bound_cholesky, phi_new, new_noise_diag))
         rhs = residual_rows(model.prior, model.bias, points, targets, mask)
         res = _cg(model.kernel, points, mask, pre, rhs, model.alpha, model.config)
         return dataclasses.replace(model, points=points, mask=mask, targets=targets, noise=noise,
@@ -149,6 +149,13 @@ def _extend(model: "IterativeGPISP", new_points, new_mask, new_targets, new_nois
 
     return jax.lax.cond(start + new_points.shape[0] <= c, grow,
                         lambda: dataclasses.replace(model, ok=jnp.zeros((), bool)))
+
+
+def extended_factor(cholesky, phi_new, diagonal_new) -> jax.Array:
+    """The Woodbury factor of I + Phi^T E^-1 Phi after b rows (phi_new (b (d+1), m'),
+    their diagonal (b (d+1),)) join Phi: the Cholesky factor of
+    ``C C^T + phi_new^T E_new^-1 phi_new``, O(m'^3 + b m'^2) instead of O(R m'^2)."""
+    return jnp.linalg.cholesky(cholesky @ cholesky.T + (phi_new / diagonal_new[:, None]).T @ phi_new)
 
 
 @dataclasses.dataclass(frozen=True)

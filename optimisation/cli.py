@@ -13,10 +13,12 @@
   ``executed_XX`` (P, n) joint paths of grasp XX) and ``scene.xml`` (robot, table and the
   hidden object, with keyframe ``grasp_XX`` at each grasp's end posture, for MuJoCo's own
   viewer).
+* ``gpisp view DIR``: serves a browser viewer (viser) of a ``fit``, ``demo`` or ``explore``
+  output folder (:mod:`gpjax_isp.optimisation.viewer`; ``pip install 'gpjax-isp[view]'``).
 
 Commands configure JAX through :func:`gpjax_isp.runtime.configure` (they are entry
 points; the library never does) and import only what they need: ``fit``, ``demo`` and
-every ``--help`` load no MuJoCo. Every file goes through :mod:`gpjax_isp.io.files`.
+every ``--help`` load no MuJoCo (and no viser). Every file goes through :mod:`gpjax_isp.io.files`.
 """
 
 from __future__ import annotations
@@ -36,7 +38,7 @@ from pathlib import Path
 from gpjax_isp.io.files import atomic_path, save_figure, write_json, write_text
 from gpjax_isp.runtime import configure
 
-__all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "main", "output_folder",
+__all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "cmd_view", "main", "output_folder",
            "positive_int"]
 
 PICTURE_GRASPS = (0, 1, 3, 5, 10, 15, 20)
@@ -107,6 +109,14 @@ def positive_int(low: int):
             raise argparse.ArgumentTypeError(f"must be >= {low}, got {value}")
         return value
     return parse
+
+
+def port_number(text):
+    """argparse type: a TCP port, 0 (the system picks one) to 65535."""
+    value = positive_int(0)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"must be <= 65535, got {value}")
+    return value
 
 
 # ------------------------------------------------------------------ fit, demo
@@ -513,6 +523,21 @@ def cmd_explore(args) -> int:
     return 0
 
 
+# ------------------------------------------------------------------------ view
+def cmd_view(args) -> int:
+    from gpjax_isp.optimisation import viewer
+
+    viewer.check_folder(args.dir)
+    try:
+        viewer.require_viser()
+    except ImportError as err:
+        raise ValueError(str(err)) from None
+    configure()
+    run = viewer.load_run(args.dir)
+    viewer.serve(args.dir, args.port, open_browser=args.open, run=run)
+    return 0
+
+
 # ---------------------------------------------------------------------- parser
 def add_fit_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--hyperparameters", choices=("ml", "rule"), default="ml",
@@ -577,6 +602,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true",
                    help="continue the run in --out after its last finished grasp (give the same settings)")
     p.set_defaults(func=cmd_explore)
+    p = sub.add_parser("view", help="browser viewer (viser) of a fit, demo or explore output folder")
+    p.add_argument("dir", metavar="DIR", help="output folder of gpisp fit, demo or explore")
+    p.add_argument("--port", type=port_number, default=8080,
+                   help="port of http://localhost:PORT (default 8080; the next free one if taken)")
+    p.add_argument("--open", action="store_true", help="also open the page in the default browser")
+    p.set_defaults(func=cmd_view)
     return parser
 
 

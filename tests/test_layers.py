@@ -28,6 +28,7 @@ LAYERS = {
     "gpjax_isp.optimisation.planning": 6,
     "gpjax_isp.optimisation.exploration": 6,
     "gpjax_isp.optimisation.cli": 7,
+    "gpjax_isp.optimisation.viewer": 7,
 }
 SOLVER_MAX_IMPORT = 1
 FOLDERS = {"gpjax_isp": ROOT / "gpjax_isp", "gpjax_isp.kernels": ROOT / "kernels",
@@ -123,7 +124,7 @@ def test_lower_layers_and_the_cli_never_load_mujoco(module):
     assert out.stdout.strip().splitlines()[-1] == "[]"
 
 
-@pytest.mark.parametrize("command", [[], ["fit"], ["demo"], ["explore"]])
+@pytest.mark.parametrize("command", [[], ["fit"], ["demo"], ["explore"], ["view"]])
 def test_help_loads_no_mujoco_and_prints_no_warp_line(command):
     out = run_python(f"""
         import sys
@@ -133,6 +134,7 @@ def test_help_loads_no_mujoco_and_prints_no_warp_line(command):
         except SystemExit:
             pass
         assert not any(m.split('.')[0] == 'mujoco' for m in sys.modules), 'mujoco loaded'
+        assert not any(m.split('.')[0] == 'viser' for m in sys.modules), 'viser loaded'
     """)
     assert out.returncode == 0, out.stderr
     assert "usage: gpisp" in out.stdout

@@ -150,7 +150,11 @@ def plot(result: dict, path: Path) -> None:
     ax1.set(xlabel="contacts N (4 rows each)", ylabel="fit time (s, median)", title="fit")
     ax2.set(xlabel="contacts N", ylabel="conjugate-gradient products", title="iterations to 1e-10")
     ax3.set(xlabel="contacts N", ylabel=f"peak memory (GB, {rows[0]['memory']})", title="memory")
+    sizes = sorted({r["n"] for r in rows})
     for ax in (ax1, ax2, ax3):
+        ax.set_xscale("log")
+        ax.set_xticks(sizes, [f"{n:,}" for n in sizes], minor=False)
+        ax.set_xticks([], minor=True)
         ax.grid(alpha=0.3, which="both")
         ax.legend(fontsize=8)
     fig.suptitle(f"GPISP scaling on {result['environment']['device']} (jax {result['environment']['jax_version']})")

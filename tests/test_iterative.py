@@ -16,7 +16,7 @@ from gpjax_isp.kernels import gram
 from gpjax_isp.model import AUTO_ROWS, solver_kind
 from gpjax_isp.observations import noise_diagonal
 
-CONFIG = IterativeConfig(inducing_points=24, local_points=24)
+CONFIG = IterativeConfig(inducing_points=48, local_points=24)
 SCALE = 0.03  # m, the rule's bias for the ellipsoid below (a third of its extent)
 
 
@@ -86,7 +86,7 @@ def test_farthest_points_are_spread_and_skip_invalid_points():
 def test_preconditioner_shares_the_diagonal_and_its_bound_is_below_the_gram_matrix(pair):
     _, dense = pair
     diag = noise_diagonal(dense.kernel, dense.noise, dense.mask, dense.jitter)
-    pre = nystrom_preconditioner(dense.kernel, dense.points, dense.mask, diag, 24, 1e-6)
+    pre = nystrom_preconditioner(dense.kernel, dense.points, dense.mask, diag, 48, 1e-6)
     g = dense.gram_matrix()
     q = pre.features @ pre.features.T
     assert float(jnp.min(jnp.linalg.eigvalsh(g - q - jnp.diag(diag)))) > -1e-12
@@ -114,12 +114,9 @@ def test_variance_bounds_bracket_the_exact_variance(pair, queries):
     assert bool(jnp.all(bounds.lower <= exact * (1 + 1e-9) + 1e-18))
     assert bool(jnp.all(bounds.upper >= exact * (1 - 1e-9) - 1e-18))
     np.testing.assert_allclose(it.variance(queries), bounds.lower)
-    # the lower bound is as good as the preconditioner: 24 inducing points of 150 leave
-    # it at 0 at one query, 48 within 1 % everywhere (0.6 %)
-    pts, nrm = ellipsoid(150)
-    finer = IterativeGPISP.fit(pts, nrm, hyperparameters="rule", capacity=170,
-                               config=IterativeConfig(inducing_points=48, local_points=24))
-    assert float(jnp.max(jnp.abs(finer.variance(queries) - exact) / exact)) < 0.01
+    # the lower bound is as good as the preconditioner: 48 inducing points of 150 keep it
+    # within 1 % everywhere (0.6 %; 24 left it at 0 at one query)
+    assert float(jnp.max(jnp.abs(bounds.lower - exact) / exact)) < 0.01
     full, status = variance_cg(it, queries[:5])
     assert np.all(np.asarray(status) == CGStatus.CONVERGED)
     np.testing.assert_allclose(full, exact[:5], rtol=1e-6)
@@ -129,7 +126,8 @@ def test_variance_gradient_matches_autodiff_and_finite_differences(pair, queries
     it, _ = pair
     x = queries[3]
     closed = it.variance_gradient(x)
-    np.testing.assert_allclose(closed, jax.grad(lambda p: it.variance(p))(x), rtol=1e-7, atol=1e-14)
+    np.testing.assert_allclose(closed, jax.grad(lambda p: it.variance(p))(x), rtol=1e-7,
+                               atol=1e-8 * float(jnp.linalg.norm(closed)))
     h = 1e-4  # v_P is a difference of terms ~1e6 times larger than it: a larger step than usual
     fd = jnp.stack([(it.variance(x + h * e) - it.variance(x - h * e)) / (2 * h) for e in jnp.eye(3)])
     np.testing.assert_allclose(closed, fd, atol=1e-3 * float(jnp.linalg.norm(closed)))

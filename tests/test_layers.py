@@ -113,31 +113,45 @@ LIGHT = ["gpjax_isp", "gpjax_isp.kernels", "gpjax_isp.model", "gpjax_isp.posteri
          "gpjax_isp.io.contacts", "gpjax_isp.io.meshes", "gpjax_isp.plots", "gpjax_isp.optimisation.cli"]
 
 
-@pytest.mark.parametrize("module", LIGHT)
-def test_lower_layers_and_the_cli_never_load_mujoco(module):
+def test_lower_layers_and_the_cli_never_load_mujoco():
+    """One process imports the light modules in turn and reports after each what of
+    MuJoCo is loaded, so the first module that loads it is named."""
     out = run_python(f"""
         import importlib, sys
-        importlib.import_module({module!r})
-        print(sorted(m for m in sys.modules if m.split('.')[0] == 'mujoco'))
+        for name in {LIGHT!r}:
+            importlib.import_module(name)
+            print(name, sorted(m for m in sys.modules if m.split('.')[0] == 'mujoco'))
     """)
     assert out.returncode == 0, out.stderr
-    assert out.stdout.strip().splitlines()[-1] == "[]"
+    report = out.stdout.strip().splitlines()[-len(LIGHT):]
+    assert [line.split(" ", 1)[0] for line in report] == LIGHT
+    assert [line for line in report if not line.endswith(" []")] == []
 
 
-@pytest.mark.parametrize("command", [[], ["fit"], ["demo"], ["explore"], ["view"]])
-def test_help_loads_no_mujoco_and_prints_no_warp_line(command):
+HELP_COMMANDS = [[], ["fit"], ["demo"], ["explore"], ["view"]]
+
+
+def test_help_loads_no_mujoco_and_prints_no_warp_line():
+    """Every command's ``--help`` in one process (each output captured apart): usage
+    printed, and neither MuJoCo nor viser loaded, nor a warp line printed, by any."""
     out = run_python(f"""
-        import sys
+        import contextlib, io, sys
         from gpjax_isp.optimisation import cli
-        try:
-            cli.main({command + ['--help']!r})
-        except SystemExit:
-            pass
-        assert not any(m.split('.')[0] == 'mujoco' for m in sys.modules), 'mujoco loaded'
-        assert not any(m.split('.')[0] == 'viser' for m in sys.modules), 'viser loaded'
+        for command in {HELP_COMMANDS!r}:
+            text = io.StringIO()
+            with contextlib.redirect_stdout(text):
+                try:
+                    cli.main(command + ['--help'])
+                except SystemExit:
+                    pass
+            assert 'usage: gpisp' in text.getvalue(), command
+            assert 'warp' not in text.getvalue().lower(), command
+            assert not any(m.split('.')[0] == 'mujoco' for m in sys.modules), ('mujoco loaded', command)
+            assert not any(m.split('.')[0] == 'viser' for m in sys.modules), ('viser loaded', command)
+        print('helps ok')
     """)
     assert out.returncode == 0, out.stderr
-    assert "usage: gpisp" in out.stdout
+    assert out.stdout.strip().endswith("helps ok")
     assert "warp" not in (out.stdout + out.stderr).lower()
 
 

@@ -58,6 +58,9 @@ __all__ = ["CGResult", "CGStatus", "GPISP_TYPES", "IterativeConfig", "IterativeG
            "variance_cg"]
 
 DEFAULT_TOLERANCE = {jnp.dtype(jnp.float64): 1e-10, jnp.dtype(jnp.float32): 1e-5}
+MIN_INDUCING = 256
+MAX_INDUCING = 2048
+INDUCING_ELEMENTS = 2**28  # Phi holds at most this many numbers (2.1 GB in float64) unless m = 256
 
 
 @dataclasses.dataclass(frozen=True)
@@ -69,7 +72,8 @@ class IterativeConfig:
         float64, 1e-5 in float32.
       max_iterations: budget of Gram-matrix products per solve.
       inducing_points: m, points of the Nystrom preconditioner (m (d + 1) columns of Phi,
-        so ``R m (d + 1)`` numbers of memory).
+        so ``R m (d + 1)`` numbers of memory); None (the default): chosen on the host from
+        the data by :func:`inducing_count`, 256 under jit.
       local_points: observations in the local variance model of each query.
       chunk: query rows per kernel block of a product; None: at most
         :data:`gpjax_isp.posterior.CHUNK_ELEMENTS` pairs per block.
@@ -81,7 +85,7 @@ class IterativeConfig:
 
     tolerance: float | None = None
     max_iterations: int = 2000
-    inducing_points: int = 256
+    inducing_points: int | None = None
     local_points: int = 64
     chunk: int | None = None
     preconditioner_jitter: float = 1e-6
@@ -90,6 +94,8 @@ class IterativeConfig:
     def __post_init__(self):
         for name in ("max_iterations", "inducing_points", "local_points", "ml_subset"):
             v = getattr(self, name)
+            if v is None and name == "inducing_points":
+                continue
             if not isinstance(v, int) or isinstance(v, bool) or v < 1:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
         if self.chunk is not None and (not isinstance(self.chunk, int) or self.chunk < 1):
@@ -229,6 +235,10 @@ class IterativeGPISP:
                                  "give width and bias, or pass hyperparameters='rule'")
             fitted = subset_hyperparameters(inputs, config.ml_subset)
             inputs = fit_inputs(points, normals, hyperparameters="rule", **{**kwargs, **fitted})
+        if config.inducing_points is None:
+            m = MIN_INDUCING if inputs.traced else inducing_count(inputs.points[:int(inputs.count)], inputs.kernel.width,
+                                                                  inputs.mask.size)
+            config = dataclasses.replace(config, inducing_points=m)
         pre, res = _solve(inputs.kernel, inputs.bias, inputs.prior, inputs.points, inputs.mask, inputs.targets,
                           inputs.noise, inputs.jitter, jnp.zeros(inputs.mask.size, inputs.points.dtype), config)
         model = cls(kernel=inputs.kernel, bias=inputs.bias, prior=inputs.prior, points=inputs.points,
@@ -333,6 +343,21 @@ jax.tree_util.register_dataclass(
     data_fields=[f.name for f in dataclasses.fields(IterativeGPISP) if f.name != "config"])
 
 GPISP_TYPES = (GPISP, IterativeGPISP)  # the posterior models: ``isinstance(x, GPISP_TYPES)``
+
+
+def inducing_count(points, width, rows: int) -> int:
+    """The number of inducing points the preconditioner needs for observation points
+    (N, d) under a kernel of this width: the FPS spacing must stay below the width, so
+    twice the number of occupied cubes of edge ``width``, between :data:`MIN_INDUCING`
+    and :data:`MAX_INDUCING`, at most N and at most what keeps Phi (``rows`` x m (d + 1))
+    within :data:`INDUCING_ELEMENTS` numbers. Measured on a 10 cm ellipsoid (N = 2000):
+    with 256 inducing points a width of L/3 took 5 products, L/10 25-33 and L/20 did not
+    converge; with this count L/10 takes 8 (398 points) and L/20 10 (1358). Host function."""
+    pts = np.asarray(points, float)
+    w = float(width)
+    cells = len(np.unique(np.floor((pts - pts.min(0)) / w).astype(np.int64), axis=0)) if len(pts) else 0
+    budget = max(MIN_INDUCING, INDUCING_ELEMENTS // max(rows * pts.shape[1] + rows, 1))
+    return int(max(1, min(len(pts), MAX_INDUCING, budget, max(MIN_INDUCING, 2 * cells))))
 
 
 def _check_config(config) -> IterativeConfig:

@@ -11,7 +11,8 @@ import pytest
 from gpjax_isp import GPISP
 from gpjax_isp.conjugate_gradients import (CGStatus, apply_lower_bound, apply_preconditioner, conjugate_gradients,
                                            farthest_point_indices, gram_matvec, nystrom_preconditioner)
-from gpjax_isp.iterative import (GPISP_TYPES, IterativeConfig, IterativeGPISP, variance_bounds, variance_cg)
+from gpjax_isp.iterative import (GPISP_TYPES, MIN_INDUCING, IterativeConfig, IterativeGPISP, inducing_count,
+                                 variance_bounds, variance_cg)
 from gpjax_isp.kernels import gram
 from gpjax_isp.model import AUTO_ROWS, solver_kind
 from gpjax_isp.observations import noise_diagonal
@@ -213,6 +214,15 @@ def test_solver_choice_and_bad_settings():
     with pytest.raises(TypeError, match="dense factor"):
         from gpjax_isp.posterior import posterior_covariance
         posterior_covariance(model, pts[:2])
+
+
+def test_inducing_points_follow_the_width():
+    pts, nrm = ellipsoid(400)
+    assert inducing_count(pts, 0.03, 1600) == MIN_INDUCING  # a few dozen 3 cm cubes
+    assert MIN_INDUCING < inducing_count(np.concatenate([pts, pts + 0.2]), 0.004, 3200) <= 800
+    assert inducing_count(pts, 0.004, 1600) == 400  # at most N
+    small = IterativeGPISP.fit(pts, nrm, width=0.004, bias=0.03)  # a width of a 25th of the object
+    assert small.config.inducing_points == 400 and CGStatus(int(small.cg_status)) == CGStatus.CONVERGED
 
 
 @pytest.mark.slow

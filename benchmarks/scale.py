@@ -17,9 +17,11 @@ problem), each size runs in a fresh process (so its peak memory is its own) and 
   upper bound holds, with the time ratio iterative / dense.
 
 Usage:
-  python -m benchmarks.scale [--sizes 2048 5000 10000 20000] [--dense-max 4096] [--out PATH]
+  python -m benchmarks.scale [--sizes 2048 5000 10000 20000] [--dense-max 3072] [--out PATH]
 Writes ``benchmarks/results/scale_<cpu|gpu>.json`` (one row per shape and size, rewritten
-after each, and a resumed run skips rows it has) and a PNG beside it.
+after each, and a resumed run skips rows it has; a size whose process fails, e.g. killed
+for memory by the dense factor, is recorded with its return code and tried again by a
+resumed run) and a PNG beside it.
 """
 
 from __future__ import annotations
@@ -134,7 +136,7 @@ def plot(result: dict, path: Path) -> None:
 
     from gpjax_isp.plots import save_figure
 
-    rows = result["rows"]
+    rows = [r for r in result["rows"] if not r.get("failed")]
     fig, (ax1, ax2, ax3) = plt.subplots(1, 3, figsize=(14, 4.2))
     for shape, marker in zip(SHAPES, "os"):
         sub = sorted((r for r in rows if r["shape"] == shape), key=lambda r: r["n"])
@@ -166,7 +168,8 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--sizes", type=int, nargs="+", default=[2048, 5000, 10000, 20000])
     p.add_argument("--shapes", nargs="+", choices=SHAPES, default=list(SHAPES))
-    p.add_argument("--dense-max", type=int, default=4096, help="largest N the dense solver also runs")
+    p.add_argument("--dense-max", type=int, default=3072,
+                   help="largest N the dense solver also runs (on the CPU at most 3875: gpjax_isp.model.DENSE_CPU_MAX_ROWS)")
     p.add_argument("--inducing", type=int, default=256, help="inducing points of the preconditioner")
     p.add_argument("--mean-queries", type=int, default=100_000)
     p.add_argument("--variance-queries", type=int, default=2000)
@@ -184,7 +187,8 @@ def main(argv=None):
         plot(result, out.with_suffix(".png"))
         return
     result["environment"] = T.environment()
-    done = {(r["shape"], r["n"]) for r in result["rows"]}
+    done = {(r["shape"], r["n"]) for r in result["rows"] if not r.get("failed")}
+    result["rows"] = [r for r in result["rows"] if not r.get("failed")]  # a failed size is tried again
     keep = [f"--{k}={v}" for k, v in (("dense-max", args.dense_max), ("inducing", args.inducing),
                                       ("mean-queries", args.mean_queries),
                                       ("variance-queries", args.variance_queries), ("repeats", args.repeats))]
@@ -194,10 +198,12 @@ def main(argv=None):
                 continue
             proc = subprocess.run([sys.executable, "-m", "benchmarks.scale", "--one", shape, str(n), *keep],
                                   capture_output=True, text=True)
-            if proc.returncode != 0:
-                print(f"{shape} N={n} failed:\n{proc.stderr[-2000:]}", flush=True)
-                continue
-            row = json.loads(proc.stdout.strip().splitlines()[-1])
+            if proc.returncode != 0:  # recorded: e.g. -9 when the dense factor ran out of memory
+                print(f"{shape} N={n} failed ({proc.returncode}):\n{proc.stderr[-2000:]}", flush=True)
+                row = {"shape": shape, "n": n, "failed": True, "returncode": proc.returncode,
+                       "stderr_tail": proc.stderr[-500:], "dense_max": args.dense_max}
+            else:
+                row = json.loads(proc.stdout.strip().splitlines()[-1])
             result["rows"].append(row)
             T.write_json(out, result)
             print(json.dumps(row), flush=True)

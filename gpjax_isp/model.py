@@ -95,10 +95,11 @@ from gpjax_isp.observations import (HYPERPARAMETER_CHOICES, ML_MIN_POINTS, Hyper
                                     default_hyperparameters, fit_inputs, hyperparameter_source, noise_diagonal,
                                     noisy_gram, residual_rows)
 
-__all__ = ["AUTO_ROWS", "GPISP", "SOLVERS", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
+__all__ = ["AUTO_ROWS", "DENSE_CPU_MAX_ROWS", "GPISP", "SOLVERS", "check_dense_rows", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
            "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS", "check_solver", "solver_kind"]
 
 SOLVERS = ("dense", "iterative", "auto")
+DENSE_CPU_MAX_ROWS = 15500  # jaxlib 0.10.2's CPU Cholesky crashed the process (SIGSEGV) at 15800 rows
 AUTO_ROWS = 8192  # "auto" solves iteratively above this many observed rows (2048 3-D contacts with normals)
 _UNCHANGED = object()  # with_hyperparameters: prior not given (None means the constant bias)
 
@@ -168,6 +169,16 @@ def check_solver(solver) -> str:
     if not isinstance(solver, str) or solver not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
     return solver
+
+
+def check_dense_rows(rows: int) -> None:
+    """``ValueError`` on the CPU for a dense factor of more than :data:`DENSE_CPU_MAX_ROWS`
+    rows (capacity x (d + 1)): there jaxlib's Cholesky (float64, jax 0.10.2) killed the
+    process with a segmentation fault (15,500 rows ran, 15,800 and 16,448 crashed), so the
+    fit says so on the host instead."""
+    if rows > DENSE_CPU_MAX_ROWS and jax.default_backend() == "cpu":
+        raise ValueError(f"capacity: a dense factor of {rows} rows crashes the CPU Cholesky (above "
+                         f"{DENSE_CPU_MAX_ROWS} rows); use solver='iterative' or a smaller capacity")
 
 
 def solver_kind(solver: str, points, normals=None) -> str:
@@ -309,6 +320,7 @@ class GPISP:
 
             return IterativeGPISP.fit(points, normals, config=solver_config, **args)
         inputs = fit_inputs(points, normals, **args)
+        check_dense_rows(inputs.mask.size)
         chol, alpha, ok = _fit_arrays(inputs.kernel, inputs.bias, inputs.prior, inputs.points, inputs.mask,
                                       inputs.targets, inputs.noise, inputs.jitter)
         model = cls(
@@ -401,6 +413,7 @@ class GPISP:
         if normal_noise is not None:
             noise = noise.at[:, 1:].set(jnp.where(self.mask[:, 1:], nn, noise[:, 1:]))
         b = given(bias, self.bias)
+        check_dense_rows(self.mask.size)
         chol, alpha, ok = _fit_arrays(kernel, b, new_prior, self.points, self.mask, self.targets, noise,
                                       self.jitter)
         model = dataclasses.replace(self, kernel=kernel, bias=b, prior=new_prior, noise=noise, cholesky=chol,
@@ -434,6 +447,7 @@ class GPISP:
 
     def refit(self) -> "GPISP":
         """Refactorises from scratch (same arrays); useful to check incremental updates."""
+        check_dense_rows(self.mask.size)
         chol, alpha, ok = _fit_arrays(self.kernel, self.bias, self.prior, self.points, self.mask,
                                       self.targets, self.noise, self.jitter)
         return dataclasses.replace(self, cholesky=chol, alpha=alpha, ok=ok)

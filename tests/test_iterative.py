@@ -14,7 +14,7 @@ from gpjax_isp.conjugate_gradients import (CGStatus, apply_lower_bound, apply_pr
 from gpjax_isp.iterative import (GPISP_TYPES, MIN_INDUCING, IterativeConfig, IterativeGPISP, inducing_count,
                                  variance_bounds, variance_cg)
 from gpjax_isp.kernels import gram
-from gpjax_isp.model import AUTO_ROWS, solver_kind
+from gpjax_isp.model import AUTO_ROWS, DENSE_CPU_MAX_ROWS, solver_kind
 from gpjax_isp.observations import noise_diagonal
 
 CONFIG = IterativeConfig(inducing_points=48, local_points=24)
@@ -211,6 +211,9 @@ def test_solver_choice_and_bad_settings():
                                                                                      max_iterations=2))
     with pytest.raises(ValueError, match="points must have shape"):
         IterativeGPISP.fit(np.zeros((0, 3)), config=CONFIG)
+    if jax.default_backend() == "cpu":  # the dense factor that would crash the process is refused first
+        with pytest.raises(ValueError, match="crashes the CPU Cholesky"):
+            GPISP.fit(pts, nrm, solver="dense", hyperparameters="rule", capacity=DENSE_CPU_MAX_ROWS // 4 + 1)
     with pytest.raises(TypeError, match="dense factor"):
         from gpjax_isp.posterior import posterior_covariance
         posterior_covariance(model, pts[:2])

@@ -32,7 +32,8 @@ from gpjax_isp import posterior
 from gpjax_isp.kernels import SquaredExponential, cross_covariance_times, gram
 
 __all__ = ["CGResult", "CGStatus", "NystromPreconditioner", "apply_lower_bound", "apply_preconditioner",
-           "conjugate_gradients", "farthest_point_indices", "gram_matvec", "nystrom_preconditioner", "row_variances",
+           "conjugate_gradients", "farthest_point_indices", "gram_matvec", "nystrom_preconditioner",
+           "preconditioner_rows", "row_variances",
            "woodbury_factor", "woodbury_solve"]
 
 class CGStatus(enum.IntEnum):
@@ -104,7 +105,8 @@ def gram_matvec(kernel: SquaredExponential, points, mask, diagonal, v, chunk: in
     c, d = points.shape
     rows = mask.reshape(-1)
     w = jnp.where(rows, v, 0.0)
-    centre = jnp.mean(points, 0)
+    valid = jnp.any(mask, 1)[:, None]
+    centre = jnp.sum(jnp.where(valid, points, 0.0), 0) / jnp.maximum(jnp.sum(valid), 1)
     chunk = chunk or max(16, min(c, posterior.CHUNK_ELEMENTS // c))
     value, grad = posterior.map_chunks(lambda q: cross_covariance_times(kernel, q, points, w, centre), points, chunk)
     kv = jnp.concatenate([value[:, None], grad], 1).reshape(-1)
@@ -151,11 +153,19 @@ def nystrom_preconditioner(kernel, points, mask, noise, m: int, jitter: float) -
     k_uu = gram(kernel, u, u_mask)
     k_uu = k_uu + jnp.diag(jnp.where(u_mask.reshape(-1), jitter * jnp.diagonal(k_uu), 1.0))
     l_uu = jnp.linalg.cholesky(k_uu)
-    phi = jax.scipy.linalg.solve_triangular(l_uu, gram(kernel, points, mask, u, u_mask).T, lower=True).T
-    diagonal = noise + row_variances(kernel, mask) - jnp.sum(phi * phi, 1)
-    diagonal = jnp.maximum(diagonal, noise)  # rounding: K - Q is positive semi-definite
+    phi, diagonal = preconditioner_rows(kernel, u, u_mask, l_uu, points, mask, noise)
     return NystromPreconditioner(index, u_mask, phi, l_uu, noise, diagonal, woodbury_factor(phi, diagonal),
                                  woodbury_factor(phi, noise))
+
+
+def preconditioner_rows(kernel, inducing, inducing_mask, inducing_cholesky, points, mask, noise):
+    """Rows of Phi = K_Xu L_uu^-T ((b (d+1), m (d+1))) and of E = D + diag(K - Phi Phi^T)
+    ((b (d+1),)) for observation points (b, d) with their mask and D (b (d+1),): what
+    :func:`nystrom_preconditioner` builds for all points and an addition for new ones."""
+    k_xu = gram(kernel, points, mask, inducing, inducing_mask)
+    phi = jax.scipy.linalg.solve_triangular(inducing_cholesky, k_xu.T, lower=True).T
+    diagonal = noise + row_variances(kernel, mask) - jnp.sum(phi * phi, 1)
+    return phi, jnp.maximum(diagonal, noise)  # rounding: K - Q is positive semi-definite
 
 
 def row_variances(kernel, mask) -> jax.Array:

@@ -47,12 +47,13 @@ import numpy as np
 from gpjax_isp import posterior
 from gpjax_isp import validation as V
 from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditioner, apply_lower_bound,
-                                           apply_preconditioner, row_variances,
+                                           apply_preconditioner, preconditioner_rows,
                                            conjugate_gradients, farthest_point_indices, gram_matvec,
                                            nystrom_preconditioner)
-from gpjax_isp.kernels import SquaredExponential, cross_covariance, gram
+from gpjax_isp.kernels import SquaredExponential, cross_covariance
 from gpjax_isp.model import GPISP
-from gpjax_isp.observations import addition, fit_inputs, noise_diagonal, residual_rows
+from gpjax_isp.observations import (addition, fit_inputs, noise_diagonal, noisy_gram, observed_arrays,
+                                    residual_rows)
 
 __all__ = ["CGResult", "CGStatus", "GPISP_TYPES", "IterativeConfig", "IterativeGPISP", "VarianceBounds", "variance_bounds",
            "variance_cg"]
@@ -135,10 +136,8 @@ def _extend(model: "IterativeGPISP", new_points, new_mask, new_targets, new_nois
         points, mask = put(model.points, new_points), put(model.mask, new_mask)
         targets, noise = put(model.targets, new_targets), put(model.noise, new_noise)
         new_noise_diag = noise_diagonal(model.kernel, new_noise, new_mask, model.jitter)
-        k_nu = gram(model.kernel, new_points, new_mask, model.points[pre.inducing], pre.inducing_mask)
-        phi_new = jax.scipy.linalg.solve_triangular(pre.inducing_cholesky, k_nu.T, lower=True).T
-        new_diag = jnp.maximum(new_noise_diag + row_variances(model.kernel, new_mask) - jnp.sum(phi_new**2, 1),
-                               new_noise_diag)
+        phi_new, new_diag = preconditioner_rows(model.kernel, model.points[pre.inducing], pre.inducing_mask,
+                                                pre.inducing_cholesky, new_points, new_mask, new_noise_diag)
         features = jax.lax.dynamic_update_slice(pre.features, phi_new, (start * d1, zero))
         noise_d = jax.lax.dynamic_update_slice(pre.noise, new_noise_diag, (start * d1,))
         diag = jax.lax.dynamic_update_slice(pre.diagonal, new_diag, (start * d1,))
@@ -315,7 +314,7 @@ class IterativeGPISP:
 
     def observed(self):
         """The held observations on the host: points (N, d), normals (N, d) (NaN where none), values (N,)."""
-        return GPISP.observed(self)
+        return observed_arrays(self)
 
     def local_model(self, x) -> GPISP:
         """The exact (dense) GPISP of the ``config.local_points`` observations nearest
@@ -329,8 +328,7 @@ class IterativeGPISP:
         d2 = jnp.where(valid, jnp.sum((self.points - x) ** 2, 1), jnp.inf)
         _, index = jax.lax.top_k(-d2, k)
         pts, mask, targets, noise = self.points[index], self.mask[index], self.targets[index], self.noise[index]
-        diag = noise_diagonal(self.kernel, noise, mask, self.jitter)
-        chol = jnp.linalg.cholesky(gram(self.kernel, pts, mask) + jnp.diag(diag))
+        chol = jnp.linalg.cholesky(noisy_gram(self.kernel, pts, mask, noise, self.jitter))
         alpha = jax.scipy.linalg.cho_solve((chol, True), residual_rows(self.prior, self.bias, pts, targets, mask))
         return GPISP(kernel=self.kernel, bias=self.bias, prior=self.prior, points=pts, mask=mask, targets=targets,
                      noise=noise, cholesky=chol, alpha=alpha, count=jnp.sum(valid[index]).astype(jnp.int32),

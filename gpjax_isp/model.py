@@ -93,7 +93,7 @@ from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
 from gpjax_isp.observations import (HYPERPARAMETER_CHOICES, ML_MIN_POINTS, Hyperparameters, addition, check_prior,
                                     default_hyperparameters, fit_inputs, hyperparameter_source, noise_diagonal,
-                                    noisy_gram, residual_rows)
+                                    noisy_gram, observed_arrays, residual_rows)
 
 __all__ = ["AUTO_ROWS", "DENSE_CPU_MAX_ROWS", "GPISP", "SOLVERS", "check_dense_rows", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
            "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS", "check_solver", "solver_kind"]
@@ -111,6 +111,7 @@ def _solve(cholesky, rhs):
 
 @partial(jax.jit)
 def _factorise(kernel, points, mask, noise, jitter):
+    check_dense_rows(mask.size)  # a static shape: raised while tracing, before anything runs
     return jnp.linalg.cholesky(noisy_gram(kernel, points, mask, noise, jitter))
 
 
@@ -320,7 +321,6 @@ class GPISP:
 
             return IterativeGPISP.fit(points, normals, config=solver_config, **args)
         inputs = fit_inputs(points, normals, **args)
-        check_dense_rows(inputs.mask.size)
         chol, alpha, ok = _fit_arrays(inputs.kernel, inputs.bias, inputs.prior, inputs.points, inputs.mask,
                                       inputs.targets, inputs.noise, inputs.jitter)
         model = cls(
@@ -413,7 +413,6 @@ class GPISP:
         if normal_noise is not None:
             noise = noise.at[:, 1:].set(jnp.where(self.mask[:, 1:], nn, noise[:, 1:]))
         b = given(bias, self.bias)
-        check_dense_rows(self.mask.size)
         chol, alpha, ok = _fit_arrays(kernel, b, new_prior, self.points, self.mask, self.targets, noise,
                                       self.jitter)
         model = dataclasses.replace(self, kernel=kernel, bias=b, prior=new_prior, noise=noise, cholesky=chol,
@@ -447,7 +446,6 @@ class GPISP:
 
     def refit(self) -> "GPISP":
         """Refactorises from scratch (same arrays); useful to check incremental updates."""
-        check_dense_rows(self.mask.size)
         chol, alpha, ok = _fit_arrays(self.kernel, self.bias, self.prior, self.points, self.mask,
                                       self.targets, self.noise, self.jitter)
         return dataclasses.replace(self, cholesky=chol, alpha=alpha, ok=ok)
@@ -498,11 +496,6 @@ class GPISP:
 
     def observed(self):
         """The held observations as host NumPy arrays: points (N, d), normals (N, d) (NaN
-        rows where none), values (N,)."""
-        n = int(self.count)
-        pts = np.asarray(self.points[:n])
-        mask = np.asarray(self.mask[:n])
-        tg = np.asarray(self.targets[:n])
-        normals = np.where(mask[:, 1:], tg[:, 1:], np.nan)
-        return pts, normals, tg[:, 0]
+        rows where none), values (N,) (:func:`~gpjax_isp.observations.observed_arrays`)."""
+        return observed_arrays(self)
 

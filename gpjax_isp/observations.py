@@ -23,7 +23,7 @@ from gpjax_isp.kernels import SquaredExponential, gram
 __all__ = [
     "DEFAULT_EXTENT", "DEFAULT_JITTER", "addition", "DEFAULT_NORMAL_NOISE", "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS",
     "FitInputs", "Hyperparameters", "Observations", "check_capacity", "check_prior", "default_hyperparameters",
-    "fit_inputs", "hyperparameter_source", "noise_defaults", "noise_diagonal", "noisy_gram", "pack_observations",
+    "fit_inputs", "hyperparameter_source", "observed_arrays", "noise_defaults", "noise_diagonal", "noisy_gram", "pack_observations",
     "padded", "prior_mean_and_gradient", "residual_rows",
 ]
 
@@ -281,3 +281,13 @@ def addition(model, points, normals=None, values=None, point_noise=None, normal_
                          f"{model.capacity}; fit with a larger capacity")
     return pack_observations(pts, normals, values, point_noise, normal_noise, model.default_point_noise,
                              model.default_normal_noise, dtype)
+
+
+def observed_arrays(model):
+    """The observations a model (either solver's) holds, as host NumPy arrays: points
+    (N, d), normals (N, d) (NaN rows where none), values (N,)."""
+    n = int(model.count)
+    pts = np.asarray(model.points[:n])
+    mask = np.asarray(model.mask[:n])
+    targets = np.asarray(model.targets[:n])
+    return pts, np.where(mask[:, 1:], targets[:, 1:], np.nan), targets[:, 0]

@@ -130,7 +130,7 @@ def fit_from_args(args, points, normals, point_noise=None, normal_noise=None):
         points, normals, width=args.width, bias=args.bias, prior_variance=args.prior_variance,
         point_noise=point_noise if point_noise is not None else args.point_noise,
         normal_noise=normal_noise if normal_noise is not None else args.normal_noise,
-        hyperparameters=args.hyperparameters, solver=getattr(args, "solver", "auto"),
+        hyperparameters=args.hyperparameters, solver=args.solver,
     )
     return model, time.perf_counter() - start
 

@@ -100,7 +100,7 @@ __all__ = ["AUTO_ROWS", "DENSE_CPU_MAX_ROWS", "GPISP", "SOLVERS", "check_dense_r
 
 SOLVERS = ("dense", "iterative", "auto")
 DENSE_CPU_MAX_ROWS = 15500  # jaxlib 0.10.2's CPU Cholesky crashed the process (SIGSEGV) at 15800 rows
-AUTO_ROWS = 8192  # "auto" solves iteratively above this many observed rows (2048 3-D contacts with normals)
+AUTO_ROWS = 8192  # "auto" solves iteratively above this many rows, capacity x (d + 1) (2048 3-D points)
 _UNCHANGED = object()  # with_hyperparameters: prior not given (None means the constant bias)
 
 
@@ -182,12 +182,13 @@ def check_dense_rows(rows: int) -> None:
                          f"{DENSE_CPU_MAX_ROWS} rows); use solver='iterative' or a smaller capacity")
 
 
-def solver_kind(solver: str, points, normals=None) -> str:
-    """``"dense"`` or ``"iterative"``: the solver ``GPISP.fit`` uses for N points (N, d),
-    with ``"auto"`` iterative above :data:`AUTO_ROWS` observed rows (N (d + 1) with
-    normals, N without). The dense factor of 8192 rows holds 537 MB in float64 and takes
-    about 10 s on two CPU cores, 11 ms on an H100; its memory grows as the square and its
-    time as the cube of the rows."""
+def solver_kind(solver: str, points, capacity=None) -> str:
+    """``"dense"`` or ``"iterative"``: the solver ``GPISP.fit`` uses for points (N, d)
+    and a capacity (None: N), with ``"auto"`` iterative when the factor would have more
+    than :data:`AUTO_ROWS` rows, C (d + 1) (with normals or without: every point owns d + 1
+    rows). The dense factor of 8192 rows holds 537 MB in float64 and takes about 10 s on
+    two CPU cores, 11 ms on an H100; its memory grows as the square and its time as the
+    cube of the rows."""
     check_solver(solver)
     if solver != "auto":
         return solver
@@ -195,7 +196,8 @@ def solver_kind(solver: str, points, normals=None) -> str:
     if len(shape) != 2:  # fit's validation names the error
         return "dense"
     n, d = shape
-    rows = n * (d + 1) if normals is not None else n
+    c = capacity if isinstance(capacity, (int, np.integer)) and not isinstance(capacity, bool) else n
+    rows = max(c, n) * (d + 1)
     return "iterative" if rows > AUTO_ROWS else "dense"
 
 
@@ -304,7 +306,7 @@ class GPISP:
             extent rule for every value not given (module docstring, with the cost).
           solver: ``"dense"`` (Cholesky factor), ``"iterative"`` (matrix-free conjugate
             gradients, :class:`~gpjax_isp.iterative.IterativeGPISP`) or ``"auto"`` (the
-            default: iterative above :data:`AUTO_ROWS` observed rows).
+            default: iterative when the factor would exceed :data:`AUTO_ROWS` rows).
           solver_config: an :class:`~gpjax_isp.iterative.IterativeConfig` for the
             iterative solver (None: its defaults).
 
@@ -316,7 +318,7 @@ class GPISP:
         args = dict(values=values, width=width, prior_variance=prior_variance, bias=bias, prior=prior,
                     point_noise=point_noise, normal_noise=normal_noise, capacity=capacity, jitter=jitter,
                     hyperparameters=hyperparameters)
-        if solver_kind(solver, points, normals) == "iterative":
+        if solver_kind(solver, points, capacity) == "iterative":
             from gpjax_isp.iterative import IterativeGPISP  # the matrix-free solver builds on this module
 
             return IterativeGPISP.fit(points, normals, config=solver_config, **args)

@@ -550,8 +550,8 @@ def add_fit_flags(p: argparse.ArgumentParser) -> None:
     p.add_argument("--normal-noise", type=float, default=None, help="normal noise variance (default 0.01)")
     p.add_argument("--resolution", type=positive_int(2), default=64, help="grid points per axis for the surface (default 64)")
     p.add_argument("--solver", choices=("auto", "dense", "iterative"), default="auto",
-                   help="dense Cholesky or matrix-free conjugate gradients; auto: iterative above 8192 observed "
-                        "rows, about 2048 3-D contacts with normals (default auto)")
+                   help="dense Cholesky or matrix-free conjugate gradients; auto: iterative above 8192 rows, "
+                        "2048 3-D contacts (default auto)")
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -193,9 +193,10 @@ def test_float32_runs_without_nans_within_its_tolerance(pair, queries):
 
 def test_solver_choice_and_bad_settings():
     pts, nrm = ellipsoid(30)
-    assert solver_kind("auto", np.zeros((AUTO_ROWS // 4, 3)), np.zeros((AUTO_ROWS // 4, 3))) == "dense"
-    assert solver_kind("auto", np.zeros((AUTO_ROWS // 4 + 1, 3)), np.zeros((AUTO_ROWS // 4 + 1, 3))) == "iterative"
-    assert solver_kind("auto", np.zeros((AUTO_ROWS, 3))) == "dense"
+    assert solver_kind("auto", np.zeros((AUTO_ROWS // 4, 3))) == "dense"
+    assert solver_kind("auto", np.zeros((AUTO_ROWS // 4 + 1, 3))) == "iterative"  # the factor's rows, normals or not
+    assert solver_kind("auto", np.zeros((10, 3)), capacity=AUTO_ROWS // 4 + 1) == "iterative"  # room to add counts
+    assert solver_kind("dense", np.zeros((AUTO_ROWS, 3))) == "dense"
     model = GPISP.fit(pts, nrm, hyperparameters="rule", solver="iterative", solver_config=CONFIG)
     assert isinstance(model, IterativeGPISP)
     with pytest.raises(ValueError, match="solver must be one of"):

@@ -172,7 +172,7 @@ def model_summary(model, extra=None) -> dict:
         "normal_noise_default": float(model.default_normal_noise),
         "solver": solver_name(model),
     }
-    if hasattr(model, "cholesky"):
+    if solver_name(model) == "dense":
         summary["log_marginal_likelihood"] = float(log_marginal_likelihood(model))
     else:  # no factor, no determinant: the solve's record instead
         summary.update(cg_status=int(model.cg_status), cg_iterations=int(model.cg_iterations),

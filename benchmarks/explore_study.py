@@ -40,7 +40,7 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 import numpy as np  # noqa: E402
 
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure  # noqa: E402
-from gpjax_isp.io.models import load_model, save_model  # noqa: E402
+from gpjax_isp.model_files import load_model, save_model  # noqa: E402
 
 from gpjax_isp.sharding import process_share  # noqa: E402
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment  # noqa: E402

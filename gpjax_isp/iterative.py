@@ -52,8 +52,8 @@ from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditi
                                            nystrom_preconditioner)
 from gpjax_isp.kernels import SquaredExponential, cross_covariance
 from gpjax_isp.model import GPISP
-from gpjax_isp.observations import (addition, fit_inputs, noise_diagonal, noisy_gram, observed_arrays,
-                                    residual_rows)
+from gpjax_isp.observations import (addition, fit_inputs, model_repr, noise_diagonal, noisy_gram,
+                                    observed_arrays, residual_rows)
 
 __all__ = ["CGResult", "CGStatus", "GPISP_TYPES", "IterativeConfig", "IterativeGPISP", "VarianceBounds", "variance_bounds",
            "variance_cg"]
@@ -315,6 +315,9 @@ class IterativeGPISP:
     def observed(self):
         """The held observations on the host: points (N, d), normals (N, d) (NaN where none), values (N,)."""
         return observed_arrays(self)
+
+    def __repr__(self) -> str:
+        return model_repr(self)  # one line, not every array
 
     def local_model(self, x) -> GPISP:
         """The exact (dense) GPISP of the ``config.local_points`` observations nearest

@@ -93,7 +93,7 @@ from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
 from gpjax_isp.observations import (HYPERPARAMETER_CHOICES, ML_MIN_POINTS, Hyperparameters, addition, check_prior,
                                     default_hyperparameters, fit_inputs, hyperparameter_source, noise_diagonal,
-                                    noisy_gram, observed_arrays, residual_rows)
+                                    model_repr, noisy_gram, observed_arrays, residual_rows)
 
 __all__ = ["AUTO_ROWS", "DENSE_CPU_MAX_ROWS", "GPISP", "SOLVERS", "check_dense_rows", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
            "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS", "check_solver", "solver_kind"]
@@ -500,4 +500,23 @@ class GPISP:
         """The held observations as host NumPy arrays: points (N, d), normals (N, d) (NaN
         rows where none), values (N,) (:func:`~gpjax_isp.observations.observed_arrays`)."""
         return observed_arrays(self)
+
+    def __repr__(self) -> str:
+        return model_repr(self)  # one line, not every array
+
+    def save(self, path):
+        """Writes the model to ``path`` (``.npz``, atomically; its arrays bit for bit and a
+        ``meta`` JSON of the hyperparameters and library version); returns the path. See
+        :mod:`gpjax_isp.model_files`."""
+        from gpjax_isp.model_files import save_model  # that module imports this one
+
+        return save_model(path, self)
+
+    @staticmethod
+    def load(path) -> "GPISP":
+        """The model a :meth:`save` wrote to ``path`` (ValueError for a missing, unreadable
+        or foreign file)."""
+        from gpjax_isp.model_files import load_model
+
+        return load_model(path)
 

@@ -23,7 +23,7 @@ from gpjax_isp.kernels import SquaredExponential, gram
 __all__ = [
     "DEFAULT_EXTENT", "DEFAULT_JITTER", "addition", "DEFAULT_NORMAL_NOISE", "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS",
     "FitInputs", "Hyperparameters", "Observations", "check_capacity", "check_prior", "default_hyperparameters",
-    "fit_inputs", "hyperparameter_source", "observed_arrays", "noise_defaults", "noise_diagonal", "noisy_gram", "pack_observations",
+    "fit_inputs", "hyperparameter_source", "model_repr", "observed_arrays", "noise_defaults", "noise_diagonal", "noisy_gram", "pack_observations",
     "padded", "prior_mean_and_gradient", "residual_rows",
 ]
 
@@ -291,3 +291,24 @@ def observed_arrays(model):
     mask = np.asarray(model.mask[:n])
     targets = np.asarray(model.targets[:n])
     return pts, np.where(mask[:, 1:], targets[:, 1:], np.nan), targets[:, 0]
+
+
+def model_repr(model) -> str:
+    """A one-line summary of a model (either solver), e.g.
+    ``GPISP(d=3, points=40/64, width=0.03, prior_variance=0.0011, prior=constant -0.033, float64)``;
+    shapes only where the values are traced."""
+    name = type(model).__name__
+    d, capacity = model.points.shape[-1], model.points.shape[-2]
+    dtype = jnp.dtype(model.points.dtype).name
+    prior = "constant" if model.prior is None else type(model.prior).__name__
+    try:
+        batch = model.points.shape[:-2]
+        if batch:
+            return f"{name}(batch={batch}, d={d}, capacity={capacity}, prior={prior}, {dtype})"
+        if model.prior is None:
+            prior += f" {float(model.bias):.3g}"
+        ok = "" if bool(model.ok) else ", ok=False"
+        return (f"{name}(d={d}, points={int(model.count)}/{capacity}, width={float(model.kernel.width):.3g}, "
+                f"prior_variance={float(model.kernel.prior_variance):.3g}, prior={prior}, {dtype}{ok})")
+    except (TypeError, jax.errors.ConcretizationTypeError):  # inside jit: no values
+        return f"{name}(d={d}, capacity={capacity}, prior={prior}, {dtype}, traced)"

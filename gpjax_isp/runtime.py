@@ -18,6 +18,11 @@ The library never changes global JAX configuration on import; an entry point cal
   ``$XDG_CACHE_HOME/gpjax_isp`` (default ``~/.cache/gpjax_isp``). Python users call
   :func:`enable_compilation_cache` themselves.
 
+* ``MUJOCO_GL=egl`` unless MUJOCO_GL is already set, on Linux without a display
+  (no ``DISPLAY`` or ``WAYLAND_DISPLAY``) and before MuJoCo is imported: MuJoCo's
+  default there is GLFW, which needs a window, so off-screen pictures
+  (:mod:`gpjax_isp.robot.rendering`) would fail on a server.
+
 The flag only takes effect if it is set before JAX starts its backend, so call
 :func:`configure` before any array is made.
 """
@@ -27,10 +32,23 @@ from __future__ import annotations
 import os
 
 __all__ = ["CPU_XLA_FLAGS", "abstract_signature", "cache_directory", "configure", "cpu_xla_flags",
-           "enable_compilation_cache", "jaxlib_version", "quiet_mjx_import"]
+           "enable_compilation_cache", "headless_gl", "jaxlib_version", "package_version", "quiet_mjx_import"]
 
 CPU_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 FLAG_LAST_JAXLIB = (0, 10)  # newest jaxlib (major, minor) whose XLA accepts CPU_XLA_FLAGS
+
+
+def package_version() -> str:
+    """The installed gpjax-isp version ("unknown" when run from an uninstalled tree)."""
+    from importlib import metadata
+
+    try:
+        return metadata.version("gpjax-isp")
+    except metadata.PackageNotFoundError:
+        return "unknown"
+
+
+# ------------------------------------------------------------------ output folder
 
 
 def jaxlib_version() -> tuple[int, ...]:
@@ -85,11 +103,23 @@ def enable_compilation_cache(directory=None, *, min_compile_seconds: float = 1.0
     return folder
 
 
+def headless_gl() -> None:
+    """Sets ``MUJOCO_GL=egl`` where MuJoCo would otherwise try a window it cannot have
+    (module docstring); does nothing once MuJoCo is imported or MUJOCO_GL is set."""
+    import sys
+
+    if (sys.platform.startswith("linux") and "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ
+            and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")):
+        os.environ["MUJOCO_GL"] = "egl"
+
+
 def configure(*, x64: bool = True, cpu_flags: bool = True, compilation_cache: bool = True) -> None:
-    """Sets float64, the CPU XLA flag and the persistent compilation cache (module
-    docstring); idempotent. An unusable cache folder only prints a warning."""
+    """Sets float64, the CPU XLA flag, the persistent compilation cache and a headless
+    OpenGL backend for MuJoCo (module docstring); idempotent. An unusable cache folder
+    only prints a warning."""
     if cpu_flags and cpu_xla_flags():
         os.environ.setdefault("XLA_FLAGS", cpu_xla_flags())
+    headless_gl()
     import jax
 
     jax.config.update("jax_enable_x64", bool(x64))

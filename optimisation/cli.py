@@ -9,7 +9,10 @@
   scene. It writes ``metrics.csv`` (one row per grasp, appended as each grasp ends, so an
   interrupted run keeps what it did), ``belief_XX.ply`` meshes with variance colours,
   ``belief_XX.png`` pictures of the belief against the hidden object (thesis fig. 7.2),
-  ``metrics.png``, ``summary.json``, ``trajectories.npz`` (``planned_XX`` (T+1, n) and
+  ``grasp_XX.png`` (MuJoCo's picture of the robot at grasp XX's end posture, contacts as red
+  dots) and ``exploration.gif`` (every executed path; both need an off-screen OpenGL
+  context, see :mod:`gpjax_isp.robot.rendering`, and are skipped with a message where there
+  is none), ``metrics.png``, ``summary.json``, ``trajectories.npz`` (``planned_XX`` (T+1, n) and
   ``executed_XX`` (P, n) joint paths of grasp XX) and ``scene.xml`` (robot, table and the
   hidden object, with keyframe ``grasp_XX`` at each grasp's end posture, for MuJoCo's own
   viewer).
@@ -35,8 +38,8 @@ import time
 from typing import NamedTuple
 from pathlib import Path
 
-from gpjax_isp.io.files import atomic_path, save_figure, write_json, write_text
-from gpjax_isp.runtime import configure
+from gpjax_isp.io.files import atomic_path, write_json, write_text
+from gpjax_isp.runtime import configure, package_version
 
 __all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "cmd_view", "main", "output_folder",
            "positive_int"]
@@ -48,17 +51,6 @@ EXPLORE_CONTROLLERS = ("naive", "aware", "infogain")
 EXPLORE_OBJECTS = ("small", "lengthy", "big", "cup", "bottle", "l_block", "torus", "blob")
 
 
-def package_version() -> str:
-    """The installed gpjax-isp version ("unknown" when run from an uninstalled tree)."""
-    from importlib import metadata
-
-    try:
-        return metadata.version("gpjax-isp")
-    except metadata.PackageNotFoundError:
-        return "unknown"
-
-
-# ------------------------------------------------------------------ output folder
 def check_out(path) -> Path:
     """The ``--out`` folder, checked before any work: not a file, not below a file, and
     its nearest existing folder writable.
@@ -302,73 +294,6 @@ def cmd_demo(args) -> int:
 
 
 # --------------------------------------------------------------------- explore
-def plot_metrics(records, path: Path) -> None:
-    """eps, omega and omega' against the grasp count, each defined on its axis."""
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
-    g = [r.grasp for r in records]
-    fig = Figure(figsize=(12, 3.8))
-    panels = (("eps", "eps = 1 - (Vc - Vo) / Vt", "shape error eps: (missed + extra volume)\n"
-               "over the true volume; 0 = exact"),
-              ("omega", "omega (m²)", "omega: mean posterior variance\non the true surface"),
-              ("omega_prime", "omega' (m²)", "omega': mean posterior variance\non the belief's own surface"))
-    for ax, (key, ylabel, title) in zip(fig.subplots(1, 3), panels):
-        ax.plot(g, [getattr(r, key) for r in records], "o-")
-        ax.set_xlabel("grasps")
-        ax.xaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.set_ylabel(ylabel)
-        ax.set_title(title, fontsize=10)
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"explorative grasp sequence ({records[0].controller} controller)")
-    fig.tight_layout()
-    save_figure(fig, path, dpi=110)
-
-
-def plot_belief(model, bounds, truth_points, path: Path, title: str, resolution: int) -> None:
-    """The belief's zero level set coloured by its posterior standard deviation (mm, a
-    perceptual colour map with a colour bar) against points of the hidden object."""
-    import numpy as np
-    from matplotlib import cm, colors
-    from matplotlib.figure import Figure
-    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
-
-    from gpjax_isp.geometry.meshing import marching_cubes
-
-    fig = Figure(figsize=(7, 6))
-    ax = fig.add_subplot(projection="3d")
-    shown = [np.asarray(truth_points, float)]
-    try:
-        mesh = marching_cubes(model, bounds=bounds, resolution=resolution)
-        tri = mesh.vertices[mesh.faces]
-        shown.append(np.asarray(mesh.vertices, float))
-        std_mm = 1e3 * np.sqrt(np.maximum(mesh.variance[mesh.faces].mean(axis=1), 0.0))  # the mesh's own
-        norm = colors.Normalize(0.0, max(float(std_mm.max()), 1e-3))
-        ax.add_collection3d(Poly3DCollection(tri, facecolors=cm.viridis(norm(std_mm)), edgecolor="none",
-                                             alpha=0.85))
-        bar = fig.colorbar(cm.ScalarMappable(norm=norm, cmap="viridis"), ax=ax, shrink=0.6, pad=0.1)
-        bar.set_label("posterior std of the potential on the surface (mm)")
-    except ValueError:
-        pass  # no zero level set yet
-    ax.scatter(*truth_points.T, s=3, c="tab:red", alpha=0.5, label="hidden object (surface samples)")
-    pts, nrm, _ = model.observed()
-    touched = np.all(np.isfinite(nrm), axis=1)  # free-space values carry no normal
-    ax.scatter(*pts[touched].T, s=14, c="tab:blue", label="contacts")
-    if not touched.all():
-        ax.scatter(*pts[~touched].T, s=14, c="tab:gray", marker="x", label="free space")
-    shown = np.concatenate(shown + [pts])
-    view = np.clip(np.stack([shown.min(axis=0) - 0.01, shown.max(axis=0) + 0.01]), bounds[0], bounds[1])
-    for setter, lim in zip((ax.set_xlim, ax.set_ylim, ax.set_zlim), view.T):  # tight: 1 cm around what is drawn
-        setter(lim)
-    ax.set_xlabel("x (m)", labelpad=8)
-    ax.set_ylabel("y (m)", labelpad=8)
-    ax.set_zlabel("z (m)", labelpad=8)
-    ax.set_box_aspect(np.ptp(view, axis=0))
-    ax.set_title(title)
-    ax.legend(loc="upper left", fontsize=8)
-    save_figure(fig, path, dpi=100)
-
-
 RUN_SETTINGS = ("object", "controller", "grasps", "seed", "directions", "horizon", "sensor_noise", "refit_every",
                 "resolution", "first_contact_only")  # a resumed run must have them all equal
 
@@ -407,7 +332,7 @@ def resume_state(out: Path, settings: dict):
     """
     import json
 
-    from gpjax_isp.io.models import load_model
+    from gpjax_isp.model_files import load_model
     from gpjax_isp.optimisation.exploration.grasp_sequences import GraspRecord, ResumeState
 
     run_path, csv_path = out / "run.json", out / "metrics.csv"
@@ -436,10 +361,13 @@ def cmd_explore(args) -> int:
 
     from gpjax_isp.geometry.meshing import marching_cubes
     from gpjax_isp.io.meshes import export_mesh
-    from gpjax_isp.io.models import save_model
+    from gpjax_isp.model_files import save_model
     from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord, explore_sequences
+    from gpjax_isp.optimisation.exploration.pictures import (plot_belief, plot_metrics, render_exploration,
+                                                             render_grasp, truth_triangles)
     from gpjax_isp.optimisation.planning.planner import PlannerConfig, PlanStatus
-    from gpjax_isp.robot.environment import sample_environment, sample_object_surface
+    from gpjax_isp.robot.environment import sample_environment
+    from gpjax_isp.robot.rendering import RenderingUnavailable, fingertip_paths
     from gpjax_isp.robot.scene import build_scene
 
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
@@ -467,8 +395,9 @@ def cmd_explore(args) -> int:
         scene.spec.add_key(name=f"grasp_{name.rsplit('_', 1)[1]}", qpos=scene.qpos(paths[name][-1]).tolist())
     scene.spec.compile()
     write_text(out / "scene.xml", scene.to_xml())
-    truth_points = sample_object_surface(env, 600, args.seed + 7)[0]
     bounds = env.bounds(margin=0.08)
+    truth = truth_triangles(env, bounds, cells=min(args.resolution, 64))
+    rendering = {"skipped": None}  # the reason, once pictures failed
     if resume is None:
         write_json(run_path, settings)
         with csv_path.open("w", newline="") as f:
@@ -492,10 +421,20 @@ def cmd_explore(args) -> int:
             export_mesh(mesh, out / f"belief_{rec.grasp:02d}.ply")
         except ValueError:
             pass  # no zero level set yet
+        executed = paths.get(f"executed_{rec.grasp:02d}")
         if rec.grasp in PICTURE_GRASPS or rec.grasp == args.grasps:
-            plot_belief(model, bounds, truth_points, out / f"belief_{rec.grasp:02d}.png",
+            tips = None if executed is None else fingertip_paths(scene.model, scene.robot, executed)
+            plot_belief(model, bounds, truth, out / f"belief_{rec.grasp:02d}.png",
                         f"after {rec.grasp} grasp{'s' if rec.grasp != 1 else ''}: eps {rec.eps:.2f}",
-                        args.resolution)
+                        args.resolution, tips=tips)
+        if executed is not None and rendering["skipped"] is None:
+            pts, nrm, _ = model.observed()
+            try:
+                render_grasp(scene, env, executed[-1], pts[np.all(np.isfinite(nrm), axis=1)],
+                             out / f"grasp_{rec.grasp:02d}.png")
+            except RenderingUnavailable as err:
+                rendering["skipped"] = str(err)
+                print(f"explore: grasp pictures and exploration.gif skipped: {err}", file=sys.stderr)
 
     t0 = time.perf_counter()
     done = 0 if resume is None else resume[0].grasp
@@ -504,6 +443,13 @@ def cmd_explore(args) -> int:
             explore_sequences([env], config, seeds=[args.seed], on_grasp=on_grasp, progress=bar, resume=resume,
                               on_paths=on_paths)
     plot_metrics(records, out / "metrics.png")
+    executed_paths = [paths[k] for k in sorted(paths) if k.startswith("executed_")]
+    if executed_paths and rendering["skipped"] is None:
+        try:
+            render_exploration(scene, env, executed_paths, out / "exploration.gif")
+        except RenderingUnavailable as err:
+            rendering["skipped"] = str(err)
+            print(f"explore: exploration.gif skipped: {err}", file=sys.stderr)
     last = records[-1]
     summary = {
         "object": env.kind, "position": np.asarray(env.position).tolist(), "yaw": float(env.yaw),
@@ -516,6 +462,7 @@ def cmd_explore(args) -> int:
         "plan_statuses": {name: sum(PlanStatus.names(r.plan_status) == name for r in records[1:])
                           for name in PlanStatus.__members__},
         "wall_time_s": time.perf_counter() - t0,
+        "pictures_skipped": rendering["skipped"],  # why grasp_XX.png / exploration.gif are missing, or null
     }
     write_json(out / "summary.json", summary)
     print(f"explore: {args.grasps} grasps on a {env.kind} object, eps {last.eps:.3f}, "

@@ -9,8 +9,8 @@ executed trajectory; the table and the hidden object of ``scene.xml`` stay in vi
 For a ``gpisp fit`` (or ``demo``) folder it shows ``belief.ply`` with the same colours
 and ``contacts.csv`` if the folder has one.
 
-:func:`load_run` reads a folder into host NumPy arrays; :func:`robot_geometry` and
-:func:`fingertip_paths` pose the MuJoCo model; :func:`build_scene` adds everything to a
+:func:`load_run` reads a folder into host NumPy arrays; :func:`robot_geometry` and the
+functions of :mod:`gpjax_isp.robot.rendering` pose the MuJoCo model; :func:`build_scene` adds everything to a
 ``viser.ViserServer`` and :func:`serve` runs one until interrupted. viser is imported only
 by the functions that need it (``pip install 'gpjax-isp[view]'``).
 
@@ -28,8 +28,8 @@ from typing import NamedTuple
 
 import numpy as np
 
-__all__ = ["COLORMAP", "GeomMesh", "GraspView", "RunView", "VISER_HINT", "build_scene", "fingertip_paths",
-           "geom_meshes", "load_run", "posture_qpos", "require_viser", "robot_geom_ids", "robot_geometry",
+__all__ = ["COLORMAP", "GeomMesh", "GraspView", "RunView", "VISER_HINT", "build_scene",
+           "geom_meshes", "load_run", "require_viser", "robot_geom_ids", "robot_geometry",
            "serve", "std_colors"]
 
 COLORMAP = "viridis"
@@ -142,7 +142,7 @@ def read_belief_mesh(path: Path):
 def read_belief_contacts(path: Path):
     """(points (N, 3) m, normals (N, 3)) of the contacts a saved belief holds: its
     observations that carry a normal (free-space points carry none)."""
-    from gpjax_isp.io.models import load_model
+    from gpjax_isp.model_files import load_model
 
     points, normals, _ = load_model(path).observed()
     keep = np.all(np.isfinite(normals), axis=1)
@@ -359,56 +359,12 @@ def robot_geom_ids(mj_model) -> np.ndarray:
     return np.flatnonzero((body != 0) & ~np.isin(body, object_body_ids(mj_model)))
 
 
-def posed_data(mj_model, qpos):
-    import mujoco
-
-    qpos = np.asarray(qpos, float)
-    if qpos.shape != (mj_model.nq,):
-        raise ValueError(f"qpos must have shape ({mj_model.nq},), got {qpos.shape}")
-    data = mujoco.MjData(mj_model)
-    data.qpos[:] = qpos
-    mujoco.mj_forward(mj_model, data)
-    return data
-
-
 def robot_geometry(mj_model, qpos) -> list:
     """Every robot geom of ``mj_model`` at ``qpos`` ((nq,), MuJoCo order), as a list of
     :class:`GeomMesh` (name, vertices (V, 3) world m, faces (F, 3), rgba (4,))."""
+    from gpjax_isp.robot.rendering import posed_data
+
     return geom_meshes(mj_model, posed_data(mj_model, qpos), robot_geom_ids(mj_model))
-
-
-def posture_qpos(mj_model, robot, q, base=None) -> np.ndarray:
-    """(nq,) qpos of ``mj_model`` with the robot at configuration q ((n,), rad, the
-    optimisation variable of :mod:`gpjax_isp.robot.model`), the rest from ``base``
-    (default ``mj_model.qpos0``)."""
-    import mujoco
-
-    qpos = np.array(mj_model.qpos0 if base is None else base, float)
-    joints = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_JOINT, j) for j in robot.joint_names]
-    if min(joints) < 0:
-        raise ValueError("the scene model lacks robot joints "
-                         f"{[j for j, i in zip(robot.joint_names, joints) if i < 0]}")
-    qpos[mj_model.jnt_qposadr[joints]] = robot.coupling @ robot.check_q(q)
-    return qpos
-
-
-def fingertip_paths(mj_model, robot, path) -> np.ndarray:
-    """(3 (P - 1), 2, 3) line segments (m) of the three fingertip sites along a joint path
-    (P, n): finger 1's P - 1 segments, then finger 2's, then finger 3's."""
-    import mujoco
-
-    path = np.asarray(path, float)
-    if len(path) < 2:
-        return np.zeros((0, 2, 3))
-    names = [robot.site_names[i] for i in robot.tip_index]
-    sites = [mujoco.mj_name2id(mj_model, mujoco.mjtObj.mjOBJ_SITE, s) for s in names]
-    data = mujoco.MjData(mj_model)
-    tips = np.empty((len(path), len(sites), 3))
-    for k, q in enumerate(path):
-        data.qpos[:] = posture_qpos(mj_model, robot, q)
-        mujoco.mj_kinematics(mj_model, data)
-        tips[k] = data.site_xpos[sites]
-    return np.concatenate([np.stack([tips[:-1, s], tips[1:, s]], axis=1) for s in range(len(sites))])
 
 
 # ------------------------------------------------------------------------ viser
@@ -489,6 +445,8 @@ def add_grasp(server, handles: dict, run: RunView, grasp: GraspView, scene, visi
                 f"{root}/normals", segments, np.repeat(colors[has][:, None], 2, axis=1), thickness=2.0,
                 thickness_units="screen")
     if scene is not None and len(grasp.executed):
+        from gpjax_isp.robot.rendering import fingertip_paths, posture_qpos
+
         model, robot, base = scene
         if len(grasp.planned):
             add_robot(server, handles, f"{root}/planned",
@@ -541,7 +499,7 @@ def build_scene(server, run: RunView) -> dict:
     run's std range), ``contacts`` (points; this grasp's new ones red), ``normals``
     (segments of NORMAL_LENGTH m), ``planned/<geom>`` and ``executed/<geom>`` (every
     robot geom at the path's last posture), ``tips`` (the fingertip paths of
-    :func:`fingertip_paths`) and ``label``. GUI: ``gui/legend`` (markdown), ``gui/info``
+    :func:`~gpjax_isp.robot.rendering.fingertip_paths`) and ``label``. GUI: ``gui/legend`` (markdown), ``gui/info``
     (the shown grasp's metrics), ``gui/grasp`` (slider over the grasps' positions
     0 .. G - 1, only when G > 1; shows one grasp frame, hides the others) and the
     checkboxes ``gui/planned``, ``gui/executed`` and ``gui/object``.
@@ -553,6 +511,8 @@ def build_scene(server, run: RunView) -> dict:
     scene = load_scene(run)
     shown = len(run.grasps) - 1
     if scene is not None:
+        from gpjax_isp.robot.rendering import posed_data
+
         model, _, base = scene
         data = posed_data(model, base)
         world = np.flatnonzero(np.asarray(model.geom_bodyid) == 0)

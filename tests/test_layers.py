@@ -20,6 +20,7 @@ LAYERS = {
     "gpjax_isp": 1,                      # GP model: model, posterior, potentials, shapes, ...
     "gpjax_isp.geometry": 2,
     "gpjax_isp.io": 2,
+    "gpjax_isp.io.files": 1,             # the one write helper (stdlib only), also under the GP model's save
     "gpjax_isp.plots": 2,
     "gpjax_isp.robot": 3,
     "gpjax_isp.tasks": 4,

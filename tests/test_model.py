@@ -379,3 +379,15 @@ def test_with_prior_mean_keeps_the_factor_and_equals_a_refactorisation():
     np.testing.assert_allclose(jitted.alpha, fast.alpha, rtol=1e-9, atol=1e-10)  # jit fuses differently
     back = fast.with_prior_mean(None)
     np.testing.assert_allclose(back.alpha, model.alpha, rtol=1e-9, atol=1e-12)
+
+
+def test_repr_is_one_line_concrete_batched_or_traced():
+    pts, nrm = sphere_data(12, 3)
+    model = GPISP.fit(pts, nrm, capacity=16, width=0.3, bias=0.4, prior_variance=0.5)
+    text = repr(model)
+    assert text == "GPISP(d=3, points=12/16, width=0.3, prior_variance=0.5, prior=constant 0.4, float64)"
+    widths = jax.vmap(lambda w: model.with_hyperparameters(width=w))(jnp.array([0.2, 0.3]))
+    assert repr(widths) == "GPISP(batch=(2,), d=3, capacity=16, prior=constant, float64)"
+    seen = []
+    jax.jit(lambda m: seen.append(repr(m)) or m.mean(pts[:1]))(model)
+    assert seen == ["GPISP(d=3, capacity=16, prior=constant, float64, traced)"]

@@ -66,6 +66,7 @@ __all__ = [
     "occupancy",
     "mean_on_grid",
     "grid_values",
+    "level_set_triangles",
     "separable_sum",
     "similarity",
     "similarity_from_occupancy",
@@ -298,14 +299,22 @@ def level_set(values: np.ndarray, grid: Grid) -> Surface:
             return empty
         return Surface(np.concatenate(pts), np.concatenate(wts))
     if d == 3:
-        out = lewiner(vol)
-        if out is None:
-            return empty
-        verts, faces = out
-        tri = origin + (verts * grid.cell_size)[faces]  # (K, 3, 3)
+        tri = level_set_triangles(values, grid)
         area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
-        return Surface(tri.mean(axis=1), area)
+        return Surface(tri.mean(axis=1), area) if len(tri) else empty
     raise ValueError(f"level sets are implemented for d = 2 and 3, got d = {d}")
+
+
+def level_set_triangles(values: np.ndarray, grid: Grid) -> np.ndarray:
+    """(K, 3, 3) world triangles of the zero level set of cell-centre values (M,) on a 3-D
+    grid; (0, 3, 3) when nothing crosses zero."""
+    if grid.dim != 3:
+        raise ValueError(f"level_set_triangles needs a 3-D grid, got d = {grid.dim}")
+    out = lewiner(np.asarray(values).reshape(grid.shape))
+    if out is None:
+        return np.zeros((0, 3, 3))
+    verts, faces = out
+    return grid.bounds[0] + 0.5 * grid.cell_size + (verts * grid.cell_size)[faces]
 
 
 def surface_points(obj, bounds=None, resolution=None, *, count: int = 4096, seed=0,

@@ -15,7 +15,8 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["append_jsonl", "atomic_path", "read_jsonl", "save_figure", "write_bytes", "write_json", "write_text"]
+__all__ = ["append_jsonl", "atomic_path", "read_jsonl", "save_animation", "save_figure", "save_image", "write_bytes",
+           "write_json", "write_text"]
 
 
 def _umask() -> int:
@@ -88,3 +89,37 @@ def save_figure(fig, path, **savefig_kwargs) -> Path:
     with atomic_path(path) as tmp:
         fig.savefig(tmp, **savefig_kwargs)
     return path
+
+
+def _check_frames(frames, name: str):
+    import numpy as np
+
+    arr = np.asarray(frames)
+    if arr.dtype != np.uint8 or arr.ndim != 4 or arr.shape[-1] not in (3, 4) or len(arr) == 0:
+        raise ValueError(f"{name} must be uint8 of shape (N, H, W, 3 or 4) with N >= 1, got {arr.dtype} {arr.shape}")
+    return arr
+
+
+def save_image(path, image) -> Path:
+    """Writes a uint8 (H, W, 3 or 4) picture atomically (format from the suffix, e.g. PNG)."""
+    import imageio.v3 as iio
+
+    arr = _check_frames([image] if getattr(image, "ndim", 0) == 3 else image, "image")
+    if len(arr) != 1:
+        raise ValueError(f"image must be one (H, W, 3 or 4) picture, got {len(arr)}")
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, arr[0])
+    return Path(path)
+
+
+def save_animation(path, frames, fps: float = 10.0) -> Path:
+    """Writes uint8 frames (N, H, W, 3 or 4) as a looping animation atomically (GIF by the
+    suffix; imageio's Pillow plugin). Raises ValueError for bad frames or fps."""
+    import imageio.v3 as iio
+
+    arr = _check_frames(frames, "frames")
+    if not 0 < fps <= 100:
+        raise ValueError(f"fps must be in (0, 100], got {fps}")
+    with atomic_path(path) as tmp:
+        iio.imwrite(tmp, arr, duration=1000.0 / fps, loop=0)
+    return Path(path)

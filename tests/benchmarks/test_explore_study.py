@@ -86,7 +86,7 @@ def test_summary_recomputes_the_committed_study(study):
 
 def test_resume_point_needs_contiguous_records_and_the_saved_belief(study, tmp_path):
     from gpjax_isp import GPISP
-    from gpjax_isp.io.models import save_model
+    from gpjax_isp.model_files import save_model
 
     model = GPISP.fit(np.eye(3) * 0.05, np.eye(3), width=0.03, bias=0.04, capacity=8)
     recs = {g: {"grasp": g, "total_contacts": 1 + 2 * g} for g in range(3)}

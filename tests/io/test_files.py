@@ -39,3 +39,27 @@ def test_jsonl_appends_and_skips_a_torn_last_line(tmp_path):
         f.write('{"a": 3, "x"')               # a write cut by a kill
     records = read_jsonl(path)
     assert [r["a"] for r in records] == [1, 2] and records[0]["x"] == 0.5 and np.isnan(records[1]["x"])
+
+
+def test_images_and_animations_round_trip_and_bad_frames_write_nothing(tmp_path):
+    import imageio.v3 as iio
+
+    from gpjax_isp.io.files import save_animation, save_image
+
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (12, 16, 3), dtype=np.uint8)
+    np.testing.assert_array_equal(iio.imread(save_image(tmp_path / "a.png", image)), image)  # PNG: lossless
+    frames = np.stack([np.full((12, 16, 3), v, np.uint8) for v in (0, 128, 255)])
+    back = iio.imread(save_animation(tmp_path / "a.gif", frames, fps=5.0), index=None)
+    assert back.shape[:3] == (3, 12, 16)
+    np.testing.assert_allclose(back[..., :3].reshape(3, -1).mean(axis=1), [0, 128, 255], atol=2)
+    for bad, match in ((image.astype(float), "uint8"), (image[..., 0], "uint8 of shape")):
+        with pytest.raises(ValueError, match=match):
+            save_image(tmp_path / "b.png", bad)
+    with pytest.raises(ValueError, match="one"):
+        save_image(tmp_path / "b.png", frames)
+    with pytest.raises(ValueError, match="fps"):
+        save_animation(tmp_path / "b.gif", frames, fps=0.0)
+    with pytest.raises(ValueError, match="N >= 1"):
+        save_animation(tmp_path / "b.gif", frames[:0])
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.png"]

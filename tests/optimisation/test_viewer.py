@@ -51,7 +51,7 @@ def explore_dir(tmp_path_factory):
     """A synthetic ``gpisp explore`` folder: grasps 1 and 2, each with a belief mesh and
     robot paths around the home posture; grasp 2 also with a saved belief (3 contacts)."""
     from gpjax_isp import GPISP
-    from gpjax_isp.io.models import save_model
+    from gpjax_isp.model_files import save_model
     from gpjax_isp.robot.scene import Primitive, build_scene
 
     out = tmp_path_factory.mktemp("explore")

@@ -117,3 +117,18 @@ def test_ellipsoid_prior_follows_the_contacts_and_keeps_the_structure():
     np.testing.assert_allclose(np.asarray(belief.variance(inner)), np.asarray(plain.variance(inner)), rtol=1e-10)
     with pytest.raises(ValueError, match="prior"):
         BeliefConfig(prior="box")
+
+
+def test_truth_triangles_lie_on_the_hidden_object():
+    from gpjax_isp.optimisation.exploration.pictures import truth_triangles
+    from gpjax_isp.robot.environment import make_environment
+
+    env = make_environment("small", (0.6, 0.0, 0.0), 0.4)
+    bounds = env.bounds(margin=0.02)
+    tri = truth_triangles(env, bounds, cells=24)
+    cell = float(np.max(bounds[1] - bounds[0])) / 24
+    assert tri.shape[1:] == (3, 3) and len(tri) > 100
+    assert np.max(np.abs(env.signed_distance(tri.reshape(-1, 3)))) < cell
+    area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
+    assert tri.reshape(-1, 3).min(axis=0)[2] == pytest.approx(0.0, abs=cell) and area > 0
+    assert truth_triangles(env, bounds + np.array([1.0, 0.0, 0.0]), cells=8).shape == (0, 3, 3)  # nothing there

@@ -38,6 +38,17 @@ def test_gpisp_explore_short_run_writes_the_report(tmp_path):
     for name in ("metrics.png", "belief_00.png", "belief_01.png", "belief_02.png", "belief_02.ply",
                  "belief_02.npz", "run.json", "scene.xml"):
         assert (out / name).stat().st_size > 0, name
+    if summary["pictures_skipped"] is None:  # MuJoCo's pictures: one per grasp, the animation of both paths
+        import imageio.v3 as iio
+
+        for name in ("grasp_01.png", "grasp_02.png"):
+            image = iio.imread(out / name)
+            assert image.shape == (480, 640, 3) and image.std() > 5, name
+        frames = iio.imread(out / "exploration.gif", index=None)
+        assert 4 <= len(frames) <= 18 and frames.shape[1:3] == (300, 400)
+    else:  # no OpenGL here: the reason is on record and no picture was written
+        assert "OpenGL" in summary["pictures_skipped"]
+        assert not list(out.glob("grasp_*.png")) and not (out / "exploration.gif").exists()
     import mujoco
 
     scene = mujoco.MjModel.from_xml_path(str(out / "scene.xml"))  # MuJoCo loads it on its own

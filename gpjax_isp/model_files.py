@@ -5,16 +5,20 @@ exactly as if it had never stopped).
 The file holds ``format`` (:data:`FORMAT`), the GPISP's fields by name, the kernel's as
 ``kernel.<field>`` and, for a shape prior mean, its class as ``prior.class``
 (``module:Name``, only classes of the ``gpjax_isp`` package are loaded) and its fields
-as ``prior.<field>``. Nothing is pickled.
+as ``prior.<field>``. Nothing is pickled. ``meta`` is a JSON text for people and other
+tools: the library version that wrote the file, the dimension, capacity and point count,
+the hyperparameters (width, prior variance, constant prior mean or the prior's class,
+default noise variances) and whether the fit succeeded; :func:`read_meta` returns it.
 
-    save_model("belief.npz", model)
-    model = load_model("belief.npz")
+    model.save("belief.npz")            # or save_model("belief.npz", model)
+    model = GPISP.load("belief.npz")    # or load_model("belief.npz")
 """
 
 from __future__ import annotations
 
 import dataclasses
 import importlib
+import json
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -23,26 +27,29 @@ import numpy as np
 from gpjax_isp.io.files import atomic_path
 from gpjax_isp.kernels import SquaredExponential
 from gpjax_isp.model import GPISP
+from gpjax_isp.runtime import package_version
 
-__all__ = ["FORMAT", "load_model", "save_model"]
+__all__ = ["FORMAT", "load_model", "read_meta", "save_model"]
 
 FORMAT = 1
 _CLASS_KEY = "prior.class"
 
 
-def save_model(path, model: GPISP) -> Path:
-    """Writes ``model`` to ``path`` (``.npz``) atomically; returns the path.
+def _meta(model: GPISP) -> dict:
+    prior = None if model.prior is None else f"{type(model.prior).__module__}:{type(model.prior).__qualname__}"
+    return {
+        "format": FORMAT, "library": "gpjax-isp", "version": package_version(),
+        "dim": model.dim, "capacity": model.capacity, "points": int(model.count), "ok": bool(model.ok),
+        "dtype": str(model.points.dtype),
+        "hyperparameters": {"width": float(model.kernel.width), "prior_variance": float(model.kernel.prior_variance),
+                            "bias": float(model.bias), "prior": prior,
+                            "default_point_noise": float(model.default_point_noise),
+                            "default_normal_noise": float(model.default_normal_noise)},
+    }
 
-    Raises:
-        TypeError: if ``model`` is not a GPISP or its prior is not a dataclass.
-        ValueError: if the suffix is not ``.npz``.
-    """
-    path = Path(path)
-    if not isinstance(model, GPISP):
-        raise TypeError(f"model must be a GPISP, got {type(model).__name__}")
-    if path.suffix.lower() != ".npz":
-        raise ValueError(f"path must end in .npz, got {str(path)!r}")
-    arrays = {"format": np.asarray(FORMAT)}
+
+def _arrays(model: GPISP) -> dict:
+    arrays = {"format": np.asarray(FORMAT), "meta": np.asarray(json.dumps(_meta(model)))}
     for f in dataclasses.fields(model):
         value = getattr(model, f.name)
         if f.name == "kernel":
@@ -56,6 +63,25 @@ def save_model(path, model: GPISP) -> Path:
             arrays.update({f"prior.{k.name}": np.asarray(getattr(value, k.name)) for k in dataclasses.fields(value)})
         else:
             arrays[f.name] = np.asarray(value)
+    return arrays
+
+
+def save_model(path, model: GPISP) -> Path:
+    """Writes ``model`` to ``path`` (``.npz``) atomically; returns the path.
+
+    Raises:
+        TypeError: if ``model`` is not one GPISP (a batched one included) or its prior is
+            not a dataclass.
+        ValueError: if the suffix is not ``.npz``.
+    """
+    path = Path(path)
+    if not isinstance(model, GPISP):
+        raise TypeError(f"model must be a GPISP, got {type(model).__name__}")
+    if path.suffix.lower() != ".npz":
+        raise ValueError(f"path must end in .npz, got {str(path)!r}")
+    if model.points.ndim != 2:
+        raise TypeError(f"model must be one GPISP, got a batch of shape {model.points.shape[:-2]}")
+    arrays = _arrays(model)  # every check before the file is opened
     with atomic_path(path) as tmp:
         np.savez(tmp, **arrays)
     return path
@@ -68,12 +94,7 @@ def _prior_class(name: str):
     return getattr(importlib.import_module(module), qualname)
 
 
-def load_model(path) -> GPISP:
-    """Reads a model written by :func:`save_model`.
-
-    Raises:
-        ValueError: for a missing or unreadable file, another format, or missing fields.
-    """
+def _read(path) -> dict:
     path = Path(path)
     if not path.is_file():
         raise ValueError(f"model file {path} does not exist")
@@ -84,6 +105,28 @@ def load_model(path) -> GPISP:
         raise ValueError(f"{path}: not a readable model file ({type(err).__name__}: {err})") from None
     if int(data.get("format", -1)) != FORMAT:
         raise ValueError(f"{path}: model format {data.get('format')!r}, expected {FORMAT}")
+    return data
+
+
+def read_meta(path) -> dict:
+    """The ``meta`` JSON of a model file (module docstring), without building the model.
+
+    Raises:
+        ValueError: as :func:`load_model`, or for a file without ``meta``.
+    """
+    data = _read(path)
+    if "meta" not in data:
+        raise ValueError(f"{path}: the model file has no meta (written before it existed)")
+    return json.loads(str(data["meta"]))
+
+
+def load_model(path) -> GPISP:
+    """Reads a model written by :func:`save_model`.
+
+    Raises:
+        ValueError: for a missing or unreadable file, another format, or missing fields.
+    """
+    data = _read(path)
     fields = {}
     try:
         for f in dataclasses.fields(GPISP):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP
-from gpjax_isp.io.models import load_model, save_model
+from gpjax_isp.model_files import load_model, save_model
 from gpjax_isp.priors import Ellipsoid
 
 
@@ -60,3 +60,31 @@ def test_bad_model_files(tmp_path):
         save_model(tmp_path / "x.npz", {"points": 1})
     with pytest.raises(ValueError, match="npz"):
         save_model(tmp_path / "x.json", model)
+
+
+def test_methods_and_meta_say_what_the_file_holds(tmp_path):
+    import json
+
+    import jax
+    import jax.numpy as jnp
+
+    from gpjax_isp.model_files import read_meta
+    from gpjax_isp.runtime import package_version
+
+    model = GPISP.fit(np.eye(3) * 0.05, np.eye(3), width=0.03, bias=0.04, capacity=8)
+    path = model.save(tmp_path / "m.npz")
+    _same(model, GPISP.load(path))
+    meta = read_meta(path)
+    assert meta["version"] == package_version() and meta["format"] == 1
+    assert (meta["dim"], meta["capacity"], meta["points"], meta["ok"]) == (3, 8, 3, True)
+    hyper = meta["hyperparameters"]
+    assert hyper["width"] == pytest.approx(0.03) and hyper["bias"] == pytest.approx(0.04) and hyper["prior"] is None
+    assert hyper["prior_variance"] == pytest.approx(float(model.kernel.prior_variance))
+    with np.load(path) as f:  # plain JSON for other tools
+        assert json.loads(str(f["meta"])) == meta
+    batch = jax.vmap(lambda w: model.with_hyperparameters(width=w))(jnp.array([0.02, 0.03]))
+    with pytest.raises(TypeError, match="batch"):
+        batch.save(tmp_path / "b.npz")
+    with pytest.raises(ValueError, match="npz"):
+        model.save(tmp_path / "m.json")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["m.npz"]  # nothing half-written

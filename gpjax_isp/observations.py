@@ -11,6 +11,7 @@ matrix-free one (:mod:`gpjax_isp.iterative`) then condition on the same arrays.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -123,6 +124,7 @@ def check_capacity(capacity, n: int) -> int:
     return int(capacity)
 
 
+@partial(jax.jit, static_argnames=("capacity",))
 def padded(obs, capacity: int):
     """Observation arrays padded to ``capacity`` points: unused rows unobserved, noise 1."""
     n, d = obs.points.shape
@@ -155,41 +157,52 @@ class Observations(NamedTuple):
 
 
 def per_point(name, value, n, dtype):
+    """A checked noise: a scalar or (n,) array (broadcast by :func:`pack_observations`)."""
     arr = V.as_float_array(name, value, dtype, ndim=(0, 1))
     if arr.ndim == 1 and arr.shape[0] != n:
         raise ValueError(f"{name} must be a scalar or have shape ({n},), got {tuple(arr.shape)}")
     V.check_positive(name, arr, allow_zero=True)
-    return jnp.broadcast_to(arr, (n,))
+    return arr
+
+
+@jax.jit
+def _packed(pts, normals, values, point_noise, normal_noise):
+    """The rows of checked inputs (one compiled program: eagerly, each operation would
+    compile on its own); normals and values may be None."""
+    n, d = pts.shape
+    vals = jnp.zeros((n,), pts.dtype) if values is None else values
+    pn, nn = jnp.broadcast_to(point_noise, (n,)), jnp.broadcast_to(normal_noise, (n,))
+    if normals is None:
+        nrm = jnp.zeros((n, d), pts.dtype)
+        mask = jnp.concatenate([jnp.ones((n, 1), bool), jnp.zeros((n, d), bool)], axis=1)
+    else:
+        nrm = normals / jnp.linalg.norm(normals, axis=1)[:, None]
+        mask = jnp.ones((n, d + 1), bool)
+    targets = jnp.concatenate([vals[:, None], nrm], axis=1)
+    noise = jnp.concatenate([pn[:, None], jnp.broadcast_to(nn[:, None], (n, d))], axis=1)
+    return Observations(points=pts, mask=mask, targets=targets, noise=noise)
 
 
 def pack_observations(pts, normals, values, point_noise, normal_noise, pn_default, nn_default, dtype):
     """Validates and packs observations into (N, d+1) rows: value, then normal components."""
     n, d = pts.shape
-    if values is None:
-        vals = jnp.zeros((n,), dtype)
-    else:
+    vals = None
+    if values is not None:
         vals = V.as_float_array("values", values, dtype, ndim=1)
         if vals.shape[0] != n:
             raise ValueError(f"values must have shape ({n},), got {tuple(vals.shape)}")
     pn = per_point("point_noise", pn_default if point_noise is None else point_noise, n, dtype)
     nn = per_point("normal_noise", nn_default if normal_noise is None else normal_noise, n, dtype)
-    if normals is None:
-        nrm = jnp.zeros((n, d), dtype)
-        mask = jnp.concatenate([jnp.ones((n, 1), bool), jnp.zeros((n, d), bool)], axis=1)
-    else:
+    nrm = None
+    if normals is not None:
         nrm = V.as_float_array("normals", normals, dtype, ndim=2)
         if nrm.shape != (n, d):
             raise ValueError(f"normals must have shape {(n, d)} like points, got {tuple(nrm.shape)}")
-        length = jnp.linalg.norm(nrm, axis=1)
-        if not V.is_traced(length):
-            tiny = np.asarray(length) <= 1e-12
+        if not V.is_traced(nrm):
+            tiny = np.linalg.norm(np.asarray(nrm), axis=1) <= 1e-12
             if np.any(tiny):
                 raise ValueError(f"normals has a zero-length row at index {int(np.argmax(tiny))}")
-        nrm = nrm / length[:, None]
-        mask = jnp.ones((n, d + 1), bool)
-    targets = jnp.concatenate([vals[:, None], nrm], axis=1)
-    noise = jnp.concatenate([pn[:, None], jnp.broadcast_to(nn[:, None], (n, d))], axis=1)
-    return Observations(points=pts, mask=mask, targets=targets, noise=noise)
+    return _packed(pts, nrm, vals, pn, nn)
 
 
 class FitInputs(NamedTuple):

@@ -69,10 +69,10 @@ def _as_batch(model, x):
         raise TypeError(f"x must be an array of numbers, got {type(x).__name__}")
     if not V.is_traced(x) and np.asarray(x).dtype.kind not in "biuf":
         raise TypeError(f"x must hold real numbers, got dtype {np.asarray(x).dtype}")
-    x = jnp.asarray(x, model.dtype)
+    x = x if V.is_traced(x) else np.asarray(x)  # host reshapes compile nothing
     if x.ndim not in (1, 2) or x.shape[-1] != model.dim:
         raise ValueError(f"x must have shape ({model.dim},) or (M, {model.dim}), got {tuple(x.shape)}")
-    return x.ndim == 1, jnp.atleast_2d(x)
+    return x.ndim == 1, jnp.asarray(x.reshape(-1, model.dim), model.dtype)
 
 
 def map_chunks(fn, x, chunk):
@@ -87,12 +87,21 @@ def map_chunks(fn, x, chunk):
     return jax.tree_util.tree_map(lambda a: a.reshape((n_chunks * chunk,) + a.shape[2:])[:m], out)
 
 
+@partial(jax.jit, static_argnames=("fn", "chunk"))
+def _compiled_query(model, xb, fn, chunk):
+    return map_chunks(partial(fn, model), xb, chunk)
+
+
 def _query(model, x, fn, chunk):
+    """fn(model, x (M', d)) over the chunks of x, as one compiled program per model
+    structure, query count and fn (called eagerly, each jnp operation would compile on
+    its own); fn must be a module-level function so that it is the same static key."""
     single, xb = _as_batch(model, x)
     if xb.shape[0] == 0:  # empty results of the right shapes and dtypes
-        return jax.tree_util.tree_map(lambda a: a[:0], fn(model, jnp.zeros((1, model.dim), xb.dtype)))
+        return jax.tree_util.tree_map(lambda a: a[:0], _compiled_query(model, jnp.zeros((1, model.dim), xb.dtype),
+                                                                       fn, 1))
     chunk = min(_default_chunk(chunk, 1024, 8192), max(16, CHUNK_ELEMENTS // model.capacity))
-    out = map_chunks(partial(fn, model), xb, chunk)
+    out = _compiled_query(model, xb, fn, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
 
 
@@ -160,10 +169,18 @@ def _variance_chunk(model, x, with_gradient):
     return var, jnp.where((raw > 0)[:, None], -2.0 * grad_kx_beta, 0.0)
 
 
+def _prior_mean_chunk(model, x):
+    return _prior_terms(model, x, 0)[0]
+
+
+_VARIANCE_CHUNK = partial(_variance_chunk, with_gradient=False)  # module level: one static key each
+_VARIANCE_AND_GRADIENT_CHUNK = partial(_variance_chunk, with_gradient=True)
+
+
 # ------------------------------------------------------------------ public API
 def prior_mean(model, x, *, chunk: int | None = MEAN_CHUNK):
     """Prior mean m0(x): the bias or the shape prior; (d,) -> (), (M, d) -> (M,)."""
-    return _query(model, x, lambda mdl, xb: _prior_terms(mdl, xb, 0)[0], chunk)
+    return _query(model, x, _prior_mean_chunk, chunk)
 
 
 def mean_and_gradient(model, x, *, chunk: int | None = MEAN_CHUNK):
@@ -193,12 +210,12 @@ def variance(model, x, *, chunk: int = VARIANCE_CHUNK):
     difference of two nearly equal terms came out down to -2e-6 sp2 in float32 (about 1 %
     of 10^4 queries near the data), and a square root downstream would be NaN. Its
     gradient is 0 where the clamp acts, as autodiff of the clamp gives."""
-    return _query(model, x, partial(_variance_chunk, with_gradient=False), chunk)
+    return _query(model, x, _VARIANCE_CHUNK, chunk)
 
 
 def variance_and_gradient(model, x, *, chunk: int = VARIANCE_CHUNK):
     """(v(x), grad v(x)) with grad v = -2 (d k_x / dx)^T G^-1 k_x, closed form."""
-    return _query(model, x, partial(_variance_chunk, with_gradient=True), chunk)
+    return _query(model, x, _VARIANCE_AND_GRADIENT_CHUNK, chunk)
 
 
 def variance_gradient(model, x, *, chunk: int = VARIANCE_CHUNK):
@@ -226,25 +243,36 @@ def _dense_only(model, what):
                         f"(fit with solver='dense')")
 
 
+@partial(jax.jit, static_argnames=("single_fn",))
+def _compiled_autodiff(model, xb, single_fn):
+    return jax.vmap(lambda p: single_fn(model, p))(xb)
+
+
 def _autodiff(model, x, single_fn):
     single, xb = _as_batch(model, x)
-    out = jax.vmap(lambda p: single_fn(model, p))(xb)
+    out = _compiled_autodiff(model, xb, single_fn)
     return out[0] if single else out
+
+
+_MEAN_GRADIENT_AD = jax.grad(mean_single, argnums=1)  # module level: one static key each
+_MEAN_HESSIAN_AD = jax.hessian(mean_single, argnums=1)
+_VARIANCE_GRADIENT_AD = jax.grad(variance_single, argnums=1)
 
 
 def gradient_autodiff(model, x):
     """jax.grad of the posterior mean; same shapes as :func:`gradient`."""
-    return _autodiff(model, x, jax.grad(mean_single, argnums=1))
+    return _autodiff(model, x, _MEAN_GRADIENT_AD)
 
 
 def hessian_autodiff(model, x):
     """jax.hessian of the posterior mean; same shapes as :func:`hessian`."""
-    return _autodiff(model, x, jax.hessian(mean_single, argnums=1))
+    return _autodiff(model, x, _MEAN_HESSIAN_AD)
 
 
 def variance_gradient_autodiff(model, x):
     """jax.grad of the posterior variance; same shapes as :func:`variance_gradient`."""
-    return _autodiff(model, x, jax.grad(variance_single, argnums=1))
+    _dense_only(model, "variance_gradient_autodiff")
+    return _autodiff(model, x, _VARIANCE_GRADIENT_AD)
 
 
 def posterior_covariance(model, x):

@@ -32,7 +32,7 @@ def is_traced(*xs) -> bool:
 
 def float_dtype(*xs):
     """The floating dtype of the inputs: float32 only when every array input is float32."""
-    dtypes = [jnp.asarray(x).dtype for x in xs if x is not None and hasattr(x, "dtype")]
+    dtypes = [jax.dtypes.canonicalize_dtype(x.dtype) for x in xs if x is not None and hasattr(x, "dtype")]
     if dtypes and all(dt == jnp.float32 for dt in dtypes):
         return jnp.dtype(jnp.float32)
     return jnp.dtype(jnp.result_type(float))

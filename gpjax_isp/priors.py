@@ -52,6 +52,7 @@ its centre, -7 mm in the ring).
 from __future__ import annotations
 
 import dataclasses
+from functools import partial
 from typing import NamedTuple
 
 import jax
@@ -253,6 +254,7 @@ def contact_prior(model: GPISP, kind: str = "ellipsoid", amplitude=None) -> Elli
     return dataclasses.replace(prior, amplitude=amp)
 
 
+@partial(jax.jit, static_argnames=("name",))  # one program: eagerly, the prior fit's many small operations compile one by one
 def candidate_start(model: GPISP, name: str, width=None) -> GPISP:
     """The model with candidate ``name``'s prior and starting hyperparameters: the
     constant bias as held by the model; a shape prior with its slope amplitude and sp2

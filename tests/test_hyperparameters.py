@@ -43,7 +43,7 @@ def prior_sample_model(seed, d, n=100):
     return dataclasses.replace(model, targets=jnp.asarray(y)).refit()
 
 
-@pytest.mark.parametrize("d, seed", [(2, 0), (3, 1)])
+@pytest.mark.parametrize("d, seed", [pytest.param(2, 0, marks=pytest.mark.slow), (3, 1)])  # 2-D: 8 s
 def test_recovers_width_and_noise_of_gp_prior_samples(d, seed):
     """Documented tolerance (100 points, 300-400 rows; 6 seeds per dimension gave at most
     7 % on the width, 6 % and 22 % on the noise standard deviations, a factor 1.5 on
@@ -195,7 +195,8 @@ def test_batched_restarts_and_vmap_over_models_equal_the_loop():
     code = textwrap.dedent("""
         import os
         from gpjax_isp.runtime import cpu_xla_flags
-        os.environ["XLA_FLAGS"] = cpu_xla_flags("--xla_cpu_enable_concurrency_optimized_scheduler=false")
+        os.environ["XLA_FLAGS"] = cpu_xla_flags("--xla_cpu_enable_concurrency_optimized_scheduler=false",
+                                                "--xla_backend_optimization_level=0")  # as conftest
         import jax, jax.numpy as jnp, numpy as np
         jax.config.update("jax_enable_x64", True)
         from gpjax_isp import GPISP

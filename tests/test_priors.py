@@ -183,7 +183,8 @@ def centre_region(d, half):
 
 
 SOLIDS = [
-    ("square, 36 traced contacts", *traced_square(36), 0.045),
+    pytest.param("square, 36 traced contacts", *traced_square(36), 0.045,
+                 marks=pytest.mark.slow),  # the 2-D case of the same path as the 3-D box (12 s)
     pytest.param("square, 178 traced contacts", *traced_square(178), 0.045,
                  marks=pytest.mark.slow),  # the same path as 36; its own fitter compile (20 s)
     ("box, 200 surface samples", *box_surface(200, np.array([0.05, 0.04, 0.03])), np.array([0.05, 0.04, 0.03])),
@@ -275,6 +276,7 @@ def test_default_fit_names_bad_choices_and_refuses_jit():
     jax.jit(lambda: GPISP.fit(pts, nrm, hyperparameters="rule").mean(jnp.zeros(2)))()
 
 
+@pytest.mark.slow  # the float32 fit itself stays in the default run (test_hyperparameters); 14 s of compiles
 def test_default_fit_in_float32_stays_float32_and_close_to_float64():
     """optax's line search can step in float64 and the ellipsoid features were float64:
     a float32 model must fit without dtype errors and stay float32 (36 contacts: the

@@ -93,7 +93,8 @@ FOUR_DEVICES = """
 
 def run_on_four_cpu_devices(code: str, timeout: int = 300):
     env = dict(os.environ, JAX_PLATFORMS="cpu",
-               XLA_FLAGS=runtime.cpu_xla_flags("--xla_force_host_platform_device_count=4"))
+               XLA_FLAGS=runtime.cpu_xla_flags("--xla_force_host_platform_device_count=4",
+                                              "--xla_backend_optimization_level=0"))  # as conftest
     return subprocess.run([sys.executable, "-c", textwrap.dedent(code)], env=env, capture_output=True,
                           text=True, cwd=ROOT, timeout=timeout)
 

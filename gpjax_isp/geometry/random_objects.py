@@ -454,6 +454,7 @@ class SurfaceSample(NamedTuple):
     valid: jax.Array
 
 
+@partial(jax.jit, static_argnames=("n", "resolution", "candidates", "newton_steps", "tol"))
 def sample_surface(obj: RandomObject, key, n: int, *, resolution: int | None = None, candidates: int | None = None,
                    newton_steps: int = 4, tol: float = 1e-6, grid_values=None) -> SurfaceSample:
     """Draws ``n`` points approximately uniformly on the surface of ``obj``, with normals.

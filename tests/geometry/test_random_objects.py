@@ -156,6 +156,7 @@ def test_surface_samples_lie_on_the_level_set_with_outward_normals(objects):
     np.testing.assert_allclose(single.points, sample.points[3], atol=1e-12)
 
 
+@pytest.mark.slow  # a statistical check of the sampler (12 s); the level-set and normal checks stay
 def test_surface_samples_are_uniform_by_length(objects):
     """Share of samples left of x = 0 vs the share of contour length there."""
     obj = one(objects, 4)
@@ -168,6 +169,7 @@ def test_surface_samples_are_uniform_by_length(objects):
         assert by_samples == pytest.approx(by_length, abs=0.04)
 
 
+@pytest.mark.slow  # 9 s; the 2-D sampler checks stay in the default run
 def test_surface_sample_3d_smoke():
     obj = ro.random_object(jax.random.PRNGKey(11), 3, width=0.5, bias=0.4, prior_variance=0.04, n_features=128,
                            enclose_spacing=1.2)

@@ -116,7 +116,8 @@ def test_fk_matches_mujoco(robot, kin, configs):
 
 # The geometric method also checks a site subset in a new order, at no extra compile.
 @pytest.mark.parametrize("method, sites", [
-    ("jacfwd", None), ("geometric", ("tip3", "palm", "tip1", "precision", "tip2"))])
+    pytest.param("jacfwd", None, marks=pytest.mark.slow),  # the autodiff Jacobian: its own 19 s compile
+    ("geometric", ("tip3", "palm", "tip1", "precision", "tip2"))])
 def test_jacobian_matches_mujoco(robot, configs, method, sites):
     m, nv = robot.mj_model, robot.mj_model.nv
     a = robot.coupling  # d qpos / d q (hinges: nv == nq)

@@ -79,6 +79,7 @@ def test_grasps_sphere(robot, grasp, sphere, config):
     assert img.shape == (48, 64, 3) and img.dtype == np.uint8
 
 
+@pytest.mark.slow  # 11 s; test_grasps_sphere runs the same loop to a grasp in the default run
 def test_palm_reaches_sphere_and_cost_falls(robot, run, sphere, config):
     """Pre-grasp TVs only (y_h, y_p at the palm site): the palm lands on the surface."""
     w = dataclasses.replace(

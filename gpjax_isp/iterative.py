@@ -319,6 +319,20 @@ class IterativeGPISP:
     def __repr__(self) -> str:
         return model_repr(self)  # one line, not every array
 
+    def save(self, path):
+        """Writes the model to ``path`` (``.npz``, atomically, bit for bit; see
+        :mod:`gpjax_isp.model_files`); returns the path."""
+        from gpjax_isp.model_files import save_model  # that module imports this one
+
+        return save_model(path, self)
+
+    @staticmethod
+    def load(path):
+        """The model a :meth:`save` wrote to ``path`` (either solver's, as saved)."""
+        from gpjax_isp.model_files import load_model
+
+        return load_model(path)
+
     def local_model(self, x) -> GPISP:
         """The exact (dense) GPISP of the ``config.local_points`` observations nearest
         to one point x (d,), under this model's hyperparameters and prior; its variance

@@ -3,7 +3,7 @@
 * ``gpisp fit CONTACTS --out DIR``: fits a GPISP to a contact or point-cloud file (formats
   in the README; ``--voxel`` downsamples, ``--estimate-normals`` estimates normals,
   ``--solver`` picks the dense or the matrix-free solver) and writes the belief mesh (3-D)
-  or contour plot (2-D), a PNG and ``summary.json``;
+  or contour plot (2-D), a PNG, ``model.npz`` (``GPISP.load``) and ``summary.json``;
 * ``gpisp demo --out DIR``: the same on contacts drawn from an embedded default object;
 * ``gpisp explore --out DIR``: one explorative grasp sequence on the embedded default
   scene. It writes ``metrics.csv`` (one row per grasp, appended as each grasp ends, so an
@@ -258,7 +258,9 @@ def cmd_fit(args) -> int:
                                  cloud.noises.get("normal_noise"))
     with output_folder(args.out) as out:
         result = surface_outputs(model, out, args.resolution, "belief")
-        extra = {"source": str(args.contacts), "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
+        model.save(out / "model.npz")  # GPISP.load gives it back, either solver's
+        extra = {"model": "model.npz", "source": str(args.contacts),
+                 "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
                  "voxel_size": args.voxel, "points_read": cloud.read, "points_fitted": len(cloud.points),
                  "normals": cloud.normal_source}
         write_json(out / "summary.json", model_summary(model, {**extra, **result}))
@@ -283,7 +285,9 @@ def cmd_demo(args) -> int:
     with output_folder(args.out) as out:
         result = surface_outputs(model, out, args.resolution, "belief")
         sim = measures.similarity(model, truth, demo.default_bounds(), args.resolution)
-        extra = {"object": "finite cylinder r=4 cm, h=12 cm (embedded default)", "contacts": args.contacts,
+        model.save(out / "model.npz")
+        extra = {"model": "model.npz", "object": "finite cylinder r=4 cm, h=12 cm (embedded default)",
+                 "contacts": args.contacts,
                  "seed": args.seed, "hyperparameters": hyperparameter_source(args, model), "fit_s": fit_s,
                  "similarity": float(sim.similarity), "error_eps": float(sim.error), **result}
         write_json(out / "summary.json", model_summary(model, extra))

@@ -237,3 +237,22 @@ def test_ml_hyperparameters_come_from_a_subset():
                     nrm[np.unique(np.asarray(farthest_point_indices(jnp.asarray(pts), jnp.ones(300, bool), 60)))])
     np.testing.assert_allclose(float(it.width), float(sub.width), rtol=1e-6)
     assert type(it.prior) is type(sub.prior)
+
+
+def test_save_and_load_round_trip_bit_for_bit(pair, queries, tmp_path):
+    from gpjax_isp.model_files import read_meta
+
+    model, dense = pair
+    path = model.save(tmp_path / "cloud.npz")
+    loaded = IterativeGPISP.load(path)
+    assert type(loaded) is IterativeGPISP and loaded.config == model.config
+    leaves, tree = jax.tree_util.tree_flatten(model)
+    back, back_tree = jax.tree_util.tree_flatten(loaded)
+    assert tree == back_tree
+    for a, b in zip(leaves, back):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+        assert np.asarray(a).dtype == np.asarray(b).dtype
+    np.testing.assert_array_equal(loaded.mean(queries), model.mean(queries))
+    np.testing.assert_array_equal(loaded.variance(queries), model.variance(queries))
+    assert read_meta(path)["class"] == "IterativeGPISP" and read_meta(path)["points"] == 150
+    assert type(GPISP.load(dense.save(tmp_path / "dense.npz"))) is GPISP  # each file keeps its solver

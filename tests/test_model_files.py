@@ -56,6 +56,9 @@ def test_bad_model_files(tmp_path):
     np.savez(tmp_path / "evil.npz", **data, **{"prior.class": np.asarray("os:system")})
     with pytest.raises(ValueError, match="not a gpjax_isp class"):
         load_model(tmp_path / "evil.npz")
+    np.savez(tmp_path / "foreign.npz", **{**data, "model.class": np.asarray("SparseGP")})
+    with pytest.raises(ValueError, match="unknown model class 'SparseGP'"):
+        load_model(tmp_path / "foreign.npz")
     with pytest.raises(TypeError, match="model"):
         save_model(tmp_path / "x.npz", {"points": 1})
     with pytest.raises(ValueError, match="npz"):

@@ -20,6 +20,10 @@ def test_demo_writes_mesh_png_and_summary(tmp_path):
     assert summary["observations"] == 25 and summary["hyperparameters"] == "rule"
     assert 0.5 < summary["similarity"] <= 1.0
     assert summary["omega_prime"] > 0
+    from gpjax_isp import GPISP
+
+    loaded = GPISP.load(out / summary["model"])  # the fitted model itself
+    assert int(loaded.count) == 25 and float(loaded.width) == pytest.approx(summary["width"])
 
 
 def test_fit_3d_and_2d(tmp_path):
@@ -214,3 +218,6 @@ def test_fit_with_the_iterative_solver_records_the_solve(tmp_path, capsys):
     assert summary["solver"] == "iterative" and summary["cg_status"] == 0 and summary["cg_iterations"] >= 1
     assert summary["cg_relative_residual"] <= 1e-10 and "log_marginal_likelihood" not in summary
     assert summary["omega_prime"] >= 0 and (out / "belief.ply").stat().st_size > 0
+    from gpjax_isp.iterative import IterativeGPISP
+
+    assert type(IterativeGPISP.load(out / summary["model"])) is IterativeGPISP  # saved with its solver

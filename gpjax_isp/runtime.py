@@ -18,7 +18,8 @@ The library never changes global JAX configuration on import; an entry point cal
   ``$XDG_CACHE_HOME/gpjax_isp`` (default ``~/.cache/gpjax_isp``). Python users call
   :func:`enable_compilation_cache` themselves.
 
-* ``MUJOCO_GL=egl`` unless MUJOCO_GL is already set, on Linux without a display
+* ``MUJOCO_GL=egl`` (``osmesa`` where only libOSMesa is found; nothing where neither is)
+  unless MUJOCO_GL is already set, on Linux without a display
   (no ``DISPLAY`` or ``WAYLAND_DISPLAY``) and before MuJoCo is imported: MuJoCo's
   default there is GLFW, which needs a window, so off-screen pictures
   (:mod:`gpjax_isp.robot.rendering`) would fail on a server.
@@ -104,13 +105,19 @@ def enable_compilation_cache(directory=None, *, min_compile_seconds: float = 1.0
 
 
 def headless_gl() -> None:
-    """Sets ``MUJOCO_GL=egl`` where MuJoCo would otherwise try a window it cannot have
-    (module docstring); does nothing once MuJoCo is imported or MUJOCO_GL is set."""
+    """Sets ``MUJOCO_GL`` to ``egl`` (or ``osmesa`` where only libOSMesa is installed) where
+    MuJoCo would otherwise try a window it cannot have (module docstring); does nothing
+    once MuJoCo is imported, when MUJOCO_GL is set, or when neither library is found (so
+    importing MuJoCo never depends on a GL library)."""
+    import ctypes.util
     import sys
 
     if (sys.platform.startswith("linux") and "mujoco" not in sys.modules and "MUJOCO_GL" not in os.environ
             and not os.environ.get("DISPLAY") and not os.environ.get("WAYLAND_DISPLAY")):
-        os.environ["MUJOCO_GL"] = "egl"
+        for backend, library in (("egl", "EGL"), ("osmesa", "OSMesa")):
+            if ctypes.util.find_library(library):
+                os.environ["MUJOCO_GL"] = backend
+                return
 
 
 def configure(*, x64: bool = True, cpu_flags: bool = True, compilation_cache: bool = True) -> None:

@@ -96,4 +96,12 @@ def test_headless_gl_sets_egl_only_without_a_display(monkeypatch):
     assert "MUJOCO_GL" not in __import__("os").environ
     monkeypatch.delenv("DISPLAY")
     headless_gl()
-    assert __import__("os").environ["MUJOCO_GL"] == ("egl" if sys.platform.startswith("linux") else None)
+    import ctypes.util
+
+    found = [b for b, lib in (("egl", "EGL"), ("osmesa", "OSMesa")) if ctypes.util.find_library(lib)]
+    expected = found[0] if found and sys.platform.startswith("linux") else None
+    assert __import__("os").environ.get("MUJOCO_GL") == expected  # never a backend whose library is missing
+    monkeypatch.delenv("MUJOCO_GL", raising=False)
+    monkeypatch.setattr(ctypes.util, "find_library", lambda name: None)
+    headless_gl()
+    assert "MUJOCO_GL" not in __import__("os").environ

@@ -46,3 +46,14 @@ def row_covariance(a, ca, b, cb, width, sp2):
     if cb < 0:
         return -r[ca] / width**2 * k
     return ((ca == cb) / width**2 - r[ca] * r[cb] / width**4) * k
+
+
+def assert_same_pytree(a, b) -> None:
+    """The two pytrees have one structure (static fields included) and bit-equal leaves
+    of equal dtypes."""
+    la, ta = jax.tree_util.tree_flatten(a)
+    lb, tb = jax.tree_util.tree_flatten(b)
+    assert ta == tb
+    for x, y in zip(la, lb):
+        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+        assert np.asarray(x).dtype == np.asarray(y).dtype

@@ -241,17 +241,13 @@ def test_ml_hyperparameters_come_from_a_subset():
 
 def test_save_and_load_round_trip_bit_for_bit(pair, queries, tmp_path):
     from gpjax_isp.model_files import read_meta
+    from tests.reference import assert_same_pytree
 
     model, dense = pair
     path = model.save(tmp_path / "cloud.npz")
     loaded = IterativeGPISP.load(path)
     assert type(loaded) is IterativeGPISP and loaded.config == model.config
-    leaves, tree = jax.tree_util.tree_flatten(model)
-    back, back_tree = jax.tree_util.tree_flatten(loaded)
-    assert tree == back_tree
-    for a, b in zip(leaves, back):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
-        assert np.asarray(a).dtype == np.asarray(b).dtype
+    assert_same_pytree(model, loaded)
     np.testing.assert_array_equal(loaded.mean(queries), model.mean(queries))
     np.testing.assert_array_equal(loaded.variance(queries), model.variance(queries))
     assert read_meta(path)["class"] == "IterativeGPISP" and read_meta(path)["points"] == 150

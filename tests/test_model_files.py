@@ -7,17 +7,7 @@ import pytest
 from gpjax_isp import GPISP
 from gpjax_isp.model_files import load_model, save_model
 from gpjax_isp.priors import Ellipsoid
-
-
-def _same(a, b):
-    import jax
-
-    la, ta = jax.tree_util.tree_flatten(a)
-    lb, tb = jax.tree_util.tree_flatten(b)
-    assert ta == tb
-    for x, y in zip(la, lb):
-        np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
-        assert np.asarray(x).dtype == np.asarray(y).dtype
+from tests.reference import assert_same_pytree
 
 
 def test_roundtrip_bit_for_bit(tmp_path):
@@ -30,7 +20,7 @@ def test_roundtrip_bit_for_bit(tmp_path):
                   GPISP.fit(pts, u, width=0.03, bias=0.04, prior=prior, capacity=16)):
         path = save_model(tmp_path / "m.npz", model)
         loaded = load_model(path)
-        _same(model, loaded)
+        assert_same_pytree(model, loaded)
         x = rng.normal(scale=0.05, size=(7, 3))
         np.testing.assert_array_equal(model.variance(x), loaded.variance(x))
         grown = loaded.add(pts[:2] * 1.1, u[:2])               # and it keeps working
@@ -76,7 +66,7 @@ def test_methods_and_meta_say_what_the_file_holds(tmp_path):
 
     model = GPISP.fit(np.eye(3) * 0.05, np.eye(3), width=0.03, bias=0.04, capacity=8)
     path = model.save(tmp_path / "m.npz")
-    _same(model, GPISP.load(path))
+    assert_same_pytree(model, GPISP.load(path))
     meta = read_meta(path)
     assert meta["version"] == package_version() and meta["format"] == 1
     assert (meta["dim"], meta["capacity"], meta["points"], meta["ok"]) == (3, 8, 3, True)

@@ -52,8 +52,8 @@ from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditi
                                            nystrom_preconditioner)
 from gpjax_isp.kernels import SquaredExponential, cross_covariance
 from gpjax_isp.model import GPISP
-from gpjax_isp.observations import (addition, fit_inputs, model_repr, noise_diagonal, noisy_gram,
-                                    observed_arrays, residual_rows)
+from gpjax_isp.observations import (ModelMethods, addition, fit_inputs, noise_diagonal, noisy_gram,
+                                    residual_rows)
 
 __all__ = ["CGResult", "CGStatus", "GPISP_TYPES", "IterativeConfig", "IterativeGPISP", "VarianceBounds", "variance_bounds",
            "variance_cg"]
@@ -163,8 +163,8 @@ def extended_factor(cholesky, phi_new, diagonal_new) -> jax.Array:
     return jnp.linalg.cholesky(cholesky @ cholesky.T + (phi_new / diagonal_new[:, None]).T @ phi_new)
 
 
-@dataclasses.dataclass(frozen=True)
-class IterativeGPISP:
+@dataclasses.dataclass(frozen=True, repr=False)
+class IterativeGPISP(ModelMethods):
     """A GPISP solved without its Gram matrix (module docstring); the query API of
     :class:`~gpjax_isp.model.GPISP`.
 
@@ -311,27 +311,6 @@ class IterativeGPISP:
     def residuals(self) -> jax.Array:
         """y - m0 (R,) on the observed rows, 0 on unused rows."""
         return residual_rows(self.prior, self.bias, self.points, self.targets, self.mask)
-
-    def observed(self):
-        """The held observations on the host: points (N, d), normals (N, d) (NaN where none), values (N,)."""
-        return observed_arrays(self)
-
-    def __repr__(self) -> str:
-        return model_repr(self)  # one line, not every array
-
-    def save(self, path):
-        """Writes the model to ``path`` (``.npz``, atomically, bit for bit; see
-        :mod:`gpjax_isp.model_files`); returns the path."""
-        from gpjax_isp.model_files import save_model  # that module imports this one
-
-        return save_model(path, self)
-
-    @staticmethod
-    def load(path):
-        """The model a :meth:`save` wrote to ``path`` (either solver's, as saved)."""
-        from gpjax_isp.model_files import load_model
-
-        return load_model(path)
 
     def local_model(self, x) -> GPISP:
         """The exact (dense) GPISP of the ``config.local_points`` observations nearest

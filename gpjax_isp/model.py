@@ -93,7 +93,7 @@ from gpjax_isp.kernels import SquaredExponential, gram
 from gpjax_isp import validation as V
 from gpjax_isp.observations import (HYPERPARAMETER_CHOICES, ML_MIN_POINTS, Hyperparameters, addition, check_prior,
                                     default_hyperparameters, fit_inputs, hyperparameter_source, noise_diagonal,
-                                    model_repr, noisy_gram, observed_arrays, residual_rows)
+                                    ModelMethods, noisy_gram, residual_rows)
 
 __all__ = ["AUTO_ROWS", "DENSE_CPU_MAX_ROWS", "GPISP", "SOLVERS", "check_dense_rows", "default_hyperparameters", "hyperparameter_source", "Hyperparameters",
            "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS", "check_solver", "solver_kind"]
@@ -202,8 +202,8 @@ def solver_kind(solver: str, points, capacity=None) -> str:
 
 
 @jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class GPISP:
+@dataclasses.dataclass(frozen=True, repr=False)
+class GPISP(ModelMethods):
     """Posterior of a GP implicit surface potential with a fixed capacity.
 
     Build with :meth:`GPISP.fit`, extend with :meth:`GPISP.add`. Every field is a
@@ -495,28 +495,3 @@ class GPISP:
     def max_variance(self) -> jax.Array:
         """Vmax = k(x, x) = sp2, the variance far from all data."""
         return self.kernel.prior_variance
-
-    def observed(self):
-        """The held observations as host NumPy arrays: points (N, d), normals (N, d) (NaN
-        rows where none), values (N,) (:func:`~gpjax_isp.observations.observed_arrays`)."""
-        return observed_arrays(self)
-
-    def __repr__(self) -> str:
-        return model_repr(self)  # one line, not every array
-
-    def save(self, path):
-        """Writes the model to ``path`` (``.npz``, atomically; its arrays bit for bit and a
-        ``meta`` JSON of the hyperparameters and library version); returns the path. See
-        :mod:`gpjax_isp.model_files`."""
-        from gpjax_isp.model_files import save_model  # that module imports this one
-
-        return save_model(path, self)
-
-    @staticmethod
-    def load(path) -> "GPISP":
-        """The model a :meth:`save` wrote to ``path`` (ValueError for a missing, unreadable
-        or foreign file)."""
-        from gpjax_isp.model_files import load_model
-
-        return load_model(path)
-

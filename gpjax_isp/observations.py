@@ -24,7 +24,7 @@ from gpjax_isp.kernels import SquaredExponential, gram
 __all__ = [
     "DEFAULT_EXTENT", "DEFAULT_JITTER", "addition", "DEFAULT_NORMAL_NOISE", "HYPERPARAMETER_CHOICES", "ML_MIN_POINTS",
     "FitInputs", "Hyperparameters", "Observations", "check_capacity", "check_prior", "default_hyperparameters",
-    "fit_inputs", "hyperparameter_source", "model_repr", "observed_arrays", "noise_defaults", "noise_diagonal", "noisy_gram", "pack_observations",
+    "ModelMethods", "fit_inputs", "hyperparameter_source", "model_repr", "observed_arrays", "noise_defaults", "noise_diagonal", "noisy_gram", "pack_observations",
     "padded", "prior_mean_and_gradient", "residual_rows",
 ]
 
@@ -325,3 +325,33 @@ def model_repr(model) -> str:
                 f"prior_variance={float(model.kernel.prior_variance):.3g}, prior={prior}, {dtype}{ok})")
     except (TypeError, jax.errors.ConcretizationTypeError):  # inside jit: no values
         return f"{name}(d={d}, capacity={capacity}, prior={prior}, {dtype}, traced)"
+
+
+class ModelMethods:
+    """What both solvers' models share besides their queries: the held observations, a
+    one-line repr, and saving and loading (:mod:`gpjax_isp.model_files`, which imports
+    the models, hence imported when called). Mixed into GPISP and IterativeGPISP, whose
+    dataclasses are declared with ``repr=False`` so that this repr is kept."""
+
+    def observed(self):
+        """The held observations as host NumPy arrays: points (N, d), normals (N, d) (NaN
+        rows where none), values (N,) (:func:`observed_arrays`)."""
+        return observed_arrays(self)
+
+    def __repr__(self) -> str:
+        return model_repr(self)
+
+    def save(self, path):
+        """Writes the model to ``path`` (``.npz``, atomically; its arrays bit for bit and a
+        ``meta`` JSON of the hyperparameters and library version); returns the path."""
+        from gpjax_isp.model_files import save_model
+
+        return save_model(path, self)
+
+    @staticmethod
+    def load(path):
+        """The model a ``save`` wrote to ``path``, of the solver it was saved with
+        (ValueError for a missing, unreadable or foreign file)."""
+        from gpjax_isp.model_files import load_model
+
+        return load_model(path)

@@ -97,9 +97,9 @@ def _query(model, x, fn, chunk):
     structure, query count and fn (called eagerly, each jnp operation would compile on
     its own); fn must be a module-level function so that it is the same static key."""
     single, xb = _as_batch(model, x)
-    if xb.shape[0] == 0:  # empty results of the right shapes and dtypes
-        return jax.tree_util.tree_map(lambda a: a[:0], _compiled_query(model, jnp.zeros((1, model.dim), xb.dtype),
-                                                                       fn, 1))
+    if xb.shape[0] == 0:  # empty results of the right shapes and dtypes, nothing compiled
+        shapes = jax.eval_shape(partial(fn, model), jax.ShapeDtypeStruct((1, model.dim), xb.dtype))
+        return jax.tree_util.tree_map(lambda a: jnp.zeros((0,) + a.shape[1:], a.dtype), shapes)
     chunk = min(_default_chunk(chunk, 1024, 8192), max(16, CHUNK_ELEMENTS // model.capacity))
     out = _compiled_query(model, xb, fn, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
@@ -271,7 +271,6 @@ def hessian_autodiff(model, x):
 
 def variance_gradient_autodiff(model, x):
     """jax.grad of the posterior variance; same shapes as :func:`variance_gradient`."""
-    _dense_only(model, "variance_gradient_autodiff")
     return _autodiff(model, x, _VARIANCE_GRADIENT_AD)
 
 

@@ -47,6 +47,7 @@ from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environmen
 from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, ExploreConfig,  # noqa: E402
                                                                  ResumeState, explore_sequences)
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
+from gpjax_isp.optimisation.exploration.belief import PRIORS  # noqa: E402
 
 STUDY_KINDS = KINDS + HELD_OUT_KINDS
 METRICS = ("eps", "omega", "chamfer", "f_score", "contacts", "fingers")
@@ -472,7 +473,7 @@ def main(argv=None):
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
-    p.add_argument("--prior", choices=("constant", "ellipsoid"), default="constant",
+    p.add_argument("--prior", choices=PRIORS, default="constant",
                    help="the beliefs' prior mean (BeliefConfig.prior; default constant)")
     p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON")
     p.add_argument("--processes", type=int, default=0,

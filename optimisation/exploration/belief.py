@@ -39,6 +39,9 @@ import functools
 import jax
 import jax.numpy as jnp
 
+import numpy as np
+
+from gpjax_isp.hull_prior import contact_hull
 from gpjax_isp.hyperparameters import FitConfig, FitStatus, fit_hyperparameters
 from gpjax_isp.model import GPISP, ML_MIN_POINTS
 from gpjax_isp.priors import contact_prior, contact_weights
@@ -49,7 +52,10 @@ from gpjax_isp.optimisation.checks import check_number
 
 __all__ = ["BeliefConfig", "PRIORS", "WIDTH_FIT"]
 
-PRIORS = ("constant", "ellipsoid")
+PRIORS = ("constant", "ellipsoid", "hull")
+
+HULL_FACES = 2  # faces per observation the hull prior holds (a 3-D hull of N points has at most 2N - 4)
+HULL_EDGE_FRACTION = 0.5  # the hull prior's edge radius, a fraction of the width
 
 WIDTH_FIT = FitConfig(fixed=("prior_variance", "bias", "point_noise", "normal_noise"), follow_width=())
 
@@ -83,7 +89,12 @@ class BeliefConfig:
             default: in a 16-pair CPU pilot (``benchmarks/results/explore_prior_pilot_cpu``)
             the naive controller's mean eps after 10 grasps was 1.97 with it against 0.75
             with the constant bias; an ellipsoid fitted to a few one-sided contacts grows
-            phantom volume (cup 10.8, torus 4.2).
+            phantom volume (cup 10.8, torus 4.2). Or 'hull': the convex hull of the
+            contacts (:func:`gpjax_isp.hull_prior.contact_hull`, recomputed after every
+            update, amplitude the bias, edge radius half the width, room for two faces
+            per observation): negative only inside the hull, which lies inside a convex
+            object, so it fills a touched solid without growing beyond the contacts;
+            the constant bias until the contacts span a hull.
     """
     width: float = 0.03
     bias: float = 0.04
@@ -135,6 +146,11 @@ class BeliefConfig:
         unchanged ('constant')."""
         if self.prior == "constant":
             return belief
+        if self.prior == "hull":
+            held = np.asarray(contact_weights(belief)) > 0
+            hull = contact_hull(np.asarray(belief.points)[held], HULL_FACES * belief.capacity, amplitude=self.bias,
+                                edge_radius=HULL_EDGE_FRACTION * self.width, dtype=belief.dtype)
+            return _with_prior(belief, hull)
         contacts = int(jnp.sum(contact_weights(belief)))
         return _with_contact_prior(belief, "ellipsoid" if contacts >= ML_MIN_POINTS else "sphere")
 
@@ -152,6 +168,11 @@ class BeliefConfig:
         """The simulated sensor on ``env`` with this config's noise, seeded."""
         return TactileWorld(env, robot=robot, point_noise_std=self.sensor_point_noise_std,
                             normal_noise_std=self.sensor_normal_noise_std, seed=seed)
+
+
+@jax.jit
+def _with_prior(belief: GPISP, prior) -> GPISP:
+    return belief.with_prior_mean(prior)
 
 
 @functools.partial(jax.jit, static_argnames="kind")

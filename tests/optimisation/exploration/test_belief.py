@@ -132,3 +132,35 @@ def test_truth_triangles_lie_on_the_hidden_object():
     area = 0.5 * np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1).sum()
     assert tri.reshape(-1, 3).min(axis=0)[2] == pytest.approx(0.0, abs=cell) and area > 0
     assert truth_triangles(env, bounds + np.array([1.0, 0.0, 0.0]), cells=8).shape == (0, 3, 3)  # nothing there
+
+
+def test_hull_prior_fills_the_touched_solid_and_keeps_the_structure():
+    """prior='hull': the constant bias until the contacts span a hull, then the hull of the
+    contacts (edge radius half the width); the pytree structure never changes, the
+    contacts stay on the zero level set, and the centre of a 16 cm cube touched on its top
+    and sides is inside (under the constant bias it is not: a shell)."""
+    import jax
+
+    from gpjax_isp.hull_prior import ContactHull
+
+    rng = np.random.default_rng(2)
+    a, centre = 0.16, np.array([0.6, 0.0, 0.08])
+    pts, nrm = [], []
+    for axis, sign in [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0)]:
+        p = rng.uniform(-a / 2, a / 2, size=(6, 3))
+        p[:, axis] = sign * a / 2
+        n = np.zeros((6, 3))
+        n[:, axis] = sign
+        pts.append(p + centre), nrm.append(n)
+    order = rng.permutation(30)
+    pts, nrm = np.concatenate(pts)[order], np.concatenate(nrm)[order]
+    cfg, flat = BeliefConfig(prior="hull"), BeliefConfig()
+    belief, plain = cfg.fit(pts[:1], nrm[:1], capacity=32), flat.fit(pts[:1], nrm[:1], capacity=32)
+    assert isinstance(belief.prior, ContactHull) and float(belief.prior.face_mask.sum()) == 0
+    np.testing.assert_allclose(np.asarray(belief.mean(pts[1:5])), np.asarray(plain.mean(pts[1:5])), rtol=1e-9)
+    structure = jax.tree_util.tree_structure(belief)
+    belief, plain = cfg.add_contacts(belief, pts[1:], nrm[1:]), flat.add_contacts(plain, pts[1:], nrm[1:])
+    assert jax.tree_util.tree_structure(belief) == structure
+    np.testing.assert_allclose(float(belief.prior.edge_radius), 0.5 * cfg.width)
+    assert np.max(np.abs(np.asarray(belief.mean(pts)))) < 3e-3
+    assert float(belief.mean(centre)) < 0 < float(plain.mean(centre))

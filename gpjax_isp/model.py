@@ -22,8 +22,8 @@ Hyperparameters of ``GPISP.fit`` (its ``hyperparameters`` argument):
 * ``"ml"`` (the default) fits them to the data when none of ``width``, ``bias`` and
   ``prior_variance`` is given: the model is first built with the extent rule below,
   then :func:`gpjax_isp.priors.fit_default` maximises the log marginal likelihood and,
-  for the constant bias, chooses between it and an ellipsoid prior fitted to the
-  contacts (details below). Below :data:`ML_MIN_POINTS` observation points the rule is
+  for the constant bias, chooses between it, an ellipsoid prior fitted to the
+  contacts and the contacts' convex hull (details below). Below :data:`ML_MIN_POINTS` observation points the rule is
   kept (a handful of contacts cannot tell the detail size). Explicit values skip the
   fit (missing ones come from the rule); a given ``prior`` keeps its shape and gets
   its width (and, with an ``amplitude`` field, sp2 and amplitude) fitted. Noises are
@@ -60,8 +60,9 @@ How the fit works:
   as sp2, the bias and the width shrink together), so with the constant bias only the
   width is fitted and sp2 and the bias keep the rule's proportions to it.
 * :func:`gpjax_isp.priors.fit_prior` chooses the prior mean by marginal likelihood
-  between the constant bias and an ellipsoid fitted to the contacts in closed form
-  (points and normals, no iteration). Why: with a constant positive bias the mean
+  between the constant bias, an ellipsoid fitted to the contacts in closed form
+  (points and normals, no iteration) and the contacts' convex hull
+  (:mod:`gpjax_isp.hull_prior`, for solids an ellipsoid cannot follow). Why: with a constant positive bias the mean
   returns to the bias wherever no observation is within a few widths, so deep inside
   a large solid it is positive again and the belief is a shell (a traced square
   comes out as a ring, more so with more contacts, whose fitted width shrinks). The

@@ -36,8 +36,14 @@ data is not a solid the contacts could support, one larger than twice the data
 is flat over it. Degenerate inputs (all normals alike, fewer than two contacts) fall
 back to a sphere of radius L / 2 behind the mean contact.
 
+**The hull** (``"hull"``, :mod:`gpjax_isp.hull_prior`): the convex hull of the
+contacts, negative only inside it, so on a convex object it never reaches beyond the
+object; where an ellipsoid cannot follow the contacts (a box touched along paths on
+its faces) it keeps the solid solid. Computed on the host.
+
 **Choosing the prior** (:func:`fit_prior`): each candidate (``"constant"``: today's
-bias; ``"sphere"``; ``"ellipsoid"``; default the first and the last) gets its
+bias; ``"sphere"``; ``"ellipsoid"``; ``"hull"``; default :data:`CHOICE_CANDIDATES`,
+the constant, the ellipsoid and the hull) gets its
 hyperparameters fitted by :func:`gpjax_isp.hyperparameters.fit_hyperparameters`
 (the constant bias: the width; a shape prior: width, sp2 and amplitude, starting
 from :func:`candidate_start`), and the candidate of highest log marginal likelihood
@@ -61,6 +67,7 @@ import numpy as np
 
 from gpjax_isp import validation as V
 from gpjax_isp.distances import radial
+from gpjax_isp.hull_prior import ContactHull, contact_hull
 from gpjax_isp.hyperparameters import FitConfig, FitReport, data_extent, fit_hyperparameters
 from gpjax_isp.model import ML_MIN_POINTS, GPISP
 from gpjax_isp.shapes import ShapePotential
@@ -74,6 +81,7 @@ __all__ = [
     "fit_sphere",
     "fit_ellipsoid",
     "contact_prior",
+    "model_hull",
     "slope_amplitude",
     "residual_prior_variance",
     "candidate_start",
@@ -84,8 +92,10 @@ __all__ = [
     "fit_default",
 ]
 
-CANDIDATES = ("constant", "sphere", "ellipsoid")
-DEFAULT_CANDIDATES = ("constant", "ellipsoid")
+CANDIDATES = ("constant", "sphere", "ellipsoid", "hull")
+DEFAULT_CANDIDATES = ("constant", "ellipsoid")  # traceable: fit_candidates under jit and vmap
+CHOICE_CANDIDATES = ("constant", "ellipsoid", "hull")  # fit_prior's and GPISP.fit's default (host)
+HULL_FACES_PER_POINT = 2  # a 3-D hull of N points has at most 2N - 4 faces
 SEMI_AXIS_RANGE = (1.0 / 20.0, 2.0)  # fractions of the extent L
 RIDGE = 1e-3  # ellipsoid least squares: weight of the pull towards the sphere
 
@@ -254,15 +264,28 @@ def contact_prior(model: GPISP, kind: str = "ellipsoid", amplitude=None) -> Elli
     return dataclasses.replace(prior, amplitude=amp)
 
 
+def model_hull(model: GPISP, *, amplitude, edge_radius) -> ContactHull:
+    """The :class:`~gpjax_isp.hull_prior.ContactHull` of the model's contacts (host, not
+    traced), with room for :data:`HULL_FACES_PER_POINT` faces per held point, so every
+    model of a capacity gets a prior of one shape."""
+    if V.is_traced(model.points):
+        raise ValueError("model must be concrete (not traced) for the hull prior: it is computed on the host")
+    held = np.asarray(contact_weights(model)) > 0
+    return contact_hull(np.asarray(model.points)[held], HULL_FACES_PER_POINT * model.capacity,
+                        amplitude=float(amplitude), edge_radius=float(edge_radius), dtype=model.dtype)
+
+
 @partial(jax.jit, static_argnames=("name",))  # one program: eagerly, the prior fit's many small operations compile one by one
-def candidate_start(model: GPISP, name: str, width=None) -> GPISP:
+def candidate_start(model: GPISP, name: str, width=None, hull=None) -> GPISP:
     """The model with candidate ``name``'s prior and starting hyperparameters: the
     constant bias as held by the model; a shape prior with its slope amplitude and sp2
     from :func:`residual_prior_variance` (so its fit starts near the optimum). ``width``
-    None keeps the model's."""
+    None keeps the model's; ``hull`` is the "hull" candidate's prior (:func:`model_hull`)."""
     if name == "constant":
         return model.with_hyperparameters(prior=None, width=width)
-    start = model.with_hyperparameters(prior=contact_prior(model, name), width=width)
+    prior = (dataclasses.replace(hull, amplitude=slope_amplitude(hull, model)) if name == "hull"
+             else contact_prior(model, name))
+    start = model.with_hyperparameters(prior=prior, width=width)
     return start.with_hyperparameters(prior_variance=residual_prior_variance(start),
                                       bias=start.prior.amplitude)
 
@@ -291,17 +314,22 @@ def check_candidates(candidates) -> None:
 
 def fit_candidates(model: GPISP, config: FitConfig = FitConfig(),
                    candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[tuple[GPISP, FitReport], ...]:
-    """Each candidate prior's fitted model and report, in order; jit- and vmap-able.
+    """Each candidate prior's fitted model and report, in order; jit- and vmap-able
+    without ``"hull"`` (whose hull is computed on the host, :func:`model_hull`).
 
     Each fit starts from :func:`candidate_start`, the second and later ones from the
-    first's fitted width. :func:`fit_prior` keeps the one of highest
-    ``report.log_likelihood``; a batched caller (a stack of models under ``jax.vmap``)
-    picks per element the same way.
+    first's fitted width; the hull's edge radius is half that width. :func:`fit_prior`
+    keeps the one of highest ``report.log_likelihood``; a batched caller (a stack of
+    models under ``jax.vmap``) picks per element the same way.
     """
     check_candidates(candidates)
     fits, width = [], None
     for name in candidates:
-        fits.append(fit_hyperparameters(candidate_start(model, name, width), config))
+        hull = None
+        if name == "hull":
+            start_width = model.width if width is None else width
+            hull = model_hull(model, amplitude=model.bias, edge_radius=0.5 * start_width)
+        fits.append(fit_hyperparameters(candidate_start(model, name, width, hull), config))
         width = fits[0][1].hyperparameters.width
     return tuple(fits)
 
@@ -314,7 +342,7 @@ def candidate_log_likelihoods(fits) -> jax.Array:
 
 
 def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
-              candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[GPISP, PriorChoice]:
+              candidates: tuple[str, ...] = CHOICE_CANDIDATES) -> tuple[GPISP, PriorChoice]:
     """Fits each candidate prior's hyperparameters and keeps the most likely one.
 
     Runs on the host (the candidates differ in pytree structure); each candidate's fit
@@ -347,7 +375,7 @@ def fit_default(model: GPISP, config: FitConfig = FitConfig()) -> tuple[GPISP, P
     * fewer than :data:`gpjax_isp.model.ML_MIN_POINTS` observation points: the model
       unchanged and None (the rule stays);
     * the constant bias (``model.prior`` None): :func:`fit_prior` over
-      :data:`DEFAULT_CANDIDATES`;
+      :data:`CHOICE_CANDIDATES`;
     * a prior given by the user: its hyperparameters fitted by
       :func:`~gpjax_isp.hyperparameters.fit_hyperparameters` (its amplitude held when it
       has none), reported as the one candidate ``"given"``.

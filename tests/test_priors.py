@@ -12,7 +12,8 @@ import pytest
 
 from gpjax_isp import GPISP, Sphere, log_marginal_likelihood
 from gpjax_isp import priors as P
-from gpjax_isp.priors import Ellipsoid, contact_prior, fit_ellipsoid, fit_prior, fit_sphere
+from gpjax_isp.hull_prior import ContactHull
+from gpjax_isp.priors import Ellipsoid, contact_prior, fit_candidates, fit_ellipsoid, fit_prior, fit_sphere
 
 
 def rotation(d, seed=0):
@@ -218,12 +219,43 @@ def test_fit_prior_input_checks():
         fit_prior(pts)
 
 
+def test_hull_candidate_keeps_a_box_touched_on_five_faces_solid():
+    """A 16 cm box touched on its top and four sides (not underneath, as on a table): the
+    constant bias leaves its core hollow; the hull candidate keeps it solid, and so does
+    the choice among the three default candidates (here the ellipsoid is more likely;
+    the traced square above picks the hull). The hull is computed on the host: under jit
+    its candidate raises."""
+    rng = np.random.default_rng(7)
+    a = 0.16
+    pts, nrm = [], []
+    for axis, sign in [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0)]:
+        p = rng.uniform(-0.45 * a, 0.45 * a, size=(12, 3))
+        p[:, axis] = sign * a / 2
+        n = np.zeros((12, 3))
+        n[:, axis] = sign
+        pts.append(p), nrm.append(n)
+    pts, nrm = np.concatenate(pts), np.concatenate(nrm)
+    rule = GPISP.fit(pts, nrm, hyperparameters="rule")
+    core = rng.uniform(-0.25 * a, 0.25 * a, size=(64, 3))
+    fits = fit_candidates(rule, candidates=P.CHOICE_CANDIDATES)
+    constant, hull = fits[0][0], fits[2][0]
+    assert isinstance(hull.prior, ContactHull)
+    assert np.max(np.asarray(constant.mean(core))) > 0 > np.max(np.asarray(hull.mean(core)))
+    np.testing.assert_allclose(np.asarray(hull.mean(pts)), 0.0, atol=3e-3)
+    chosen, choice = fit_prior(rule)
+    assert choice.candidates == P.CHOICE_CANDIDATES and np.all(np.isfinite(choice.log_likelihoods))
+    np.testing.assert_allclose(choice.log_likelihoods, [float(r.log_likelihood) for _, r in fits], rtol=1e-9)
+    assert np.max(np.asarray(chosen.mean(core))) < 0
+    with pytest.raises(ValueError, match="concrete"):
+        jax.jit(lambda m: fit_candidates(m, candidates=("constant", "hull")))(rule)
+
+
 # ------------------------------------------------------- GPISP.fit's default
 def test_default_fit_is_the_marginal_likelihood_choice_and_keeps_the_square_solid():
     pts, nrm = traced_square(36)
     default = GPISP.fit(pts, nrm)
     reference, choice = fit_prior(GPISP.fit(pts, nrm, hyperparameters="rule"))
-    assert choice.name == "ellipsoid" and isinstance(default.prior, Ellipsoid)
+    assert choice.name == "hull" and isinstance(default.prior, ContactHull)  # the square's own hull
     np.testing.assert_allclose(default.width, reference.width, rtol=1e-12)
     np.testing.assert_allclose(default.prior_variance, reference.prior_variance, rtol=1e-12)
     grid = centre_region(2, 0.045)
@@ -232,7 +264,9 @@ def test_default_fit_is_the_marginal_likelihood_choice_and_keeps_the_square_soli
     # add keeps the fitted hyperparameters and prior: no refit inside loops
     grown = GPISP.fit(pts[:30], nrm[:30], capacity=36).add(pts[30:], nrm[30:])
     start = GPISP.fit(pts[:30], nrm[:30], capacity=36)
-    assert grown.width == start.width and grown.prior.semi_axes.tolist() == start.prior.semi_axes.tolist()
+    assert grown.width == start.width
+    for a, b in zip(jax.tree_util.tree_leaves(grown.prior), jax.tree_util.tree_leaves(start.prior)):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
 
 
 def test_explicit_values_the_rule_and_few_points_skip_the_fit():

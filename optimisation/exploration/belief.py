@@ -39,12 +39,9 @@ import functools
 import jax
 import jax.numpy as jnp
 
-import numpy as np
-
-from gpjax_isp.hull_prior import contact_hull
 from gpjax_isp.hyperparameters import FitConfig, FitStatus, fit_hyperparameters
 from gpjax_isp.model import GPISP, ML_MIN_POINTS
-from gpjax_isp.priors import contact_prior, contact_weights
+from gpjax_isp.priors import contact_prior, contact_weights, model_hull
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.environment import Environment
 from gpjax_isp.robot.tactile_world import TactileWorld
@@ -54,7 +51,6 @@ __all__ = ["BeliefConfig", "PRIORS", "WIDTH_FIT"]
 
 PRIORS = ("constant", "ellipsoid", "hull")
 
-HULL_FACES = 2  # faces per observation the hull prior holds (a 3-D hull of N points has at most 2N - 4)
 HULL_EDGE_FRACTION = 0.5  # the hull prior's edge radius, a fraction of the width
 
 WIDTH_FIT = FitConfig(fixed=("prior_variance", "bias", "point_noise", "normal_noise"), follow_width=())
@@ -90,11 +86,16 @@ class BeliefConfig:
             the naive controller's mean eps after 10 grasps was 1.97 with it against 0.75
             with the constant bias; an ellipsoid fitted to a few one-sided contacts grows
             phantom volume (cup 10.8, torus 4.2). Or 'hull': the convex hull of the
-            contacts (:func:`gpjax_isp.hull_prior.contact_hull`, recomputed after every
-            update, amplitude the bias, edge radius half the width, room for two faces
-            per observation): negative only inside the hull, which lies inside a convex
-            object, so it fills a touched solid without growing beyond the contacts;
-            the constant bias until the contacts span a hull.
+            contacts (:func:`gpjax_isp.priors.model_hull`, recomputed after every
+            update, amplitude the bias, edge radius half the width): negative only
+            inside the hull, which lies inside a convex object, so it fills a touched
+            solid without growing beyond the contacts; the constant bias until the
+            contacts span a hull. Not the default either: on visible-surface contacts
+            (``benchmarks/results/belief_priors``) it lowers eps of the big box (0.70
+            -> 0.42 at 24 contacts, held-out seeds) and leaves the other kinds within
+            0.03, but in an 8-pair x 10-grasp pilot of the explorer
+            (``benchmarks/results/explore_prior_pilot_cpu``) the grasps' few, clustered
+            contacts span thin hulls and eps did not change (paired p 0.84 naive).
     """
     width: float = 0.03
     bias: float = 0.04
@@ -147,10 +148,8 @@ class BeliefConfig:
         if self.prior == "constant":
             return belief
         if self.prior == "hull":
-            held = np.asarray(contact_weights(belief)) > 0
-            hull = contact_hull(np.asarray(belief.points)[held], HULL_FACES * belief.capacity, amplitude=self.bias,
-                                edge_radius=HULL_EDGE_FRACTION * self.width, dtype=belief.dtype)
-            return _with_prior(belief, hull)
+            return _with_prior(belief, model_hull(belief, amplitude=self.bias,
+                                                  edge_radius=HULL_EDGE_FRACTION * self.width))
         contacts = int(jnp.sum(contact_weights(belief)))
         return _with_contact_prior(belief, "ellipsoid" if contacts >= ML_MIN_POINTS else "sphere")
 

@@ -29,6 +29,7 @@ import scipy.linalg as sla  # noqa: E402
 
 from gpjax_isp import GPISP, posterior  # noqa: E402
 from gpjax_isp import model as model_module  # noqa: E402
+from gpjax_isp.observations import pack_observations  # noqa: E402
 
 WIDTH, BIAS, POINT_NOISE, NORMAL_NOISE = 0.03, 0.03, 1e-6, 1e-2
 N_MEAN_QUERIES, N_VAR_QUERIES = 100_000, 2000
@@ -167,7 +168,7 @@ def gpytorch_suite(pts, nrm, xq_mean, xq_var, repeats):
 # ---------------------------------------------------------------------- JAX
 def jax_fit_inputs(pts, nrm, capacity):
     model = GPISP.fit(pts, nrm, width=WIDTH, bias=BIAS, point_noise=POINT_NOISE, normal_noise=NORMAL_NOISE,
-                      capacity=capacity)
+                      capacity=capacity, solver="dense")
     return model
 
 
@@ -191,12 +192,12 @@ def run(sizes, repeats, with_gpytorch, out_path):
         row.update(jax_fit_ms=1e3 * med, jax_fit_compile_s=first - med)
         t0 = time.perf_counter()
         T.block(GPISP.fit(pts[:n], nrm[:n], width=WIDTH, bias=BIAS, point_noise=POINT_NOISE,
-                          normal_noise=NORMAL_NOISE))
+                          normal_noise=NORMAL_NOISE, solver="dense"))
         row["jax_fit_api_ms"] = 1e3 * (time.perf_counter() - t0)  # host validation included
         # one contact added to a model holding n (capacity n + 1), against a refit of n + 1
         mc = jax_fit_inputs(pts[:n], nrm[:n], capacity=n + 1)
-        obs = model_module._observations(jnp.asarray(pts[n:]), jnp.asarray(nrm[n:]), None, POINT_NOISE, NORMAL_NOISE,
-                                         mc.default_point_noise, mc.default_normal_noise, mc.dtype)
+        obs = pack_observations(jnp.asarray(pts[n:]), jnp.asarray(nrm[n:]), None, POINT_NOISE, NORMAL_NOISE,
+                                mc.default_point_noise, mc.default_normal_noise, mc.dtype)
         first, med, added = T.time_call(model_module._append_arrays, mc, obs.points, obs.mask, obs.targets,
                                         obs.noise, repeats=reps)
         row.update(jax_add_ms=1e3 * med, jax_add_compile_s=first - med)

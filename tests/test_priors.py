@@ -200,7 +200,7 @@ def test_fitted_prior_keeps_a_solid_convex_body_solid_where_the_constant_bias_ru
     grid = centre_region(d, half)
     rule = GPISP.fit(pts, nrm, hyperparameters="rule")  # today's default: constant bias, extent rule
     assert np.mean(np.asarray(rule.mean(grid)) > 0) > 0.1, "the constant bias rule shows no ring here"
-    fitted, choice = fit_prior(rule)
+    fitted, choice = fit_prior(rule, candidates=P.DEFAULT_CANDIDATES)  # the ellipsoid against the bias
     assert choice.name == "ellipsoid" and fitted.prior is not None
     assert choice.log_likelihoods[1] > choice.log_likelihoods[0]
     assert np.all(np.asarray(fitted.mean(grid)) < 0), f"{name}: an interior cell with m > 0"
@@ -219,6 +219,7 @@ def test_fit_prior_input_checks():
         fit_prior(pts)
 
 
+@pytest.mark.slow  # the hull's choice runs in the default set on the traced square (GPISP.fit's default)
 def test_hull_candidate_keeps_a_box_touched_on_five_faces_solid():
     """A 16 cm box touched on its top and four sides (not underneath, as on a table): the
     constant bias leaves its core hollow; the hull candidate keeps it solid, and so does

@@ -57,3 +57,18 @@ def assert_same_pytree(a, b) -> None:
     for x, y in zip(la, lb):
         np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
         assert np.asarray(x).dtype == np.asarray(y).dtype
+
+
+def mean_traces(objects, x) -> int:
+    """How often one jitted ``obj.mean(x)`` traces over ``objects`` (1: a new object of the
+    same structure and shapes never recompiles)."""
+    traces = []
+
+    @jax.jit
+    def mean(obj, y):
+        traces.append(1)
+        return obj.mean(y)
+
+    for obj in objects:
+        mean(obj, x)
+    return len(traces)

@@ -11,6 +11,7 @@ import pytest
 from gpjax_isp import GPISP
 from gpjax_isp.hull_prior import FAR, ContactHull, contact_hull, hull_faces
 from gpjax_isp.shapes import phi
+from tests.reference import mean_traces
 
 
 def sphere_points(n, centre, radius, seed=0):
@@ -70,16 +71,7 @@ def test_no_hull_is_the_constant_bias_and_keeps_the_structure():
     real = contact_hull(pts, 30, amplitude=0.04)
     assert jax.tree_util.tree_structure(real) == jax.tree_util.tree_structure(flat)
     assert [a.shape for a in jax.tree_util.tree_leaves(real)] == [a.shape for a in jax.tree_util.tree_leaves(flat)]
-    traces = []
-
-    @jax.jit
-    def value(prior, y):
-        traces.append(1)
-        return prior.mean(y)
-
-    value(flat, x)
-    value(real, x)
-    assert len(traces) == 1
+    assert mean_traces([flat, real], x) == 1
 
 
 def test_negative_only_inside_the_convex_body_the_contacts_lie_on():

@@ -16,6 +16,7 @@ from gpjax_isp.iterative import (GPISP_TYPES, MIN_INDUCING, IterativeConfig, Ite
 from gpjax_isp.kernels import gram
 from gpjax_isp.model import AUTO_ROWS, DENSE_CPU_MAX_ROWS, solver_kind
 from gpjax_isp.observations import noise_diagonal
+from tests.reference import mean_traces
 
 CONFIG = IterativeConfig(inducing_points=48, local_points=24)
 SCALE = 0.03  # m, the rule's bias for the ellipsoid below (a third of its extent)
@@ -164,16 +165,7 @@ def test_fit_under_jit_and_no_retrace_for_a_new_model(pair, queries):
     fit = jax.jit(lambda p: IterativeGPISP.fit(p, nrm, width=0.03, bias=0.03, capacity=170, config=CONFIG))
     traced = fit(jnp.asarray(pts))
     assert CGStatus(int(traced.cg_status)) == CGStatus.CONVERGED
-    traces = []
-
-    @jax.jit
-    def mean(model, x):
-        traces.append(1)
-        return model.mean(x)
-
-    mean(it, queries)
-    mean(traced, queries)
-    assert len(traces) == 1
+    assert mean_traces([it, traced], queries) == 1
     stacked = jax.tree_util.tree_map(lambda a, b: jnp.stack([a, b]), it, traced)
     both = jax.vmap(lambda m: m.mean(queries))(stacked)
     np.testing.assert_allclose(both[0], it.mean(queries), rtol=1e-12, atol=1e-15)

@@ -72,8 +72,9 @@ How the fit works:
   override it locally. Interior value observations would also work, but need a point
   known to be inside; the ellipsoid's centre is such a guess, made smooth. Cost: one
   hyperparameter fit per candidate (for 200 3-D contacts on two CPU cores after
-  compilation: 0.9 s for the width alone, 3.0 s with the prior choice; see
-  ``gpjax_isp.hyperparameters``).
+  compilation: 0.9 s for the width alone, 3.0 s with the constant-or-ellipsoid choice;
+  the hull as a third candidate took the choice from 1.3 to 2.2 s in a later
+  measurement on the same kind of machine; see ``gpjax_isp.hyperparameters``).
 
 Jitter: ``jitter * prior row variance`` is added to every observed diagonal entry
 (``sp2`` on value rows, ``sp2 / w^2`` on gradient rows), 1e-10 in float64 and 1e-6

@@ -22,8 +22,9 @@ Hyperparameters of ``GPISP.fit`` (its ``hyperparameters`` argument):
 * ``"ml"`` (the default) fits them to the data when none of ``width``, ``bias`` and
   ``prior_variance`` is given: the model is first built with the extent rule below,
   then :func:`gpjax_isp.priors.fit_default` maximises the log marginal likelihood and,
-  for the constant bias, chooses between it, an ellipsoid prior fitted to the
-  contacts and the contacts' convex hull (details below). Below :data:`ML_MIN_POINTS` observation points the rule is
+  for the constant bias, chooses between it and an ellipsoid prior fitted to the
+  contacts (details below; ``gpjax_isp.fit_default(model, candidates=CHOICE_CANDIDATES)``
+  adds the contacts' convex hull). Below :data:`ML_MIN_POINTS` observation points the rule is
   kept (a handful of contacts cannot tell the detail size). Explicit values skip the
   fit (missing ones come from the rule); a given ``prior`` keeps its shape and gets
   its width (and, with an ``amplitude`` field, sp2 and amplitude) fitted. Noises are
@@ -61,7 +62,7 @@ How the fit works:
   width is fitted and sp2 and the bias keep the rule's proportions to it.
 * :func:`gpjax_isp.priors.fit_prior` chooses the prior mean by marginal likelihood
   between the constant bias, an ellipsoid fitted to the contacts in closed form
-  (points and normals, no iteration) and the contacts' convex hull
+  (points and normals, no iteration); on request also the contacts' convex hull
   (:mod:`gpjax_isp.hull_prior`, for solids an ellipsoid cannot follow). Why: with a constant positive bias the mean
   returns to the bias wherever no observation is within a few widths, so deep inside
   a large solid it is positive again and the belief is a shell (a traced square
@@ -74,7 +75,8 @@ How the fit works:
   hyperparameter fit per candidate (for 200 3-D contacts on two CPU cores after
   compilation: 0.9 s for the width alone, 3.0 s with the constant-or-ellipsoid choice;
   the hull as a third candidate took the choice from 1.3 to 2.2 s in a later
-  measurement on the same kind of machine; see ``gpjax_isp.hyperparameters``).
+  measurement on the same kind of machine, and its own fitter compiles once per
+  capacity; see ``gpjax_isp.hyperparameters``).
 
 Jitter: ``jitter * prior row variance`` is added to every observed diagonal entry
 (``sp2`` on value rows, ``sp2 / w^2`` on gradient rows), 1e-10 in float64 and 1e-6

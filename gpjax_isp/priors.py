@@ -42,8 +42,8 @@ object; where an ellipsoid cannot follow the contacts (a box touched along paths
 its faces) it keeps the solid solid. Computed on the host.
 
 **Choosing the prior** (:func:`fit_prior`): each candidate (``"constant"``: today's
-bias; ``"sphere"``; ``"ellipsoid"``; ``"hull"``; default :data:`CHOICE_CANDIDATES`,
-the constant, the ellipsoid and the hull) gets its
+bias; ``"sphere"``; ``"ellipsoid"``; ``"hull"``; default :data:`DEFAULT_CANDIDATES`,
+the constant and the ellipsoid; :data:`CHOICE_CANDIDATES` adds the hull) gets its
 hyperparameters fitted by :func:`gpjax_isp.hyperparameters.fit_hyperparameters`
 (the constant bias: the width; a shape prior: width, sp2 and amplitude, starting
 from :func:`candidate_start`), and the candidate of highest log marginal likelihood
@@ -94,7 +94,11 @@ __all__ = [
 
 CANDIDATES = ("constant", "sphere", "ellipsoid", "hull")
 DEFAULT_CANDIDATES = ("constant", "ellipsoid")  # traceable: fit_candidates under jit and vmap
-CHOICE_CANDIDATES = ("constant", "ellipsoid", "hull")  # fit_prior's and GPISP.fit's default (host)
+# the default choice with the hull (host only). Not GPISP.fit's default: in the
+# hyperparameters benchmark it raised the mean similarity of 80 rows by 0.05 (9 better, 4
+# worse), but it costs a third fit and a third fitter compile per capacity (a process's
+# first fit of 40 3-D contacts 7 -> 15 s on two CPU cores)
+CHOICE_CANDIDATES = ("constant", "ellipsoid", "hull")
 HULL_FACES_PER_POINT = 2  # a 3-D hull of N points has at most 2N - 4 faces
 SEMI_AXIS_RANGE = (1.0 / 20.0, 2.0)  # fractions of the extent L
 RIDGE = 1e-3  # ellipsoid least squares: weight of the pull towards the sphere
@@ -342,7 +346,7 @@ def candidate_log_likelihoods(fits) -> jax.Array:
 
 
 def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
-              candidates: tuple[str, ...] = CHOICE_CANDIDATES) -> tuple[GPISP, PriorChoice]:
+              candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[GPISP, PriorChoice]:
     """Fits each candidate prior's hyperparameters and keeps the most likely one.
 
     Runs on the host (the candidates differ in pytree structure); each candidate's fit
@@ -369,13 +373,14 @@ def fit_prior(model: GPISP, config: FitConfig = FitConfig(),
     return fits[best][0], PriorChoice(candidates[best], candidates, values, tuple(r for _, r in fits))
 
 
-def fit_default(model: GPISP, config: FitConfig = FitConfig()) -> tuple[GPISP, PriorChoice | None]:
-    """What ``GPISP.fit(..., hyperparameters="ml")`` runs on its extent-rule model.
+def fit_default(model: GPISP, config: FitConfig = FitConfig(),
+                candidates: tuple[str, ...] = DEFAULT_CANDIDATES) -> tuple[GPISP, PriorChoice | None]:
+    """What ``GPISP.fit(..., hyperparameters="ml")`` runs on its extent-rule model
+    (``candidates=CHOICE_CANDIDATES`` adds the hull to the choice).
 
     * fewer than :data:`gpjax_isp.model.ML_MIN_POINTS` observation points: the model
       unchanged and None (the rule stays);
-    * the constant bias (``model.prior`` None): :func:`fit_prior` over
-      :data:`CHOICE_CANDIDATES`;
+    * the constant bias (``model.prior`` None): :func:`fit_prior` over ``candidates``;
     * a prior given by the user: its hyperparameters fitted by
       :func:`~gpjax_isp.hyperparameters.fit_hyperparameters` (its amplitude held when it
       has none), reported as the one candidate ``"given"``.
@@ -390,7 +395,7 @@ def fit_default(model: GPISP, config: FitConfig = FitConfig()) -> tuple[GPISP, P
     if int(model.count) < ML_MIN_POINTS:
         return model, None
     if model.prior is None:
-        return fit_prior(model, config)
+        return fit_prior(model, config, candidates)
     if not hasattr(model.prior, "amplitude") and "bias" not in config.fixed:
         config = dataclasses.replace(config, fixed=config.fixed + ("bias",))
     fitted, report = fit_hyperparameters(model, config)

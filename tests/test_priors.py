@@ -200,7 +200,7 @@ def test_fitted_prior_keeps_a_solid_convex_body_solid_where_the_constant_bias_ru
     grid = centre_region(d, half)
     rule = GPISP.fit(pts, nrm, hyperparameters="rule")  # today's default: constant bias, extent rule
     assert np.mean(np.asarray(rule.mean(grid)) > 0) > 0.1, "the constant bias rule shows no ring here"
-    fitted, choice = fit_prior(rule, candidates=P.DEFAULT_CANDIDATES)  # the ellipsoid against the bias
+    fitted, choice = fit_prior(rule)
     assert choice.name == "ellipsoid" and fitted.prior is not None
     assert choice.log_likelihoods[1] > choice.log_likelihoods[0]
     assert np.all(np.asarray(fitted.mean(grid)) < 0), f"{name}: an interior cell with m > 0"
@@ -219,36 +219,47 @@ def test_fit_prior_input_checks():
         fit_prior(pts)
 
 
-@pytest.mark.slow  # the hull's choice runs in the default set on the traced square (GPISP.fit's default)
-def test_hull_candidate_keeps_a_box_touched_on_five_faces_solid():
-    """A 16 cm box touched on its top and four sides (not underneath, as on a table): the
-    constant bias leaves its core hollow; the hull candidate keeps it solid, and so does
-    the choice among the three default candidates (here the ellipsoid is more likely;
-    the traced square above picks the hull). The hull is computed on the host: under jit
-    its candidate raises."""
-    rng = np.random.default_rng(7)
-    a = 0.16
+def box_on_five_faces(per_face=12, a=0.16, seed=7):
+    """Contacts on a box's top and four sides (not underneath, as on a table)."""
+    rng = np.random.default_rng(seed)
     pts, nrm = [], []
     for axis, sign in [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0)]:
-        p = rng.uniform(-0.45 * a, 0.45 * a, size=(12, 3))
+        p = rng.uniform(-0.45 * a, 0.45 * a, size=(per_face, 3))
         p[:, axis] = sign * a / 2
-        n = np.zeros((12, 3))
+        n = np.zeros((per_face, 3))
         n[:, axis] = sign
         pts.append(p), nrm.append(n)
-    pts, nrm = np.concatenate(pts), np.concatenate(nrm)
+    return np.concatenate(pts), np.concatenate(nrm), rng.uniform(-0.25 * a, 0.25 * a, size=(64, 3))
+
+
+def test_hull_candidate_keeps_a_box_touched_on_five_faces_solid():
+    """The constant bias leaves the box's core hollow; the hull candidate (fitted width,
+    sp2 and amplitude) keeps it solid and its contacts on the zero level set; the hull
+    is computed on the host: under jit its candidate raises."""
+    pts, nrm, core = box_on_five_faces()
     rule = GPISP.fit(pts, nrm, hyperparameters="rule")
-    core = rng.uniform(-0.25 * a, 0.25 * a, size=(64, 3))
-    fits = fit_candidates(rule, candidates=P.CHOICE_CANDIDATES)
-    constant, hull = fits[0][0], fits[2][0]
-    assert isinstance(hull.prior, ContactHull)
+    (constant, _), (hull, report) = fit_candidates(rule, candidates=("constant", "hull"))
+    assert isinstance(hull.prior, ContactHull) and np.isfinite(float(report.log_likelihood))
     assert np.max(np.asarray(constant.mean(core))) > 0 > np.max(np.asarray(hull.mean(core)))
     np.testing.assert_allclose(np.asarray(hull.mean(pts)), 0.0, atol=3e-3)
-    chosen, choice = fit_prior(rule)
-    assert choice.candidates == P.CHOICE_CANDIDATES and np.all(np.isfinite(choice.log_likelihoods))
-    np.testing.assert_allclose(choice.log_likelihoods, [float(r.log_likelihood) for _, r in fits], rtol=1e-9)
-    assert np.max(np.asarray(chosen.mean(core))) < 0
     with pytest.raises(ValueError, match="concrete"):
         jax.jit(lambda m: fit_candidates(m, candidates=("constant", "hull")))(rule)
+
+
+@pytest.mark.slow  # a third fitter compile; the hull candidate itself runs in the default set above
+def test_choice_with_the_hull_is_the_most_likely_and_keeps_the_box_solid():
+    """fit_default with CHOICE_CANDIDATES weighs all three and keeps the most likely (here
+    the ellipsoid); the core stays solid."""
+    from gpjax_isp import fit_default
+
+    pts, nrm, core = box_on_five_faces()
+    rule = GPISP.fit(pts, nrm, hyperparameters="rule")
+    fits = fit_candidates(rule, candidates=P.CHOICE_CANDIDATES)
+    chosen, choice = fit_default(rule, candidates=P.CHOICE_CANDIDATES)
+    assert choice.candidates == P.CHOICE_CANDIDATES and np.all(np.isfinite(choice.log_likelihoods))
+    np.testing.assert_allclose(choice.log_likelihoods, [float(r.log_likelihood) for _, r in fits], rtol=1e-9)
+    assert choice.name == P.CHOICE_CANDIDATES[int(np.argmax(choice.log_likelihoods))]
+    assert np.max(np.asarray(chosen.mean(core))) < 0
 
 
 # ------------------------------------------------------- GPISP.fit's default
@@ -256,7 +267,7 @@ def test_default_fit_is_the_marginal_likelihood_choice_and_keeps_the_square_soli
     pts, nrm = traced_square(36)
     default = GPISP.fit(pts, nrm)
     reference, choice = fit_prior(GPISP.fit(pts, nrm, hyperparameters="rule"))
-    assert choice.name == "hull" and isinstance(default.prior, ContactHull)  # the square's own hull
+    assert choice.name == "ellipsoid" and isinstance(default.prior, Ellipsoid)
     np.testing.assert_allclose(default.width, reference.width, rtol=1e-12)
     np.testing.assert_allclose(default.prior_variance, reference.prior_variance, rtol=1e-12)
     grid = centre_region(2, 0.045)
@@ -265,9 +276,7 @@ def test_default_fit_is_the_marginal_likelihood_choice_and_keeps_the_square_soli
     # add keeps the fitted hyperparameters and prior: no refit inside loops
     grown = GPISP.fit(pts[:30], nrm[:30], capacity=36).add(pts[30:], nrm[30:])
     start = GPISP.fit(pts[:30], nrm[:30], capacity=36)
-    assert grown.width == start.width
-    for a, b in zip(jax.tree_util.tree_leaves(grown.prior), jax.tree_util.tree_leaves(start.prior)):
-        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    assert grown.width == start.width and grown.prior.semi_axes.tolist() == start.prior.semi_axes.tolist()
 
 
 def test_explicit_values_the_rule_and_few_points_skip_the_fit():

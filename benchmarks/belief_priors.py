@@ -11,7 +11,8 @@ per axis). Two seed sets: ``tuning`` (0, 1, looked at while choosing the hull pr
 radius) and ``held_out`` (2-4, not), reported apart.
 
 Rows go to ``belief_priors.jsonl`` as they finish (a rerun skips done rows), then the
-per-kind mean table ``belief_priors.md`` and ``belief_priors.json``.
+per-kind mean table ``belief_priors.md``, ``belief_priors.json`` and ``belief_priors.png``
+(held-out seeds).
 Run: ``python -m benchmarks.belief_priors [--out DIR] [--priors constant hull]``.
 """
 
@@ -26,7 +27,7 @@ import numpy as np
 
 from gpjax_isp.geometry import measures
 from gpjax_isp.geometry.grid import Grid
-from gpjax_isp.io.files import append_jsonl, read_jsonl, write_json, write_text
+from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure, write_json, write_text
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment, sample_object_surface
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
@@ -54,6 +55,13 @@ def rows_for(kind: str, seed: int, priors, robot) -> list:
     return out
 
 
+def mean_eps(rows, kind, n, prior, seeds) -> float:
+    """Mean eps of one kind, contact count and prior over ``seeds`` (NaN without rows)."""
+    vals = [r["eps"] for r in rows if r["kind"] == kind and r["contacts"] == n and r["prior"] == prior
+            and r["seed"] in seeds]
+    return float(np.mean(vals)) if vals else float("nan")
+
+
 def table(rows, priors) -> str:
     lines = []
     for name, seeds in SEEDS.items():
@@ -62,10 +70,37 @@ def table(rows, priors) -> str:
                   "| --- | --- | " + " | ".join("---" for _ in priors) + " |"]
         for kind in KINDS + HELD_OUT_KINDS:
             for n in COUNTS:
-                vals = [np.mean([r["eps"] for r in rows if r["kind"] == kind and r["contacts"] == n
-                                 and r["prior"] == p and r["seed"] in seeds] or [np.nan]) for p in priors]
+                vals = [mean_eps(rows, kind, n, p, seeds) for p in priors]
                 lines.append(f"| {kind} | {n} | " + " | ".join(f"{v:.3f}" for v in vals) + " |")
     return "\n".join(lines) + "\n"
+
+
+def plot(rows, priors, path: Path) -> None:
+    """eps against the contact count per kind, one line per prior, held-out seeds."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    kinds = KINDS + HELD_OUT_KINDS
+    fig, axes = plt.subplots(2, 4, figsize=(13, 6), sharex=True)
+    for ax, kind in zip(axes.ravel(), kinds):
+        for prior in priors:
+            ax.plot(COUNTS, [mean_eps(rows, kind, n, prior, SEEDS["held_out"]) for n in COUNTS], "o-", label=prior)
+        ax.set_title(kind)
+        ax.set_xscale("log")
+        ax.set_xticks(COUNTS, [str(n) for n in COUNTS])
+        ax.minorticks_off()
+        ax.grid(alpha=0.3)
+    for ax in axes[:, 0]:
+        ax.set_ylabel("eps = 1 - (vc - vo) / vt")
+    for ax in axes[1]:
+        ax.set_xlabel("visible-surface contacts")
+    axes[0, 0].legend(title="prior mean")
+    fig.suptitle(f"belief error by prior mean, held-out seeds {list(SEEDS['held_out'])} (width 3 cm, bias 4 cm)")
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+    plt.close(fig)
 
 
 def main(argv=None):
@@ -93,6 +128,7 @@ def main(argv=None):
                "(width 3 cm, bias 4 cm); eps on the explorer's grid.\n" + text)
     write_json(args.out / "belief_priors.json", {"environment": T.environment(), "counts": COUNTS, "seeds": SEEDS,
                                                   "capacity": CAPACITY, "cells": CELLS, "rows": rows})
+    plot(rows, args.priors, args.out / "belief_priors.png")
     print(text)
 
 

@@ -91,11 +91,12 @@ class ContactHull(ShapePotential):
 
     def _distance_derivatives_point(self, x):
         z = self._face_distances(x)
-        w = jax.nn.softmax(z) * (self.face_mask > 0)
+        lse = jax.nn.logsumexp(z)
+        w = jnp.exp(z - lse) * (self.face_mask > 0)  # the softmax weights, from the one log-sum-exp
         g = w @ self.face_normals
         h = (self.face_normals.T * w) @ self.face_normals - jnp.outer(g, g)
         s = self.scale
-        return s * self.edge_radius * jax.nn.logsumexp(z), s * g, (s / self.edge_radius) * h
+        return s * self.edge_radius * lse, s * g, (s / self.edge_radius) * h
 
 
 def hull_faces(points, capacity: int):

@@ -3,8 +3,9 @@ information-gain controllers on paired runs over the thesis kinds and held-out o
 
 Run r is object kind ``STUDY_KINDS[r % 8]`` (small, lengthy, big, then the held-out cup,
 bottle, L-block, torus, blob) drawn with seed ``seed0 + r``; every controller sees the same
-object, pose and initial contact. The committed study uses ``--seed0 100000``, far from
-the seeds the controllers were developed on (< 1000). Runs are batched across environments
+object, pose and initial contact. The committed study uses ``--seed0 300000`` (the
+default), seeds nobody looked at while the controllers were developed (< 1000, and the
+CPU pilots' 100000-100023). Runs are batched across environments
 (one ``vmap`` planner call per grasp for a whole batch; on the CPU one after another) and
 every grasp is appended to a JSONL file as it ends, with the belief after it saved under
 ``state/`` first, so an interrupted study resumes: a sequence cut short goes on after its
@@ -467,7 +468,7 @@ def main(argv=None):
     p.add_argument("--batch", type=int, default=100)
     p.add_argument("--directions", type=int, default=8)
     p.add_argument("--horizon", type=int, default=16)
-    p.add_argument("--seed0", type=int, default=100000, help="run r draws its object with seed seed0 + r")
+    p.add_argument("--seed0", type=int, default=300000, help="run r draws its object with seed seed0 + r")
     p.add_argument("--out", type=Path, default=T.RESULTS / "explore_study")
     p.add_argument("--jsonl", default="explore_study.jsonl", help="file (in --out) this process appends to")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)

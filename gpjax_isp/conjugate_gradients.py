@@ -100,14 +100,14 @@ def gram_matvec(kernel: SquaredExponential, points, mask, diagonal, v, chunk: in
       mask: (C, d+1) bool observed rows.
       diagonal: (R,) D.
       v: (R,) vector.
-      chunk: observation points per block (None: by ``posterior.CHUNK_ELEMENTS``).
+      chunk: observation points per block (None: by :func:`~gpjax_isp.posterior.mean_chunk_elements`).
     """
     c, d = points.shape
     rows = mask.reshape(-1)
     w = jnp.where(rows, v, 0.0)
     valid = jnp.any(mask, 1)[:, None]
     centre = jnp.sum(jnp.where(valid, points, 0.0), 0) / jnp.maximum(jnp.sum(valid), 1)
-    chunk = chunk or max(16, min(c, posterior.CHUNK_ELEMENTS // c))
+    chunk = chunk or max(16, min(c, posterior.mean_chunk_elements() // c))
     value, grad = posterior.map_chunks(lambda q: cross_covariance_times(kernel, q, points, w, centre), points, chunk)
     kv = jnp.concatenate([value[:, None], grad], 1).reshape(-1)
     return jnp.where(rows, kv, 0.0) + diagonal * v

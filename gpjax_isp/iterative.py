@@ -77,7 +77,7 @@ class IterativeConfig:
         the data by :func:`inducing_count`, 256 under jit.
       local_points: observations in the local variance model of each query.
       chunk: query rows per kernel block of a product; None: at most
-        :data:`gpjax_isp.posterior.CHUNK_ELEMENTS` pairs per block.
+        :func:`gpjax_isp.posterior.mean_chunk_elements` pairs per block.
       preconditioner_jitter: relative jitter of K_uu in the preconditioner.
       ml_subset: under ``hyperparameters="ml"`` the hyperparameters are fitted (dense,
         :func:`gpjax_isp.priors.fit_default`) on this many observations chosen by

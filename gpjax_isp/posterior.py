@@ -36,6 +36,7 @@ from gpjax_isp.kernels import cross_covariance, cross_covariance_times
 
 __all__ = [
     "map_chunks",
+    "mean_chunk_elements",
     "prior_mean",
     "mean",
     "gradient",
@@ -56,6 +57,16 @@ __all__ = [
 MEAN_CHUNK = None  # None: 1024 rows on the CPU (cache-sized), 8192 on accelerators
 VARIANCE_CHUNK = 2048
 CHUNK_ELEMENTS = 2**24  # a chunk holds at most this many query-observation pairs (memory linear in C)
+MEAN_CHUNK_ELEMENTS = 2**28  # on accelerators, for the mean's one (M', C) block: 2.1 GB in float64
+
+
+def mean_chunk_elements() -> int:
+    """Query-observation pairs per chunk of a mean, gradient or Gram product: the kernel
+    block is its one array of that size (:func:`~gpjax_isp.kernels.cross_covariance_times`).
+    On accelerators :data:`MEAN_CHUNK_ELEMENTS` (fewer, larger products: at 10^5 contacts
+    on one H100, chunks of 2^24 pairs made mean+gradient 4x slower); on the CPU
+    :data:`CHUNK_ELEMENTS` (cache-sized)."""
+    return CHUNK_ELEMENTS if jax.default_backend() == "cpu" else MEAN_CHUNK_ELEMENTS
 
 
 def _default_chunk(chunk, cpu, accelerator):
@@ -92,15 +103,16 @@ def _compiled_query(model, xb, fn, chunk):
     return map_chunks(partial(fn, model), xb, chunk)
 
 
-def _query(model, x, fn, chunk):
-    """fn(model, x (M', d)) over the chunks of x, as one compiled program per model
-    structure, query count and fn (called eagerly, each jnp operation would compile on
-    its own); fn must be a module-level function so that it is the same static key."""
+def _query(model, x, fn, chunk, elements=CHUNK_ELEMENTS):
+    """fn(model, x (M', d)) over the chunks of x (at most ``elements`` query-observation
+    pairs each), as one compiled program per model structure, query count and fn (called
+    eagerly, each jnp operation would compile on its own); fn must be a module-level
+    function so that it is the same static key."""
     single, xb = _as_batch(model, x)
     if xb.shape[0] == 0:  # empty results of the right shapes and dtypes, nothing compiled
         shapes = jax.eval_shape(partial(fn, model), jax.ShapeDtypeStruct((1, model.dim), xb.dtype))
         return jax.tree_util.tree_map(lambda a: jnp.zeros((0,) + a.shape[1:], a.dtype), shapes)
-    chunk = min(_default_chunk(chunk, 1024, 8192), max(16, CHUNK_ELEMENTS // model.capacity))
+    chunk = min(_default_chunk(chunk, 1024, 8192), max(16, elements // model.capacity))
     out = _compiled_query(model, xb, fn, chunk)
     return jax.tree_util.tree_map(lambda a: a[0], out) if single else out
 
@@ -185,7 +197,7 @@ def prior_mean(model, x, *, chunk: int | None = MEAN_CHUNK):
 
 def mean_and_gradient(model, x, *, chunk: int | None = MEAN_CHUNK):
     """(m(x), grad m(x)) in closed form; shapes () and (d,) per point."""
-    return _query(model, x, _mean_gradient_chunk, chunk)
+    return _query(model, x, _mean_gradient_chunk, chunk, mean_chunk_elements())
 
 
 def mean(model, x, *, chunk: int | None = MEAN_CHUNK):

@@ -122,8 +122,8 @@ def cross_covariance_gradient(
 
 def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, points: jax.Array,
                            weights: jax.Array, centre: jax.Array | None = None):
-    """``cross_covariance(queries, points) @ w`` and its gradient in x, without forming the
-    (M, N (d+1)) matrix beyond one (M, N) kernel block.
+    """``cross_covariance(queries, points) @ w`` and its gradient in x, with one (M, N)
+    kernel block the only array of that size.
 
     With w reshaped to a value weight a_j and a gradient weight g_j (d,) per point,
     r_j = x - x_j and k_j = k(x, x_j):
@@ -133,9 +133,22 @@ def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, point
         s(x) = \\sum_j k_j A_j, \\quad A_j = a_j + r_j \\cdot g_j / w^2, \\qquad
         \\nabla s(x) = \\sum_j k_j (g_j - A_j r_j) / w^2.
 
-    This is the posterior mean's sum (weights alpha) and, at the observation points, the
-    product of the Gram matrix with a vector (rows of unobserved components must carry
-    zero weight).
+    Writing ``A_j = b_j + x . g_j / w^2`` with ``b_j = a_j - x_j . g_j / w^2``, both are
+    linear in one product ``k @ P`` (M, 1 + 2d + d^2) with the per-point columns
+    ``P_j = [b_j, g_j, b_j x_j, g_j x_j^T]``:
+
+    .. math::
+
+        s = (k b) + x \\cdot (k g) / w^2, \\qquad
+        \\nabla s = ((k\\, b x) + (k\\, g x^T)^T x / w^2 - s\\, x + (k g)) / w^2.
+
+    So the block is written once and read once (a matrix product of N rows and
+    1 + 2d + d^2 columns), the squared distances summed per coordinate in the same pass
+    as the exponential. This is the posterior mean's sum (weights alpha) and, at the
+    observation points, the product of the Gram matrix with a vector (rows of unobserved
+    components must carry zero weight). Use float64 where the weights are large and
+    cancel (many dense observations): rounding k to float32 there costs the mean's
+    accuracy entirely (``benchmarks/scale.py``).
 
     Args:
       kernel: the squared-exponential kernel.
@@ -143,7 +156,7 @@ def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, point
       points: (N, d) observation points.
       weights: (N (d+1),) or (N, d+1) weights, point-major.
       centre: optional (d,) reference point subtracted from both point sets first (the
-        squared distances come from inner products, more accurate near the data).
+        terms x . g_j / w^2 then stay of the size of the data's extent).
 
     Returns:
       (M,) s(x) and (M, d) its gradient.
@@ -153,10 +166,12 @@ def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, point
     c = jnp.zeros((d,), points.dtype) if centre is None else centre
     xq, xo = queries - c, points - c
     wts = weights.reshape(n, d + 1)
-    a_v, a_g = wts[:, 0], wts[:, 1:]
-    sq = jnp.sum(xq * xq, 1)[:, None] + jnp.sum(xo * xo, 1)[None, :] - 2.0 * xq @ xo.T
-    k = kernel.prior_variance * jnp.exp(-jnp.maximum(sq, 0.0) / (2.0 * w2))
-    s = xq @ a_g.T - jnp.sum(xo * a_g, 1)[None, :]
-    b = k * (a_v[None, :] + s / w2)
-    total = jnp.sum(b, 1)
-    return total, (b @ xo - xq * total[:, None] + k @ a_g) / w2
+    a_g = wts[:, 1:]
+    b = wts[:, 0] - jnp.sum(xo * a_g, 1) / w2
+    columns = jnp.concatenate([b[:, None], a_g, b[:, None] * xo, (a_g[:, :, None] * xo[:, None, :]).reshape(n, d * d)], 1)
+    sq = sum((xq[:, e, None] - xo[None, :, e]) ** 2 for e in range(d))
+    kp = (kernel.prior_variance * jnp.exp(-sq / (2.0 * w2))) @ columns  # (M, 1 + 2d + d^2)
+    kb, kg, kbx, kgx = kp[:, 0], kp[:, 1:1 + d], kp[:, 1 + d:1 + 2 * d], kp[:, 1 + 2 * d:].reshape(-1, d, d)
+    total = kb + jnp.sum(xq * kg, 1) / w2
+    grad = (kbx + jnp.einsum("me,met->mt", xq, kgx) / w2 - xq * total[:, None] + kg) / w2
+    return total, grad

@@ -22,7 +22,8 @@ Methods, each from the home posture:
 Each final posture gets :func:`~gpjax_isp.robot.grasp_check.check_grasp` (the thesis'
 criterion, plus contacts, force closure and Ferrari-Canny quality of the touching tips),
 :func:`~gpjax_isp.robot.grasp_check.physics_check` (squeeze and lift 10 cm: does the
-object follow?) and, for planned ones, :func:`~gpjax_isp.robot.grasp_check.path_check`
+object follow? ``holds`` with its default squeeze along the contact normals,
+``holds_joint_squeeze`` with the joint-space squeeze it had before) and, for planned ones, :func:`~gpjax_isp.robot.grasp_check.path_check`
 (robot-object penetration before the final approach step, 4 sub-steps per step).
 
 Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR]``. Records are
@@ -102,11 +103,12 @@ def score(robot, q, traj, scene, shape) -> dict:
     """Criterion, quality, lift test and (for a trajectory) the path check of a posture."""
     chk = check_grasp(robot, q, scene, shape)
     hold = physics_check(robot, q, scene)
+    joint = physics_check(robot, q, scene, squeeze="joint")
     out = dict(success=chk.success, tips_on_surface=chk.tips_on_surface, fingers_oppose=chk.fingers_oppose,
                palm_faces=chk.palm_faces, no_penetration=chk.no_penetration, oppose=chk.oppose,
                tip_distance_max=float(np.max(np.abs(chk.tip_distance))), contacts=chk.contacts,
                force_closure=chk.force_closure, quality=chk.quality, holds=hold.holds,
-               object_rise=hold.object_rise)
+               object_rise=hold.object_rise, holds_joint_squeeze=joint.holds, object_rise_joint_squeeze=joint.object_rise)
     if traj is not None:
         path = path_check(robot, traj, scene)
         out.update(path_penetration=path.object_penetration, path_free=path.collision_free,
@@ -198,6 +200,8 @@ def summarise(records) -> dict:
                              force_closure=sum(r["force_closure"] for r in rows),
                              holds=sum(r["holds"] for r in rows),
                              median_quality=float(np.median([r["quality"] for r in rows])))
+                if "holds_joint_squeeze" in rows[0]:
+                    entry["holds_joint_squeeze"] = sum(r["holds_joint_squeeze"] for r in rows)
                 if "path_free" in rows[0]:
                     entry.update(path_free=sum(r["path_free"] for r in rows),
                                  max_path_penetration_mm=1e3 * max(r["path_penetration"] for r in rows),
@@ -209,6 +213,9 @@ def summarise(records) -> dict:
                 out["sets"][set_name][name][method] = entry
     out["confusion_vs_lift"] = {p: confusion(records, p) for p in
                                 ("success", "force_closure", "criterion_and_closure")}
+    if all("holds_joint_squeeze" in r for r in records):
+        out["confusion_vs_lift_joint_squeeze"] = {p: confusion(records, p, truth="holds_joint_squeeze") for p in
+                                                  ("success", "force_closure", "criterion_and_closure")}
     planned = [r for r in records if "plan_path_penetration" in r]
     if planned:  # the planner's own path status against MuJoCo's sub-stepped path check
         out["path_status_vs_mujoco"] = confusion(planned, "plan_path_clear", truth="path_free")

@@ -1,6 +1,6 @@
 """Why do grasps that pass the criterion drop in the lift test? Feedback grasps of
 ``grasp_heldout``'s tuning placements replayed in :func:`~gpjax_isp.robot.grasp_check.physics_check`
-under physics variants: the default, a deeper squeeze (close_delta 0.8 rad), finger
+with its joint squeeze (``squeeze="joint"``, the lift test's squeeze until 2026-12-21) under physics variants: the default, a deeper squeeze (close_delta 0.8 rad), finger
 actuators of kp 20 (5 in the model), friction 2 (1), condim 4 (torsional friction), an
 object five times lighter, and no gravity.
 
@@ -71,7 +71,7 @@ def main(argv=None):
                        contacts=int(chk.contacts), object_mass=float(scene.model.body_mass[scene.object_body_id]))
             for kind in VARIANTS:
                 close = 0.8 if kind == "squeeze_0.8" else 0.3
-                h = physics_check(robot, q, variant_scene(scene, kind), close_delta=close)
+                h = physics_check(robot, q, variant_scene(scene, kind), squeeze="joint", close_delta=close)
                 rec[kind] = dict(holds=bool(h.holds), object_rise=float(h.object_rise), slip=float(h.slip))
             append_jsonl(args.out, rec)
             print(name, i, {k: rec[k]["holds"] for k in VARIANTS}, flush=True)

@@ -35,7 +35,7 @@ import numpy as np
 
 from gpjax_isp.geometry.scales import disc_polygons
 
-__all__ = ["GraspQuality", "contact_wrenches", "ferrari_canny", "friction_cone_edges"]
+__all__ = ["GraspQuality", "balanced_normal_forces", "contact_wrenches", "ferrari_canny", "friction_cone_edges"]
 
 
 class GraspQuality(NamedTuple):
@@ -116,3 +116,58 @@ def ferrari_canny(points, normals, centre, *, mu: float = 0.5, edges: int = 8, t
     epsilon = float(-np.max(offsets))
     closure = epsilon > 1e-9
     return GraspQuality(epsilon if closure else 0.0, bool(closure), w)
+
+
+def balanced_normal_forces(points, normals, centre, *, min_fraction: float = 0.1, torque_scale=None) -> np.ndarray:
+    """Magnitudes F_i of forces pushing along the inward normals whose net wrench is as
+    small as it can be: an internal force of the grasp, the squeeze that moves the object
+    least.
+
+    .. math::
+
+        \\min_{F \\ge F_{\\min}} \\Big| \\sum_i F_i (-n_i) \\Big|^2
+        + \\Big| \\sum_i F_i (p_i - c) \\times (-n_i) / \\rho \\Big|^2
+        + \\lambda \\sum_i (F_i - 1)^2 ,
+
+    a bounded linear least-squares problem (``scipy.optimize.lsq_linear``), with every
+    F_i at least ``min_fraction`` (so no contact is let go) and the result scaled to mean 1.
+    The small pull ``lambda = 0.01`` towards equal forces makes the answer unique (forces
+    that cancel can be scaled along each other) without keeping a wrench that equal
+    forces would leave.
+
+    Args:
+        points: (C, 3) contact points (m).
+        normals: (C, 3) outward object normals there (any length but zero).
+        centre: (3,) the point torques are taken about (the object's centre of mass).
+        min_fraction: lower bound of each F_i before scaling, in (0, 1].
+        torque_scale: rho (m); default the largest contact distance from the centre.
+
+    Returns:
+        (C,) non-negative magnitudes with mean 1.
+
+    Raises:
+        ValueError: for mismatched shapes, non-finite values, zero normals or a bad
+            ``min_fraction``.
+    """
+    from scipy.optimize import lsq_linear
+
+    p, n = np.asarray(points, dtype=float), np.asarray(normals, dtype=float)
+    if p.ndim != 2 or p.shape[1] != 3 or n.shape != p.shape or len(p) == 0:
+        raise ValueError(f"points and normals must both be (C, 3) with C >= 1, got {p.shape} and {n.shape}")
+    if np.shape(centre) != (3,) or not (np.all(np.isfinite(p)) and np.all(np.isfinite(n))
+                                        and np.all(np.isfinite(centre))):
+        raise ValueError("points, normals and centre (3,) must be finite")
+    length = np.linalg.norm(n, axis=1)
+    if np.any(length == 0):
+        raise ValueError("normals must be non-zero")
+    if not 0 < min_fraction <= 1:
+        raise ValueError(f"min_fraction must be in (0, 1], got {min_fraction!r}")
+    push = -n / length[:, None]
+    r = p - np.asarray(centre, dtype=float)[None]
+    rho = float(np.max(np.linalg.norm(r, axis=1))) if torque_scale is None else float(torque_scale)
+    wrench = np.vstack([push.T, np.cross(r, push).T / max(rho, 1e-12)])  # (6, C)
+    pull = np.sqrt(0.01)
+    design = np.vstack([wrench, pull * np.eye(len(p))])
+    target = np.concatenate([np.zeros(6), np.full(len(p), pull)])
+    forces = lsq_linear(design, target, bounds=(min_fraction, np.inf)).x
+    return forces / np.mean(forces)

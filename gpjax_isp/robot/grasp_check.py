@@ -45,7 +45,7 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
-from gpjax_isp.geometry.grasp_quality import ferrari_canny
+from gpjax_isp.geometry.grasp_quality import balanced_normal_forces, ferrari_canny
 from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.scene import Primitive, Scene, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
@@ -55,7 +55,9 @@ __all__ = [
     "HoldCheck",
     "PathCheck",
     "TipQuality",
+    "SQUEEZES",
     "check_grasp",
+    "normal_squeeze_offsets",
     "path_check",
     "physics_check",
     "render_grasp",
@@ -65,6 +67,8 @@ __all__ = [
 ]
 
 _TIP_GEOMS = ("hand_f1_dist", "hand_f2_dist", "hand_f3_dist")
+SQUEEZES = ("normal", "joint")
+SQUEEZE_WEIGHT_FACTOR = 4.0  # mean fingertip force of the normal squeeze, in object weights
 
 
 class GraspCheck(NamedTuple):
@@ -262,6 +266,18 @@ def tip_quality(scene: Scene, d: mujoco.MjData, shape=None, tip_tol: float = 0.0
     return _tip_quality(scene, d, _nearest_object_points(scene, d), shape, tip_tol, mu)
 
 
+def _outward_normal(d, geom: int, dist: float, fromto: np.ndarray, shape) -> np.ndarray:
+    """Unit outward object normal at a finger geom's nearest object point ``fromto[3:]``:
+    the true shape's gradient, or the direction between the two nearest points (flipped
+    when they penetrate)."""
+    point = fromto[3:]
+    if shape is not None:
+        n = np.asarray(shape.gradient(point), float)
+    else:
+        n = np.sign(dist) * (fromto[:3] - point) if abs(dist) > 1e-9 else d.geom_xpos[geom] - point
+    return n / max(np.linalg.norm(n), 1e-300)
+
+
 def _tip_quality(scene, d, nearest, shape, tip_tol, mu) -> TipQuality:
     """:func:`tip_quality` from the tips' nearest object points (:func:`_nearest_object_points`)."""
     m = scene.model
@@ -270,12 +286,8 @@ def _tip_quality(scene, d, nearest, shape, tip_tol, mu) -> TipQuality:
         if abs(dist) > tip_tol:
             continue
         point = fromto[3:]
-        if shape is not None:
-            n = np.asarray(shape.gradient(point), float)
-        else:
-            n = np.sign(dist) * (fromto[:3] - point) if abs(dist) > 1e-9 else d.geom_xpos[g] - point
         points.append(point)
-        normals.append(n / max(np.linalg.norm(n), 1e-300))
+        normals.append(_outward_normal(d, g, dist, fromto, shape))
         frictions.append(max(m.geom_friction[g, 0], m.geom_friction[o, 0]))
     friction = float(max(frictions, default=1.0)) if mu is None else float(mu)
     if not points:
@@ -448,23 +460,77 @@ def _lift_trajectory(robot: Robot, q: np.ndarray, lift: float, steps: int,
     return np.asarray(out)
 
 
-def physics_check(robot: Robot, q, scene: Scene, *, close_delta: float = 0.3,
+def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: float,
+                           shape=None) -> dict:
+    """Flexion-target offsets (rad) under which each finger pushes along the inward
+    object normal at its contact: a force-controlled squeeze through position actuators.
+
+    Finger i's distal link meets the object at its nearest point p_i with outward normal
+    n_i (:func:`_outward_normal`). The forces ``F_i = force * balanced_normal_forces(...)``
+    (mean ``force`` N; the net wrench on the object as small as it can be) need the joint
+    torques ``tau_i = J_i^T F_i (-n_i)``, J_i (3, 2) the Jacobian of the link's contact
+    point in the finger's proximal and distal flexion; a position actuator of gain kp
+    gives them statically at the target offset ``tau / kp``.
+
+    Args:
+        robot: the robot.
+        scene: the scene with the true object.
+        d: its MjData after ``mj_forward`` at the grasp posture.
+        force: mean fingertip force (N), > 0.
+        shape: the true analytic shape (normals from its gradient), or None.
+
+    Returns:
+        {qpos joint name: offset} for the six flexion joints.
+    """
+    m = scene.model
+    nearest = _nearest_object_points(scene, d)
+    tips = _tip_geom_ids(m)
+    normals = np.asarray([_outward_normal(d, g, dist, fromto, shape) for g, (dist, fromto, _) in zip(tips, nearest)])
+    points = np.asarray([fromto[3:] for _, fromto, _ in nearest])
+    forces = force * balanced_normal_forces(points, normals, d.xipos[scene.object_body_id])
+    act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
+    offsets = {}
+    for finger, (g, (_, fromto, _)) in enumerate(zip(tips, nearest), start=1):
+        names = [robot.q_names[robot.layout.proximal(finger)], robot.q_names[robot.layout.distal(finger)]]
+        dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in names]
+        jac = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jac, None, fromto[:3], int(m.geom_bodyid[g]))
+        torque = jac[:, dofs].T @ (-forces[finger - 1] * normals[finger - 1])
+        for name, tau in zip(names, torque):
+            offsets[name] = float(tau / m.actuator_gainprm[act[name], 0])
+    return offsets
+
+
+def physics_check(robot: Robot, q, scene: Scene, *, squeeze: str | dict = "normal", squeeze_force: float | None = None,
+                  shape=None, close_delta: float = 0.3,
                   lift: float = 0.10, settle_time: float = 0.3, lift_time: float = 1.0,
                   hold_time: float = 0.5, hold_fraction: float = 0.7,
                   slip_tol: float = 0.03) -> HoldCheck:
-    """Simulates closing the fingers further and lifting the hand; does the object follow?
+    """Simulates squeezing the object and lifting the hand; does the object follow?
 
     The scene must give the object a free joint (``shape_scene(..., free_joint=True)``).
-    The position actuators (ctrl = qpos targets) hold the arm at q, the six flexion
-    joints get targets ``q + close_delta`` (squeeze); after ``settle_time`` the arm
-    targets follow :func:`_lift_trajectory` (palm up by ``lift``) over ``lift_time``,
-    then hold for ``hold_time``; ``mujoco.mj_step`` throughout.
+    The position actuators (ctrl = qpos targets) hold the arm at q. The six flexion
+    joints squeeze: with ``squeeze="normal"`` (the default) their targets are offset so
+    that each fingertip pushes along the inward object normal at its contact with a
+    force balanced against the others (:func:`normal_squeeze_offsets`), of mean
+    ``squeeze_force`` N (default :data:`SQUEEZE_WEIGHT_FACTOR` times the object's weight);
+    with ``squeeze="joint"`` every flexion target is ``q + close_delta``. The joint squeeze
+    pushes the tips nearly along the surface (65-84 degrees off the inward normal, outside
+    the friction cone) with 10-40 times these objects' weight, and ejects most small and
+    tall objects before the lift (``benchmarks/squeeze_variants.py``). After
+    ``settle_time`` the arm targets follow :func:`_lift_trajectory` (palm up by ``lift``)
+    over ``lift_time``, then hold for ``hold_time``; ``mujoco.mj_step`` throughout.
 
     Args:
         robot: the robot.
         q: (n,) grasp configuration.
         scene: scene with a free object.
-        close_delta: extra flexion (rad) of the finger targets.
+        squeeze: 'normal' or 'joint' (:data:`SQUEEZES`), or a dict {flexion joint name:
+            target offset (rad)} of a squeeze computed elsewhere.
+        squeeze_force: mean fingertip force (N) of the normal squeeze; None: 4 weights.
+        shape: the true analytic shape for the normal squeeze's normals, or None (the
+            direction between the nearest points).
+        close_delta: extra flexion (rad) of the finger targets of the joint squeeze.
         lift: palm rise (m).
         settle_time, lift_time, hold_time: durations (s).
         hold_fraction: fraction of ``lift`` the object must rise.
@@ -479,22 +545,35 @@ def physics_check(robot: Robot, q, scene: Scene, *, close_delta: float = 0.3,
     q = robot.check_q(q)
     if scene.object_qpos_adr < 0:
         raise ValueError("physics_check needs a scene whose object has a free joint")
+    flexion = robot.q_names[robot.layout.flexion]  # flexion qpos joints carry q's names
+    if isinstance(squeeze, dict):
+        if not set(squeeze) <= set(flexion) or not all(np.isfinite(v) for v in squeeze.values()):
+            raise ValueError(f"a squeeze dict maps flexion joints {flexion} to finite offsets (rad), got {squeeze!r}")
+    elif squeeze not in SQUEEZES:
+        raise ValueError(f"squeeze must be one of {SQUEEZES} or a dict of flexion offsets, got {squeeze!r}")
+    if squeeze_force is not None and not (np.isfinite(squeeze_force) and squeeze_force > 0):
+        raise ValueError(f"squeeze_force must be None or a positive number of newtons, got {squeeze_force!r}")
     m = scene.model
     d = mujoco.MjData(m)
     d.qpos[:] = scene.qpos(q)
     mujoco.mj_forward(m, d)
     _, pen0 = _penetrations(scene, d)
+    if isinstance(squeeze, dict):
+        offsets = dict(squeeze)
+    elif squeeze == "joint":
+        offsets = {name: close_delta for name in flexion}
+    else:
+        weight = float(m.body_mass[scene.object_body_id] * np.linalg.norm(m.opt.gravity))
+        force = SQUEEZE_WEIGHT_FACTOR * weight if squeeze_force is None else float(squeeze_force)
+        offsets = normal_squeeze_offsets(robot, scene, d, max(force, 1e-3), shape)
     # Actuators are named like the robot joints; ctrl is a qpos target.
     act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
     qpos_names = robot.joint_names
-    flexion = set(robot.q_names[robot.layout.flexion])   # flexion qpos joints carry q's names
 
     def set_ctrl(qq):
         target = robot.coupling @ qq
         for j, name in enumerate(qpos_names):
-            v = target[j]
-            if name in flexion:
-                v = v + close_delta
+            v = target[j] + offsets.get(name, 0.0)
             lo, hi = m.actuator_ctrlrange[act[name]]
             d.ctrl[act[name]] = np.clip(v, lo, hi) if m.actuator_ctrllimited[act[name]] else v
 

@@ -4,7 +4,7 @@ against the wrench space's support function, and bad input."""
 import numpy as np
 import pytest
 
-from gpjax_isp.geometry.grasp_quality import contact_wrenches, ferrari_canny, friction_cone_edges
+from gpjax_isp.geometry.grasp_quality import balanced_normal_forces, contact_wrenches, ferrari_canny, friction_cone_edges
 
 
 def equator(k, radius=1.0, phase=0.0):
@@ -79,3 +79,40 @@ def test_bad_input(kwargs, name):
     args = dict(points=p, normals=n, centre=np.zeros(3)) | kwargs
     with pytest.raises(ValueError, match=name):
         ferrari_canny(args.pop("points"), args.pop("normals"), args.pop("centre"), **args)
+
+
+def net_wrench(points, normals, forces, centre):
+    push = -normals / np.linalg.norm(normals, axis=1, keepdims=True)
+    f = forces[:, None] * push
+    return np.concatenate([f.sum(0), np.cross(points - centre, f).sum(0)])
+
+
+def test_balanced_normal_forces_cancel_where_they_can():
+    p, n = equator(3)
+    np.testing.assert_allclose(balanced_normal_forces(p, n, np.zeros(3)), 1.0, atol=1e-6)
+    # Three contacts off the symmetric spread: equal pushes leave a net force, the balanced
+    # ones nearly none, all above the floor, mean 1; rotating the grasp rotates nothing.
+    a = np.deg2rad([0.0, 150.0, 210.0])
+    p = np.stack([np.cos(a), np.sin(a), np.zeros(3)], 1)
+    forces = balanced_normal_forces(p, p, np.zeros(3), min_fraction=0.1)
+    assert abs(np.mean(forces) - 1) < 1e-12 and np.all(forces >= 0.1 / np.mean(forces) * 0.999)
+    equal = np.linalg.norm(net_wrench(p, p, np.ones(3), np.zeros(3)))
+    assert np.linalg.norm(net_wrench(p, p, forces, np.zeros(3))) < 0.05 * equal
+    rot = rotation(3)
+    np.testing.assert_allclose(balanced_normal_forces(p @ rot.T, p @ rot.T, np.zeros(3)), forces, rtol=1e-5, atol=1e-7)
+    # A contact the others cannot balance keeps only its floor share.
+    p = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0]])
+    forces = balanced_normal_forces(p, p, np.zeros(3), min_fraction=0.1)
+    assert forces[2] < 0.2 and forces[0] == pytest.approx(forces[1])
+
+
+def test_balanced_normal_forces_bad_input():
+    p, n = equator(3)
+    with pytest.raises(ValueError, match="points and normals"):
+        balanced_normal_forces(p[:2], n, np.zeros(3))
+    with pytest.raises(ValueError, match="non-zero"):
+        balanced_normal_forces(p, n * 0, np.zeros(3))
+    with pytest.raises(ValueError, match="finite"):
+        balanced_normal_forces(p, n, np.array([np.nan, 0, 0]))
+    with pytest.raises(ValueError, match="min_fraction"):
+        balanced_normal_forces(p, n, np.zeros(3), min_fraction=0.0)

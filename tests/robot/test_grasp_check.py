@@ -7,7 +7,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check, shape_scene
+from gpjax_isp.robot.grasp_check import (check_grasp, normal_squeeze_offsets, path_check, physics_check,
+                                         shape_scene)
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.shapes import Sphere
 
@@ -63,6 +64,53 @@ def test_grasp_check_constructed_success_and_failures(robot, constructed):
         check_grasp(robot, q[:3], shape_scene(robot, ok), ok)
     with pytest.raises(ValueError, match="free joint"):
         physics_check(robot, q, shape_scene(robot, ok))
+    free = shape_scene(robot, ok, free_joint=True)
+    with pytest.raises(ValueError, match="squeeze must be"):
+        physics_check(robot, q, free, squeeze="hard")
+    with pytest.raises(ValueError, match="squeeze_force"):
+        physics_check(robot, q, free, squeeze_force=-1.0)
+    with pytest.raises(ValueError, match="flexion joints"):
+        physics_check(robot, q, free, squeeze={"arm_j1": 0.1})
+
+
+def test_normal_squeeze_pushes_along_the_inward_normals(robot, constructed):
+    """The offsets' actuator torques are J^T of forces along the inward normals at the
+    contacts (MuJoCo's own actuator forces), balanced: the three pushes of the tips around
+    the sphere's great circle sum to about zero and have the asked mean."""
+    q, centre, radius = constructed
+    sphere = Sphere.create(jnp.asarray(centre), radius, scale=10.0)
+    scene = shape_scene(robot, sphere, free_joint=True)
+    m = scene.model
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene.qpos(q)
+    mujoco.mj_forward(m, d)
+    offsets = normal_squeeze_offsets(robot, scene, d, 2.0, shape=sphere)
+    flexion = robot.q_names[robot.layout.flexion]
+    assert set(offsets) == set(flexion)
+    act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
+    for i, name in enumerate(m.actuator(i).name for i in range(m.nu)):
+        jnt = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)
+        d.ctrl[i] = d.qpos[m.jnt_qposadr[jnt]] + offsets.get(name, 0.0)
+    mujoco.mj_forward(m, d)
+    pushes = []
+    for finger in (1, 2, 3):
+        names = [robot.q_names[robot.layout.proximal(finger)], robot.q_names[robot.layout.distal(finger)]]
+        geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"hand_f{finger}_dist")
+        fromto = np.zeros(6)
+        mujoco.mj_geomDistance(m, d, geom, int(scene.object_geom_ids[0]), 0.1, fromto)
+        normal = np.array(sphere.gradient(jnp.asarray(fromto[3:])))
+        normal /= np.linalg.norm(normal)
+        jac = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jac, None, fromto[:3], int(m.geom_bodyid[geom]))
+        dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, n)] for n in names]
+        torque = np.asarray([d.actuator_force[act[n]] for n in names])
+        # the torque is J^T (F (-n)); recover F from it
+        along = jac[:, dofs].T @ -normal
+        force = float(torque @ along / (along @ along))
+        np.testing.assert_allclose(torque, force * along, rtol=1e-6, atol=1e-9)
+        pushes.append(-force * normal)
+    assert np.mean([np.linalg.norm(f) for f in pushes]) == pytest.approx(2.0, rel=1e-6)
+    assert np.linalg.norm(np.sum(pushes, 0)) < 0.2
 
 
 def test_path_check_finds_a_pass_through_the_object_before_the_approach(robot, constructed):

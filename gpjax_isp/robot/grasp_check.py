@@ -515,9 +515,9 @@ def physics_check(robot: Robot, q, scene: Scene, *, squeeze: str | dict = "norma
     force balanced against the others (:func:`normal_squeeze_offsets`), of mean
     ``squeeze_force`` N (default :data:`SQUEEZE_WEIGHT_FACTOR` times the object's weight);
     with ``squeeze="joint"`` every flexion target is ``q + close_delta``. The joint squeeze
-    pushes the tips nearly along the surface (65-84 degrees off the inward normal, outside
-    the friction cone) with 10-40 times these objects' weight, and ejects most small and
-    tall objects before the lift (``benchmarks/squeeze_variants.py``). After
+    pushes the tips nearly along the surface (its force 65-84 degrees off the inward
+    normal, outside the friction cone) at nearly full actuator torque, and ejects most
+    small and tall objects before the lift (``benchmarks/squeeze_variants.py``). After
     ``settle_time`` the arm targets follow :func:`_lift_trajectory` (palm up by ``lift``)
     over ``lift_time``, then hold for ``hold_time``; ``mujoco.mj_step`` throughout.
 

@@ -69,6 +69,7 @@ __all__ = [
 _TIP_GEOMS = ("hand_f1_dist", "hand_f2_dist", "hand_f3_dist")
 SQUEEZES = ("normal", "joint")
 SQUEEZE_WEIGHT_FACTOR = 4.0  # mean fingertip force of the normal squeeze, in object weights
+SQUEEZE_REACH = 0.1  # m: a finger this far from the object (the nearest-point query's reach) is left out
 
 
 class GraspCheck(NamedTuple):
@@ -466,7 +467,9 @@ def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: 
     object normal at its contact: a force-controlled squeeze through position actuators.
 
     Finger i's distal link meets the object at its nearest point p_i with outward normal
-    n_i (:func:`_outward_normal`). The forces ``F_i = force * balanced_normal_forces(...)``
+    n_i (:func:`_outward_normal`); a finger :data:`SQUEEZE_REACH` or farther from the
+    object (no nearest point found) keeps its target (offsets 0), as do all when none is
+    nearer. The forces ``F_i = force * balanced_normal_forces(...)``
     (mean ``force`` N; the net wrench on the object as small as it can be) need the joint
     torques ``tau_i = J_i^T F_i (-n_i)``, J_i (3, 2) the Jacobian of the link's contact
     point in the finger's proximal and distal flexion; a position actuator of gain kp
@@ -483,19 +486,24 @@ def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: 
         {qpos joint name: offset} for the six flexion joints.
     """
     m = scene.model
-    nearest = _nearest_object_points(scene, d)
     tips = _tip_geom_ids(m)
-    normals = np.asarray([_outward_normal(d, g, dist, fromto, shape) for g, (dist, fromto, _) in zip(tips, nearest)])
-    points = np.asarray([fromto[3:] for _, fromto, _ in nearest])
+    fingers = [(finger, g, dist, fromto) for finger, (g, (dist, fromto, _)) in
+               enumerate(zip(tips, _nearest_object_points(scene, d)), start=1) if dist < SQUEEZE_REACH]
+    normals = [_outward_normal(d, g, dist, fromto, shape) for _, g, dist, fromto in fingers]
+    fingers = [f for f, n in zip(fingers, normals) if np.all(np.isfinite(n)) and np.linalg.norm(n) > 0.5]
+    normals = np.asarray([n for n in normals if np.all(np.isfinite(n)) and np.linalg.norm(n) > 0.5])
+    offsets = {name: 0.0 for name in robot.q_names[robot.layout.flexion]}
+    if not fingers:
+        return offsets
+    points = np.asarray([fromto[3:] for *_, fromto in fingers])
     forces = force * balanced_normal_forces(points, normals, d.xipos[scene.object_body_id])
     act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
-    offsets = {}
-    for finger, (g, (_, fromto, _)) in enumerate(zip(tips, nearest), start=1):
+    for k, (finger, g, _, fromto) in enumerate(fingers):
         names = [robot.q_names[robot.layout.proximal(finger)], robot.q_names[robot.layout.distal(finger)]]
         dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in names]
         jac = np.zeros((3, m.nv))
         mujoco.mj_jac(m, d, jac, None, fromto[:3], int(m.geom_bodyid[g]))
-        torque = jac[:, dofs].T @ (-forces[finger - 1] * normals[finger - 1])
+        torque = jac[:, dofs].T @ (-forces[k] * normals[k])
         for name, tau in zip(names, torque):
             offsets[name] = float(tau / m.actuator_gainprm[act[name], 0])
     return offsets

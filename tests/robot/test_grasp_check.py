@@ -111,6 +111,13 @@ def test_normal_squeeze_pushes_along_the_inward_normals(robot, constructed):
         pushes.append(-force * normal)
     assert np.mean([np.linalg.norm(f) for f in pushes]) == pytest.approx(2.0, rel=1e-6)
     assert np.linalg.norm(np.sum(pushes, 0)) < 0.2
+    # An object out of every finger's reach: no finger pushes, the lift test still runs.
+    far = shape_scene(robot, Sphere.create(jnp.asarray(centre + [0.0, 0.4, 0.0]), radius, scale=10.0), free_joint=True)
+    d = mujoco.MjData(far.model)
+    d.qpos[:] = far.qpos(q)
+    mujoco.mj_forward(far.model, d)
+    assert set(normal_squeeze_offsets(robot, far, d, 2.0).values()) == {0.0}
+    assert not physics_check(robot, q, far).holds
 
 
 def test_path_check_finds_a_pass_through_the_object_before_the_approach(robot, constructed):

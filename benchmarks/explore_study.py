@@ -104,7 +104,7 @@ def run_study(args) -> dict:
 
     jsonl = args.out / args.jsonl
     done = load_records(study_files(args.out))
-    planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon)
+    planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions)
     belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior)
     timings, start_time = {}, time.perf_counter()
     first, last = args.runs if args.runs else (0, args.pairs)
@@ -155,6 +155,7 @@ def run_parallel(args) -> dict:
     first, last = args.runs if args.runs else (0, args.pairs)
     keep = ["--pairs", str(args.pairs), "--grasps", str(args.grasps), "--batch", str(args.batch),
             "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
+            "--random-directions", str(args.random_directions),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior]
     keep += ["--first-contact-only"] if args.first_contact_only else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
@@ -250,6 +251,29 @@ def paired(a, b):
     if len(d) < 6 or not np.any(d != 0):
         return None
     return {"median": float(np.median(d)), "wilcoxon_p": float(wilcoxon(d).pvalue), "pairs": int(len(d))}
+
+
+def compare(done_a, done_b, grasps, at=(5, 10, 20)) -> str:
+    """Markdown table of study B against study A on the same runs: per controller in both,
+    grasp and kind group, the paired eps and Chamfer differences B - A (Wilcoxon) and the
+    means, over the runs complete in both."""
+    runs_a, ctrl_a, arr_a = arrays(done_a, grasps)
+    runs_b, ctrl_b, arr_b = arrays(done_b, grasps)
+    runs = sorted(set(runs_a) & set(runs_b))
+    ia, ib = [runs_a.index(r) for r in runs], [runs_b.index(r) for r in runs]
+    thesis = np.isin([kind_of(r) for r in runs], KINDS)
+    lines = ["| controller | grasp | kinds | eps A | eps B | eps B - A | Chamfer B - A (m) |",
+             "| --- | --- | --- | --- | --- | --- | --- |"]
+    for c in [c for c in ctrl_a if c in ctrl_b]:
+        for g in at:
+            if g > grasps:
+                continue
+            for group, sel in (("thesis", thesis), ("held out", ~thesis), ("all", np.ones_like(thesis))):
+                a, b = (arr[(c, k)][idx][sel, g] for arr, idx in ((arr_a, ia), (arr_b, ib)) for k in ("eps",))
+                ca, cb = arr_a[(c, "chamfer")][ia][sel, g], arr_b[(c, "chamfer")][ib][sel, g]
+                lines.append(f"| {c} | {g} | {group} | {np.nanmean(a):.3f} | {np.nanmean(b):.3f} | "
+                             f"{_fmt(paired(b, a))} | {_fmt(paired(cb, ca))} |")
+    return "\n".join(lines) + "\n"
 
 
 def summarise(done, grasps, seed0=None) -> tuple[dict, list, dict]:
@@ -468,6 +492,9 @@ def main(argv=None):
     p.add_argument("--batch", type=int, default=100)
     p.add_argument("--directions", type=int, default=8)
     p.add_argument("--horizon", type=int, default=16)
+    p.add_argument("--random-directions", type=int, default=0,
+                   help="approach directions drawn anew each grasp besides the --directions fixed ones "
+                        "(PlannerConfig.n_random)")
     p.add_argument("--seed0", type=int, default=300000, help="run r draws its object with seed seed0 + r")
     p.add_argument("--out", type=Path, default=T.RESULTS / "explore_study")
     p.add_argument("--jsonl", default="explore_study.jsonl", help="file (in --out) this process appends to")
@@ -477,6 +504,8 @@ def main(argv=None):
     p.add_argument("--prior", choices=PRIORS, default="constant",
                    help="the beliefs' prior mean (BeliefConfig.prior; default constant)")
     p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON")
+    p.add_argument("--compare", type=Path, default=None, metavar="DIR_A",
+                   help="write comparison.md in --out: its records (B) against DIR_A's on the same runs")
     p.add_argument("--processes", type=int, default=0,
                    help="P >= 1: run every controller in P processes of its own, all at once, each a "
                         "share of the runs (default 0: this process runs everything in turn)")
@@ -495,6 +524,11 @@ def main(argv=None):
     if args.distributed and (args.processes or args.summarise is not None):
         p.error("--distributed runs one process per host: leave out --processes and --summarise")
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.compare is not None:
+        text = compare(load_records(study_files(args.compare)), load_records(study_files(args.out)), args.grasps)
+        (args.out / "comparison.md").write_text(f"A = {args.compare}, B = {args.out}\n\n" + text)
+        print(text)
+        return
     if args.distributed:
         sources = run_distributed(args)
         if sources is None:
@@ -508,7 +542,7 @@ def main(argv=None):
     else:
         sources = [json.loads(Path(f).read_text()) for f in args.summarise]
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
-    summary.update(directions=args.directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
+    summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
                    refit_every=args.refit_every, prior=args.prior, sources=sources)
     write_results(summary, runs, arr, args.out)
 

@@ -513,7 +513,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
               if config.weighted_variance else None)
         t0 = time.perf_counter()
-        plans = planner(batch, q0, key, vt)
+        plans = planner(batch, q0, jax.random.fold_in(key, g), vt)  # fresh random directions per grasp
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)

@@ -137,3 +137,19 @@ def test_a_two_host_distributed_study_writes_the_records_of_one_process(tmp_path
             assert rec["eps"] == pytest.approx(other["eps"], rel=1e-6, abs=1e-9)
     summary = json.loads((tmp_path / "two" / "explore_study.json").read_text())
     assert summary["pairs"] == 3 and len(summary["sources"]) == 2
+
+
+def test_compare_pairs_two_studies_on_their_common_runs(study):
+    """Study B = A with every eps lowered by 0.05 after grasp 0 (and run 2 missing from B):
+    B - A is -0.05 on the common runs, means as given."""
+    lines = synthetic(study, pairs=16, grasps=10)
+    done_a = study.load_records([])
+    for r in lines:
+        done_a.setdefault((r["run"], r["controller"]), {})[r["grasp"]] = r
+    done_b = {k: {g: dict(r, eps=r["eps"] - 0.05 * (g > 0)) for g, r in v.items()} for k, v in done_a.items() if k[0] != 2}
+    text = study.compare(done_a, done_b, 10, at=(10,))
+    rows = [line.split(" | ") for line in text.splitlines()[2:]]
+    assert len(rows) == 3 * 3                                  # controllers x kind groups
+    naive_all = next(r for r in rows if r[0] == "| naive" and r[2] == "all")
+    assert "paired median -0.05" in naive_all[5] and "(15 pairs)" in naive_all[5]
+    assert float(naive_all[3]) - float(naive_all[4]) == pytest.approx(0.05, abs=5e-3)

@@ -24,7 +24,9 @@ simulates (the larger of the two geoms' sliding friction) and torques about the 
 centre of mass.
 
 :func:`physics_check` then simulates the grasp with MuJoCo: the object as a free body
-with friction, the fingers' position targets flexed further by ``close_delta``, the arm
+with friction, the fingers' position targets offset so that each tip pushes along the
+inward normal at its contact with balanced forces (:func:`normal_squeeze_offsets`; or
+flexed further by ``close_delta``, ``squeeze="joint"``), the arm
 moved along a short joint trajectory (Jacobian steps of the palm site, orientation
 kept) that lifts the palm by ``lift`` (10 cm); the grasp *holds* when the object rose
 with the hand.
@@ -487,18 +489,17 @@ def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: 
     """
     m = scene.model
     tips = _tip_geom_ids(m)
-    fingers = [(finger, g, dist, fromto) for finger, (g, (dist, fromto, _)) in
-               enumerate(zip(tips, _nearest_object_points(scene, d)), start=1) if dist < SQUEEZE_REACH]
-    normals = [_outward_normal(d, g, dist, fromto, shape) for _, g, dist, fromto in fingers]
-    fingers = [f for f, n in zip(fingers, normals) if np.all(np.isfinite(n)) and np.linalg.norm(n) > 0.5]
-    normals = np.asarray([n for n in normals if np.all(np.isfinite(n)) and np.linalg.norm(n) > 0.5])
+    near = [(finger, g, fromto, _outward_normal(d, g, dist, fromto, shape)) for finger, (g, (dist, fromto, _))
+            in enumerate(zip(tips, _nearest_object_points(scene, d)), start=1) if dist < SQUEEZE_REACH]
+    fingers = [(finger, g, fromto) for finger, g, fromto, n in near if np.linalg.norm(n) > 0.5]  # unit, or 0
+    normals = np.asarray([n for *_, n in near if np.linalg.norm(n) > 0.5])
     offsets = {name: 0.0 for name in robot.q_names[robot.layout.flexion]}
     if not fingers:
         return offsets
     points = np.asarray([fromto[3:] for *_, fromto in fingers])
     forces = force * balanced_normal_forces(points, normals, d.xipos[scene.object_body_id])
     act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
-    for k, (finger, g, _, fromto) in enumerate(fingers):
+    for k, (finger, g, fromto) in enumerate(fingers):
         names = [robot.q_names[robot.layout.proximal(finger)], robot.q_names[robot.layout.distal(finger)]]
         dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in names]
         jac = np.zeros((3, m.nv))

@@ -113,9 +113,9 @@ class HoldCheck(NamedTuple):
     Attributes:
         holds: the object rose with the hand (``object_rise >= hold_fraction * lift``
             and it stayed within ``slip_tol`` of its place relative to the palm).
-        object_rise: rise (m) of the object's centre from the start of the lift.
+        object_rise: rise (m) of the object's centre of mass from the start of the lift.
         palm_rise: rise (m) of the palm site over the same time.
-        slip: change (m) of the object's position relative to the palm site.
+        slip: change (m) of the object's centre of mass relative to the palm site.
         initial_penetration: deepest robot-object penetration (m) at the start.
     """
     holds: bool
@@ -592,7 +592,7 @@ def physics_check(robot: Robot, q, scene: Scene, *, squeeze: str | dict = "norma
     set_ctrl(q)
     for _ in range(int(round(settle_time / dt))):
         mujoco.mj_step(m, d)
-    obj0 = d.xpos[body].copy()
+    obj0 = d.xipos[body].copy()  # the centre of mass: the body frame sits at the object's foot
     palm0 = d.site_xpos[palm].copy()
     traj = _lift_trajectory(robot, q, lift, 40)
     n_lift = int(round(lift_time / dt))
@@ -604,7 +604,7 @@ def physics_check(robot: Robot, q, scene: Scene, *, squeeze: str | dict = "norma
         mujoco.mj_step(m, d)
     for _ in range(int(round(hold_time / dt))):
         mujoco.mj_step(m, d)
-    obj1 = d.xpos[body].copy()
+    obj1 = d.xipos[body].copy()
     palm1 = d.site_xpos[palm].copy()
     rise = float(obj1[2] - obj0[2])
     slip = float(np.linalg.norm((obj1 - palm1) - (obj0 - palm0)))

@@ -526,7 +526,10 @@ def physics_check(robot: Robot, q, scene: Scene, *, squeeze: str | dict = "norma
     with ``squeeze="joint"`` every flexion target is ``q + close_delta``. The joint squeeze
     pushes the tips nearly along the surface (its force 65-84 degrees off the inward
     normal, outside the friction cone) at nearly full actuator torque, and ejects most
-    small and tall objects before the lift (``benchmarks/squeeze_variants.py``). After
+    small and tall objects before the lift (``benchmarks/squeeze_variants.py``). Not
+    everywhere: on the 0.3 kg cylinder and box of ``benchmarks/feedback_validation.py``
+    the joint squeeze holds more grasps (15 and 14 of 15, against 12 and 6;
+    ``benchmarks/results/feedback_validation_squeeze_ab.txt``). After
     ``settle_time`` the arm targets follow :func:`_lift_trajectory` (palm up by ``lift``)
     over ``lift_time``, then hold for ``hold_time``; ``mujoco.mj_step`` throughout.
 

@@ -63,7 +63,7 @@ from benchmarks.grasp_heldout import OBJECTS, SEED_SETS, placements, true_potent
 from benchmarks.lift_variants import variant_scene
 from gpjax_isp.io.files import append_jsonl, read_jsonl, write_text
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
-from gpjax_isp.robot.grasp_check import SQUEEZE_WEIGHT_FACTOR, check_grasp, physics_check
+from gpjax_isp.robot.grasp_check import SQUEEZE_WEIGHT_FACTOR, check_grasp, finger_contacts, physics_check
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.scene import build_scene
 
@@ -127,28 +127,15 @@ class TipContact(NamedTuple):
 
 
 def tip_contacts(case: Case) -> list:
-    """TipContact of fingers 1-3 at the grasp posture (distal geoms ``hand_f{i}_dist``)."""
-    robot, m = case.robot, case.scene.model
+    """TipContact of the fingers at the grasp posture, from the library's
+    :func:`~gpjax_isp.robot.grasp_check.finger_contacts` with the true shape's normals."""
+    m = case.scene.model
     d = mujoco.MjData(m)
     d.qpos[:] = case.scene.qpos(case.q)
     mujoco.mj_forward(m, d)
-    out = []
-    for f in FINGERS:
-        geom = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"hand_f{f}_dist")
-        nearest = []
-        for obj in case.scene.object_geom_ids:
-            fromto = np.zeros(6)
-            nearest.append((mujoco.mj_geomDistance(m, d, geom, int(obj), 0.2, fromto), fromto, int(obj)))
-        _, fromto, obj = min(nearest, key=lambda t: t[0])
-        grad = np.asarray(case.shape.gradient(fromto[3:]), float)
-        joints = (robot.q_names[robot.layout.proximal(f)], robot.q_names[robot.layout.distal(f)])
-        dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, j)] for j in joints]
-        jac = np.zeros((3, m.nv))
-        mujoco.mj_jac(m, d, jac, None, fromto[:3], int(m.geom_bodyid[geom]))
-        kp = np.array([m.actuator_gainprm[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, j), 0] for j in joints])
-        mu = float(max(m.geom_friction[geom, 0], m.geom_friction[obj, 0]))
-        out.append(TipContact(-grad / np.linalg.norm(grad), mu, jac[:, dofs], joints, kp))
-    return out
+    return [TipContact(-c.normal, float(max(m.geom_friction[c.finger_geom, 0], m.geom_friction[c.object_geom, 0])),
+                       c.jacobian, c.joints, c.gains)
+            for c in finger_contacts(case.robot, case.scene, d, case.shape)]
 
 
 def angle_deg(a, b) -> float:

@@ -57,8 +57,10 @@ __all__ = [
     "HoldCheck",
     "PathCheck",
     "TipQuality",
+    "FingerContact",
     "SQUEEZES",
     "check_grasp",
+    "finger_contacts",
     "normal_squeeze_offsets",
     "path_check",
     "physics_check",
@@ -463,19 +465,68 @@ def _lift_trajectory(robot: Robot, q: np.ndarray, lift: float, steps: int,
     return np.asarray(out)
 
 
+class FingerContact(NamedTuple):
+    """A finger's distal link and its nearest object point (:func:`finger_contacts`).
+
+    Attributes:
+        finger: 1, 2 or 3.
+        finger_geom: its distal link's geom id.
+        distance: distance (m) between the link and the object (negative: penetration).
+        finger_point: (3,) the link's nearest point.
+        object_point: (3,) the object's nearest point.
+        normal: (3,) unit outward object normal there (:func:`_outward_normal`).
+        object_geom: the nearest object geom id.
+        joints: names of the finger's proximal and distal flexion joints.
+        jacobian: (3, 2) Jacobian of ``finger_point`` (fixed on the link) in those joints.
+        gains: (2,) their position actuators' kp.
+    """
+    finger: int
+    finger_geom: int
+    distance: float
+    finger_point: np.ndarray
+    object_point: np.ndarray
+    normal: np.ndarray
+    object_geom: int
+    joints: tuple
+    jacobian: np.ndarray
+    gains: np.ndarray
+
+
+def finger_contacts(robot: Robot, scene: Scene, d: mujoco.MjData, shape=None) -> list:
+    """The :class:`FingerContact` of every finger whose distal link has an object point
+    nearer than :data:`SQUEEZE_REACH` (the nearest-point query's reach) with a defined
+    normal, at the posture in ``d`` (after ``mj_forward``); ``shape``: the true analytic
+    shape for the normals, or None."""
+    m = scene.model
+    out = []
+    for finger, (g, (dist, fromto, o)) in enumerate(zip(_tip_geom_ids(m), _nearest_object_points(scene, d)), start=1):
+        normal = _outward_normal(d, g, dist, fromto, shape)
+        if not (dist < SQUEEZE_REACH and np.linalg.norm(normal) > 0.5):  # a unit normal, or 0 / nan
+            continue
+        joints = (robot.q_names[robot.layout.proximal(finger)], robot.q_names[robot.layout.distal(finger)])
+        jac = np.zeros((3, m.nv))
+        mujoco.mj_jac(m, d, jac, None, fromto[:3], int(m.geom_bodyid[g]))
+        dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in joints]
+        gains = np.asarray([m.actuator_gainprm[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_ACTUATOR, name), 0]
+                            for name in joints])  # actuators are named like their joints
+        out.append(FingerContact(finger, int(g), float(dist), fromto[:3].copy(), fromto[3:].copy(), normal, o, joints,
+                                 jac[:, dofs], gains))
+    return out
+
+
 def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: float,
                            shape=None) -> dict:
     """Flexion-target offsets (rad) under which each finger pushes along the inward
     object normal at its contact: a force-controlled squeeze through position actuators.
 
     Finger i's distal link meets the object at its nearest point p_i with outward normal
-    n_i (:func:`_outward_normal`); a finger :data:`SQUEEZE_REACH` or farther from the
-    object (no nearest point found) keeps its target (offsets 0), as do all when none is
-    nearer. The forces ``F_i = force * balanced_normal_forces(...)``
-    (mean ``force`` N; the net wrench on the object as small as it can be) need the joint
-    torques ``tau_i = J_i^T F_i (-n_i)``, J_i (3, 2) the Jacobian of the link's contact
-    point in the finger's proximal and distal flexion; a position actuator of gain kp
-    gives them statically at the target offset ``tau / kp``.
+    n_i (:func:`finger_contacts`; a finger with no object point within
+    :data:`SQUEEZE_REACH` keeps its target, offsets 0, as do all when none has one). The
+    forces ``F_i = force * balanced_normal_forces(...)`` (mean ``force`` N; the net wrench
+    on the object as small as it can be) need the joint torques
+    ``tau_i = J_i^T F_i (-n_i)``, J_i (3, 2) the Jacobian of the link's contact point in
+    the finger's proximal and distal flexion; a position actuator of gain kp gives them
+    statically at the target offset ``tau / kp``.
 
     Args:
         robot: the robot.
@@ -487,26 +538,15 @@ def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: 
     Returns:
         {qpos joint name: offset} for the six flexion joints.
     """
-    m = scene.model
-    tips = _tip_geom_ids(m)
-    near = [(finger, g, fromto, _outward_normal(d, g, dist, fromto, shape)) for finger, (g, (dist, fromto, _))
-            in enumerate(zip(tips, _nearest_object_points(scene, d)), start=1) if dist < SQUEEZE_REACH]
-    fingers = [(finger, g, fromto) for finger, g, fromto, n in near if np.linalg.norm(n) > 0.5]  # unit, or 0
-    normals = np.asarray([n for *_, n in near if np.linalg.norm(n) > 0.5])
     offsets = {name: 0.0 for name in robot.q_names[robot.layout.flexion]}
-    if not fingers:
+    contacts = finger_contacts(robot, scene, d, shape)
+    if not contacts:
         return offsets
-    points = np.asarray([fromto[3:] for *_, fromto in fingers])
-    forces = force * balanced_normal_forces(points, normals, d.xipos[scene.object_body_id])
-    act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}
-    for k, (finger, g, fromto) in enumerate(fingers):
-        names = [robot.q_names[robot.layout.proximal(finger)], robot.q_names[robot.layout.distal(finger)]]
-        dofs = [m.jnt_dofadr[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_JOINT, name)] for name in names]
-        jac = np.zeros((3, m.nv))
-        mujoco.mj_jac(m, d, jac, None, fromto[:3], int(m.geom_bodyid[g]))
-        torque = jac[:, dofs].T @ (-forces[k] * normals[k])
-        for name, tau in zip(names, torque):
-            offsets[name] = float(tau / m.actuator_gainprm[act[name], 0])
+    forces = force * balanced_normal_forces(np.asarray([c.object_point for c in contacts]),
+                                            np.asarray([c.normal for c in contacts]),
+                                            d.xipos[scene.object_body_id])
+    for c, f in zip(contacts, forces):
+        offsets.update(zip(c.joints, map(float, c.jacobian.T @ (-f * c.normal) / c.gains)))
     return offsets
 
 

@@ -62,6 +62,7 @@ from gpjax_isp.robot.environment import make_environment
 from gpjax_isp.robot.grasp_check import check_grasp, physics_check
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.scene import Primitive, build_scene
+from gpjax_isp.shapes import Box
 
 HEIGHTS_CM = (1.0, 1.5, 2.0, 3.0, 4.0, 5.0, 6.0, 8.0, 12.0)
 WIDTHS_CM = (4.0, 6.0, 8.0, 10.0, 12.0, 14.0, 16.0, 18.0, 20.0, 22.0, 24.0, 26.0)
@@ -137,23 +138,16 @@ class Geometry:
         self.e = np.asarray(prim.size, float)
         self.table = robot.table.top
         tb = robot.table
-        self.table_box = (np.asarray(tb.center, float), np.asarray(tb.mat, float), np.asarray(tb.half_size, float))
+        self.object_shape = Box.create(self.c, self.e, rotation=self.R, scale=1.0)
+        self.table_shape = Box.create(np.asarray(tb.center, float), np.asarray(tb.half_size, float),
+                                      rotation=np.asarray(tb.mat, float), scale=1.0)
 
-    def box_distance(self, x, box=None):
-        """Exact signed distance (m) of points (..., 3) to the object box (or to ``box``,
-        (centre, rotation, half extents)), and unit gradients."""
-        c, R, e = (self.c, self.R, self.e) if box is None else box
-        y = (x - c) @ R
-        q = np.abs(y) - e
-        out = np.maximum(q, 0.0)
-        d_out = np.linalg.norm(out, axis=-1)
-        d_in = np.max(q, axis=-1)
-        inside = d_out <= 0.0
-        dist = np.where(inside, d_in, d_out)
-        g_out = np.sign(y) * out / np.maximum(d_out, 1e-12)[..., None]
-        g_in = np.sign(y) * (q == d_in[..., None])
-        g = np.where(inside[..., None], g_in, g_out) @ R.T
-        return dist, g / np.maximum(np.linalg.norm(g, axis=-1, keepdims=True), 1e-12)
+    def box_distance(self, x, table: bool = False):
+        """Exact signed distance (m) of points (..., 3) to the object box (or the table's)
+        and its unit gradients (:class:`gpjax_isp.shapes.Box` at scale 1)."""
+        x = np.asarray(x, float)
+        d, g, _ = (self.table_shape if table else self.object_shape).distance_derivatives(x.reshape(-1, 3))
+        return np.asarray(d).reshape(x.shape[:-1]), np.asarray(g).reshape(x.shape)
 
     def forward(self, q):
         self.d.qpos[:] = self.scene.qpos(q)
@@ -177,7 +171,7 @@ class Geometry:
         tip_d, tip_n = self.box_distance(x_tips)
         _, n_palm = self.box_distance(x_palm[None])
         obj_d, _ = self.box_distance(pts)
-        table_d, _ = self.box_distance(pts, self.table_box)
+        table_d, _ = self.box_distance(pts, table=True)
         r = [np.maximum(np.abs(tip_d) - (TIP_TOL - SLACK["tip"]), 0.0),
              0.02 * np.atleast_1d(max(np.linalg.norm(z_tips.sum(0)) - (OPPOSE_TOL - SLACK["oppose"]), 0.0)),
              0.02 * np.atleast_1d(max(z_palm @ n_palm[0] - (AXIS_TOL - SLACK["axis"]), 0.0)),
@@ -205,7 +199,7 @@ class Geometry:
         """Smallest distance (m, negative: penetration) of a robot geom to the table box,
         and the geom's name (the geom nearest the table)."""
         *_, pts, rad = self.forward(q)
-        low = self.box_distance(pts, self.table_box)[0] - rad
+        low = self.box_distance(pts, table=True)[0] - rad
         k = int(np.argmin(low))
         n_caps = len(self.caps) * self.n_samp
         g = self.caps[k // self.n_samp] if k < n_caps else self.sph[k - n_caps]

@@ -269,8 +269,8 @@ def compare(done_a, done_b, grasps, at=(5, 10, 20)) -> str:
             if g > grasps:
                 continue
             for group, sel in (("thesis", thesis), ("held out", ~thesis), ("all", np.ones_like(thesis))):
-                a, b = (arr[(c, k)][idx][sel, g] for arr, idx in ((arr_a, ia), (arr_b, ib)) for k in ("eps",))
-                ca, cb = arr_a[(c, "chamfer")][ia][sel, g], arr_b[(c, "chamfer")][ib][sel, g]
+                a, ca = (arr_a[(c, k)][ia][sel, g] for k in ("eps", "chamfer"))
+                b, cb = (arr_b[(c, k)][ib][sel, g] for k in ("eps", "chamfer"))
                 lines.append(f"| {c} | {g} | {group} | {np.nanmean(a):.3f} | {np.nanmean(b):.3f} | "
                              f"{_fmt(paired(b, a))} | {_fmt(paired(cb, ca))} |")
     return "\n".join(lines) + "\n"

@@ -28,7 +28,7 @@ import numpy as np  # noqa: E402
 import scipy.linalg as sla  # noqa: E402
 
 from gpjax_isp import GPISP, posterior  # noqa: E402
-from gpjax_isp import model as model_module  # noqa: E402
+from gpjax_isp.model import append_rows, append_rows_in_place  # noqa: E402
 from gpjax_isp.observations import pack_observations  # noqa: E402
 
 WIDTH, BIAS, POINT_NOISE, NORMAL_NOISE = 0.03, 0.03, 1e-6, 1e-2
@@ -172,6 +172,18 @@ def jax_fit_inputs(pts, nrm, capacity):
     return model
 
 
+def in_place_add_seconds(model, obs, repeats: int) -> float:
+    """Median seconds of ``append_rows_in_place`` (the donated add), each call on a fresh
+    copy of the model made outside the timing; the first (compiling) call is left out."""
+    times = []
+    for _ in range(repeats + 1):
+        fresh = T.block(jax.tree.map(jnp.copy, model))
+        t0 = time.perf_counter()
+        T.block(append_rows_in_place(fresh, obs.points, obs.mask, obs.targets, obs.noise))
+        times.append(time.perf_counter() - t0)
+    return float(np.median(times[1:]))
+
+
 def run(sizes, repeats, with_gpytorch, out_path):
     env = T.environment()
     result = {"environment": env, "sizes": [], "settings": {
@@ -187,8 +199,7 @@ def run(sizes, repeats, with_gpytorch, out_path):
         reps = repeats if n <= 1024 else max(2, repeats // 2)
         # fit: the jitted factorisation on prepared arrays (the library's compute path)
         m0 = jax_fit_inputs(pts[:n], nrm[:n], capacity=n)
-        fit_args = (m0.kernel, m0.bias, m0.prior, m0.points, m0.mask, m0.targets, m0.noise, m0.jitter)
-        first, med, _ = T.time_call(model_module._fit_arrays, *fit_args, repeats=reps)
+        first, med, _ = T.time_call(GPISP.refit, m0, repeats=reps)
         row.update(jax_fit_ms=1e3 * med, jax_fit_compile_s=first - med)
         t0 = time.perf_counter()
         T.block(GPISP.fit(pts[:n], nrm[:n], width=WIDTH, bias=BIAS, point_noise=POINT_NOISE,
@@ -198,14 +209,15 @@ def run(sizes, repeats, with_gpytorch, out_path):
         mc = jax_fit_inputs(pts[:n], nrm[:n], capacity=n + 1)
         obs = pack_observations(jnp.asarray(pts[n:]), jnp.asarray(nrm[n:]), None, POINT_NOISE, NORMAL_NOISE,
                                 mc.default_point_noise, mc.default_normal_noise, mc.dtype)
-        first, med, added = T.time_call(model_module._append_arrays, mc, obs.points, obs.mask, obs.targets,
-                                        obs.noise, repeats=reps)
+        first, med, added = T.time_call(append_rows, mc, obs.points, obs.mask, obs.targets, obs.noise,
+                                        repeats=reps)
         row.update(jax_add_ms=1e3 * med, jax_add_compile_s=first - med)
+        row["jax_add_in_place_ms"] = 1e3 * in_place_add_seconds(mc, obs, reps)
         full = jax_fit_inputs(pts, nrm, capacity=n + 1)
-        _, refit_med, _ = T.time_call(model_module._fit_arrays, full.kernel, full.bias, full.prior, full.points,
-                                      full.mask, full.targets, full.noise, full.jitter, repeats=reps)
+        _, refit_med, _ = T.time_call(GPISP.refit, full, repeats=reps)
         row["jax_refit_ms"] = 1e3 * refit_med
         row["add_speedup_vs_refit"] = refit_med / med
+        row["add_in_place_speedup_vs_refit"] = refit_med / (1e-3 * row["jax_add_in_place_ms"])
         row["add_matches_refit"] = float(jnp.max(jnp.abs(added.alpha - full.alpha)) / jnp.max(jnp.abs(full.alpha)))
         # queries
         first, med, (jm, jg) = T.time_call(mg, m0, xm_j, repeats=reps)
@@ -255,7 +267,7 @@ def plot(result, path):
     n = [r["n"] for r in rows]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4.2))
     panels = [("fit / add one contact", [("jax_fit_ms", "JAX fit"), ("jax_add_ms", "JAX add 1 contact"),
-                                          ("numpy_fit_ms", "NumPy/SciPy fit"), ("gpytorch:fit_ms", "GPyTorch fit")]),
+                                          ("jax_add_in_place_ms", "JAX add, in place"), ("numpy_fit_ms", "NumPy/SciPy fit"), ("gpytorch:fit_ms", "GPyTorch fit")]),
               (f"mean+gradient, {N_MEAN_QUERIES} queries", [("jax_mean_grad_ms", "JAX"),
                                                             ("numpy_mean_grad_ms", "NumPy"),
                                                             ("gpytorch:mean_grad_ms", "GPyTorch")]),

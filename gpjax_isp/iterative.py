@@ -44,7 +44,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpjax_isp import posterior
+from gpjax_isp import posterior, triangular
 from gpjax_isp import validation as V
 from gpjax_isp.conjugate_gradients import (CGResult, CGStatus, NystromPreconditioner, apply_lower_bound,
                                            apply_preconditioner, preconditioner_rows,
@@ -327,7 +327,7 @@ class IterativeGPISP(ModelMethods):
         chol = jnp.linalg.cholesky(noisy_gram(self.kernel, pts, mask, noise, self.jitter))
         alpha = jax.scipy.linalg.cho_solve((chol, True), residual_rows(self.prior, self.bias, pts, targets, mask))
         return GPISP(kernel=self.kernel, bias=self.bias, prior=self.prior, points=pts, mask=mask, targets=targets,
-                     noise=noise, cholesky=chol, alpha=alpha, count=jnp.sum(valid[index]).astype(jnp.int32),
+                     noise=noise, cholesky=chol, block_inverses=triangular.diagonal_inverses(chol), alpha=alpha, count=jnp.sum(valid[index]).astype(jnp.int32),
                      jitter=self.jitter, default_point_noise=self.default_point_noise,
                      default_normal_noise=self.default_normal_noise,
                      ok=jnp.all(jnp.isfinite(chol)) & jnp.all(jnp.isfinite(alpha)))

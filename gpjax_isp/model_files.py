@@ -28,6 +28,7 @@ from pathlib import Path
 import jax.numpy as jnp
 import numpy as np
 
+from gpjax_isp import triangular
 from gpjax_isp.conjugate_gradients import NystromPreconditioner
 from gpjax_isp.io.files import atomic_path
 from gpjax_isp.iterative import IterativeConfig, IterativeGPISP
@@ -164,6 +165,8 @@ def load_model(path):
                                                    for k in dataclasses.fields(prior_cls)})
                 else:
                     fields["prior"] = None
+            elif f.name == "block_inverses" and f.name not in data:  # written before the field existed
+                fields[f.name] = triangular.diagonal_inverses(fields["cholesky"])
             else:
                 fields[f.name] = jnp.asarray(data[f.name])
     except KeyError as err:

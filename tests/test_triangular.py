@@ -1,0 +1,115 @@
+"""Blocked triangular solves with stored diagonal-block inverses: equal to the library
+solve (vectors, matrices, overlapping last block, float32, vmap); the inverses follow
+appended slabs exactly; GPISP.add keeps them equal to a fresh fit's, in place too."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from gpjax_isp import GPISP, triangular as T
+from gpjax_isp.model_files import load_model, save_model
+
+
+def lower_factor(rows, seed=0, dtype=np.float64):
+    rng = np.random.default_rng(seed)
+    a = rng.normal(size=(rows, rows))
+    return jnp.asarray(np.linalg.cholesky(a @ a.T / rows + np.eye(rows)), dtype)
+
+
+def appended(rows, first, count, seed=0):
+    """Factors before and after rows [first, first + count) are appended: rows past the
+    held ones are identity, as in a GPISP of spare capacity."""
+    full = np.asarray(lower_factor(rows, seed))
+    before = full.copy()
+    before[first:] = 0
+    before[first:, first:] = np.eye(rows - first)
+    after = before.copy()
+    after[first:first + count, :first + count] = full[first:first + count, :first + count]
+    return jnp.asarray(before), jnp.asarray(after)
+
+
+def test_block_rows_bounds_and_named_error():
+    for rows in (1, 7, 64, 65, 100, 1037, 8196, 40000, 200000):
+        block = T.block_rows(rows)
+        assert 1 <= block <= rows
+        assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
+        starts = T.block_starts(rows, block)
+        assert starts[0] == 0 and starts[-1] + block == rows
+    assert T.block_rows(8196) == 1032
+    with pytest.raises(ValueError, match="rows"):
+        T.block_rows(0)
+
+
+@pytest.mark.parametrize("rows", [5, 64, 100, 1037])
+def test_blocked_solves_equal_the_library_solve(rows):
+    chol = lower_factor(rows, seed=rows)
+    inverses = T.diagonal_inverses(chol)
+    rhs = jnp.asarray(np.random.default_rng(1).normal(size=(rows, 4)))
+    ref_lower = jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)
+    ref_upper = jax.scipy.linalg.solve_triangular(chol.T, rhs, lower=False)
+    np.testing.assert_allclose(T.solve_lower(chol, inverses, rhs), ref_lower, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(T.solve_lower_transposed(chol, inverses, rhs), ref_upper, rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(T.solve_lower(chol, inverses, rhs[:, 0]), ref_lower[:, 0], rtol=1e-12, atol=1e-13)
+    for block in (rows // 3 + 1, rows):  # any block size: one block, and ones that overlap at the end
+        inv = T.diagonal_inverses(chol, block)
+        np.testing.assert_allclose(T.solve_lower(chol, inv, rhs), ref_lower, rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(T.solve_lower_transposed(chol, inv, rhs), ref_upper, rtol=1e-11, atol=1e-12)
+
+
+def test_blocked_solves_in_float32_and_under_vmap():
+    chol64 = lower_factor(150, seed=3)
+    rhs = np.random.default_rng(2).normal(size=(150, 2))
+    ref = jax.scipy.linalg.solve_triangular(chol64, jnp.asarray(rhs), lower=True)
+    chol32 = chol64.astype(jnp.float32)
+    x32 = T.solve_lower(chol32, T.diagonal_inverses(chol32), jnp.asarray(rhs, jnp.float32))
+    assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
+    np.testing.assert_allclose(x32, ref, rtol=1e-4, atol=1e-5)  # float32: a few ulps per block
+    chols = jnp.stack([chol64, lower_factor(150, seed=4)])
+    inverses = jax.vmap(T.diagonal_inverses)(chols)
+    batched = jax.vmap(T.solve_lower_transposed, in_axes=(0, 0, None))(chols, inverses, jnp.asarray(rhs))
+    for k in range(2):
+        np.testing.assert_allclose(batched[k], jax.scipy.linalg.solve_triangular(chols[k].T, rhs, lower=False),
+                                   rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("rows,first,count", [(100, 0, 8), (100, 60, 8), (100, 30, 4), (100, 97, 3),
+                                              (1037, 1030, 7), (1037, 500, 40), (1037, 968, 20)])
+def test_refreshed_inverses_equal_the_appended_factors(rows, first, count):
+    before, after = appended(rows, first, count, seed=first)
+    inverses = T.diagonal_inverses(before)
+    refreshed = jax.jit(T.refresh_inverses)(inverses, after[first:first + count], jnp.int32(first))
+    np.testing.assert_allclose(refreshed, T.diagonal_inverses(after), rtol=1e-10, atol=1e-12)
+
+
+def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
+    rng = np.random.default_rng(5)
+    nrm = rng.normal(size=(40, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    pts = 0.05 * nrm
+    full = GPISP.fit(pts, nrm, width=0.03, bias=0.03, capacity=40)
+    model = GPISP.fit(pts[:1], nrm[:1], width=0.03, bias=0.03, capacity=40)
+    assert model.block_inverses.shape == (3, 64, 64)  # 160 rows: the last block overlaps
+    for i in range(1, 40, 3):  # slabs of 12 rows, some across block boundaries
+        model = model.add(pts[i:i + 3], nrm[i:i + 3])
+    scale = float(jnp.max(jnp.abs(full.block_inverses)))
+    np.testing.assert_allclose(model.block_inverses, full.block_inverses, atol=1e-9 * scale)
+    np.testing.assert_allclose(model.block_inverses, T.diagonal_inverses(model.cholesky), atol=1e-9 * scale)
+
+    start = GPISP.fit(pts[:30], nrm[:30], width=0.03, bias=0.03, capacity=40)
+    copied = start.add(pts[30:], nrm[30:])
+    donated = jax.tree.map(jnp.copy, start).add(pts[30:], nrm[30:], in_place=True)
+    for a, b in zip(jax.tree.leaves(copied), jax.tree.leaves(donated)):
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(TypeError, match="in_place"):
+        start.add(pts[30:], nrm[30:], in_place=1)
+    with pytest.raises(ValueError, match="in_place"):
+        jax.jit(lambda m: m.add(pts[30:], nrm[30:], in_place=True))(start)
+
+    # a file written before the field existed: the inverses are rebuilt on load
+    path = save_model(tmp_path / "m.npz", copied)
+    with np.load(path, allow_pickle=False) as data:
+        arrays = {k: data[k] for k in data.files if k != "block_inverses"}
+    np.savez(tmp_path / "old.npz", **arrays)
+    np.testing.assert_array_equal(load_model(tmp_path / "old.npz").block_inverses,
+                                  T.diagonal_inverses(copied.cholesky))

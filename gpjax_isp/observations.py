@@ -158,7 +158,7 @@ class Observations(NamedTuple):
 
 def per_point(name, value, n, dtype):
     """A checked noise: a scalar or (n,) array (broadcast by :func:`pack_observations`)."""
-    arr = V.as_float_array(name, value, dtype, ndim=(0, 1))
+    arr = V.as_float_array(name, value, dtype, ndim=(0, 1), host=True)
     if arr.ndim == 1 and arr.shape[0] != n:
         raise ValueError(f"{name} must be a scalar or have shape ({n},), got {tuple(arr.shape)}")
     V.check_positive(name, arr, allow_zero=True)
@@ -188,14 +188,14 @@ def pack_observations(pts, normals, values, point_noise, normal_noise, pn_defaul
     n, d = pts.shape
     vals = None
     if values is not None:
-        vals = V.as_float_array("values", values, dtype, ndim=1)
+        vals = V.as_float_array("values", values, dtype, ndim=1, host=True)
         if vals.shape[0] != n:
             raise ValueError(f"values must have shape ({n},), got {tuple(vals.shape)}")
     pn = per_point("point_noise", pn_default if point_noise is None else point_noise, n, dtype)
     nn = per_point("normal_noise", nn_default if normal_noise is None else normal_noise, n, dtype)
     nrm = None
     if normals is not None:
-        nrm = V.as_float_array("normals", normals, dtype, ndim=2)
+        nrm = V.as_float_array("normals", normals, dtype, ndim=2, host=True)
         if nrm.shape != (n, d):
             raise ValueError(f"normals must have shape {(n, d)} like points, got {tuple(nrm.shape)}")
         if not V.is_traced(nrm):
@@ -282,11 +282,11 @@ def addition(model, points, normals=None, values=None, point_noise=None, normal_
     points (d,) or (b, d) in the model's dimension, room for them within the capacity (a
     host check), noises defaulting to the model's; raises ``ValueError`` naming the argument."""
     dtype = model.dtype
-    pts = V.as_float_array("points", points, dtype, ndim=(1, 2))
+    pts = V.as_float_array("points", points, dtype, ndim=(1, 2), host=True)
     if pts.ndim == 1:
         pts = pts[None]
-        normals = None if normals is None else jnp.asarray(normals)[None]
-        values = None if values is None else jnp.reshape(jnp.asarray(values), (1,))
+        normals = None if normals is None else (normals[None] if V.is_traced(normals) else np.asarray(normals)[None])
+        values = None if values is None else jnp.reshape(values, (1,)) if V.is_traced(values) else np.reshape(values, (1,))
     if pts.shape[1] != model.dim:
         raise ValueError(f"points must have {model.dim} columns like the model, got shape {tuple(pts.shape)}")
     if not V.is_traced(model.count) and int(model.count) + pts.shape[0] > model.capacity:

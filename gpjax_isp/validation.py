@@ -38,8 +38,13 @@ def float_dtype(*xs):
     return jnp.dtype(jnp.result_type(float))
 
 
-def as_float_array(name: str, x, dtype, ndim: int | tuple[int, ...] | None = None) -> jax.Array:
-    """Converts ``x`` to a float array, raising ``TypeError``/``ValueError`` naming ``name``."""
+def as_float_array(name: str, x, dtype, ndim: int | tuple[int, ...] | None = None, *, host: bool = False):
+    """Converts ``x`` to a float array, raising ``TypeError``/``ValueError`` naming ``name``.
+
+    ``host=True`` returns a NumPy array (traced values stay as they are), for inputs that
+    go on into one jitted call: one transfer inside the call instead of one per argument
+    (on one H200, four separate transfers made ``GPISP.add`` take 5.7 ms for 1.8 ms of
+    computation)."""
     if isinstance(x, (str, bytes)) or x is None:
         raise TypeError(f"{name} must be an array of numbers, got {type(x).__name__}")
     try:
@@ -56,6 +61,8 @@ def as_float_array(name: str, x, dtype, ndim: int | tuple[int, ...] | None = Non
                              f"got shape {tuple(arr.shape)}")
     if not is_traced(arr):
         check_finite(name, arr)
+        if host:
+            return np.asarray(arr, dtype=np.dtype(dtype))
     return jnp.asarray(arr, dtype=dtype)
 
 

@@ -31,22 +31,30 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MAX_BLOCKS", "block_rows", "block_starts", "diagonal_inverses", "refresh_inverses",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "block_rows", "block_starts", "diagonal_inverses", "refresh_inverses",
            "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
+SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
 
 
 def block_rows(rows: int) -> int:
-    """B, the rows of one diagonal block for a factor of ``rows`` rows: about rows / 8,
-    a multiple of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth
-    of the factor's or less), at most ``rows``, and large enough that there are at most
-    :data:`MAX_BLOCKS` blocks. On one H200 at 8196 rows the two solves took 1.68 ms with
-    16 blocks, 1.57 ms with 8 and 1.50 ms with 4."""
+    """B, the rows of one diagonal block for a factor of ``rows`` rows.
+
+    Up to :data:`SINGLE_BLOCK_ROWS` rows, B = rows: the inverse of the whole factor
+    (at most 8 MB), so a solve is one product and compiles as one; unrolled blocks cost
+    compile time inside every jitted program that adds (the exploration tests took 155 ->
+    211 s on two CPU cores with 64-row blocks at 500 rows). Above, about rows / 8, a
+    multiple of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth of
+    the factor's or less), and large enough that there are at most :data:`MAX_BLOCKS`
+    blocks. On one H200 at 8196 rows the two solves took 1.68 ms with 16 blocks, 1.57 ms
+    with 8 and 1.50 ms with 4."""
     rows = int(rows)
     if rows < 1:
         raise ValueError(f"rows must be positive, got {rows}")
+    if rows <= SINGLE_BLOCK_ROWS:
+        return rows
     block = 8 * math.ceil(math.ceil(rows / _TARGET_BLOCKS) / 8)
     block = min(max(block, _MIN_BLOCK), _MAX_BLOCK)
     block = max(block, math.ceil(rows / MAX_BLOCKS))
@@ -96,7 +104,7 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row) -> jax.Arr
     # the regular blocks first_row // B .. last_row // B, then the overlapping last block
     touched = [jnp.minimum(first_row // block + t, nb - 1) for t in range(math.ceil(count / block) + 1)]
     touched.append(jnp.where(last_row >= rows - block, jnp.int32(nb - 1), touched[0]))
-    for j in touched:
+    for j in touched[:1] if nb == 1 else touched:
         start = jnp.minimum(j * block, rows - block)
         old = inverses[j]
         slab_local = first_row + jnp.arange(count, dtype=jnp.int32) - start  # block row of each slab row

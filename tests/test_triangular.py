@@ -30,9 +30,9 @@ def appended(rows, first, count, seed=0):
 
 
 def test_block_rows_bounds_and_named_error():
-    for rows in (1, 7, 64, 65, 100, 1037, 8196, 40000, 200000):
+    for rows in (1, 7, 64, 65, 100, 1024, 1037, 8196, 40000, 200000):
         block = T.block_rows(rows)
-        assert 1 <= block <= rows
+        assert 1 <= block <= rows and (block == rows) == (rows <= T.SINGLE_BLOCK_ROWS)
         assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
         starts = T.block_starts(rows, block)
         assert starts[0] == 0 and starts[-1] + block == rows
@@ -41,7 +41,7 @@ def test_block_rows_bounds_and_named_error():
         T.block_rows(0)
 
 
-@pytest.mark.parametrize("rows", [5, 64, 100, 1037])
+@pytest.mark.parametrize("rows", [5, 100, 1037])
 def test_blocked_solves_equal_the_library_solve(rows):
     chol = lower_factor(rows, seed=rows)
     inverses = T.diagonal_inverses(chol)
@@ -84,27 +84,34 @@ def test_refreshed_inverses_equal_the_appended_factors(rows, first, count):
 
 def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
     rng = np.random.default_rng(5)
-    nrm = rng.normal(size=(40, 3))
+    nrm = rng.normal(size=(270, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     pts = 0.05 * nrm
-    full = GPISP.fit(pts, nrm, width=0.03, bias=0.03, capacity=40)
-    model = GPISP.fit(pts[:1], nrm[:1], width=0.03, bias=0.03, capacity=40)
-    assert model.block_inverses.shape == (3, 64, 64)  # 160 rows: the last block overlaps
-    for i in range(1, 40, 3):  # slabs of 12 rows, some across block boundaries
+    full = GPISP.fit(pts, nrm, width=0.03, bias=0.03, capacity=270)
+    model = GPISP.fit(pts[:200], nrm[:200], width=0.03, bias=0.03, capacity=270)
+    assert model.block_inverses.shape == (8, 136, 136)  # 1080 rows: the last block overlaps
+    for i in range(200, 270, 3):  # slabs of 12 rows, across block boundaries and into the overlap
         model = model.add(pts[i:i + 3], nrm[i:i + 3])
     scale = float(jnp.max(jnp.abs(full.block_inverses)))
     np.testing.assert_allclose(model.block_inverses, full.block_inverses, atol=1e-9 * scale)
     np.testing.assert_allclose(model.block_inverses, T.diagonal_inverses(model.cholesky), atol=1e-9 * scale)
 
+    small = GPISP.fit(pts[:2], nrm[:2], width=0.03, bias=0.03, capacity=40)
+    assert small.block_inverses.shape == (1, 160, 160)  # up to 1024 rows: the whole inverse
+    for i in range(2, 40, 2):
+        small = small.add(pts[i:i + 2], nrm[i:i + 2])
+    np.testing.assert_allclose(small.block_inverses, T.diagonal_inverses(small.cholesky),
+                               atol=1e-9 * float(jnp.max(jnp.abs(small.block_inverses))))
+
     start = GPISP.fit(pts[:30], nrm[:30], width=0.03, bias=0.03, capacity=40)
-    copied = start.add(pts[30:], nrm[30:])
-    donated = jax.tree.map(jnp.copy, start).add(pts[30:], nrm[30:], in_place=True)
+    copied = start.add(pts[30:40], nrm[30:40])
+    donated = jax.tree.map(jnp.copy, start).add(pts[30:40], nrm[30:40], in_place=True)
     for a, b in zip(jax.tree.leaves(copied), jax.tree.leaves(donated)):
         np.testing.assert_array_equal(a, b)
     with pytest.raises(TypeError, match="in_place"):
-        start.add(pts[30:], nrm[30:], in_place=1)
+        start.add(pts[30:40], nrm[30:40], in_place=1)
     with pytest.raises(ValueError, match="in_place"):
-        jax.jit(lambda m: m.add(pts[30:], nrm[30:], in_place=True))(start)
+        jax.jit(lambda m: m.add(pts[30:40], nrm[30:40], in_place=True))(start)
 
     # a file written before the field existed: the inverses are rebuilt on load
     path = save_model(tmp_path / "m.npz", copied)

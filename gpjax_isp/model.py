@@ -137,10 +137,11 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     complement S = G22 - V^T V = L22 L22^T, the weights follow from the block
     inverse: alpha2 = S^-1 (y2 - G12^T alpha1), alpha1' = alpha1 - L^-T (V alpha2).
     Unused rows of L are identity and unused rows of G12 zero, so the padded
-    factor can be used as is. Both solves with L are the blocked ones of
-    :mod:`gpjax_isp.triangular` (on one H200 at 8196 rows, 2.2 and 2.6 ms with the
-    library triangular solve, 0.87 and 0.79 ms blocked); only the b (d + 1) new rows
-    of the factor and of its stored diagonal-block inverses are written.
+    factor can be used as is. On accelerators both solves with L are the blocked ones
+    of :mod:`gpjax_isp.triangular` (on one H200 at 8196 rows, 2.2 and 2.6 ms with the
+    library triangular solve, 0.87 and 0.79 ms blocked), on the CPU LAPACK's
+    (:func:`~gpjax_isp.triangular.blocked_on_this_backend`); only the b (d + 1) new
+    rows of the factor and of its stored diagonal-block inverses are written.
     """
     c, d1 = model.mask.shape
     b = new_points.shape[0]
@@ -149,12 +150,18 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     fits = start + b <= c
     kernel = model.kernel
     cross = gram(kernel, model.points, model.mask, new_points, new_mask)  # (R, b d1)
-    v = triangular.solve_lower(model.cholesky, model.block_inverses, cross)
+    if triangular.blocked_on_this_backend():
+        lower = partial(triangular.solve_lower, model.cholesky, model.block_inverses)
+        upper = partial(triangular.solve_lower_transposed, model.cholesky, model.block_inverses)
+    else:
+        lower = partial(jax.scipy.linalg.solve_triangular, model.cholesky, lower=True)
+        upper = partial(jax.scipy.linalg.solve_triangular, model.cholesky.T, lower=False)
+    v = lower(cross)
     block = gram(kernel, new_points, new_mask) + jnp.diag(noise_diagonal(kernel, new_noise, new_mask, model.jitter))
     l22 = jnp.linalg.cholesky(block - v.T @ v)
     y2 = residual_rows(model.prior, model.bias, new_points, new_targets, new_mask)
     alpha2 = _solve(l22, y2 - cross.T @ model.alpha)
-    alpha1 = model.alpha - triangular.solve_lower_transposed(model.cholesky, model.block_inverses, v @ alpha2)
+    alpha1 = model.alpha - upper(v @ alpha2)
     alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))  # the new rows of L
     row = jnp.minimum(start, c - b) * d1  # past capacity: the last rows, written back unchanged
@@ -180,9 +187,23 @@ append_rows.__doc__ = """append_rows(model, points, mask, targets, noise) -> GPI
 computes, on rows already packed by :func:`gpjax_isp.observations.pack_observations`
 (points (b, d), mask, targets and noise (b, d + 1)), with no host checks: a failure
 (past capacity, not positive definite) only clears ``ok``. Jitted."""
-append_rows_in_place = jax.jit(_append_arrays, donate_argnums=0)
-append_rows_in_place.__doc__ = """As :func:`append_rows`, donating the model's buffers so the
-factor is updated where it lies; the model passed in must not be used afterwards."""
+
+
+@partial(jax.jit, donate_argnums=(1, 2))
+def _append_donated(rest, cholesky, block_inverses, new_points, new_mask, new_targets, new_noise):
+    model = dataclasses.replace(rest, cholesky=cholesky, block_inverses=block_inverses)
+    return _append_arrays(model, new_points, new_mask, new_targets, new_noise)
+
+
+def append_rows_in_place(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> "GPISP":
+    """As :func:`append_rows`, donating the model's factor and block inverses, so the
+    factor (R, R) is updated where it lies instead of copied. Only those two buffers
+    are donated (the kernel and other small arrays, which models made by ``add`` share,
+    are not): the model passed in, and any model holding the same factor (e.g. one made
+    by :meth:`GPISP.with_prior_mean`), must not be used afterwards."""
+    rest = dataclasses.replace(model, cholesky=None, block_inverses=None)
+    return _append_donated(rest, model.cholesky, model.block_inverses, new_points, new_mask, new_targets,
+                           new_noise)
 
 
 def check_solver(solver) -> str:
@@ -381,10 +402,11 @@ class GPISP(ModelMethods):
         default to the model's defaults. Raises ``ValueError`` past capacity.
 
         Args:
-          in_place: donate this model's buffers, so the factor (R, R) is updated where
-            it lies instead of copied (on one H200 at 2048 3-D contacts 1.87 -> 1.40 ms).
-            ``self`` must not be used afterwards. Host calls only; under ``jax.jit``
-            donate the model to the enclosing function instead.
+          in_place: donate this model's factor and block inverses, so the factor (R, R)
+            is updated where it lies instead of copied (on one H200 at 2048 3-D
+            contacts 1.8 -> 1.3 ms): ``self``, and any model holding the same factor,
+            must not be used afterwards (:func:`append_rows_in_place`). Host calls
+            only; under ``jax.jit`` donate to the enclosing function instead.
 
         Returns:
           A new model; ``self`` is unchanged unless ``in_place``.

@@ -31,7 +31,7 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "block_rows", "block_starts", "diagonal_inverses", "refresh_inverses",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "block_rows", "blocked_on_this_backend", "block_starts", "diagonal_inverses", "refresh_inverses",
            "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
@@ -119,6 +119,14 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row) -> jax.Arr
         inside = (offset >= 0) & (offset < count)
         inverses = inverses.at[j].set(jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], old))
     return inverses
+
+
+def blocked_on_this_backend() -> bool:
+    """Whether :meth:`GPISP.add <gpjax_isp.GPISP.add>` solves with the blocked products
+    (accelerators) or with LAPACK's triangular solve (the CPU, where LAPACK streams the
+    factor once and the panel products were 1.4x slower: add at 1024 3-D contacts 184
+    against 255 ms on two cores). The stored inverses are kept up to date either way."""
+    return jax.default_backend() != "cpu"
 
 
 def _as_matrix(rhs):

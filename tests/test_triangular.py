@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP, triangular as T
+from gpjax_isp.model import append_rows
 from gpjax_isp.model_files import load_model, save_model
 
 
@@ -103,11 +104,14 @@ def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
     np.testing.assert_allclose(small.block_inverses, T.diagonal_inverses(small.cholesky),
                                atol=1e-9 * float(jnp.max(jnp.abs(small.block_inverses))))
 
-    start = GPISP.fit(pts[:30], nrm[:30], width=0.03, bias=0.03, capacity=40)
+    base = GPISP.fit(pts[:29], nrm[:29], width=0.03, bias=0.03, capacity=40)
+    start = base.add(pts[29], nrm[29])  # shares its kernel and other small arrays with base
     copied = start.add(pts[30:40], nrm[30:40])
     donated = jax.tree.map(jnp.copy, start).add(pts[30:40], nrm[30:40], in_place=True)
     for a, b in zip(jax.tree.leaves(copied), jax.tree.leaves(donated)):
         np.testing.assert_array_equal(a, b)
+    start.add(pts[30:40], nrm[30:40], in_place=True)  # only its factor and inverses are given away
+    np.testing.assert_array_equal(base.mean(pts[:3]), base.refit().mean(pts[:3]))
     with pytest.raises(TypeError, match="in_place"):
         start.add(pts[30:40], nrm[30:40], in_place=1)
     with pytest.raises(ValueError, match="in_place"):
@@ -120,3 +124,25 @@ def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
     np.savez(tmp_path / "old.npz", **arrays)
     np.testing.assert_array_equal(load_model(tmp_path / "old.npz").block_inverses,
                                   T.diagonal_inverses(copied.cholesky))
+
+
+def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
+    """The accelerators' path of add, forced on the CPU: the same model as LAPACK's."""
+    rng = np.random.default_rng(6)
+    nrm = rng.normal(size=(264, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    start = GPISP.fit(0.05 * nrm[:250], nrm[:250], width=0.03, bias=0.03, capacity=264)
+    lapack = start.add(0.05 * nrm[250:], nrm[250:])
+    assert not T.blocked_on_this_backend()
+    monkeypatch.setattr(T, "blocked_on_this_backend", lambda: True)
+    calls = []
+    solve = T.solve_lower
+    monkeypatch.setattr(T, "solve_lower", lambda *a: calls.append(1) or solve(*a))
+    append_rows.clear_cache()  # the add is traced again, now with the blocked solves
+    blocked = start.add(0.05 * nrm[250:], nrm[250:])
+    append_rows.clear_cache()
+    assert calls, "the blocked path was not traced"
+    np.testing.assert_allclose(blocked.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * float(jnp.max(jnp.abs(lapack.alpha))))
+    np.testing.assert_allclose(blocked.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
+    np.testing.assert_allclose(blocked.block_inverses, lapack.block_inverses,
+                               atol=1e-9 * float(jnp.max(jnp.abs(lapack.block_inverses))))

@@ -75,6 +75,7 @@ FINGERS = (1, 2, 3)
 JOINT_DELTA = 0.3          # rad, the joint squeeze of the old lift test
 SQUEEZE_TIME = 0.3         # s, physics_check's settle phase: the squeeze before the lift
 SPAN_TOL = 0.05            # largest positive-span residual r that counts as spanning
+FRICTION_MARGIN = 2.0      # safety factor of the friction squeeze (a textbook factor, not tuned here)
 
 
 # --------------------------------------------------------------------------- grasps
@@ -124,6 +125,17 @@ class TipContact(NamedTuple):
     jac: np.ndarray
     joints: tuple
     kp: np.ndarray
+
+
+def friction_force(case: Case) -> float:
+    """Mean fingertip force (N) of the friction squeeze: the least equal normal force at
+    which friction at the k touching tips carries the object's weight,
+    ``FRICTION_MARGIN m g / (mu k)`` (mu the smallest of the pairs' sliding frictions),
+    with no factor chosen on these grasps; the 4 m g default otherwise (no tip touches)."""
+    tips = tip_contacts(case)
+    if not tips:
+        return SQUEEZE_WEIGHT_FACTOR * object_weight(case.scene)
+    return FRICTION_MARGIN * object_weight(case.scene) / (min(t.mu for t in tips) * len(tips))
 
 
 def tip_contacts(case: Case) -> list:
@@ -193,6 +205,8 @@ VARIANTS = {
     "normal_1x_weight": ("normal squeeze, mean 1 m g",
                          lambda c: dict(squeeze="normal", squeeze_force=object_weight(c.scene))),
     "normal": ("normal squeeze, mean 4 m g (the library default)", lambda c: dict(squeeze="normal")),
+    "normal_friction": ("normal squeeze, mean 2 m g / (mu k): friction at k tips carries twice the weight",
+                        lambda c: dict(squeeze="normal", squeeze_force=friction_force(c))),
     "normal_true_normals": ("normal, 4 m g, the true shape's normals", lambda c: dict(squeeze="normal", shape=c.shape)),
 }
 
@@ -257,13 +271,14 @@ def run_diagnosis(robot, args) -> None:
 
 
 def measure(robot, args) -> None:
-    done = {(r["object"], r["set"], r["placement"], r["variant"]) for r in read_jsonl(RECORDS)}
+    records = OUT / args.records
+    done = {(r["object"], r["set"], r["placement"], r["variant"]) for r in read_jsonl(records)}
     for case in cases(robot, args.objects, args.set, args.placements):
         r = case.record
         for v in args.variants or list(VARIANTS):
             if (r["object"], r["set"], r["placement"], v) not in done:
                 rec = hold(case, v)
-                append_jsonl(RECORDS, rec)
+                append_jsonl(records, rec)
                 print(f"{r['object']:15s} {r['placement']} {v:20s} holds {int(rec['holds'])} "
                       f"rise {rec['object_rise']:.3f} slip {rec['slip']:.3f}", flush=True)
 
@@ -305,15 +320,15 @@ def diagnosis_table(records: list) -> str:
     return "joint squeeze (0.3 rad) diagnosis, medians\n\n" + markdown_table(header, table)
 
 
-def summary() -> None:
-    records = read_jsonl(RECORDS)
+def summary(args) -> None:
+    records = read_jsonl(OUT / args.records)
     parts = [holds_table(records, s) for s in SEED_SETS if any(r["set"] == s for r in records)]
     if DIAGNOSIS.exists():
         parts.append(diagnosis_table(read_jsonl(DIAGNOSIS)))
     parts.append(markdown_table(["variant", "squeeze"], [[f"`{v}`", what] for v, (what, _) in VARIANTS.items()]))
     text = "\n\n".join(parts) + "\n"
     print(text)
-    write_text(TABLES, text)
+    write_text(TABLES if args.records == RECORDS.name else (OUT / args.records).with_suffix(".md"), text)
 
 
 def main(argv=None):
@@ -323,10 +338,13 @@ def main(argv=None):
     p.add_argument("--objects", nargs="+", default=list(DEFAULT_OBJECTS), choices=list(OBJECTS))
     p.add_argument("--placements", type=int, default=10)
     p.add_argument("--variants", nargs="+", default=None, choices=list(VARIANTS))
+    p.add_argument("--records", default=RECORDS.name,
+                   help="JSONL file in the results folder that measure appends to and summary reads "
+                        "(its tables go to the same name with .md)")
     args = p.parse_args(argv)
     OUT.mkdir(parents=True, exist_ok=True)
     if args.command == "summary":
-        return summary()
+        return summary(args)
     robot = load_robot()
     if args.command == "grasps":
         for _ in cases(robot, args.objects, args.set, args.placements, solve=True):

@@ -42,7 +42,7 @@ def test_block_rows_bounds_and_named_error():
         T.block_rows(0)
 
 
-@pytest.mark.parametrize("rows", [5, 100, 1037])
+@pytest.mark.parametrize("rows", [5, 100, 300])
 def test_blocked_solves_equal_the_library_solve(rows):
     chol = lower_factor(rows, seed=rows)
     inverses = T.diagonal_inverses(chol)
@@ -52,7 +52,7 @@ def test_blocked_solves_equal_the_library_solve(rows):
     np.testing.assert_allclose(T.solve_lower(chol, inverses, rhs), ref_lower, rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(T.solve_lower_transposed(chol, inverses, rhs), ref_upper, rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(T.solve_lower(chol, inverses, rhs[:, 0]), ref_lower[:, 0], rtol=1e-12, atol=1e-13)
-    for block in (rows // 3 + 1, rows):  # any block size: one block, and ones that overlap at the end
+    for block in (rows // 3 + 1, 64, rows):  # any block size: one block, and ones that overlap at the end
         inv = T.diagonal_inverses(chol, block)
         np.testing.assert_allclose(T.solve_lower(chol, inv, rhs), ref_lower, rtol=1e-11, atol=1e-12)
         np.testing.assert_allclose(T.solve_lower_transposed(chol, inv, rhs), ref_upper, rtol=1e-11, atol=1e-12)

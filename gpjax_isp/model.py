@@ -263,8 +263,8 @@ class GPISP(ModelMethods):
       cholesky: (R, R) lower Cholesky factor of the Gram matrix plus noise.
       block_inverses: (nb, B, B) inverses of the factor's diagonal blocks
         (:func:`gpjax_isp.triangular.diagonal_inverses`: B = R up to 1024 rows, about
-        R / 8 above), which make the
-        triangular solves of :meth:`add` matrix products.
+        R / 8 above), which make the triangular solves of :meth:`add` matrix products
+        on accelerators.
       alpha: (R,) G^-1 (y - m0(X)).
       count: () int, number of observation points held.
       jitter: () relative diagonal jitter.

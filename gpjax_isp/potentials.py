@@ -10,7 +10,6 @@ import dataclasses
 from typing import Any
 
 import jax
-import jax.numpy as jnp
 
 __all__ = ["ScaledPotential", "unwrap"]
 

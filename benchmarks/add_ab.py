@@ -15,20 +15,16 @@ from benchmarks import common as T  # noqa: I001  (configures JAX first)
 
 import dataclasses
 import sys
-import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from benchmarks.gp_throughput import in_place_add_seconds
 from gpjax_isp import GPISP
-from gpjax_isp.model import append_rows, append_rows_in_place
+from gpjax_isp.model import append_rows
 from gpjax_isp.kernels import gram
 from gpjax_isp.observations import noise_diagonal, pack_observations, residual_rows
-
-
-def cho_solve(c, r):
-    return jax.scipy.linalg.solve_triangular(c.T, jax.scipy.linalg.solve_triangular(c, r, lower=True), lower=False)
 
 
 @jax.jit
@@ -44,7 +40,7 @@ def old_append(model, new_points, new_mask, new_targets, new_noise):
     block = gram(model.kernel, new_points, new_mask) + noise
     l22 = jnp.linalg.cholesky(block - v.T @ v)
     y2 = residual_rows(model.prior, model.bias, new_points, new_targets, new_mask)
-    alpha2 = cho_solve(l22, y2 - cross.T @ model.alpha)
+    alpha2 = jax.scipy.linalg.cho_solve((l22, True), y2 - cross.T @ model.alpha)
     alpha1 = model.alpha - jax.scipy.linalg.solve_triangular(model.cholesky.T, v @ alpha2, lower=False)
     alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))
@@ -78,13 +74,7 @@ def one(n):
     new = append_rows(mc, *a)
     rel = float(jnp.max(abs(new.alpha - full.alpha)) / jnp.max(abs(full.alpha)))
     old, blocked, refit = med(old_append, mc, *a), med(append_rows, mc, *a), med(GPISP.refit, full, reps=7)
-    times = []
-    for _ in range(10):  # each donated call on a fresh copy made outside the timing
-        fresh = T.block(jax.tree.map(jnp.copy, mc))
-        t0 = time.perf_counter()
-        T.block(append_rows_in_place(fresh, *a))
-        times.append(time.perf_counter() - t0)
-    in_place = 1e3 * np.median(times[1:])
+    in_place = 1e3 * in_place_add_seconds(mc, obs, 9)
     api = med(lambda m: m.add(u[n:] * 0.05, u[n:], point_noise=1e-6, normal_noise=1e-2), mc)
     print(f"n {n} rows {mc.cholesky.shape[0]} blocks {mc.block_inverses.shape}: old add {old:.3f} ms, "
           f"blocked {blocked:.3f} ms, in place {in_place:.3f} ms, GPISP.add (host checks) {api:.3f} ms, "

@@ -327,7 +327,8 @@ class IterativeGPISP(ModelMethods):
         chol = jnp.linalg.cholesky(noisy_gram(self.kernel, pts, mask, noise, self.jitter))
         alpha = jax.scipy.linalg.cho_solve((chol, True), residual_rows(self.prior, self.bias, pts, targets, mask))
         return GPISP(kernel=self.kernel, bias=self.bias, prior=self.prior, points=pts, mask=mask, targets=targets,
-                     noise=noise, cholesky=chol, block_inverses=triangular.diagonal_inverses(chol), alpha=alpha, count=jnp.sum(valid[index]).astype(jnp.int32),
+                     noise=noise, cholesky=chol, block_inverses=triangular.diagonal_inverses(chol), alpha=alpha,
+                     count=jnp.sum(valid[index]).astype(jnp.int32),
                      jitter=self.jitter, default_point_noise=self.default_point_noise,
                      default_normal_noise=self.default_normal_noise,
                      ok=jnp.all(jnp.isfinite(chol)) & jnp.all(jnp.isfinite(alpha)))

@@ -166,7 +166,7 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))  # the new rows of L
     row = jnp.minimum(start, c - b) * d1  # past capacity: the last rows, written back unchanged
     slab = jnp.where(fits, slab, jax.lax.dynamic_slice(model.cholesky, (row, zero), slab.shape))
-    inverses = jnp.where(fits, triangular.refresh_inverses(model.block_inverses, slab, row), model.block_inverses)
+    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits)
     chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (row, zero))
     points = jax.lax.dynamic_update_slice(model.points, new_points, (start, zero))
     mask = jax.lax.dynamic_update_slice(model.mask, new_mask, (start, zero))

@@ -285,8 +285,9 @@ def addition(model, points, normals=None, values=None, point_noise=None, normal_
     pts = V.as_float_array("points", points, dtype, ndim=(1, 2), host=True)
     if pts.ndim == 1:
         pts = pts[None]
-        normals = None if normals is None else (normals[None] if V.is_traced(normals) else np.asarray(normals)[None])
-        values = None if values is None else jnp.reshape(values, (1,)) if V.is_traced(values) else np.reshape(values, (1,))
+        lib = lambda x: jnp if V.is_traced(x) else np  # noqa: E731  (host inputs stay NumPy)
+        normals = None if normals is None else lib(normals).reshape(normals, (1, -1))
+        values = None if values is None else lib(values).reshape(values, (1,))
     if pts.shape[1] != model.dim:
         raise ValueError(f"points must have {model.dim} columns like the model, got shape {tuple(pts.shape)}")
     if not V.is_traced(model.count) and int(model.count) + pts.shape[0] > model.capacity:

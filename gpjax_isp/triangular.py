@@ -18,10 +18,9 @@ divide R, so every block is a full (B, B) square (the overlapping rows are solve
 twice, to the same values). The loops are unrolled over the static nb (at most
 :data:`MAX_BLOCKS`), so no step waits on a device-side loop condition.
 
-The stored inverses follow an appended row slab through :func:`refresh_inverses`, which
-updates only the blocks the slab touches
-(O(k B^2) each for k new rows), so the stored inverses follow
-:meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
+The stored inverses follow an appended slab of k rows through :func:`refresh_inverses`,
+which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
+follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
 """
 
 from __future__ import annotations
@@ -31,8 +30,8 @@ import math
 import jax
 import jax.numpy as jnp
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "block_rows", "blocked_on_this_backend", "block_starts", "diagonal_inverses", "refresh_inverses",
-           "solve_lower", "solve_lower_transposed"]
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "block_rows", "block_starts", "blocked_on_this_backend",
+           "diagonal_inverses", "refresh_inverses", "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
@@ -76,9 +75,10 @@ def diagonal_inverses(cholesky: jax.Array, block: int | None = None) -> jax.Arra
     return jax.scipy.linalg.solve_triangular(blocks, eye, lower=True)
 
 
-def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row) -> jax.Array:
+def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True) -> jax.Array:
     r"""The stored inverses once an appended slab (k, R) becomes rows
-    ``[first_row, first_row + k)`` of the factor (``first_row`` may be traced).
+    ``[first_row, first_row + k)`` of the factor (``first_row`` and ``apply`` may be
+    traced; with ``apply`` False the inverses come back unchanged).
 
     Appends fill the factor in order, so in every block the rows before the slab keep
     their inverse rows and the rows after it are unused identity rows. With S the
@@ -91,7 +91,8 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row) -> jax.Arr
         (L_{jj}^{-1})_S = D^{-1} \left(E_S - C (L_{jj}^{-1})_P\right),
 
     with E_S the identity rows of S: O(k B^2) per block, no pass over the factor and no
-    re-inversion. Other blocks are returned as they were.
+    re-inversion; only k rows of each touched block are written. Other blocks are
+    returned as they were.
     """
     rows = slab.shape[-1]
     nb, block = inverses.shape[0], inverses.shape[-1]
@@ -104,20 +105,23 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row) -> jax.Arr
     # the regular blocks first_row // B .. last_row // B, then the overlapping last block
     touched = [jnp.minimum(first_row // block + t, nb - 1) for t in range(math.ceil(count / block) + 1)]
     touched.append(jnp.where(last_row >= rows - block, jnp.int32(nb - 1), touched[0]))
+    written = min(count, block)  # rows of a block the slab can cover
     for j in touched[:1] if nb == 1 else touched:
         start = jnp.minimum(j * block, rows - block)
         old = inverses[j]
         slab_local = first_row + jnp.arange(count, dtype=jnp.int32) - start  # block row of each slab row
         in_block = (slab_local >= 0) & (slab_local < block)
-        both = in_block[:, None] & in_block[None, :]
-        d = jnp.where(both, own, jnp.eye(count, dtype=slab.dtype))
+        d = jnp.where(in_block[:, None] & in_block[None, :], own, jnp.eye(count, dtype=slab.dtype))
         before = local < first_row - start  # P: block rows before the slab
         c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
         e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
         x = jax.scipy.linalg.solve_triangular(d, e - c @ old, lower=True)  # (k, B): the new rows
-        offset = start + local - first_row  # slab row of each block row
-        inside = (offset >= 0) & (offset < count)
-        inverses = inverses.at[j].set(jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], old))
+        at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
+        offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
+        inside = apply & (offset >= 0) & (offset < count)
+        kept = jax.lax.dynamic_slice(old, (at, zero), (written, block))
+        new = jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], kept)
+        inverses = jax.lax.dynamic_update_slice(inverses, new[None], (j, at, zero))
     return inverses
 
 

@@ -74,13 +74,16 @@ def test_blocked_solves_in_float32_and_under_vmap():
                                    rtol=1e-12, atol=1e-13)
 
 
-@pytest.mark.parametrize("rows,first,count", [(100, 0, 8), (100, 60, 8), (100, 30, 4), (100, 97, 3),
-                                              (1037, 1030, 7), (1037, 500, 40), (1037, 968, 20)])
-def test_refreshed_inverses_equal_the_appended_factors(rows, first, count):
+@pytest.mark.parametrize("rows,first,count,block", [(100, 0, 8, None), (100, 60, 8, None), (100, 30, 4, None),
+                                                    (100, 97, 3, None), (1037, 1030, 7, None), (1037, 500, 40, None),
+                                                    (1037, 968, 20, None), (200, 50, 40, 16), (200, 180, 20, 24)])
+def test_refreshed_inverses_equal_the_appended_factors(rows, first, count, block):
     before, after = appended(rows, first, count, seed=first)
-    inverses = T.diagonal_inverses(before)
+    inverses = T.diagonal_inverses(before, block)  # explicit blocks: slabs longer than a block
     refreshed = jax.jit(T.refresh_inverses)(inverses, after[first:first + count], jnp.int32(first))
-    np.testing.assert_allclose(refreshed, T.diagonal_inverses(after), rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(refreshed, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
+    kept = jax.jit(T.refresh_inverses)(inverses, after[first:first + count], jnp.int32(first), jnp.bool_(False))
+    np.testing.assert_array_equal(kept, inverses)  # apply=False (past capacity): unchanged
 
 
 def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):

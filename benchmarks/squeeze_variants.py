@@ -63,7 +63,8 @@ from benchmarks.grasp_heldout import OBJECTS, SEED_SETS, placements, true_potent
 from benchmarks.lift_variants import variant_scene
 from gpjax_isp.io.files import append_jsonl, read_jsonl, write_text
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
-from gpjax_isp.robot.grasp_check import SQUEEZE_WEIGHT_FACTOR, check_grasp, finger_contacts, physics_check
+from gpjax_isp.robot.grasp_check import (SQUEEZE_WEIGHT_FACTOR, check_grasp, finger_contacts, object_weight,
+                                         physics_check)
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.scene import build_scene
 
@@ -107,11 +108,6 @@ def cases(robot, objects, set_name: str, count: int, solve: bool = False):
                 print(key, "success", chk.success, "closure", chk.force_closure, flush=True)
             if key in cache:
                 yield Case(robot, cache[key], scene, shape, np.asarray(cache[key]["q"], float))
-
-
-def object_weight(scene) -> float:
-    """m g (N) of the scene's object."""
-    return float(scene.model.body_mass[scene.object_body_id] * np.linalg.norm(scene.model.opt.gravity))
 
 
 # --------------------------------------------------------------------------- contacts

@@ -62,6 +62,7 @@ __all__ = [
     "check_grasp",
     "finger_contacts",
     "normal_squeeze_offsets",
+    "object_weight",
     "path_check",
     "physics_check",
     "render_grasp",
@@ -514,6 +515,11 @@ def finger_contacts(robot: Robot, scene: Scene, d: mujoco.MjData, shape=None) ->
     return out
 
 
+def object_weight(scene: Scene) -> float:
+    """m g (N): the weight of the scene's object under the model's gravity."""
+    return float(scene.model.body_mass[scene.object_body_id] * np.linalg.norm(scene.model.opt.gravity))
+
+
 def normal_squeeze_offsets(robot: Robot, scene: Scene, d: mujoco.MjData, force: float,
                            shape=None) -> dict:
     """Flexion-target offsets (rad) under which each finger pushes along the inward
@@ -615,8 +621,7 @@ def physics_check(robot: Robot, q, scene: Scene, *, squeeze: str | dict = "norma
     elif squeeze == "joint":
         offsets = {name: close_delta for name in flexion}
     else:
-        weight = float(m.body_mass[scene.object_body_id] * np.linalg.norm(m.opt.gravity))
-        force = SQUEEZE_WEIGHT_FACTOR * weight if squeeze_force is None else float(squeeze_force)
+        force = SQUEEZE_WEIGHT_FACTOR * object_weight(scene) if squeeze_force is None else float(squeeze_force)
         offsets = normal_squeeze_offsets(robot, scene, d, max(force, 1e-3), shape)
     # Actuators are named like the robot joints; ctrl is a qpos target.
     act = {mujoco.mj_id2name(m, mujoco.mjtObj.mjOBJ_ACTUATOR, i): i for i in range(m.nu)}

@@ -215,6 +215,7 @@ def main(argv=None):
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--compile-profile", action="store_true", help="only the compile profile at K = 8, T = 16")
     args = p.parse_args(argv)
+    jax.config.update("jax_enable_compilation_cache", False)  # compile times are this benchmark's subject
     if args.compile_profile:
         out = args.out or T.RESULTS / f"planning_compile_{T.device_tag()}.json"
         plot_compile_profile(compile_profile(out), out.with_suffix(".png"))

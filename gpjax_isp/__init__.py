@@ -6,7 +6,7 @@ subpackages, each importing only those below it:
 
 * ``gpjax_isp.kernels``: the squared-exponential kernel and its derivative blocks;
 * ``gpjax_isp.geometry``, ``gpjax_isp.io``: grids, meshes, measures; contact files;
-* ``gpjax_isp.robot``: robot model, MJX kinematics, scenes, objects, tactile world;
+* ``gpjax_isp.robot``: robot model, kinematics, scenes, objects, tactile world;
 * ``gpjax_isp.tasks``: grasp and variance task variables;
 * ``gpjax_isp.optimisation``: generic solvers (Gauss-Newton, AICO), then
   ``.control``, ``.planning``, ``.exploration`` and the ``gpisp`` command line.

@@ -91,7 +91,7 @@ start. :func:`aico_init` / :func:`aico_step` keep the solve (reversed) order.
 Loops: sweeps run in a ``lax.while_loop`` with a fixed budget (jit- and vmap-able;
 each batch member has its own status), and the time recursions are ``lax.scan``. In
 :func:`aico_solve` the loop's first pass is the initial linearisation, so the task
-Jacobians are compiled once (half the compile time when the task runs MJX kinematics).
+Jacobians are compiled once (half the compile time when the task runs robot kinematics).
 """
 
 from __future__ import annotations

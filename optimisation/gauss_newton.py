@@ -381,7 +381,7 @@ def gauss_newton(
     status): the one-stage case of :func:`gauss_newton_stages`, whose loop's first pass is
     the initial linearisation (its proposal is discarded), so the compiled graph holds
     one copy of ``r`` and its Jacobian, not two: half the compile time when ``r`` runs
-    MJX kinematics. Same results as the init/step pair.
+    robot kinematics. Same results as the init/step pair.
 
     Args:
       residual: ``r(q) -> (K,)``, precision-weighted residual, differentiable by ``jacfwd``.

@@ -1,8 +1,10 @@
-"""Forward kinematics and Jacobians of the robot through MuJoCo MJX.
+"""Forward kinematics and Jacobians of the robot.
 
 Functions take the :class:`~gpjax_isp.robot.model.Robot` first and a configuration q; they
-are pure, jit- and vmap-able, and close over the MJX model (passing the model as a jit
-argument was about 7x slower, measured on the CPU). For repeated calls use
+are pure, jit- and vmap-able, and close over the robot's MuJoCo model: the world frames
+come from :func:`gpjax_isp.robot.frames.tree_frames`, MuJoCo's kinematics as one
+unrolled chain with the model's constants folded in (checked against ``mjx.kinematics``
+and MuJoCo C; its module says why it replaced ``mjx.kinematics`` here). For repeated calls use
 :func:`make_kinematics`, which jits them once per robot and site selection.
 
 Notation:
@@ -31,10 +33,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from gpjax_isp.runtime import quiet_mjx_import
-
-mjx = quiet_mjx_import()
-
+from gpjax_isp.robot.frames import tree_frames
 from gpjax_isp.robot.model import Robot
 
 __all__ = [
@@ -131,11 +130,11 @@ def kinematics_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None 
 
     Both methods agree with MuJoCo's ``mj_jacSite`` to rounding; both include the hand
     coupling. ``"jacfwd"`` differentiates :func:`forward_kinematics` in forward mode.
-    ``"geometric"`` builds the columns from the joint axes and anchors MJX already
-    computes (for a hinge j moving point x: axis_j x (x - anchor_j); for an axis z:
+    ``"geometric"`` builds the columns from the joint axes and anchors the kinematics
+    already compute (for a hinge j moving point x: axis_j x (x - anchor_j); for an axis z:
     axis_j x z), chained with ``robot.coupling`` (all robot joints are hinges). On a
-    2-core CPU it compiled in 4.4 s against 14.5 s and ran in 0.20 ms against 0.58 ms
-    (batch of 32: 0.76 ms against 3.1 ms).
+    2-core CPU it compiled in 1.2 s against 2.0 s and ran in 0.35 ms against 0.33 ms
+    (batch of 32: 1.4 s and 0.87 ms against 2.2 s and 5.4 ms).
 
     Args:
         robot: the robot.
@@ -220,7 +219,7 @@ def body_point_jacobian(robot: Robot, q: jax.Array, body: int, offset) -> BodyPo
     """
     if jnp.ndim(q) != 1:
         raise ValueError(f"q must have shape ({robot.n},), got {jnp.shape(q)}")
-    d = _mjx_kinematics(robot)(robot.q_to_qpos(q))
+    d = tree_frames(robot)(robot.q_to_qpos(q))
     rot = d.xmat[body]
     pos = d.xpos[body] + rot @ jnp.asarray(offset, rot.dtype)
     z = rot[:, 2]
@@ -251,7 +250,7 @@ def make_kinematics(robot: Robot, sites: Sequence[str] | None = None,
     """Jitted kinematics for one robot, cached: equal arguments return the same functions.
 
     Each function compiles at its first call and again only for a new input shape (fix
-    batch sizes). The functions close over the robot's MJX model.
+    batch sizes). The functions close over the robot's model.
 
     Args:
         robot: the robot (see :func:`gpjax_isp.robot.model.load_robot`, itself cached).
@@ -284,12 +283,13 @@ def make_kinematics(robot: Robot, sites: Sequence[str] | None = None,
 
 
 def _forward(robot: Robot, q, sites, spheres):
-    """Kinematics, the MJX data they came from and the MuJoCo ids of the sites."""
+    """Kinematics, the frames they came from (:class:`~gpjax_isp.robot.frames.BodyFrames`)
+    and the MuJoCo ids of the sites."""
     if jnp.ndim(q) != 1:
         raise ValueError(f"q must have shape ({robot.n},), got {jnp.shape(q)}; "
                          "use jax.vmap or make_kinematics(...).fk_batch for batches")
     site_ids = robot.site_ids[_site_index(robot, sites)]
-    d = _mjx_kinematics(robot)(robot.q_to_qpos(q))
+    d = tree_frames(robot)(robot.q_to_qpos(q))
     site_pos = d.site_xpos[site_ids]
     site_z = d.site_xmat[site_ids, :, 2]
     if spheres:
@@ -299,22 +299,6 @@ def _forward(robot: Robot, q, sites, spheres):
     else:
         sphere_pos = jnp.zeros((0, 3), site_pos.dtype)
     return Kinematics(site_pos, site_z, sphere_pos), d, site_ids
-
-
-def _mjx_kinematics(robot: Robot):
-    """``mjx.kinematics`` of the robot as a jitted function of qpos, one per robot.
-
-    Inside a larger traced function (the planner uses the kinematics in several places)
-    the jit keeps one traced program per input type instead of retracing MJX's
-    per-level body-tree vmaps at each use (about 2 s each on a 2-core CPU)."""
-    def build():
-        @jax.jit
-        def kinematics(qpos):
-            return mjx.kinematics(robot.mjx_model, robot.mjx_data.replace(qpos=qpos))
-
-        return kinematics
-
-    return robot.cached("mjx_kinematics", build)
 
 
 def _joint_ancestor(robot: Robot) -> np.ndarray:

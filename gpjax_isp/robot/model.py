@@ -334,8 +334,9 @@ def load_robot(xml_path: str | os.PathLike | None = None, *,
     """Loads and checks the robot model; cached, so equal arguments give the same Robot.
 
     Sharing one Robot lets :func:`gpjax_isp.robot.kinematics.make_kinematics` compile once.
-    Load after ``jax_enable_x64`` is set if float64 kinematics are wanted: the MJX model
-    takes JAX's default float type at load time.
+    Load after ``jax_enable_x64`` is set if float64 MJX data are wanted (``mjx_model``,
+    the reference kinematics of :func:`gpjax_isp.robot.frames.mjx_frames`): the MJX model
+    takes JAX's default float type at load time; the kinematics the library uses follow q's dtype.
 
     Args:
         xml_path: MJCF file; defaults to the packaged ``assets/robot.xml``.

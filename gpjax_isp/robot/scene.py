@@ -1,7 +1,7 @@
 """Scenes for MuJoCo C: the robot and its table plus one object, built with MjSpec.
 
 A scene is for checks in the simulator (contacts, signed distances, a physics roll-out
-with the position actuators), not for the MJX kinematics, which use the robot alone.
+with the position actuators), not for the kinematics, which use the robot alone.
 The object is a list of primitives (sphere, capsule, cylinder, box) or a triangle mesh
 (e.g. from trimesh), placed at a pose in the world; its geoms are named ``object_<k>``
 and it may get a free joint. MuJoCo collides a mesh through its convex hull: build a

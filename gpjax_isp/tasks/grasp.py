@@ -9,8 +9,8 @@ points, e.g. an analytic shape of :mod:`gpjax_isp.shapes` or a
 :class:`~gpjax_isp.model.GPISP` posterior (f < 0 inside, 0 on the surface, > 0 outside).
 Jacobians with respect to q are the forward-mode derivative of the TVs with respect to
 the kinematic quantities pushed along the columns of the kinematic Jacobian (the cheap
-geometric one, :func:`~gpjax_isp.robot.kinematics.kinematics_jacobian`); MJX itself is never
-differentiated.
+geometric one, :func:`~gpjax_isp.robot.kinematics.kinematics_jacobian`); the kinematics themselves are
+never differentiated.
 
 Notation:
     n = 14   joints, configuration q (see :mod:`gpjax_isp.robot.model`).
@@ -476,7 +476,7 @@ def task_residual(robot: Robot, q, potential, weights: GraspWeights,
 
     ``functools.partial(task_residual, robot, potential=..., weights=...)`` is a
     ``residual(q) -> (K,)`` for :mod:`gpjax_isp.optimisation.gauss_newton` (differentiable by
-    ``jax.jacfwd``, which then runs through MJX; :func:`linearise_task` is the cheaper
+    ``jax.jacfwd``, which then runs through the kinematics; :func:`linearise_task` is the cheaper
     Jacobian).
 
     Args:
@@ -508,7 +508,7 @@ def linearise_task(robot: Robot, q, potential, weights: GraspWeights,
     The grasp TVs are differentiated with respect to the kinematic quantities in forward
     mode (``jax.linearize``) and pushed along the n columns of the geometric kinematic
     Jacobian: ``dy/dq = sum_fields dy/dfield . dfield/dq``; the joint-limit TV is
-    differentiated directly. MJX is not differentiated.
+    differentiated directly. The kinematics are not differentiated.
 
     Args:
         robot, q, potential, weights, mode, kwargs: as :func:`task_values`.

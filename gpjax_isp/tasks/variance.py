@@ -196,8 +196,8 @@ def variance_task_jacobian(robot: Robot, kin: Kinematics, jac: Kinematics, model
 def linearise_variance_task(robot: Robot, q, model, modes="explore", precision=1.0, *,
                             tangential: bool = False, sites: Sequence[str] | None = None,
                             eps: float = DEFAULT_EPS) -> VarianceLinearisation:
-    """Variance TV and its closed-form Jacobian at q (geometric kinematic Jacobian; MJX
-    is not differentiated).
+    """Variance TV and its closed-form Jacobian at q (geometric kinematic Jacobian; the
+    kinematics are not differentiated).
 
     Args:
         robot: the robot.

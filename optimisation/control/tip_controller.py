@@ -314,7 +314,7 @@ class _Arm(NamedTuple):
 
 
 def _tip(arm: _Arm, q):
-    """(p (3,), a (3,)) of the tip at q (n,), MJX kinematics."""
+    """(p (3,), a (3,)) of the tip at q (n,) (robot kinematics)."""
     k = body_point_jacobian(arm.robot, q, arm.body, arm.end)
     return k.pos, k.z
 

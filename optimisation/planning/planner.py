@@ -34,7 +34,7 @@ only the lowest: 7.4e-4 against 1.3e-3 for 300 Adam steps) in about half the tim
 though GN leaves some candidates in poor local minima (median 1.2e-2 against 1.8e-3);
 from the home posture Adam is far more robust (median 3.5e-3 against 7.5). So GN stays,
 tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian through a
-``jax.custom_jvp`` rule, so MJX itself is never differentiated.
+``jax.custom_jvp`` rule, so the kinematics themselves are never differentiated.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ __all__ = [
 ]
 
 VARIANCE_POINTS = ("tips", "surface")
-PLANNER_COMPILE_S = 26.0  # s, K = 8, T = 16 on a 2-core CPU (trace 9 s, compile 17 s): the first estimate
+PLANNER_COMPILE_S = 12.0  # s, K = 8, T = 16 on a 2-core CPU (trace 3.5 s, compile 8 s): the first estimate
 LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
 SELECTIONS = ("cost", "variance", "information")
 
@@ -341,7 +341,7 @@ def surface_point_along(potential, centre, direction, length: float, samples: in
 # ------------------------------------------------------------------ residuals
 def kinematic_residual(robot: Robot, fn):
     """Wraps ``fn(kin, q, params) -> (K,)`` into ``r(q, params)`` whose JVP uses the
-    geometric kinematic Jacobian (so ``jax.jacfwd`` never differentiates MJX).
+    geometric kinematic Jacobian (so ``jax.jacfwd`` never differentiates the kinematics).
 
     Args:
       robot: the robot (static).

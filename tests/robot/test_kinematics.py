@@ -1,8 +1,8 @@
-"""Robot model and MJX kinematics against MuJoCo C (mj_kinematics, mj_jacSite, mj_jac).
+"""Robot model and kinematics against MuJoCo C (mj_kinematics, mj_jacSite, mj_jac).
 
 Compiled functions are shared through module-scoped fixtures and the cache of
 make_kinematics: the forward kinematics, the two Jacobian methods and the batched
-forward kinematics each compile once (about 3, 13 (jacfwd), 4 (geometric) and 5 s on
+forward kinematics each compile once (about 1, 2 (jacfwd), 1 (geometric) and 1 s on
 two CPU cores).
 """
 
@@ -15,7 +15,7 @@ from gpjax_isp.robot.kinematics import (Kinematics, KinematicsJacobian, forward_
                                   make_kinematics, site_jacobian)
 from gpjax_isp.robot.model import GROUPS, Q_NAMES, SITE_NAMES, load_robot
 
-TOL = 1e-9        # MJX vs MuJoCo C, positions and axes, float64
+TOL = 1e-9        # kinematics vs MuJoCo C, positions and axes, float64
 JAC_TOL = 1e-8    # jacfwd vs mj_jacSite / mj_jac chained with the coupling
 BATCH_TOL = 1e-12
 N_CONFIGS = 10

@@ -5,6 +5,9 @@ Measures, on a GPISP belief of a 10 cm sphere on the table (30 contacts):
 * throughput of a batch of B plans (``vmap`` over B beliefs) at K = 8;
 * stage 1b posture optimisation by damped Gauss-Newton against optax Adam on the
   same grasp residual (cost reached and time), the benchmark that picks the solver;
+* ``--stage-times K``: where one plan's time goes at K directions: stages 1a+1b (the
+  candidates), stage 2 (the AICO trajectory) and the path check, each jitted and timed
+  apart (compile apart), with their sequential iteration budgets and time per iteration;
 * ``--compile-profile``: trace (lowering) and XLA compile seconds, StableHLO and
   optimised HLO sizes of the whole planner and of its stages apart
   (:func:`~gpjax_isp.optimisation.planning.planner.planner_stages`) at K = 8, T = 16.
@@ -32,6 +35,7 @@ import numpy as np  # noqa: E402
 from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.io.files import save_figure  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
+from gpjax_isp.tasks.collision import path_clearance  # noqa: E402
 from gpjax_isp.optimisation.planning import planner as P  # noqa: E402
 
 CENTRE = np.array([0.55, 0.0, 0.05])
@@ -133,6 +137,34 @@ def run(ks, batch, horizon, out_path, compare):
     return result
 
 
+def stage_times(k: int, horizon: int, repeats: int = 5) -> dict:
+    """Run and compile seconds of each planner stage apart at K = ``k`` (module docstring)."""
+    robot = load_robot()
+    cfg = P.PlannerConfig(n_directions=k, horizon=horizon)
+    model = belief()
+    q0 = jnp.asarray(robot.q_home)
+    stages = P.planner_stages(robot, cfg)
+    potential = P.planning_potential(model, cfg, q0.dtype)
+    dirs = P.approach_directions(k, min_elevation=cfg.min_elevation).astype(q0.dtype)
+    out = {"K": k, "horizon": horizon}
+    first, med, cands = T.time_call(jax.jit(stages.candidates), potential, q0, dirs, None, repeats=repeats)
+    iters = cfg.pregrasp_iterations + cfg.grasp_iterations
+    out["candidates"] = {"run_ms": 1e3 * med, "compile_s": first - med, "iterations": iters,
+                         "ms_per_iteration": 1e3 * med / iters}
+    goal = cands[1][jnp.argmin(cands[2])]
+    first, med, res = T.time_call(jax.jit(stages.trajectory), potential, q0, goal, None, repeats=repeats)
+    sweeps = cfg.aico_sweeps * (3 if cfg.reverse else 1)
+    out["trajectory"] = {"run_ms": 1e3 * med, "compile_s": first - med, "iterations": sweeps,
+                         "ms_per_iteration": 1e3 * med / sweeps}
+    check = jax.jit(lambda traj: path_clearance(robot, traj, potential, substeps=cfg.path_substeps,
+                                                approach_steps=cfg.approach_steps, eps=cfg.weights.gradient_eps))
+    first, med, _ = T.time_call(check, res.trajectory, repeats=repeats)
+    out["path_check"] = {"run_ms": 1e3 * med, "compile_s": first - med}
+    _, med, _ = T.time_call(P.make_planner(robot, cfg), model, q0, jax.random.PRNGKey(0), None, repeats=repeats)
+    out["whole_plan"] = {"run_ms": 1e3 * med}  # compiled already when run() timed this K
+    return out
+
+
 def lowered_sizes(fn, *args) -> dict:
     """Seconds to trace (lower) and to compile ``jax.jit(fn)`` at ``args``, and the sizes
     (characters) of its StableHLO and optimised HLO text."""
@@ -214,6 +246,8 @@ def main(argv=None):
     p.add_argument("--no-compare", action="store_true")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--compile-profile", action="store_true", help="only the compile profile at K = 8, T = 16")
+    p.add_argument("--stage-times", type=int, default=0, metavar="K",
+                   help="also time the planner's stages apart at K directions (0: not)")
     args = p.parse_args(argv)
     jax.config.update("jax_enable_compilation_cache", False)  # compile times are this benchmark's subject
     if args.compile_profile:
@@ -223,6 +257,10 @@ def main(argv=None):
         return
     out = args.out or T.RESULTS / f"planning_{T.device_tag()}.json"
     result = run(args.ks, args.batch, args.horizon, out, not args.no_compare)
+    if args.stage_times:
+        result["stages"] = stage_times(args.stage_times, args.horizon)
+        T.write_json(out, result)
+        print(result["stages"], flush=True)
     try:
         plot(result, out.with_suffix(".png"))
     except ImportError:

@@ -36,6 +36,7 @@ from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.io.files import save_figure  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.tasks.collision import path_clearance  # noqa: E402
+from gpjax_isp.optimisation.aico import SOLVES  # noqa: E402
 from gpjax_isp.optimisation.planning import planner as P  # noqa: E402
 
 CENTRE = np.array([0.55, 0.0, 0.05])
@@ -103,15 +104,16 @@ def optimiser_comparison(robot, model, config, iters_adam=300):
     return out
 
 
-def run(ks, batch, horizon, out_path, compare):
+def run(ks, batch, horizon, out_path, compare, solve="messages"):
     robot = load_robot()
     model = belief()
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
-    result = {"environment": T.environment(), "horizon": horizon, "belief_contacts": 30, "latency": [],
+    result = {"environment": T.environment(), "horizon": horizon, "belief_contacts": 30, "trajectory_solve": solve,
+              "latency": [],
               "throughput": None}
     for k in ks:
-        cfg = P.PlannerConfig(n_directions=k, horizon=horizon)
+        cfg = P.PlannerConfig(n_directions=k, horizon=horizon, trajectory_solve=solve)
         fn = P.make_planner(robot, cfg)
         first, med, plan = T.time_call(fn, model, q0, key, None, repeats=3)
         result["latency"].append({"K": k, "run_ms": 1e3 * med, "compile_s": first - med,
@@ -120,7 +122,7 @@ def run(ks, batch, horizon, out_path, compare):
         T.write_json(out_path, result)
         print(result["latency"][-1], flush=True)
     if batch:
-        cfg = P.PlannerConfig(n_directions=8, horizon=horizon)
+        cfg = P.PlannerConfig(n_directions=8, horizon=horizon, trajectory_solve=solve)
         models = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[belief(seed=s) for s in range(batch)])
         fn = jax.jit(jax.vmap(P.make_planner(robot, cfg), in_axes=(0, None, None, None)))
         first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
@@ -137,16 +139,16 @@ def run(ks, batch, horizon, out_path, compare):
     return result
 
 
-def stage_times(k: int, horizon: int, repeats: int = 5) -> dict:
+def stage_times(k: int, horizon: int, repeats: int = 5, solve: str = "messages") -> dict:
     """Run and compile seconds of each planner stage apart at K = ``k`` (module docstring)."""
     robot = load_robot()
-    cfg = P.PlannerConfig(n_directions=k, horizon=horizon)
+    cfg = P.PlannerConfig(n_directions=k, horizon=horizon, trajectory_solve=solve)
     model = belief()
     q0 = jnp.asarray(robot.q_home)
     stages = P.planner_stages(robot, cfg)
     potential = P.planning_potential(model, cfg, q0.dtype)
     dirs = P.approach_directions(k, min_elevation=cfg.min_elevation).astype(q0.dtype)
-    out = {"K": k, "horizon": horizon}
+    out = {"K": k, "horizon": horizon, "trajectory_solve": solve}
     first, med, cands = T.time_call(jax.jit(stages.candidates), potential, q0, dirs, None, repeats=repeats)
     iters = cfg.pregrasp_iterations + cfg.grasp_iterations
     out["candidates"] = {"run_ms": 1e3 * med, "compile_s": first - med, "iterations": iters,
@@ -246,6 +248,8 @@ def main(argv=None):
     p.add_argument("--no-compare", action="store_true")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--compile-profile", action="store_true", help="only the compile profile at K = 8, T = 16")
+    p.add_argument("--trajectory-solve", choices=SOLVES, default="messages",
+                   help="PlannerConfig.trajectory_solve of every plan timed")
     p.add_argument("--stage-times", type=int, default=0, metavar="K",
                    help="also time the planner's stages apart at K directions (0: not)")
     args = p.parse_args(argv)
@@ -256,9 +260,9 @@ def main(argv=None):
         print(f"wrote {out} and its PNG")
         return
     out = args.out or T.RESULTS / f"planning_{T.device_tag()}.json"
-    result = run(args.ks, args.batch, args.horizon, out, not args.no_compare)
+    result = run(args.ks, args.batch, args.horizon, out, not args.no_compare, args.trajectory_solve)
     if args.stage_times:
-        result["stages"] = stage_times(args.stage_times, args.horizon)
+        result["stages"] = stage_times(args.stage_times, args.horizon, solve=args.trajectory_solve)
         T.write_json(out, result)
         print(result["stages"], flush=True)
     try:

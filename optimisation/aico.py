@@ -88,6 +88,14 @@ forward time order (so ``trajectory[T] == q_b`` exactly and ``trajectory[0]`` is
 only pulled towards q_0); a forward solve initialised with it restores the exact
 start. :func:`aico_init` / :func:`aico_step` keep the solve (reversed) order.
 
+Two solves (``AICOConfig.solve``): the means of step 4 are the solution of the
+block-tridiagonal normal equations A m = b of the sweep's quadratic model (diagonal
+blocks R_t + 2 W, R_T + W + W_b at the end; -W beside them; b_t = r_t, plus W q_0 at
+t = 1 and W_b q_b at t = T). ``'messages'`` (the default) solves them by the recursions
+above, 2 T sequential steps of n x n work; ``'dense'`` by one Cholesky factorisation of
+the (T n, T n) matrix, (T n)^3 / 3 operations in one call that an accelerator runs in
+parallel, instead of 2 T dependent small ones.
+
 Loops: sweeps run in a ``lax.while_loop`` with a fixed budget (jit- and vmap-able;
 each batch member has its own status), and the time recursions are ``lax.scan``. In
 :func:`aico_solve` the loop's first pass is the initial linearisation, so the task
@@ -117,7 +125,10 @@ __all__ = [
     "trajectory_cost",
     "reverse_trajectory",
     "reverse_task",
+    "SOLVES",
 ]
+
+SOLVES = ("messages", "dense")  # AICOConfig.solve
 
 Task = Callable[[jax.Array, jax.Array], jax.Array]
 
@@ -138,6 +149,10 @@ class AICOConfig:
       damping_floor: lambda after a rejection from lambda = 0 (> 0).
       damping_max: cap on lambda (> damping_floor).
       reverse: optimise the time-reversed trajectory (module docstring); needs q_bias.
+      solve: how a sweep finds the belief means (module docstring, "Two solves"):
+        ``'messages'``, the forward and backward recursions (two ``lax.scan`` of T
+        steps), or ``'dense'``, one Cholesky factorisation of the (T n, T n)
+        block-tridiagonal system; the same means to rounding.
     """
 
     horizon: int
@@ -151,6 +166,7 @@ class AICOConfig:
     damping_floor: float = 1e-6
     damping_max: float = 1e12
     reverse: bool = False
+    solve: str = "messages"
 
     def __post_init__(self):
         check_number("horizon", self.horizon, low=1, integer=True)
@@ -165,6 +181,8 @@ class AICOConfig:
         check_number("damping_max", self.damping_max, low=self.damping_floor, low_open=True)
         if not isinstance(self.reverse, bool):
             raise ValueError(f"reverse must be a bool, got {self.reverse!r}")
+        if self.solve not in SOLVES:
+            raise ValueError(f"solve must be one of {SOLVES}, got {self.solve!r}")
 
 
 class AICOState(NamedTuple):
@@ -386,6 +404,21 @@ def _belief_means(start, R, r, W, q_bias, W_bias):
     return jax.vmap(lambda Bt, bt: jsl.cho_solve(jsl.cho_factor(Bt, lower=True), bt))(B, b)
 
 
+def _belief_means_dense(start, R, r, W, q_bias, W_bias):
+    """The means m_t (T, n) of :func:`_belief_means` as the solution of A m = b: A has
+    diagonal blocks R_t + 2 W (R_T + W + W_b at T) and -W beside them, b_t = r_t plus
+    W q_0 at t = 1 and W_b q_b at t = T."""
+    T, n = r.shape
+    t = jnp.arange(T)
+    A = jnp.zeros((T, n, T, n), r.dtype)
+    A = A.at[t, :, t, :].set(R + 2 * W)
+    A = A.at[T - 1, :, T - 1, :].add(W_bias - W)
+    A = A.at[t[:-1], :, t[1:], :].set(-W).at[t[1:], :, t[:-1], :].set(-W)
+    b = r.at[0].add(W @ start).at[T - 1].add(W_bias @ q_bias)
+    m = jsl.cho_solve(jsl.cho_factor(A.reshape(T * n, T * n), lower=True), b.reshape(-1))
+    return m.reshape(T, n)
+
+
 # --------------------------------------------------------------------------- API
 
 
@@ -478,7 +511,8 @@ def _proposal(config: AICOConfig, state: AICOState):
     """One sweep's new trajectory (T+1, n) and its step delta (T, n) (steps 1-5)."""
     traj = state.trajectory
     R, r = _task_messages(traj, state.residuals, state.jacobians, state.W, state.damping)
-    means = _belief_means(traj[0], R, r, state.W, state.q_bias, state.W_bias)
+    means = (_belief_means_dense if config.solve == "dense" else _belief_means)(
+        traj[0], R, r, state.W, state.q_bias, state.W_bias)
     delta = config.step_size * (means - traj[1:])
     return traj.at[1:].add(delta), delta
 

@@ -135,6 +135,8 @@ class PlannerConfig:
       standoff: metres between the surface and the pre-grasp grasp centre.
       pregrasp_iterations, grasp_iterations: Gauss-Newton budgets of stages 1a and 1b.
       aico_sweeps: AICO sweep budget.
+      trajectory_solve: how each AICO sweep solves for the belief means
+        (:attr:`~gpjax_isp.optimisation.aico.AICOConfig.solve`: 'messages' or 'dense').
       reverse: also optimise the reversed trajectory (step 3).
       weights: grasp task precisions (:class:`~gpjax_isp.tasks.grasp.GraspWeights`).
       posture_metric: diagonal of W in stage 1b (keeps it near the pre-grasp).
@@ -180,6 +182,7 @@ class PlannerConfig:
     pregrasp_iterations: int = 25
     grasp_iterations: int = 30
     aico_sweeps: int = 12
+    trajectory_solve: str = "messages"
     reverse: bool = False
     weights: tv.GraspWeights = tv.GraspWeights(centre_offset=-0.06)
     posture_metric: float = 1e-3
@@ -535,7 +538,8 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     n = robot.n
     gn_pre = GaussNewtonConfig(max_iter=config.pregrasp_iterations, tol=1e-6)
     gn_grasp = GaussNewtonConfig(max_iter=config.grasp_iterations, tol=1e-6)
-    aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4)
+    aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4,
+                          solve=config.trajectory_solve)
 
     def stage_fn(kin, q, p):  # stage 0: the pre-grasp (1a), stage 1: the grasp (1b)
         target, direction, potential, variance_target, stage = p

@@ -2,6 +2,8 @@
 solved with NumPy), monotone and reaching on a nonlinear 3-link arm with a via point,
 reversed trajectories, jit = eager, vmap = loop, float32, non-finite starts, bad input."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -75,12 +77,13 @@ def rel_err(a, b):
     return float(np.max(np.abs(np.asarray(a) - b)) / np.max(np.abs(b)))
 
 
+@pytest.mark.parametrize("solve", ["messages", "dense"])
 @pytest.mark.parametrize("with_bias", [True, False])
-def test_linear_one_sweep_is_exact(with_bias):
+def test_linear_one_sweep_is_exact(with_bias, solve):
     A, b, W, q0, qb, Wb = linear_problem()
     T = A.shape[0] - 1
     kw = dict(q_bias=qb, W_bias=Wb) if with_bias else {}
-    res = aico_solve(AICOConfig(T, sweeps=1, damping=0.0), linear_task(A, b), q0, W, **kw)
+    res = aico_solve(AICOConfig(T, sweeps=1, damping=0.0, solve=solve), linear_task(A, b), q0, W, **kw)
     assert isinstance(res, AICOResult)
     exact = exact_minimiser(A, b, W, q0, *((qb, Wb) if with_bias else ()))
     assert rel_err(res.trajectory, exact) < 1e-6
@@ -166,6 +169,22 @@ def test_arm_monotone_and_reaches(arm_solve):
     assert float(jnp.linalg.norm(fk3(res.trajectory[-1]) - target)) < 1e-3
     assert float(jnp.linalg.norm(fk3(res.trajectory[T_ARM // 2]) - VIA)) < 1e-3
     np.testing.assert_array_equal(res.trajectory[0], Q0)
+
+
+def test_dense_solve_equals_the_messages_on_the_arm_reversed_and_batched(arm_solve):
+    # a nonlinear task over many damped sweeps, the reversed chain, and vmap over targets
+    dense = dataclasses.replace(ARM_CONFIG, solve="dense")
+    batch = jax.jit(jax.vmap(lambda target: aico_solve(dense, arm_task(target), Q0, jnp.eye(3))))(jnp.stack(TARGETS))
+    for i, target in enumerate(TARGETS):
+        ref = arm_solve(target)
+        np.testing.assert_allclose(batch.trajectory[i], ref.trajectory, atol=1e-9)
+        np.testing.assert_allclose(batch.cost_history[i], ref.cost_history, rtol=1e-9)
+        assert int(batch.status[i]) == int(ref.status) and int(batch.sweeps[i]) == int(ref.sweeps)
+    A, b, W, q0, qb, Wb = linear_problem(seed=2)
+    T = A.shape[0] - 1
+    runs = [aico_solve(AICOConfig(T, sweeps=3, reverse=True, solve=solve), linear_task(A, b), q0, W,
+                       q_bias=qb, W_bias=Wb) for solve in ("messages", "dense")]
+    np.testing.assert_allclose(runs[1].trajectory, runs[0].trajectory, atol=1e-10)
 
 
 def test_step_loop_equals_solve(arm_solve):
@@ -285,7 +304,8 @@ def test_non_finite_start():
     "kwargs, name",
     [({"horizon": 0}, "horizon"), ({"horizon": 5, "sweeps": 0}, "sweeps"),
      ({"horizon": 5, "step_size": 0.0}, "step_size"), ({"horizon": 5, "damping": -1.0}, "damping"),
-     ({"horizon": 5, "tolerance": -1e-3}, "tolerance"), ({"horizon": 2.5}, "horizon")],
+     ({"horizon": 5, "tolerance": -1e-3}, "tolerance"), ({"horizon": 2.5}, "horizon"),
+     ({"horizon": 5, "solve": "qr"}, "solve")],
 )
 def test_bad_config(kwargs, name):
     with pytest.raises(ValueError, match=name):

@@ -51,8 +51,10 @@ Staged solves: :func:`gauss_newton_stages` runs S solves one after another in on
 stage s on its own residual ``r(q, s)`` from the posture where stage s-1 ended and
 regularised towards it (``q_ref`` = that posture, metric ``W_s``), each with its own
 budget and tolerances. It gives the iterates of S :func:`gauss_newton` calls, but
-compiles the residual and its Jacobian once for all stages (a planner's pre-grasp and
-grasp stages share one copy of the kinematics instead of two).
+compiles the residual and its Jacobian once for all stages, at the price of evaluating
+every stage's residual in every iteration when the stages are stacked (the grasp planner
+ran its pre-grasp and grasp stages so until its kinematics became cheap to compile; two
+:func:`gauss_newton` loops now plan 1.3-1.9x faster there, ``optimisation/planning/planner.py``).
 
 Two interfaces: :func:`gauss_newton` runs the whole loop (``lax.while_loop``,
 fixed budget, jit- and vmap-able; its first pass makes the initial linearisation, so

@@ -33,8 +33,14 @@ pre-grasps of K = 8 directions, 30 GN iterations reach a lower best candidate (1
 only the lowest: 7.4e-4 against 1.3e-3 for 300 Adam steps) in about half the time,
 though GN leaves some candidates in poor local minima (median 1.2e-2 against 1.8e-3);
 from the home posture Adam is far more robust (median 3.5e-3 against 7.5). So GN stays,
-tied to the pre-grasp stage. Jacobians use the geometric kinematic Jacobian through a
-``jax.custom_jvp`` rule, so the kinematics themselves are never differentiated.
+tied to the pre-grasp stage. Stages 1a and 1b are two :func:`gauss_newton` loops, each
+evaluating only its own residual: the one staged loop of before
+(:func:`~gpjax_isp.optimisation.gauss_newton.gauss_newton_stages`, one compiled copy of
+the kinematics) evaluated the grasp residual, collisions included, in all 55 iterations;
+on the 2-core CPU (K = 8, T = 16, a 30-contact belief) the candidates now take 328-403 ms
+against 467-748 ms, the plan 578-662 against 738-923 ms, at 3-5 s more compile. Jacobians
+use the geometric kinematic Jacobian through a ``jax.custom_jvp`` rule, so the kinematics
+themselves are never differentiated.
 """
 
 from __future__ import annotations
@@ -60,7 +66,7 @@ from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
-from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton_stages
+from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
 __all__ = [
     "PLANNER_COMPILE_S",
@@ -541,13 +547,15 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4,
                           solve=config.trajectory_solve)
 
-    def stage_fn(kin, q, p):  # stage 0: the pre-grasp (1a), stage 1: the grasp (1b)
-        target, direction, potential, variance_target, stage = p
-        pre = _pregrasp_residual(robot, config, kin, q, target, direction, potential)
-        grasp = grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config))
-        return jnp.concatenate([(stage == 0) * pre, (stage == 1) * grasp])
+    def pre_fn(kin, q, p):  # stage 1a
+        target, direction, potential = p
+        return _pregrasp_residual(robot, config, kin, q, target, direction, potential)
 
-    stage_r = kinematic_residual(robot, stage_fn)
+    def grasp_fn(kin, q, p):  # stage 1b
+        potential, variance_target = p
+        return grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config))
+
+    pre_r, grasp_r = kinematic_residual(robot, pre_fn), kinematic_residual(robot, grasp_fn)
 
     def traj_fn(kin, q, p):
         potential, variance_target, t = p
@@ -563,10 +571,9 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
         def candidate(a):
             p_a = surface_point_along(potential, centre, a, config.ray_length)
             target = p_a + config.standoff * a
-            stages = gauss_newton_stages(lambda q, stage: stage_r(q, (target, a, potential, variance_target, stage)),
-                                         q0, (gn_pre, gn_grasp), W=(None, config.posture_metric),
-                                         lower=lower, upper=upper)
-            pre, grasp = jax.tree_util.tree_map(lambda x: x[0], stages), jax.tree_util.tree_map(lambda x: x[1], stages)
+            pre = gauss_newton(lambda q: pre_r(q, (target, a, potential)), q0, gn_pre, lower=lower, upper=upper)
+            grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target)), pre.q, gn_grasp,
+                                 W=config.posture_metric, lower=lower, upper=upper)
             cost = grasp.cost  # task cost plus the (small) posture metric term
             failed = ((grasp.status == SolverStatus.NON_FINITE) | (pre.status == SolverStatus.NON_FINITE)
                       | ~jnp.isfinite(cost))

@@ -4,8 +4,8 @@ Notation: nb bodies (the world body 0 first), nj joints, ns sites, nq = len(qpos
 
 These are the quantities of MuJoCo's ``mj_kinematics`` (and ``mjx.kinematics``) that the
 kinematics and Jacobians of :mod:`gpjax_isp.robot.kinematics` use, for a tree of hinge
-joints (the robot's only kind; the geometric Jacobians assume it too). Body b with parent p, local offset ``body_pos`` and orientation ``body_quat``
-(rotation C_b) starts at
+joints (the robot's only kind; the geometric Jacobians assume it too). Body b with
+parent p, local offset ``body_pos`` and orientation ``body_quat`` (rotation C_b) starts at
 
     x = x_p + R_p body_pos,    R = R_p C_b,
 
@@ -13,8 +13,8 @@ then each of its joints j, with anchor a_j and axis u_j in the body frame, moves
 world anchor and axis are ``x + R a_j`` and ``R u_j``; the hinge turns R by the angle
 theta = qpos_j - qpos0_j about u_j (Rodrigues, R <- R (I + sin theta U + (1 - cos
 theta) U^2), U the cross-product matrix of u_j) and keeps the anchor in place
-(x <- anchor - R a_j). Sites are fixed on
-their bodies: ``x_s = x_b + R_b site_pos``, ``R_s = R_b C_s``.
+(x <- anchor - R a_j). Sites are fixed on their bodies: ``x_s = x_b + R_b site_pos``,
+``R_s = R_b C_s``.
 
 :func:`tree_frames` evaluates this as one unrolled chain over the bodies in tree order,
 with the model's constants folded in and every 3 x 3 product written out elementwise.
@@ -28,8 +28,8 @@ operations against 1,400, at the same run time. The planner holds three such pro
 (candidates, trajectory, path check); they were about 60 % of its operations. Measured
 end to end on that CPU (lowering and compile): forward kinematics 4.0 -> 0.8 s, their
 ``jacfwd`` Jacobian 15.9 -> 2.0 s, the planner at K = 8, T = 16 on a belief 35-41 ->
-11-12 s (``benchmarks/results/planning_compile_before_after_cpu.txt``), run times within
-noise of each other.
+11-12 s (``benchmarks/results/planning_compile_before_after_cpu.txt``), with run times
+within noise of each other.
 """
 
 from __future__ import annotations

@@ -64,7 +64,7 @@ from gpjax_isp.tasks.collision import (PathClearance, collision_profile, collisi
                                        path_clearance)
 from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
-from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
+from gpjax_isp.optimisation.aico import SOLVES, AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
@@ -220,6 +220,8 @@ class PlannerConfig:
             raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
+        if self.trajectory_solve not in SOLVES:
+            raise ValueError(f"trajectory_solve must be one of {SOLVES}, got {self.trajectory_solve!r}")
         if not self.selection_cost_factor >= 1:
             raise ValueError(f"selection_cost_factor must be >= 1, got {self.selection_cost_factor!r}")
         if not isinstance(self.information_points, int) or self.information_points < 1:

@@ -259,6 +259,8 @@ def test_select_candidate_is_a_constraint_not_a_weighted_sum():
         P.PlannerConfig(selection="random")
     with pytest.raises(ValueError, match="selection_cost_factor"):
         P.PlannerConfig(selection_cost_factor=0.5)
+    with pytest.raises(ValueError, match="trajectory_solve"):
+        P.PlannerConfig(trajectory_solve="lu")
 
 
 def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):

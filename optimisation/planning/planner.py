@@ -95,7 +95,7 @@ __all__ = [
 ]
 
 VARIANCE_POINTS = ("tips", "surface")
-PLANNER_COMPILE_S = 15.0  # s, K = 8, T = 16 on a 2-core CPU (trace 4 s, compile 11 s): the first estimate
+PLANNER_COMPILE_S = 12.0  # s, K = 8, T = 16 on a 2-core CPU (trace 3 s, compile 8 s): the first estimate
 LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
 SELECTIONS = ("cost", "variance", "information")
 

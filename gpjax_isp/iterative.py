@@ -391,8 +391,14 @@ class VarianceBounds(NamedTuple):
 def variance_bounds(model: IterativeGPISP, x) -> VarianceBounds:
     """The bracket of the exact posterior variance at points x (M, d) (module docstring)."""
     xb = _query_points(model, x)
-    upper = jax.vmap(lambda p: posterior.variance(model.local_model(p), p))(xb)
-    return VarianceBounds(model.variance(xb), upper)
+    return VarianceBounds(model.variance(xb), _local_variances(model, xb))
+
+
+@jax.jit
+def _local_variances(model: IterativeGPISP, xb) -> jax.Array:
+    """(M,) each local model's variance at its point; jitted, so the parts of the local
+    models a variance does not read (their diagonal-block inverses) are never computed."""
+    return jax.vmap(lambda p: posterior.variance(model.local_model(p), p))(xb)
 
 
 def _query_points(model, x):

@@ -33,7 +33,7 @@ import numpy as np
 
 from gpjax_isp.robot.objects import (HELD_OUT_KINDS, capsule_segments, capsule_signed_distance,
                                      held_out_primitives, union_normal)
-from gpjax_isp.robot.model import Robot, load_robot
+from gpjax_isp.robot.model import Robot, load_robot, quat_matrix
 from gpjax_isp.robot.scene import Primitive, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
 
@@ -56,12 +56,6 @@ BIG_HALF = (0.09, 0.075, 0.07)
 X_RANGE, Y_RANGE = (0.42, 0.72), (-0.25, 0.25)   # table region of the object centre
 HIDDEN = 0.005                       # surface closer than this to the table is hidden
 _LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z (cylinder axis) -> x
-
-
-def _quat_mat(quat) -> np.ndarray:
-    out = np.zeros(9)
-    mujoco.mju_quat2Mat(out, np.asarray(quat, float) / np.linalg.norm(quat))
-    return out.reshape(3, 3)
 
 
 def _yaw_quat(yaw: float) -> np.ndarray:
@@ -88,7 +82,7 @@ def object_primitives(kind: str) -> tuple[Primitive, ...]:
 
 def _world_pose(p: Primitive, rot: np.ndarray, pos: np.ndarray):
     """World rotation (3, 3) and centre (3,) of a primitive."""
-    r = rot @ _quat_mat(p.quat)
+    r = rot @ quat_matrix(p.quat)
     return r, rot @ np.asarray(p.pos, float) + pos
 
 
@@ -188,7 +182,7 @@ class Environment(NamedTuple):
 
     def bounds(self, margin: float = 0.0) -> np.ndarray:
         """(2, 3) axis-aligned box around the object in the world, grown by margin."""
-        rot = _quat_mat(self.quat)
+        rot = quat_matrix(self.quat)
         lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
         for p in self.primitives:
             r, c = _world_pose(p, rot, self.position)
@@ -275,7 +269,7 @@ def sample_object_surface(env: Environment, n: int, rng, *, robot: Robot | None 
     rng = np.random.default_rng(rng)
     robot = load_robot() if robot is None else robot
     top = robot.table.top
-    rot = _quat_mat(env.quat)
+    rot = quat_matrix(env.quat)
     prims = list(env.primitives)
     areas = np.array([_area(p) for p in prims])
     out_p, out_n = [], []
@@ -349,7 +343,7 @@ def make_environment(kind: str | Sequence[Primitive], position, yaw: float = 0.0
     if pos.shape != (3,) or not np.all(np.isfinite(pos)):
         raise ValueError(f"position must be 2 or 3 finite numbers, got {position!r}")
     quat = _yaw_quat(float(yaw))
-    rot = _quat_mat(quat)
+    rot = quat_matrix(quat)
     pots = tuple(_potential(p, rot, pos) for p in prims)
     env = Environment(name, prims, pos, quat, float(yaw), pots, np.zeros(3), np.zeros(3),
                       int(seed))

@@ -45,7 +45,7 @@ from gpjax_isp.runtime import quiet_mjx_import
 mjx = quiet_mjx_import()
 
 
-from gpjax_isp.robot.model import Robot
+from gpjax_isp.robot.model import Robot, quat_matrix
 
 __all__ = ["BodyFrames", "mjx_frames", "tree_frames"]
 
@@ -70,14 +70,6 @@ class BodyFrames(NamedTuple):
     site_xmat: jax.Array
 
 
-def _quat_matrix(q) -> np.ndarray:
-    """(3, 3) rotation of a unit quaternion (w, x, y, z)."""
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def _matmul(a, b):
     """(3, 3) @ (3, 3) as broadcast products and a sum (fuses; a 3 x 3 dot does not)."""
     return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
@@ -95,7 +87,7 @@ def _tree(model, qpos) -> BodyFrames:
     for b in range(1, model.nbody):
         p = model.body_parentid[b]
         x = xpos[p] + _matvec(xmat[p], const(model.body_pos[b]))
-        rot = _matmul(xmat[p], const(_quat_matrix(model.body_quat[b])))
+        rot = _matmul(xmat[p], const(quat_matrix(model.body_quat[b])))
         for j in range(model.body_jntadr[b], model.body_jntadr[b] + model.body_jntnum[b]):
             adr = model.jnt_qposadr[j]
             theta = qpos[adr] - const(model.qpos0[adr])
@@ -111,7 +103,7 @@ def _tree(model, qpos) -> BodyFrames:
         xmat.append(rot)
     xpos, xmat = jnp.stack(xpos), jnp.stack(xmat)
     body = model.site_bodyid
-    site_rot = const(np.stack([_quat_matrix(q) for q in model.site_quat]).reshape(-1, 3, 3))
+    site_rot = const(np.stack([quat_matrix(q) for q in model.site_quat]).reshape(-1, 3, 3))
     site_xpos = xpos[body] + jnp.sum(xmat[body] * const(model.site_pos)[:, None, :], axis=2)
     site_xmat = jnp.sum(xmat[body][:, :, :, None] * site_rot[:, None, :, :], axis=2)
     empty = jnp.zeros((0, 3), dt)

@@ -354,6 +354,14 @@ def load_robot(xml_path: str | os.PathLike | None = None, *,
     return _load_robot(path, float(sphere_sag))
 
 
+def quat_matrix(quat) -> np.ndarray:
+    """(3, 3) rotation of a quaternion (w, x, y, z) (MuJoCo's convention; normalised first)."""
+    q = np.asarray(quat, float)
+    out = np.zeros(9)
+    mujoco.mju_quat2Mat(out, q / np.linalg.norm(q))
+    return out.reshape(3, 3)
+
+
 class FingertipGeometry(NamedTuple):
     """The distal capsule of one finger.
 

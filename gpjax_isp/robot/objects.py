@@ -30,6 +30,7 @@ from typing import Sequence
 
 import numpy as np
 
+from gpjax_isp.robot.model import quat_matrix
 from gpjax_isp.robot.scene import Primitive
 
 __all__ = [
@@ -161,13 +162,6 @@ def t_shape_primitives(length: float = 0.2, stem: float = 0.16,
     return (bar, st)
 
 
-def _quat_mat(q) -> np.ndarray:
-    w, x, y, z = np.asarray(q, float) / np.linalg.norm(q)
-    return np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                     [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                     [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
-
-
 def capsule_segments(primitives: Sequence[Primitive], pose=None):
     """World segment ends and radii of capsules.
 
@@ -182,14 +176,14 @@ def capsule_segments(primitives: Sequence[Primitive], pose=None):
     if pose is None:
         pos, rot = np.zeros(3), np.eye(3)
     elif hasattr(pose, "position"):
-        pos, rot = np.asarray(pose.position, float), _quat_mat(pose.quat)
+        pos, rot = np.asarray(pose.position, float), quat_matrix(pose.quat)
     else:
-        pos, rot = np.asarray(pose[0], float), _quat_mat(pose[1])
+        pos, rot = np.asarray(pose[0], float), quat_matrix(pose[1])
     a, b, r = [], [], []
     for p in primitives:
         if p.type != "capsule":
             raise ValueError(f"only capsules are supported, got {p.type!r}")
-        rw = rot @ _quat_mat(p.quat)
+        rw = rot @ quat_matrix(p.quat)
         c = rot @ np.asarray(p.pos, float) + pos
         h = float(p.size[1])
         a.append(c - h * rw[:, 2])
@@ -207,7 +201,7 @@ def t_shape_corners(tube: float = 0.02) -> np.ndarray:
 def to_world(local_points, pose) -> np.ndarray:
     """Object-frame points (M, 3) in the world of a pose (an Environment or (position, quat))."""
     pos, quat = (pose.position, pose.quat) if hasattr(pose, "position") else pose
-    return np.asarray(local_points, float) @ _quat_mat(quat).T + np.asarray(pos, float)
+    return np.asarray(local_points, float) @ quat_matrix(quat).T + np.asarray(pos, float)
 
 
 def axis_points(primitives: Sequence[Primitive], pose=None, n: int = 9) -> np.ndarray:

@@ -32,7 +32,7 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
-from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot
+from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot, quat_matrix
 
 __all__ = ["MeshShape", "Primitive", "Scene", "build_scene", "OBJECT_PREFIX"]
 
@@ -181,9 +181,7 @@ def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     if not np.linalg.norm(quat) > 0:
         raise ValueError("quat must be non-zero")
     quat = quat / np.linalg.norm(quat)
-    rot = np.zeros(9)
-    mujoco.mju_quat2Mat(rot, quat)
-    return pos, quat, rot.reshape(3, 3)
+    return pos, quat, quat_matrix(quat)
 
 
 def _object_parts(shape, rot: np.ndarray, pos: np.ndarray, shoulder: np.ndarray):

@@ -139,15 +139,21 @@ def run(ks, batch, horizon, out_path, compare, solve="messages"):
     return result
 
 
-def stage_times(k: int, horizon: int, repeats: int = 5, solve: str = "messages") -> dict:
-    """Run and compile seconds of each planner stage apart at K = ``k`` (module docstring)."""
+def stage_inputs(k: int, horizon: int, solve: str = "messages"):
+    """(robot, config, belief, q0, stages, planning potential, directions) of the stage
+    measurements at K = ``k``."""
     robot = load_robot()
     cfg = P.PlannerConfig(n_directions=k, horizon=horizon, trajectory_solve=solve)
     model = belief()
     q0 = jnp.asarray(robot.q_home)
-    stages = P.planner_stages(robot, cfg)
     potential = P.planning_potential(model, cfg, q0.dtype)
     dirs = P.approach_directions(k, min_elevation=cfg.min_elevation).astype(q0.dtype)
+    return robot, cfg, model, q0, P.planner_stages(robot, cfg), potential, dirs
+
+
+def stage_times(k: int, horizon: int, repeats: int = 5, solve: str = "messages") -> dict:
+    """Run and compile seconds of each planner stage apart at K = ``k`` (module docstring)."""
+    robot, cfg, model, q0, stages, potential, dirs = stage_inputs(k, horizon, solve)
     out = {"K": k, "horizon": horizon, "trajectory_solve": solve}
     first, med, cands = T.time_call(jax.jit(stages.candidates), potential, q0, dirs, None, repeats=repeats)
     iters = cfg.pregrasp_iterations + cfg.grasp_iterations
@@ -181,14 +187,8 @@ def lowered_sizes(fn, *args) -> dict:
 
 def compile_profile(out_path, k: int = 8, horizon: int = 16) -> dict:
     """Compile cost of the planner and of each stage on the belief (module docstring)."""
-    robot = load_robot()
-    cfg = P.PlannerConfig(n_directions=k, horizon=horizon)
-    model = belief()
-    q0 = jnp.asarray(robot.q_home)
+    robot, cfg, model, q0, stages, potential, dirs = stage_inputs(k, horizon)
     key = jax.random.PRNGKey(0)
-    stages = P.planner_stages(robot, cfg)
-    potential = P.planning_potential(model, cfg, q0.dtype)
-    dirs = P.approach_directions(k, min_elevation=cfg.min_elevation).astype(q0.dtype)
     result = {"environment": T.environment(), "K": k, "horizon": horizon, "belief_contacts": 30}
     parts = {"planner": (P.make_planner(robot, cfg).__wrapped__, (model, q0, key, None)),
              "stage_1_candidates": (stages.candidates, (potential, q0, dirs, None)),

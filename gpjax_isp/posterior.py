@@ -33,6 +33,7 @@ import numpy as np
 
 from gpjax_isp import validation as V
 from gpjax_isp.kernels import cross_covariance, cross_covariance_times
+from gpjax_isp.kernels.fused import fused_available
 
 __all__ = [
     "map_chunks",
@@ -58,15 +59,23 @@ MEAN_CHUNK = None  # None: 1024 rows on the CPU (cache-sized), 8192 on accelerat
 VARIANCE_CHUNK = 2048
 CHUNK_ELEMENTS = 2**24  # a chunk holds at most this many query-observation pairs (memory linear in C)
 MEAN_CHUNK_ELEMENTS = 2**28  # on accelerators, for the mean's one (M', C) block: 2.1 GB in float64
+FUSED_CHUNK_ELEMENTS = 2**30  # on GPUs, where the block stays in registers (kernels.fused)
+FUSED_MEAN_ROWS = 2**20  # ... and no 8192-row cap: a product of 8192 queries left the card half idle
 
 
 def mean_chunk_elements() -> int:
     """Query-observation pairs per chunk of a mean, gradient or Gram product: the kernel
     block is its one array of that size (:func:`~gpjax_isp.kernels.cross_covariance_times`).
-    On accelerators :data:`MEAN_CHUNK_ELEMENTS` (fewer, larger products: at 10^5 contacts
-    on one H100, chunks of 2^24 pairs made mean+gradient 4x slower); on the CPU
-    :data:`CHUNK_ELEMENTS` (cache-sized)."""
-    return CHUNK_ELEMENTS if jax.default_backend() == "cpu" else MEAN_CHUNK_ELEMENTS
+    On the CPU :data:`CHUNK_ELEMENTS` (cache-sized); on other accelerators
+    :data:`MEAN_CHUNK_ELEMENTS` (fewer, larger products: at 10^5 contacts on one H100,
+    chunks of 2^24 pairs made mean+gradient 4x slower); on GPUs, whose product never
+    stores the block (:func:`~gpjax_isp.kernels.fused.kernel_times`),
+    :data:`FUSED_CHUNK_ELEMENTS`, so that one product has enough query tiles to fill the
+    card, while a derivative of the mean, which goes through the stored block, still fits
+    (8.6 GB a block in float64)."""
+    if jax.default_backend() == "cpu":
+        return CHUNK_ELEMENTS
+    return FUSED_CHUNK_ELEMENTS if fused_available() else MEAN_CHUNK_ELEMENTS
 
 
 def _default_chunk(chunk, cpu, accelerator):
@@ -197,6 +206,8 @@ def prior_mean(model, x, *, chunk: int | None = MEAN_CHUNK):
 
 def mean_and_gradient(model, x, *, chunk: int | None = MEAN_CHUNK):
     """(m(x), grad m(x)) in closed form; shapes () and (d,) per point."""
+    if chunk is None and fused_available():
+        chunk = FUSED_MEAN_ROWS
     return _query(model, x, _mean_gradient_chunk, chunk, mean_chunk_elements())
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from gpjax_isp.kernels.fused import kernel_times
 from gpjax_isp.kernels.squared_exponential import SquaredExponential
 
 __all__ = ["gram", "cross_covariance", "cross_covariance_gradient", "cross_covariance_times", "rows_per_point"]
@@ -142,9 +143,10 @@ def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, point
         s = (k b) + x \\cdot (k g) / w^2, \\qquad
         \\nabla s = ((k\\, b x) + (k\\, g x^T)^T x / w^2 - s\\, x + (k g)) / w^2.
 
-    So the block is written once and read once (a matrix product of N rows and
+    So the block is formed once and read once (a matrix product of N rows and
     1 + 2d + d^2 columns), the squared distances summed per coordinate in the same pass
-    as the exponential. This is the posterior mean's sum (weights alpha) and, at the
+    as the exponential; on a GPU, for large products, it never reaches memory
+    (:func:`~gpjax_isp.kernels.fused.kernel_times`). This is the posterior mean's sum (weights alpha) and, at the
     observation points, the product of the Gram matrix with a vector (rows of unobserved
     components must carry zero weight). Use float64 where the weights are large and
     cancel (many dense observations): rounding k to float32 there costs the mean's
@@ -169,8 +171,7 @@ def cross_covariance_times(kernel: SquaredExponential, queries: jax.Array, point
     a_g = wts[:, 1:]
     b = wts[:, 0] - jnp.sum(xo * a_g, 1) / w2
     columns = jnp.concatenate([b[:, None], a_g, b[:, None] * xo, (a_g[:, :, None] * xo[:, None, :]).reshape(n, d * d)], 1)
-    sq = sum((xq[:, e, None] - xo[None, :, e]) ** 2 for e in range(d))
-    kp = (kernel.prior_variance * jnp.exp(-sq / (2.0 * w2))) @ columns  # (M, 1 + 2d + d^2)
+    kp = kernel_times(kernel.prior_variance, kernel.width, xq, xo, columns)  # (M, 1 + 2d + d^2)
     kb, kg, kbx, kgx = kp[:, 0], kp[:, 1:1 + d], kp[:, 1 + d:1 + 2 * d], kp[:, 1 + 2 * d:].reshape(-1, d, d)
     total = kb + jnp.sum(xq * kg, 1) / w2
     grad = (kbx + jnp.einsum("me,met->mt", xq, kgx) / w2 - xq * total[:, None] + kg) / w2

@@ -36,7 +36,6 @@ from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.io.files import save_figure  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.tasks.collision import path_clearance  # noqa: E402
-from gpjax_isp.optimisation.aico import SOLVES  # noqa: E402
 from gpjax_isp.optimisation.planning import planner as P  # noqa: E402
 
 CENTRE = np.array([0.55, 0.0, 0.05])
@@ -104,12 +103,13 @@ def optimiser_comparison(robot, model, config, iters_adam=300):
     return out
 
 
-def run(ks, batch, horizon, out_path, compare, solve="messages"):
+def run(ks, batch, horizon, out_path, compare, solve="auto"):
     robot = load_robot()
     model = belief()
     q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
-    result = {"environment": T.environment(), "horizon": horizon, "belief_contacts": 30, "trajectory_solve": solve,
+    result = {"environment": T.environment(), "horizon": horizon, "belief_contacts": 30,
+              "trajectory_solve": P.resolved_trajectory_solve(P.PlannerConfig(trajectory_solve=solve)),
               "latency": [],
               "throughput": None}
     for k in ks:
@@ -139,7 +139,7 @@ def run(ks, batch, horizon, out_path, compare, solve="messages"):
     return result
 
 
-def stage_inputs(k: int, horizon: int, solve: str = "messages"):
+def stage_inputs(k: int, horizon: int, solve: str = "auto"):
     """(robot, config, belief, q0, stages, planning potential, directions) of the stage
     measurements at K = ``k``."""
     robot = load_robot()
@@ -151,10 +151,10 @@ def stage_inputs(k: int, horizon: int, solve: str = "messages"):
     return robot, cfg, model, q0, P.planner_stages(robot, cfg), potential, dirs
 
 
-def stage_times(k: int, horizon: int, repeats: int = 5, solve: str = "messages") -> dict:
+def stage_times(k: int, horizon: int, repeats: int = 5, solve: str = "auto") -> dict:
     """Run and compile seconds of each planner stage apart at K = ``k`` (module docstring)."""
     robot, cfg, model, q0, stages, potential, dirs = stage_inputs(k, horizon, solve)
-    out = {"K": k, "horizon": horizon, "trajectory_solve": solve}
+    out = {"K": k, "horizon": horizon, "trajectory_solve": P.resolved_trajectory_solve(cfg)}
     first, med, cands = T.time_call(jax.jit(stages.candidates), potential, q0, dirs, None, repeats=repeats)
     iters = cfg.pregrasp_iterations + cfg.grasp_iterations
     out["candidates"] = {"run_ms": 1e3 * med, "compile_s": first - med, "iterations": iters,
@@ -220,17 +220,23 @@ def plot_compile_profile(result, path) -> None:
 
 
 def plot(result, path):
+    """One plan's latency and candidates per second against K; a ``baseline`` entry of the
+    result (an older planner measured in the same call) is drawn beside it."""
     from matplotlib.figure import Figure
 
-    lat = result["latency"]
     fig = Figure(figsize=(10, 4))
     a, b = fig.subplots(1, 2)
-    ks = [r["K"] for r in lat]
-    a.loglog(ks, [r["run_ms"] for r in lat], "o-")
+    series = [(f"this planner ({result.get('trajectory_solve', 'messages')} AICO solve)", result["latency"])]
+    if result.get("baseline"):
+        series.append(("baseline (same card, same call)", result["baseline"]["latency"]))
+    for label, lat in series:
+        ks = [r["K"] for r in lat]
+        a.loglog(ks, [r["run_ms"] for r in lat], "o-", label=label)
+        b.semilogx(ks, [r["candidates_per_s"] for r in lat], "o-", label=label)
     a.set_xlabel("approach directions K")
     a.set_ylabel("one plan [ms]")
     a.grid(True, which="both", alpha=0.3)
-    b.semilogx(ks, [r["candidates_per_s"] for r in lat], "o-")
+    a.legend(fontsize=8)
     b.set_xlabel("approach directions K")
     b.set_ylabel("candidates per second")
     b.grid(True, which="both", alpha=0.3)
@@ -248,7 +254,7 @@ def main(argv=None):
     p.add_argument("--no-compare", action="store_true")
     p.add_argument("--out", type=Path, default=None)
     p.add_argument("--compile-profile", action="store_true", help="only the compile profile at K = 8, T = 16")
-    p.add_argument("--trajectory-solve", choices=SOLVES, default="messages",
+    p.add_argument("--trajectory-solve", choices=P.TRAJECTORY_SOLVES, default="auto",
                    help="PlannerConfig.trajectory_solve of every plan timed")
     p.add_argument("--stage-times", type=int, default=0, metavar="K",
                    help="also time the planner's stages apart at K directions (0: not)")

@@ -76,6 +76,7 @@ __all__ = [
     "PlannerConfig",
     "PlannerStages",
     "SELECTIONS",
+    "TRAJECTORY_SOLVES",
     "approach_directions",
     "candidate_scores",
     "effective_config",
@@ -87,6 +88,7 @@ __all__ = [
     "plan_status",
     "planner_stages",
     "planning_potential",
+    "resolved_trajectory_solve",
     "planner_name",
     "potential_centre",
     "residual_costs",
@@ -98,6 +100,7 @@ VARIANCE_POINTS = ("tips", "surface")
 PLANNER_COMPILE_S = 12.0  # s, K = 8, T = 16 on a 2-core CPU (trace 3 s, compile 8 s): the first estimate
 LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
 SELECTIONS = ("cost", "variance", "information")
+TRAJECTORY_SOLVES = ("auto",) + SOLVES
 
 
 class PlanStatus(StatusCode):
@@ -142,7 +145,11 @@ class PlannerConfig:
       pregrasp_iterations, grasp_iterations: Gauss-Newton budgets of stages 1a and 1b.
       aico_sweeps: AICO sweep budget.
       trajectory_solve: how each AICO sweep solves for the belief means
-        (:attr:`~gpjax_isp.optimisation.aico.AICOConfig.solve`: 'messages' or 'dense').
+        (:attr:`~gpjax_isp.optimisation.aico.AICOConfig.solve`: 'messages' or 'dense'), or
+        'auto' (the default, :func:`resolved_trajectory_solve`): 'messages' on the CPU,
+        'dense' on accelerators. On one H200 (K = 64, T = 24) the dense solve took the
+        trajectory stage from 60.9 to 7.5 ms and the plan from 83 to 32 ms, with the same
+        plans; on two CPU cores it was the slower one.
       reverse: also optimise the reversed trajectory (step 3).
       weights: grasp task precisions (:class:`~gpjax_isp.tasks.grasp.GraspWeights`).
       posture_metric: diagonal of W in stage 1b (keeps it near the pre-grasp).
@@ -188,7 +195,7 @@ class PlannerConfig:
     pregrasp_iterations: int = 25
     grasp_iterations: int = 30
     aico_sweeps: int = 12
-    trajectory_solve: str = "messages"
+    trajectory_solve: str = "auto"
     reverse: bool = False
     weights: tv.GraspWeights = tv.GraspWeights(centre_offset=-0.06)
     posture_metric: float = 1e-3
@@ -220,8 +227,8 @@ class PlannerConfig:
             raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
         if self.selection not in SELECTIONS:
             raise ValueError(f"selection must be one of {SELECTIONS}, got {self.selection!r}")
-        if self.trajectory_solve not in SOLVES:
-            raise ValueError(f"trajectory_solve must be one of {SOLVES}, got {self.trajectory_solve!r}")
+        if self.trajectory_solve not in TRAJECTORY_SOLVES:
+            raise ValueError(f"trajectory_solve must be one of {TRAJECTORY_SOLVES}, got {self.trajectory_solve!r}")
         if not self.selection_cost_factor >= 1:
             raise ValueError(f"selection_cost_factor must be >= 1, got {self.selection_cost_factor!r}")
         if not isinstance(self.information_points, int) or self.information_points < 1:
@@ -539,6 +546,14 @@ def planning_potential(potential, config: PlannerConfig, dtype):
     return potential
 
 
+def resolved_trajectory_solve(config: PlannerConfig) -> str:
+    """The AICO solve a planner of ``config`` uses: its ``trajectory_solve``, with 'auto'
+    'messages' where JAX's default backend is the CPU and 'dense' elsewhere."""
+    if config.trajectory_solve != "auto":
+        return config.trajectory_solve
+    return "messages" if jax.default_backend() == "cpu" else "dense"
+
+
 def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     """The stages of :func:`make_planner`'s planner (module docstring), unjitted."""
     lower = jnp.asarray(robot.q_limits[:, 0])
@@ -547,7 +562,7 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     gn_pre = GaussNewtonConfig(max_iter=config.pregrasp_iterations, tol=1e-6)
     gn_grasp = GaussNewtonConfig(max_iter=config.grasp_iterations, tol=1e-6)
     aico_cfg = AICOConfig(horizon=config.horizon, sweeps=config.aico_sweeps, tolerance=1e-4,
-                          solve=config.trajectory_solve)
+                          solve=resolved_trajectory_solve(config))
 
     def pre_fn(kin, q, p):  # stage 1a
         target, direction, potential = p

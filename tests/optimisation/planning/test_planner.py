@@ -263,6 +263,15 @@ def test_select_candidate_is_a_constraint_not_a_weighted_sum():
         P.PlannerConfig(trajectory_solve="lu")
 
 
+def test_auto_trajectory_solve_is_messages_on_the_cpu_and_dense_elsewhere(monkeypatch):
+    assert P.PlannerConfig().trajectory_solve == "auto"
+    assert P.resolved_trajectory_solve(P.PlannerConfig()) == "messages"  # this suite runs on the CPU
+    assert P.resolved_trajectory_solve(P.PlannerConfig(trajectory_solve="dense")) == "dense"
+    monkeypatch.setattr(P.jax, "default_backend", lambda: "gpu")
+    assert P.resolved_trajectory_solve(P.PlannerConfig()) == "dense"
+    assert P.resolved_trajectory_solve(P.PlannerConfig(trajectory_solve="messages")) == "messages"
+
+
 def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
     """Two hand postures over a half-observed dome: the one whose tips sit over its unseen
     side scores higher by variance and by fantasised information; failed candidates

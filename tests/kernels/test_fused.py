@@ -110,3 +110,22 @@ def test_the_gpu_kernel_lowers_to_triton():
     lowered = jax.jit(lambda q, x, c: kernel_times(SP2, WIDTH, q, x, c, fused=True, interpret=False)).trace(q, x, c).lower(
         lowering_platforms=("cuda",))
     assert "xla.gpu.triton" in lowered.as_text()
+
+
+@pytest.mark.skipif(not F.fused_available(), reason="the Triton kernel itself needs a GPU")
+@pytest.mark.parametrize("dtype,rtol", [(jnp.float64, 1e-11), (jnp.float32, 2e-4)])
+def test_the_gpu_kernel_equals_the_block_product(dtype, rtol):
+    """On a GPU: the compiled kernel (not the interpreter), in both dtypes, batched and
+    differentiated, against the XLA expression in float64."""
+    q, x, c = operands(2100, 2300, 3, 16, seed=8, dtype=dtype)  # 4.8 M pairs: above FUSED_MIN_PAIRS
+    wide = [a.astype(jnp.float64) for a in (q, x, c)]
+    ref = F.kernel_times_reference(SP2, WIDTH, *wide)
+    scale = float(jnp.max(jnp.abs(ref)))
+    out = jax.jit(lambda q: kernel_times(SP2, WIDTH, q, x, c))(q)
+    assert out.dtype == dtype and bool(jnp.all(jnp.isfinite(out)))
+    np.testing.assert_allclose(out, ref, rtol=rtol, atol=rtol * scale)
+    batched = jax.jit(jax.vmap(lambda w: kernel_times(SP2, w, q, x, c, fused=True)))(jnp.asarray([0.03, 0.05], dtype))
+    np.testing.assert_allclose(batched[1], F.kernel_times_reference(SP2, 0.05, *wide), rtol=rtol, atol=rtol * scale)
+    g = jax.jit(jax.grad(lambda q: jnp.sum(kernel_times(SP2, WIDTH, q, x, c, fused=True))))(q)
+    gr = jax.grad(lambda q: jnp.sum(F.kernel_times_reference(SP2, WIDTH, q, *wide[1:])))(wide[0])
+    np.testing.assert_allclose(g, gr, rtol=rtol, atol=rtol * float(jnp.max(jnp.abs(gr))))

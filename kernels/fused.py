@@ -18,7 +18,9 @@ that tile of the block in registers (squared distances summed per coordinate, th
 exponential) and multiplies it into its (block_queries, p) accumulator with a
 tensor-core product, so the block never reaches memory.
 
-Only the value is fused. Derivatives (``jax.jvp``, ``jax.grad``, ``jax.jacfwd``) go
+Both products run at ``Precision.HIGHEST``: in float32 a GPU's default, TF32, rounds
+the kernel values to 10 bits of mantissa, which the mean's cancelling weights do not
+survive (float64 is unaffected). Only the value is fused. Derivatives (``jax.jvp``, ``jax.grad``, ``jax.jacfwd``) go
 through a ``jax.custom_jvp`` rule that differentiates the XLA expression
 (:func:`kernel_times_reference`), so a planner differentiating the mean sees exactly
 the derivatives it had before. Elsewhere (CPU, small products below
@@ -41,12 +43,13 @@ BLOCK_QUERIES = 32  # queries per program (a power of two, >= 16 for Triton's fl
 BLOCK_POINTS = 32  # points per step of a program's walk (a power of two, >= 16)
 NUM_WARPS = 4  # warps per program
 _MIN_COLUMNS = 8  # Triton's float64 product needs at least 8 output columns
+HIGHEST = jax.lax.Precision.HIGHEST  # float32 products in float32: the default precision on GPUs is TF32
 
 
 def kernel_times_reference(prior_variance, width, queries, points, columns):
     """``k(queries, points) @ columns`` in XLA: (M, d), (N, d), (N, p) -> (M, p)."""
     sq = sum((queries[:, e, None] - points[None, :, e]) ** 2 for e in range(queries.shape[1]))
-    return (prior_variance * jnp.exp(-sq / (2.0 * width**2))) @ columns
+    return jnp.matmul(prior_variance * jnp.exp(-sq / (2.0 * width**2)), columns, precision=HIGHEST)
 
 
 def fused_available() -> bool:
@@ -74,7 +77,7 @@ def _tile_kernel(scale_ref, xq_ref, xo_ref, cols_ref, out_ref, *, dim, n_steps, 
             diff = xq[e][:, None] - xo_ref[e, start][None, :]
             sq = diff * diff if sq is None else sq + diff * diff
         tile = sp2 * jnp.exp(-sq * inv_two_w2)  # (bq, bp)
-        return acc + jnp.dot(tile, cols_ref[start, :], preferred_element_type=acc.dtype)
+        return acc + jnp.dot(tile, cols_ref[start, :], precision=HIGHEST, preferred_element_type=acc.dtype)
 
     out_ref[...] = jax.lax.fori_loop(0, n_steps, step, jnp.zeros(out_ref.shape, out_ref.dtype))
 

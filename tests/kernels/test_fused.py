@@ -101,7 +101,7 @@ def test_cross_covariance_times_through_the_fused_kernel(monkeypatch):
     np.testing.assert_allclose(s, cross_covariance(ker, queries, pts) @ w, rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(s, plain[0], rtol=1e-11, atol=1e-12)
     np.testing.assert_allclose(ds, plain[1], rtol=1e-11, atol=1e-11)
-    assert spy == [True]  # the fused kernel ran, in the interpreter on this host
+    assert spy == [jax.default_backend() != "gpu"]  # the fused kernel ran (in the interpreter on a CPU)
 
 
 def test_the_gpu_kernel_lowers_to_triton():

@@ -105,7 +105,8 @@ def run_study(args) -> dict:
     jsonl = args.out / args.jsonl
     done = load_records(study_files(args.out))
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions)
-    belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior)
+    belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior,
+                                 width_prior_std=args.width_prior_std)
     timings, start_time = {}, time.perf_counter()
     first, last = args.runs if args.runs else (0, args.pairs)
     for controller in args.controllers:
@@ -156,7 +157,8 @@ def run_parallel(args) -> dict:
     keep = ["--pairs", str(args.pairs), "--grasps", str(args.grasps), "--batch", str(args.batch),
             "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
             "--random-directions", str(args.random_directions),
-            "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior]
+            "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior,
+            "--width-prior-std", str(args.width_prior_std)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
@@ -503,6 +505,9 @@ def main(argv=None):
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--prior", choices=PRIORS, default="constant",
                    help="the beliefs' prior mean (BeliefConfig.prior; default constant)")
+    p.add_argument("--width-prior-std", type=float, default=0.0,
+                   help="refits: log-std of the width prior around the configured width "
+                        "(BeliefConfig.width_prior_std; default 0, maximum likelihood)")
     p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON")
     p.add_argument("--compare", type=Path, default=None, metavar="DIR_A",
                    help="write comparison.md in --out: its records (B) against DIR_A's on the same runs")
@@ -543,7 +548,8 @@ def main(argv=None):
         sources = [json.loads(Path(f).read_text()) for f in args.summarise]
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
     summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
-                   refit_every=args.refit_every, prior=args.prior, sources=sources)
+                   refit_every=args.refit_every, prior=args.prior, width_prior_std=args.width_prior_std,
+                   sources=sources)
     write_results(summary, runs, arr, args.out)
 
 

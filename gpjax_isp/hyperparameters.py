@@ -67,6 +67,14 @@ bound), when an accepted step lowers it by less than ``ftol`` (relative), both
 (:attr:`FitStatus.NON_FINITE`; the last finite iterate is kept, so no NaN ever
 enters the result).
 
+**Width prior (optional).** With ``FitConfig.width_prior = (w0, s)`` the fit is a
+maximum a posteriori estimate: the objective adds ``-log p(w) / R`` with the log-normal
+``log w ~ N(log w0, s^2)``. The prior's weight is fixed while the likelihood's grows with
+R, so a handful of contacts keeps the width near w0 (the embodiment's detail size, the
+thesis' setting) and many contacts let the data move it. An explorer needs this: a few
+contacts on one side of an object make a wide kernel likely, and the likelihood sees
+nothing of the space such a kernel then fills (``optimisation/exploration/belief.py``).
+
 **Restarts.** B runs from spread starting points: restart 0 starts from the model's
 own hyperparameters (a warm start: a model fitted before, then extended with ``add``,
 carries its fitted values), restarts 1..B-1 from the same values with the width
@@ -126,6 +134,7 @@ __all__ = [
     "bounds",
     "fit_hyperparameters",
     "map_restarts",
+    "width_log_prior",
 ]
 
 NAMES = ("width", "prior_variance", "bias", "point_noise", "normal_noise")
@@ -174,6 +183,9 @@ class FitConfig:
       prior_std_range, point_noise_std_range: bounds on standard deviations as
         fractions of L.
       normal_noise_std_range: bounds on the normal noise standard deviation (unitless).
+      width_prior: None (default: maximum likelihood) or (w0, s): a log-normal prior on
+        the width, log w ~ N(log w0, s^2), w0 in the data's units; the fit then maximises
+        the posterior ``log p(y | theta) + log p(w)`` (module docstring, "Width prior").
     """
 
     fixed: tuple[str, ...] = ("point_noise", "normal_noise")
@@ -190,6 +202,7 @@ class FitConfig:
     prior_std_range: tuple[float, float] = (1.0 / 20.0, 5.0)
     point_noise_std_range: tuple[float, float] = (1e-4, 0.05)
     normal_noise_std_range: tuple[float, float] = (1e-3, 1.0)
+    width_prior: tuple[float, float] | None = None
 
     def followed(self, prior) -> tuple[str, ...]:
         """The names that follow the width for a model with this ``prior``."""
@@ -218,6 +231,11 @@ class FitConfig:
         for name in ("gtol", "ftol"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)!r}")
+        prior = self.width_prior
+        if prior is not None and not (isinstance(prior, tuple) and len(prior) == 2
+                                      and all(isinstance(v, (int, float)) and np.isfinite(v) and v > 0
+                                              for v in prior)):
+            raise ValueError(f"width_prior must be None or (w0, s) with w0 > 0, s > 0, got {prior!r}")
         for name in ("width_range", "bias_range", "prior_std_range", "point_noise_std_range",
                      "normal_noise_std_range"):
             lo, hi = getattr(self, name)
@@ -235,7 +253,9 @@ class FitReport(NamedTuple):
       iterations: () int, L-BFGS iterations of the chosen restart.
       evaluations: () int, likelihood evaluations of all restarts (the cost driver).
       status: () int, a :class:`FitStatus` of the chosen restart.
-      restart_log_likelihoods: (B,) final log likelihood per restart (-inf if none finite).
+      restart_log_likelihoods: (B,) final log likelihood per restart (-inf if none finite),
+        plus the width's log prior when ``FitConfig.width_prior`` is set: the restart of
+        the largest is returned.
       restart_status: (B,) int status per restart.
       restart_values: (B, P) final theta per restart, in the order of :data:`NAMES`.
       extent: () the extent L the bounds were tied to.
@@ -371,6 +391,15 @@ def _run_lbfgs(objective, u0, config: FitConfig, free):
     return jax.lax.while_loop(lambda run: run.status == RUNNING, step, run0)
 
 
+def width_log_prior(width, prior: tuple[float, float] | None):
+    """log p(w) of the log-normal width prior (w0, s) of :class:`FitConfig`, up to its
+    constant: ``-(log w - log w0)^2 / (2 s^2)``; 0 for None."""
+    if prior is None:
+        return jnp.zeros((), jnp.asarray(width).dtype)
+    w0, s = prior
+    return -((jnp.log(width) - np.log(w0)) ** 2) / (2.0 * s**2)
+
+
 def map_restarts(fn, starts, batch: bool | None = None):
     """fn over the leading axis of ``starts``: ``jax.vmap`` if ``batch``, else ``jax.lax.map``;
     None: vmap except on the CPU (module docstring, "Restarts")."""
@@ -399,7 +428,9 @@ def _fit(model: GPISP, config: FitConfig):
 
     def objective(u):
         u = u.astype(model.dtype)  # optax's zoom line search may hand over float64 steps for a float32 model
-        return -refactorised_log_marginal_likelihood(apply_values(model, theta_of(u), applied)) / rows
+        theta = theta_of(u)
+        log_posterior = refactorised_log_marginal_likelihood(apply_values(model, theta, applied))
+        return -(log_posterior + width_log_prior(theta[0], config.width_prior)) / rows
 
     def u_of(theta):
         t = (jnp.log(theta) - lo) / (hi - lo)

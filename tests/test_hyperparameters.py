@@ -103,6 +103,26 @@ def test_default_fits_the_width_and_keeps_the_rule_proportions_and_noises():
     np.testing.assert_allclose(again.width, fitted.width, rtol=1e-3)
 
 
+def test_width_prior_is_a_log_normal_and_pulls_the_fit_towards_its_median():
+    w0, s = 0.02, 0.3
+    w = jnp.asarray(0.035)
+    np.testing.assert_allclose(H.width_log_prior(w, (w0, s)), -np.log(0.035 / w0) ** 2 / (2 * s**2), rtol=1e-14)
+    h = 1e-7
+    fd = (H.width_log_prior(w + h, (w0, s)) - H.width_log_prior(w - h, (w0, s))) / (2 * h)
+    np.testing.assert_allclose(jax.grad(H.width_log_prior)(w, (w0, s)), fd, rtol=1e-6)
+    assert float(H.width_log_prior(w, None)) == 0.0
+    model = GPISP.fit(*box_contacts(12), capacity=16, hyperparameters="rule")
+    ml = float(fit_hyperparameters(model)[1].hyperparameters.width)
+    w0 = 0.09  # inside the bounds (the contact spacing, 3.1 cm, to 20 cm); the data want 4.5 cm
+    vague = float(fit_hyperparameters(model, FitConfig(width_prior=(w0, 50.0)))[1].hyperparameters.width)
+    firm = float(fit_hyperparameters(model, FitConfig(width_prior=(w0, s)))[1].hyperparameters.width)
+    tight = float(fit_hyperparameters(model, FitConfig(width_prior=(w0, 1e-3)))[1].hyperparameters.width)
+    assert abs(ml - w0) > 0.2 * w0  # the data alone want another width
+    np.testing.assert_allclose(vague, ml, rtol=2e-2)
+    np.testing.assert_allclose(tight, w0, rtol=1e-2)
+    assert min(ml, w0) < firm < max(ml, w0)
+
+
 def test_data_extent_and_contact_spacing_match_numpy():
     pts, nrm = sphere_contacts(20, seed=3)
     model = GPISP.fit(pts, nrm, capacity=32, hyperparameters="rule")  # 12 unused rows must not count
@@ -250,6 +270,9 @@ class NoAmplitude:
     (FitConfig(gtol=-1.0), "gtol"),
     (FitConfig(width_range=(0.5, 0.1)), "width_range"),
     (FitConfig(normal_noise_std_range=(0.0, 1.0)), "normal_noise_std_range"),
+    (FitConfig(width_prior=(0.03,)), "width_prior"),
+    (FitConfig(width_prior=(0.03, 0.0)), "width_prior"),
+    (FitConfig(width_prior=(-0.03, 0.5)), "width_prior"),
 ])
 def test_bad_config_is_named_before_compilation(config, match):
     model = GPISP.fit(*sphere_contacts(6, seed=10), hyperparameters="rule")

@@ -77,6 +77,10 @@ class BeliefConfig:
         refit_every: re-estimate the width by marginal likelihood every this many
             updates (module docstring); 0 (default) keeps ``width`` fixed, the thesis'
             setting.
+        width_prior_std: s of a log-normal prior on the refitted width around ``width``
+            (``log w ~ N(log width, s^2)``, :attr:`gpjax_isp.hyperparameters.FitConfig.width_prior`):
+            the refit is then a posterior mode, held near the hand's detail size while
+            the contacts are few; 0 (default): maximum likelihood.
         prior: the prior mean: 'constant' (the bias, the thesis') or 'ellipsoid': a
             shape prior fitted in closed form to the contacts after every update
             (:func:`gpjax_isp.priors.contact_prior`; a sphere behind the contacts until
@@ -107,6 +111,7 @@ class BeliefConfig:
     sensor_normal_noise_std: float = 0.0
     refit_every: int = 0
     prior: str = "constant"
+    width_prior_std: float = 0.0
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",
@@ -117,6 +122,7 @@ class BeliefConfig:
         if not isinstance(self.free_space, bool):
             raise ValueError(f"free_space must be a bool, got {self.free_space!r}")
         check_number("refit_every", self.refit_every, low=0, integer=True)
+        check_number("width_prior_std", self.width_prior_std, low=0.0)
         if self.prior not in PRIORS:
             raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
 
@@ -130,7 +136,9 @@ class BeliefConfig:
         :data:`gpjax_isp.model.ML_MIN_POINTS` observations, or when the fit is not finite."""
         if int(belief.count) < ML_MIN_POINTS:
             return belief
-        fitted, report = fit_hyperparameters(belief, WIDTH_FIT)
+        config = WIDTH_FIT if self.width_prior_std == 0 else dataclasses.replace(
+            WIDTH_FIT, width_prior=(float(self.width), float(self.width_prior_std)))
+        fitted, report = fit_hyperparameters(belief, config)
         return belief if int(report.status) == FitStatus.NON_FINITE else fitted
 
     def fit(self, points, normals, capacity: int) -> GPISP:

@@ -48,6 +48,7 @@ def test_sensor_gets_the_standard_deviations():
     ({"free_space": 1}, "free_space"),
     ({"refit_every": -1}, "refit_every"),
     ({"refit_every": 1.5}, "refit_every"),
+    ({"width_prior_std": -0.5}, "width_prior_std"),
 ])
 def test_bad_values_name_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -86,6 +87,22 @@ def test_refit_fits_the_width_alone_at_a_fixed_capacity_and_never_retraces(monke
     assert len(traces) == traced  # a new belief of the same capacity reuses the compiled fitter
     few = cfg.fit(POINTS[:1], NORMALS[:1], capacity=6)
     assert cfg.refit(few) is few
+
+
+def test_width_prior_keeps_a_refit_of_few_contacts_near_the_configured_width():
+    """width_prior_std > 0: the refit's width lies between the configured one and the
+    maximum-likelihood one, and a firmer prior keeps it closer."""
+    nrm = np.random.default_rng(3).normal(size=(8, 3))
+    nrm[:, 2] = np.abs(nrm[:, 2]) + 0.5  # one side of the sphere, as a few grasps see it
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    widths = {}
+    for std in (0.0, 1.0, 0.2):
+        cfg = BeliefConfig(width=0.03, bias=0.04, refit_every=1, width_prior_std=std)
+        widths[std] = float(cfg.refit(cfg.fit(0.5 + 0.05 * nrm, nrm, capacity=12)).width)
+    assert abs(widths[0.0] - 0.03) > 0.005  # the likelihood alone moves the width
+    lo, hi = sorted((widths[0.0], 0.03))
+    assert lo < widths[1.0] < hi and lo < widths[0.2] < hi
+    assert abs(widths[0.2] - 0.03) < abs(widths[1.0] - 0.03)
 
 
 def test_ellipsoid_prior_follows_the_contacts_and_keeps_the_structure():

@@ -27,8 +27,12 @@ one contact a grasp) refitting every 3 grasps moved the width from 3 to 7.1 cm a
 first refit with 7 observations, and eps rose from 0.57 to 3.58 (0.76 after 10 grasps,
 against 0.57 at grasp 5 with the fixed width): a handful of contacts on one side of an
 object makes a wide kernel likely, and the likelihood sees nothing of the space the
-wide kernel then fills. A rule for when to refit (enough contacts, all fingers' contacts,
-bounds) belongs with the exploration study that can show it helps.
+wide kernel then fills. A width prior (``width_prior_std``) holds the first refits near
+the configured width, but it did not make refits pay either: in a 120-pair CPU pilot on
+fresh seeds (``benchmarks/results/explore_width_prior_pilot_cpu``, refits every 3
+grasps, s = 0.4) the fitted widths settled at 3.3-5.4 cm, Chamfer and F-score improved
+on the thesis kinds (-9 mm, +0.09) but eps did not, and on the held-out kinds eps got
+worse (+0.13, p 4e-4): the wider kernel fills cavities and grows volume beside thin parts.
 """
 
 from __future__ import annotations

@@ -36,6 +36,8 @@ from gpjax_isp.kernels import fused as F  # noqa: E402
 
 TILINGS = ((16, 16, 1), (16, 32, 1), (16, 64, 2), (32, 16, 2), (32, 32, 1), (32, 32, 2), (32, 32, 4),
            (32, 64, 4), (64, 32, 4), (64, 64, 4))
+# the switches model_rows sets per variant, and restores
+FUSED_MIN, FUSED_CHUNK, MEAN_CHUNK = F.FUSED_MIN_PAIRS, posterior.FUSED_CHUNK_ELEMENTS, posterior.MEAN_CHUNK_ELEMENTS
 
 
 def tile_rows(n: int, m: int, repeats: int, tilings) -> list[dict]:
@@ -93,9 +95,6 @@ def model_rows(n: int, m: int, repeats: int, chunks):
         print(row, flush=True)
         yield row
     F.FUSED_MIN_PAIRS, posterior.FUSED_CHUNK_ELEMENTS = FUSED_MIN, FUSED_CHUNK
-
-
-FUSED_MIN, FUSED_CHUNK, MEAN_CHUNK = F.FUSED_MIN_PAIRS, posterior.FUSED_CHUNK_ELEMENTS, posterior.MEAN_CHUNK_ELEMENTS
 
 
 def main(argv=None):

@@ -429,8 +429,8 @@ def _fit(model: GPISP, config: FitConfig):
     def objective(u):
         u = u.astype(model.dtype)  # optax's zoom line search may hand over float64 steps for a float32 model
         theta = theta_of(u)
-        log_posterior = refactorised_log_marginal_likelihood(apply_values(model, theta, applied))
-        return -(log_posterior + width_log_prior(theta[0], config.width_prior)) / rows
+        log_likelihood = refactorised_log_marginal_likelihood(apply_values(model, theta, applied))
+        return -(log_likelihood + width_log_prior(theta[0], config.width_prior)) / rows
 
     def u_of(theta):
         t = (jnp.log(theta) - lo) / (hi - lo)

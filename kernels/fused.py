@@ -57,13 +57,6 @@ def fused_available() -> bool:
     return jax.default_backend() == "gpu"
 
 
-def _pow2(n: int, low: int) -> int:
-    p = low
-    while p < n:
-        p *= 2
-    return p
-
-
 def _tile_kernel(scale_ref, xq_ref, xo_ref, cols_ref, out_ref, *, dim, n_steps, block_points):
     """One program: out (bq, p) = sum over the point tiles of k(tile) @ columns(tile)."""
     sp2 = scale_ref[0]
@@ -89,7 +82,7 @@ def _fused(prior_variance, width, queries, points, columns, tiling, interpret):
     n, p = columns.shape
     dtype = columns.dtype
     m_pad, n_pad, p_pad = (-(-m // block_queries) * block_queries, -(-n // block_points) * block_points,
-                           _pow2(p, _MIN_COLUMNS))
+                           max(pl.next_power_of_2(p), _MIN_COLUMNS))
     # padded points carry zero columns, so they add nothing wherever they sit
     xq_t = jnp.pad(queries.T.astype(dtype), ((0, 0), (0, m_pad - m)))
     xo_t = jnp.pad(points.T.astype(dtype), ((0, 0), (0, n_pad - n)))

@@ -16,12 +16,14 @@ Times are medians of ``--repeats`` calls after a first (compiling) call, each en
 variants, since the switches are read when a program is traced.
 
 Usage: ``python -m benchmarks.fused_ab [--n 100000] [--m 100000] [--out PATH]``; writes
-``benchmarks/results/fused_ab_<gpu|cpu>.json`` after every row.
+``benchmarks/results/fused_ab_<gpu|cpu>.json`` after every row, and a PNG of the run times
+beside it (``--plot-only`` redraws it from the JSON).
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 from pathlib import Path
 
 from benchmarks import common as T  # noqa: E402  (configures JAX first)
@@ -97,6 +99,31 @@ def model_rows(n: int, m: int, repeats: int, chunks):
     F.FUSED_MIN_PAIRS, posterior.FUSED_CHUNK_ELEMENTS = FUSED_MIN, FUSED_CHUNK
 
 
+def plot(result: dict, path: Path) -> None:
+    """Bars of run milliseconds per variant: the product alone and the model's mean + gradient,
+    one panel per card in ``result['runs']`` (or the single run)."""
+    from matplotlib.figure import Figure
+
+    from gpjax_isp.io.files import save_figure
+
+    runs = result.get("runs", [result])
+    panels = [(r["environment"]["device"], part, [row for row in r["rows"] if row["part"] == part and "error" not in row])
+              for r in runs for part in ("tiles", "model")]
+    panels = [p for p in panels if p[2]]
+    fig = Figure(figsize=(5 * len(panels), 4))
+    for ax, (device, part, rows) in zip(fig.subplots(1, len(panels), squeeze=False)[0], panels):
+        key = "run_s" if part == "tiles" else "mean_gradient_s"
+        ax.bar(range(len(rows)), [1e3 * row[key] for row in rows],
+               color=["tab:grey" if row["variant"] == "xla_block" else "tab:blue" for row in rows])
+        ax.set_xticks(range(len(rows)), [row["variant"].replace("fused_", "") for row in rows], rotation=60,
+                      fontsize=7)
+        ax.set_ylabel("run time [ms]")
+        what = "k(x, X) @ P alone" if part == "tiles" else "IterativeGPISP mean + gradient"
+        ax.set_title(f"{what}\n{device}, N = M = {rows[0]['n']}", fontsize=9)
+    fig.tight_layout()
+    save_figure(fig, path, dpi=110)
+
+
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--n", type=int, default=100_000, help="contacts (points)")
@@ -105,8 +132,12 @@ def main(argv=None):
     p.add_argument("--chunks", type=int, nargs="+", default=[28, 30, 32], help="log2 pairs per chunk (model part)")
     p.add_argument("--parts", nargs="+", choices=("tiles", "model"), default=["tiles", "model"])
     p.add_argument("--out", type=Path, default=None)
+    p.add_argument("--plot-only", action="store_true", help="replot the JSON at --out")
     args = p.parse_args(argv)
     out = args.out or T.RESULTS / f"fused_ab_{T.device_tag()}.json"
+    if args.plot_only:
+        plot(json.loads(out.read_text()), out.with_suffix(".png"))
+        return
     result = {"what": __doc__.splitlines()[0], "environment": T.environment(), "rows": []}
     if "tiles" in args.parts:
         result["rows"] += tile_rows(args.n, args.m, args.repeats, TILINGS)
@@ -115,7 +146,8 @@ def main(argv=None):
         for row in model_rows(args.n, args.m, args.repeats, args.chunks):
             result["rows"].append(row)
             T.write_json(out, result)
-    print(f"wrote {out}")
+    plot(result, out.with_suffix(".png"))
+    print(f"wrote {out} and its PNG")
 
 
 if __name__ == "__main__":

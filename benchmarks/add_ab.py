@@ -7,8 +7,14 @@ a select over the whole factor for the past-capacity case), kept here as
 ``GPISP.add`` (host checks included), and a refit of the same n + 1 contacts; medians
 after ``block_until_ready``, compile excluded.
 
-Run: ``python -m benchmarks.add_ab [N ...]`` (default 1024 2048); prints one line per N.
-``benchmarks/results/add/add_ab_gpu.txt`` is its output on one H200.
+On GPUs a second line per N times the two blocked solves with their panel products
+from XLA (each panel copied out of the factor, then a matrix-vector product) against
+:func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
+and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
+run from the tree of an earlier commit in the same call.
+
+Run: ``python -m benchmarks.add_ab [N ...] [--tilings]`` (default 1024 2048); prints
+lines per N. ``benchmarks/results/add/`` holds its output.
 """
 
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
@@ -21,7 +27,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from benchmarks.gp_throughput import in_place_add_seconds
-from gpjax_isp import GPISP
+from gpjax_isp import GPISP, triangular
 from gpjax_isp.model import append_rows
 from gpjax_isp.kernels import gram
 from gpjax_isp.observations import noise_diagonal, pack_observations, residual_rows
@@ -53,11 +59,40 @@ def med(f, *a, reps=15):
     return 1e3 * T.time_call(f, *a, repeats=reps)[1]
 
 
+TILINGS = ((32, 64, 1024, 4), (16, 64, 1024, 4), (64, 64, 1024, 4), (32, 32, 512, 4), (32, 128, 2048, 4),
+           (32, 64, 512, 4), (32, 64, 4096, 4), (32, 64, 1024, 8), (64, 32, 1024, 8))
+
+
 def main(argv=None):
-    sizes = [int(a) for a in (sys.argv[1:] if argv is None else argv)] or (1024, 2048)
+    args = list(sys.argv[1:] if argv is None else argv)
+    tilings = "--tilings" in args
+    sizes = [int(a) for a in args if a != "--tilings"] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
-        one(n)
+        model, obs = one(n)
+        if triangular.panels_on_this_backend():
+            panels(model, obs, tilings)
+
+
+def panels(model, obs, tilings: bool):
+    """Prints the solves with XLA's panels against panel_times' and (``tilings``) the
+    two solves under each of :data:`TILINGS`."""
+    chol, inv = model.cholesky, model.block_inverses
+    rhs = jnp.asarray(np.random.default_rng(1).normal(size=(chol.shape[0], 4)))
+    times = {}
+    for name, fn in (("lower", triangular.solve_lower), ("upper", triangular.solve_lower_transposed)):
+        for use in (False, True):
+            times[name, use] = med(jax.jit(lambda c, i, r, fn=fn, use=use: fn(c, i, r, panels=use)), chol, inv, rhs)
+    ref = jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)
+    err = float(jnp.max(abs(triangular.solve_lower(chol, inv, rhs) - ref)) / jnp.max(abs(ref)))
+    print(f"  solves, XLA panels -> panel_times: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
+          f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e})", flush=True)
+    if not tilings:
+        return
+    for tiling in TILINGS:
+        both = jax.jit(lambda c, i, r, t=tiling: triangular.solve_lower_transposed(
+            c, i, triangular.solve_lower(c, i, r, tiling=t), tiling=t))
+        print(f"  tiling {tiling}: both solves {med(both, chol, inv, rhs):.3f} ms", flush=True)
 
 
 def one(n):
@@ -80,6 +115,7 @@ def one(n):
           f"blocked {blocked:.3f} ms, in place {in_place:.3f} ms, GPISP.add (host checks) {api:.3f} ms, "
           f"refit {refit:.3f} ms; speedup vs refit: old {refit / old:.1f}, blocked {refit / blocked:.1f}, "
           f"in place {refit / in_place:.1f}; alpha vs fresh fit {rel:.1e}", flush=True)
+    return mc, obs
 
 
 if __name__ == "__main__":

@@ -21,21 +21,33 @@ twice, to the same values). The loops are unrolled over the static nb (at most
 The stored inverses follow an appended slab of k rows through :func:`refresh_inverses`,
 which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
 follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
+
+On GPUs the panel products ``L_{j,<j} x_{<j}`` and ``L_{>j,j}^T y_{>j}`` run as one
+Pallas (Triton) kernel each (:func:`panel_times`), which reads the panel where it lies
+in the factor. Through XLA each panel was first copied out of the factor and then read
+by a matrix-vector product: one solve at 8196 rows took 0.75-0.85 ms on one H200, where
+reading the factor's lower half once takes about 0.06 ms at the card's bandwidth.
 """
 
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
+from jax.experimental import pallas as pl
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "block_rows", "block_starts", "blocked_on_this_backend",
-           "diagonal_inverses", "refresh_inverses", "solve_lower", "solve_lower_transposed"]
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "block_rows", "block_starts", "blocked_on_this_backend",
+           "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend", "solve_lower",
+           "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
+PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
+_MIN_COLUMNS = 8  # Triton's float64 product needs at least 8 output columns
+_HIGHEST = jax.lax.Precision.HIGHEST
 
 
 def block_rows(rows: int) -> int:
@@ -133,30 +145,124 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
+def panels_on_this_backend() -> bool:
+    """Whether the blocked solves take their panel products from :func:`panel_times`'s
+    Pallas kernel (GPUs) or from XLA (elsewhere)."""
+    return jax.default_backend() == "gpu"
+
+
+def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, steps, transpose):
+    """One program: ``tile`` outputs of its split's share of the reduction (module docstring)."""
+    from jax.experimental.pallas import triton as plt
+
+    i, k = pl.program_id(0), pl.program_id(1)
+    out_index = i * tile + jnp.arange(tile)
+    first = k * steps * chunk
+
+    def step(t, acc):
+        red_index = first + t * chunk + jnp.arange(chunk)
+        if transpose:  # a (chunk, tile) tile of mat[r0:, c0:]; vec rows follow the matrix rows
+            mask = (red_index[:, None] < nr) & (out_index[None, :] < nc)
+            a = plt.load(mat_ref.at[pl.ds(r0 + first + t * chunk, chunk), pl.ds(c0 + i * tile, tile)],
+                         mask=mask, other=0.0).T
+            v = plt.load(vec_ref.at[pl.ds(r0 + first + t * chunk, chunk), :], mask=(red_index < nr)[:, None], other=0.0)
+        else:  # a (tile, chunk) tile; vec rows follow the matrix columns
+            mask = (out_index[:, None] < nr) & (red_index[None, :] < nc)
+            a = plt.load(mat_ref.at[pl.ds(r0 + i * tile, tile), pl.ds(c0 + first + t * chunk, chunk)], mask=mask,
+                         other=0.0)
+            v = plt.load(vec_ref.at[pl.ds(c0 + first + t * chunk, chunk), :], mask=(red_index < nc)[:, None], other=0.0)
+        return acc + jnp.dot(a, v, precision=_HIGHEST, preferred_element_type=acc.dtype)
+
+    out_ref[...] = jax.lax.fori_loop(0, steps, step, jnp.zeros(out_ref.shape[1:], out_ref.dtype))[None]
+
+
+def _check_tiling(tiling):
+    ok = isinstance(tiling, tuple) and len(tiling) == 4 and all(
+        isinstance(t, int) and not isinstance(t, bool) and t > 0 and not t & (t - 1) for t in tiling)
+    if not ok or min(tiling[:2]) < 16 or tiling[2] < tiling[1]:
+        raise ValueError("tiling must be four powers of two (rows a program >= 16, rows a step >= 16, rows a split "
+                         f">= the step, warps), got {tiling!r}")
+
+
+def panel_times(matrix, vec, rows, cols, *, transpose=False, tiling=PANEL_TILING, interpret=None):
+    """A panel of a matrix times a vector block, read where the panel lies.
+
+    With ``rows = (r0, nr)``, ``cols = (c0, nc)`` (static ints) and A = matrix[r0:r0 + nr,
+    c0:c0 + nc]: ``A @ vec[c0:c0 + nc]`` -> (nr, p), or with ``transpose``
+    ``A.T @ vec[r0:r0 + nr]`` -> (nc, p). ``vec`` (R, p) is indexed like the matrix's
+    columns (rows with ``transpose``), so a solve passes its whole solution vector.
+
+    One Pallas (Triton) kernel: program (i, k) forms ``tiling[0]`` outputs from the k-th
+    split of the reduction (``tiling[2]`` entries, ``tiling[1]`` a step), and the splits
+    are summed after; edges are masked loads, so the matrix is never copied or padded.
+    ``interpret``: run in Pallas' interpreter (None: where the backend is not a GPU).
+    """
+    (r0, nr), (c0, nc) = rows, cols
+    _check_tiling(tiling)
+    tile, chunk, split, num_warps = tiling
+    out_n, red_n = (nc, nr) if transpose else (nr, nc)
+    p = vec.shape[1]
+    p_pad = max(pl.next_power_of_2(p), _MIN_COLUMNS)
+    vec = jnp.pad(vec, ((0, 0), (0, p_pad - p))) if p_pad > p else vec
+    steps = max(1, min(-(-red_n // chunk), split // chunk))
+    splits, tiles = -(-red_n // (steps * chunk)), -(-out_n // tile)
+    if interpret is None:
+        interpret = jax.default_backend() != "gpu"
+    params = {}
+    if not interpret:
+        from jax.experimental.pallas import triton as plt
+        params = {"compiler_params": plt.CompilerParams(num_warps=num_warps, num_stages=3)}
+    kernel = partial(_panel_kernel, r0=r0, c0=c0, nr=nr, nc=nc, tile=tile, chunk=chunk, steps=steps,
+                     transpose=transpose)
+    out = pl.pallas_call(
+        kernel, out_shape=jax.ShapeDtypeStruct((splits, tiles * tile, p_pad), vec.dtype), grid=(tiles, splits),
+        in_specs=[pl.BlockSpec(matrix.shape, lambda i, k: (0, 0)), pl.BlockSpec(vec.shape, lambda i, k: (0, 0))],
+        out_specs=pl.BlockSpec((1, tile, p_pad), lambda i, k: (k, i, 0)), interpret=interpret, **params,
+    )(matrix, vec)
+    return jnp.sum(out, 0)[:out_n, :p]
+
+
 def _as_matrix(rhs):
     return (rhs[:, None], True) if rhs.ndim == 1 else (rhs, False)
 
 
-def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array) -> jax.Array:
+def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, panels: bool | None = None,
+                tiling=PANEL_TILING, interpret: bool | None = None) -> jax.Array:
     """x = L^-1 rhs for the lower factor L (R, R), its :func:`diagonal_inverses`
-    (nb, B, B) and rhs (R,) or (R, m)."""
+    (nb, B, B) and rhs (R,) or (R, m). ``panels``: the panel products through
+    :func:`panel_times` (None: :func:`panels_on_this_backend`); ``tiling`` and
+    ``interpret`` as there."""
     b, vector = _as_matrix(rhs)
     rows, block = cholesky.shape[-1], inverses.shape[-1]
+    panels = panels_on_this_backend() if panels is None else panels
     x = jnp.zeros_like(b)
     for j, s in enumerate(block_starts(rows, block)):
-        r = b[s:s + block] - cholesky[s:s + block, :s] @ x[:s]
+        if s == 0:
+            r = b[:block]
+        elif panels:
+            r = b[s:s + block] - panel_times(cholesky, x, (s, block), (0, s), tiling=tiling, interpret=interpret)
+        else:
+            r = b[s:s + block] - cholesky[s:s + block, :s] @ x[:s]
         x = x.at[s:s + block].set(inverses[j] @ r)
     return x[:, 0] if vector else x
 
 
-def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array) -> jax.Array:
+def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, panels: bool | None = None,
+                           tiling=PANEL_TILING, interpret: bool | None = None) -> jax.Array:
     """y = L^-T rhs for the lower factor L (R, R), its :func:`diagonal_inverses` and
-    rhs (R,) or (R, m)."""
+    rhs (R,) or (R, m); ``panels``, ``tiling`` and ``interpret`` as in :func:`solve_lower`."""
     c, vector = _as_matrix(rhs)
     rows, block = cholesky.shape[-1], inverses.shape[-1]
+    panels = panels_on_this_backend() if panels is None else panels
     y = jnp.zeros_like(c)
     for j, s in reversed(list(enumerate(block_starts(rows, block)))):
         e = s + block
-        r = c[s:e] - (y[e:].T @ cholesky[e:, s:e]).T
+        if e == rows:
+            r = c[s:e]
+        elif panels:
+            r = c[s:e] - panel_times(cholesky, y, (e, rows - e), (s, block), transpose=True, tiling=tiling,
+                                     interpret=interpret)
+        else:
+            r = c[s:e] - (y[e:].T @ cholesky[e:, s:e]).T
         y = y.at[s:e].set((r.T @ inverses[j]).T)
     return y[:, 0] if vector else y

@@ -149,3 +149,58 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
     np.testing.assert_allclose(blocked.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
     np.testing.assert_allclose(blocked.block_inverses, lapack.block_inverses,
                                atol=1e-9 * float(jnp.max(jnp.abs(lapack.block_inverses))))
+
+
+@pytest.mark.parametrize("rows,cols,p", [((40, 37), (0, 40), 4), ((100, 70), (3, 91), 1), ((0, 130), (0, 130), 8)])
+def test_panel_times_equals_the_sliced_product(rows, cols, p):
+    """Pallas' interpreter: edges that are no multiple of a tile, one to eight columns, both
+    orientations; the matrix is read where it lies (no padding of it)."""
+    (r0, nr), (c0, nc) = rows, cols
+    mat = lower_factor(180, seed=nr)
+    vec = jnp.asarray(np.random.default_rng(nc).normal(size=(180, p)))
+    tiling = (16, 16, 32, 4)  # several splits and steps on small panels
+    got = T.panel_times(mat, vec, rows, cols, tiling=tiling, interpret=True)
+    np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc] @ vec[c0:c0 + nc], rtol=1e-13, atol=1e-13)
+    got = T.panel_times(mat, vec, rows, cols, transpose=True, tiling=tiling, interpret=True)
+    np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc].T @ vec[r0:r0 + nr], rtol=1e-13, atol=1e-13)
+    for bad in ((16, 16, 8, 4), (24, 16, 32, 4), (16, 16, 32), [16, 16, 32, 4]):
+        with pytest.raises(ValueError, match="tiling"):
+            T.panel_times(mat, vec, rows, cols, tiling=bad, interpret=True)
+
+
+def test_solves_through_the_panel_kernel_equal_the_library_solve():
+    """The GPUs' panel products, interpreted on the CPU: the overlapping last block, vectors,
+    float32 and vmap; the kernel lowers to Triton IR (its CUDA compile needs a GPU)."""
+    chol = lower_factor(300, seed=9)
+    inverses = T.diagonal_inverses(chol, 64)  # five blocks, the last one overlapping
+    rhs = jnp.asarray(np.random.default_rng(3).normal(size=(300, 4)))
+    ref_lower = jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)
+    ref_upper = jax.scipy.linalg.solve_triangular(chol.T, rhs, lower=False)
+    solve = jax.jit(lambda c, i, r: T.solve_lower(c, i, r, panels=True, interpret=True))
+    solve_t = jax.jit(lambda c, i, r: T.solve_lower_transposed(c, i, r, panels=True, interpret=True))
+    np.testing.assert_allclose(solve(chol, inverses, rhs), ref_lower, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(solve_t(chol, inverses, rhs), ref_upper, rtol=1e-11, atol=1e-12)
+    np.testing.assert_allclose(solve_t(chol, inverses, rhs[:, 0]), ref_upper[:, 0], rtol=1e-11, atol=1e-12)
+    batched = jax.vmap(solve, in_axes=(None, None, 1), out_axes=1)(chol, inverses, rhs)
+    np.testing.assert_allclose(batched, ref_lower, rtol=1e-11, atol=1e-12)
+    chol32 = chol.astype(jnp.float32)
+    x32 = solve(chol32, T.diagonal_inverses(chol32, 64), rhs.astype(jnp.float32))
+    assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
+    np.testing.assert_allclose(x32, ref_lower, rtol=1e-4, atol=1e-5)
+    for fn in (T.solve_lower, T.solve_lower_transposed):
+        lowered = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True, interpret=False)).trace(
+            chol, inverses, rhs).lower(lowering_platforms=("cuda",))
+        assert "xla.gpu.triton" in lowered.as_text()
+
+
+@pytest.mark.skipif(not T.panels_on_this_backend(), reason="the compiled panel kernel needs a GPU")
+@pytest.mark.parametrize("dtype,rtol", [(jnp.float64, 1e-10), (jnp.float32, 1e-3)])
+def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
+    chol = lower_factor(3000, seed=11).astype(dtype)
+    inverses = T.diagonal_inverses(chol)
+    rhs = jnp.asarray(np.random.default_rng(4).normal(size=(3000, 4)), dtype)
+    for fn, ref in ((T.solve_lower, jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)),
+                    (T.solve_lower_transposed, jax.scipy.linalg.solve_triangular(chol.T, rhs, lower=False))):
+        got = jax.jit(fn)(chol, inverses, rhs)
+        assert got.dtype == dtype and bool(jnp.all(jnp.isfinite(got)))
+        np.testing.assert_allclose(got, ref, rtol=rtol, atol=rtol * float(jnp.max(jnp.abs(ref))))

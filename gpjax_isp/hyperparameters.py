@@ -186,6 +186,7 @@ class FitConfig:
       width_prior: None (default: maximum likelihood) or (w0, s): a log-normal prior on
         the width, log w ~ N(log w0, s^2), w0 in the data's units; the fit then maximises
         the posterior ``log p(y | theta) + log p(w)`` (module docstring, "Width prior").
+        Its values enter the compiled fit as data: fits under other (w0, s) reuse it.
     """
 
     fixed: tuple[str, ...] = ("point_noise", "normal_noise")
@@ -397,7 +398,7 @@ def width_log_prior(width, prior: tuple[float, float] | None):
     if prior is None:
         return jnp.zeros((), jnp.asarray(width).dtype)
     w0, s = prior
-    return -((jnp.log(width) - np.log(w0)) ** 2) / (2.0 * s**2)
+    return -((jnp.log(width) - jnp.log(w0)) ** 2) / (2.0 * s**2)
 
 
 def map_restarts(fn, starts, batch: bool | None = None):
@@ -409,7 +410,7 @@ def map_restarts(fn, starts, batch: bool | None = None):
 
 
 @partial(jax.jit, static_argnames="config")
-def _fit(model: GPISP, config: FitConfig):
+def _fit(model: GPISP, config: FitConfig, width_prior):
     applied = tuple(name not in config.fixed for name in NAMES)  # passed to the model
     followed = tuple(name in config.followed(model.prior) for name in NAMES)
     optimised = jnp.asarray([a and not f for a, f in zip(applied, followed)])
@@ -430,7 +431,7 @@ def _fit(model: GPISP, config: FitConfig):
         u = u.astype(model.dtype)  # optax's zoom line search may hand over float64 steps for a float32 model
         theta = theta_of(u)
         log_likelihood = refactorised_log_marginal_likelihood(apply_values(model, theta, applied))
-        return -(log_likelihood + width_log_prior(theta[0], config.width_prior)) / rows
+        return -(log_likelihood + width_log_prior(theta[0], width_prior)) / rows
 
     def u_of(theta):
         t = (jnp.log(theta) - lo) / (hi - lo)
@@ -500,4 +501,7 @@ def fit_hyperparameters(model: GPISP, config: FitConfig = FitConfig()) -> tuple[
             raise ValueError("model has a failed factorisation (model.ok is False); refit it first")
         if int(model.count) == 0:
             raise ValueError("model holds no observations to fit hyperparameters to")
-    return _fit(model, config)
+    # the prior's values are data, so fits under other (w0, s) share one compiled program
+    width_prior = None if config.width_prior is None else tuple(jnp.asarray(v, model.dtype) for v in config.width_prior)
+    static = config if config.width_prior is None else dataclasses.replace(config, width_prior=(1.0, 1.0))
+    return _fit(model, static, width_prior)

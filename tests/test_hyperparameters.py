@@ -103,7 +103,10 @@ def test_default_fits_the_width_and_keeps_the_rule_proportions_and_noises():
     np.testing.assert_allclose(again.width, fitted.width, rtol=1e-3)
 
 
-def test_width_prior_is_a_log_normal_and_pulls_the_fit_towards_its_median():
+def test_width_prior_is_a_log_normal_and_pulls_the_fit_towards_its_median(monkeypatch):
+    traces = []
+    real = H.refactorised_log_marginal_likelihood  # the fitter's objective, traced once per compile
+    monkeypatch.setattr(H, "refactorised_log_marginal_likelihood", lambda m: traces.append(1) or real(m))
     w0, s = 0.02, 0.3
     w = jnp.asarray(0.035)
     np.testing.assert_allclose(H.width_log_prior(w, (w0, s)), -np.log(0.035 / w0) ** 2 / (2 * s**2), rtol=1e-14)
@@ -115,8 +118,10 @@ def test_width_prior_is_a_log_normal_and_pulls_the_fit_towards_its_median():
     ml = float(fit_hyperparameters(model)[1].hyperparameters.width)
     w0 = 0.09  # inside the bounds (the contact spacing, 3.1 cm, to 20 cm); the data want 4.5 cm
     vague = float(fit_hyperparameters(model, FitConfig(width_prior=(w0, 50.0)))[1].hyperparameters.width)
+    compiled = len(traces)
     firm = float(fit_hyperparameters(model, FitConfig(width_prior=(w0, s)))[1].hyperparameters.width)
     tight = float(fit_hyperparameters(model, FitConfig(width_prior=(w0, 1e-3)))[1].hyperparameters.width)
+    assert len(traces) == compiled  # the prior's values are data: other values never recompile
     assert abs(ml - w0) > 0.2 * w0  # the data alone want another width
     np.testing.assert_allclose(vague, ml, rtol=2e-2)
     np.testing.assert_allclose(tight, w0, rtol=1e-2)

@@ -104,7 +104,8 @@ def run_study(args) -> dict:
 
     jsonl = args.out / args.jsonl
     done = load_records(study_files(args.out))
-    planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions)
+    planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
+                            optimism=args.optimism)
     belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior,
                                  width_prior_std=args.width_prior_std)
     timings, start_time = {}, time.perf_counter()
@@ -501,6 +502,8 @@ def main(argv=None):
     p.add_argument("--out", type=Path, default=T.RESULTS / "explore_study")
     p.add_argument("--jsonl", default="explore_study.jsonl", help="file (in --out) this process appends to")
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
+    p.add_argument("--optimism", type=float, default=0.0,
+                   help="plan on the belief's optimistic surface m - beta sigma (PlannerConfig.optimism; default 0)")
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--prior", choices=PRIORS, default="constant",

@@ -19,7 +19,7 @@ from gpjax_isp import posterior
 from gpjax_isp.hyperparameters import FitConfig, FitReport, FitStatus, fit_hyperparameters
 from gpjax_isp.likelihood import log_marginal_likelihood
 from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
-from gpjax_isp.potentials import ScaledPotential
+from gpjax_isp.potentials import OptimisticPotential, ScaledPotential
 from gpjax_isp.priors import Ellipsoid, PriorChoice, fit_default, fit_prior
 from gpjax_isp.shapes import Box, FiniteCylinder, InfiniteCylinder, Sphere, phi
 
@@ -33,6 +33,7 @@ __all__ = [
     "GPISP",
     "Hyperparameters",
     "InfiniteCylinder",
+    "OptimisticPotential",
     "PriorChoice",
     "ScaledPotential",
     "Sphere",

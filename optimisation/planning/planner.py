@@ -54,7 +54,7 @@ import numpy as np
 
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.iterative import GPISP_TYPES
-from gpjax_isp.potentials import ScaledPotential, unwrap
+from gpjax_isp.potentials import OptimisticPotential, ScaledPotential, unwrap
 from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
@@ -185,6 +185,13 @@ class PlannerConfig:
         analytic shapes of scale 10 /m (``benchmarks/feedback_validation.py``), whose
         values near the surface are about 10 x the metric distance, while a GPISP mean
         with unit normals is about the distance itself.
+      optimism: beta >= 0 (standard deviations); beta > 0 plans on a GPISP belief's
+        optimistic surface m(x) - beta sigma(x) = 0
+        (:class:`~gpjax_isp.potentials.OptimisticPotential`), which reaches into the
+        uncertain space around the belief, so an explorer's hand closes where the
+        object may be rather than on the part already seen; 0 (default): the mean's
+        surface. Below 1, so the far space stays outside (b (1 - beta) > 0 for a
+        constant prior mean b of prior variance b^2).
     """
 
     n_directions: int = 16
@@ -214,6 +221,7 @@ class PlannerConfig:
     approach_steps: int = 1
     path_tolerance: float = 0.005
     potential_scale: float = 10.0
+    optimism: float = 0.0
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -243,6 +251,8 @@ class PlannerConfig:
                      "max_task_cost", "path_tolerance"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if not (isinstance(self.optimism, (int, float)) and 0 <= self.optimism < 1):
+            raise ValueError(f"optimism must be a number in [0, 1), got {self.optimism!r}")
 
 
 class GraspPlan(NamedTuple):
@@ -540,8 +550,12 @@ class PlannerStages(NamedTuple):
 
 def planning_potential(potential, config: PlannerConfig, dtype):
     """The potential the stages plan on: a GPISP as ``potential_scale * m(x)``
-    (:class:`~gpjax_isp.potentials.ScaledPotential`), any other potential as given."""
+    (:class:`~gpjax_isp.potentials.ScaledPotential`), or with ``optimism`` beta > 0 as
+    ``potential_scale * (m(x) - beta sigma(x))``
+    (:class:`~gpjax_isp.potentials.OptimisticPotential`); any other potential as given."""
     if isinstance(potential, GPISP_TYPES):
+        if config.optimism > 0:
+            potential = OptimisticPotential(potential, jnp.asarray(config.optimism, dtype))
         return ScaledPotential(potential, jnp.asarray(config.potential_scale, dtype))
     return potential
 

@@ -325,3 +325,22 @@ def test_planner_takes_a_matrix_free_belief(robot, planner):
     assert int(plan.status) in (P.PlanStatus.OK, P.PlanStatus.COLLISION), P.PlanStatus.names(plan.status)
     tips = make_kinematics(robot).fk(plan.final_posture).site_pos[np.asarray(robot.tip_index)]
     assert float(jnp.max(jnp.abs(belief.mean(tips)))) < 0.01
+
+
+def test_optimism_plans_a_belief_on_its_optimistic_surface():
+    from gpjax_isp import GPISP, OptimisticPotential
+
+    rng = np.random.default_rng(3)
+    nrm = rng.normal(size=(8, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    belief = GPISP.fit(0.5 + 0.03 * nrm, nrm, width=0.03, bias=0.04)
+    plain = P.planning_potential(belief, P.PlannerConfig(), jnp.float64)
+    optimistic = P.planning_potential(belief, P.PlannerConfig(optimism=0.5), jnp.float64)
+    assert isinstance(plain.potential, GPISP) and isinstance(optimistic.potential, OptimisticPotential)
+    x = jnp.asarray([[0.5, 0.0, 0.06], [0.5, 0.0, 0.0]])
+    sigma = jnp.sqrt(belief.variance(x))
+    np.testing.assert_allclose(optimistic.mean(x), 10.0 * (belief.mean(x) - 0.5 * sigma), rtol=1e-12)
+    assert P.planning_potential(optimistic, P.PlannerConfig(optimism=0.5), jnp.float64) is optimistic  # wrapped once
+    for bad in (1.0, -0.1, "0.5"):
+        with pytest.raises(ValueError, match="optimism"):
+            P.PlannerConfig(optimism=bad)

@@ -14,7 +14,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-__all__ = ["OptimisticPotential", "ScaledPotential", "unwrap"]
+__all__ = ["OptimisticPotential", "ScaledPotential", "unwrap", "without_optimism"]
 
 STD_FLOOR = 1e-12  # variance floor, a fraction of the prior variance: sigma's gradient stays finite at the data
 
@@ -134,6 +134,17 @@ class OptimisticPotential:
     @property
     def dim(self) -> int:
         return self.potential.dim
+
+
+def without_optimism(potential):
+    """The potential with its :class:`OptimisticPotential` layers removed and its scaling
+    kept: the mean's surface, which collision terms keep the robot out of while the
+    grasp reaches for the optimistic one."""
+    if isinstance(potential, ScaledPotential):
+        return ScaledPotential(without_optimism(potential.potential), potential.factor)
+    if isinstance(potential, OptimisticPotential):
+        return without_optimism(potential.potential)
+    return potential
 
 
 def unwrap(potential):

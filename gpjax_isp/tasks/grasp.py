@@ -375,7 +375,7 @@ def grasp_precisions(robot: Robot, kin: Kinematics, potential, weights: GraspWei
 
 def grasp_task(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
                mode: str = "power", collision_scale=None,
-               collision_precision=None) -> dict[str, TaskValue]:
+               collision_precision=None, collision_potential=None) -> dict[str, TaskValue]:
     """The grasp TVs (all but the joint limits) at one configuration.
 
     Args:
@@ -388,6 +388,8 @@ def grasp_task(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
         collision_scale: optional (5,) margin multipliers (:func:`collision_profile`).
         collision_precision: optional (5,) precision multipliers of the collision groups
             (a per-step importance profile).
+        collision_potential: the potential the collision TVs keep the robot out of
+            (default ``potential``).
 
     Returns:
         dict name -> TaskValue, names in ``TV_NAMES`` order without 'joint_limits':
@@ -406,7 +408,8 @@ def grasp_task(robot: Robot, kin: Kinematics, potential, weights: GraspWeights,
         tips_surface=tips_surface(robot, kin, potential),
         fingers_oppose=fingers_oppose(robot, kin),
         tips_aligned=tips_aligned(robot, kin, potential, norm, eps),
-        collision=collision_values(robot, kin, potential, weights, collision_scale),
+        collision=collision_values(robot, kin, potential if collision_potential is None else collision_potential,
+                                   weights, collision_scale),
     )
     rho = grasp_precisions(robot, kin, potential, weights, mode,
                       y["hand_potential"][0], y["tips_surface"])

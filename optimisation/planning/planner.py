@@ -54,7 +54,7 @@ import numpy as np
 
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.iterative import GPISP_TYPES
-from gpjax_isp.potentials import OptimisticPotential, ScaledPotential, unwrap
+from gpjax_isp.potentials import OptimisticPotential, ScaledPotential, unwrap, without_optimism
 from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
@@ -189,8 +189,11 @@ class PlannerConfig:
         optimistic surface m(x) - beta sigma(x) = 0
         (:class:`~gpjax_isp.potentials.OptimisticPotential`), which reaches into the
         uncertain space around the belief, so an explorer's hand closes where the
-        object may be rather than on the part already seen; 0 (default): the mean's
-        surface. Below 1, so the far space stays outside (b (1 - beta) > 0 for a
+        object may be rather than on the part already seen; the collision terms and
+        the path check keep the robot out of the mean's surface
+        (:func:`~gpjax_isp.potentials.without_optimism`), which also keeps the
+        variance (a solve with the factor per point) to the grasp centre and the tips;
+        0 (default): the mean's surface. Below 1, so the far space stays outside (b (1 - beta) > 0 for a
         constant prior mean b of prior variance b^2).
     """
 
@@ -421,7 +424,8 @@ def grasp_residual(robot: Robot, config: PlannerConfig, kin, q, potential, varia
     Returns:
       (K,) residual, K = 28 (+ 3 with a variance target).
     """
-    tvs = tv.grasp_task(robot, kin, potential, config.weights, config.mode, collision_scale=collision_scale)
+    tvs = tv.grasp_task(robot, kin, potential, config.weights, config.mode, collision_scale=collision_scale,
+                        collision_potential=without_optimism(potential))
     parts = []
     for name in tv.TV_NAMES[:-1]:
         r = _sqrt_weighted(tvs[name])
@@ -440,7 +444,7 @@ def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
     c = tv.grasp_centre_index(robot, config.mode)
     palm = robot.site_names.index("palm")
     w = config.weights
-    collision = collision_values(robot, kin, potential, w)
+    collision = collision_values(robot, kin, without_optimism(potential), w)
     parts = [
         jnp.sqrt(1e4) * (kin.site_pos[c] - target),
         jnp.sqrt(10.0) * (kin.site_z[palm] + direction),
@@ -646,7 +650,7 @@ def _build_planner(robot: Robot, config: PlannerConfig):
         task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
-        clear = path_clearance(robot, traj, potential, substeps=config.path_substeps,
+        clear = path_clearance(robot, traj, without_optimism(potential), substeps=config.path_substeps,
                                approach_steps=config.approach_steps, eps=config.weights.gradient_eps)
         collides = jnp.maximum(clear.target_penetration, clear.table_penetration) > config.path_tolerance
         status = plan_status(~finite, task_cost, config.max_task_cost, collides)

@@ -329,6 +329,7 @@ def test_planner_takes_a_matrix_free_belief(robot, planner):
 
 def test_optimism_plans_a_belief_on_its_optimistic_surface():
     from gpjax_isp import GPISP, OptimisticPotential
+    from gpjax_isp.potentials import without_optimism
 
     rng = np.random.default_rng(3)
     nrm = rng.normal(size=(8, 3))
@@ -341,6 +342,9 @@ def test_optimism_plans_a_belief_on_its_optimistic_surface():
     sigma = jnp.sqrt(belief.variance(x))
     np.testing.assert_allclose(optimistic.mean(x), 10.0 * (belief.mean(x) - 0.5 * sigma), rtol=1e-12)
     assert P.planning_potential(optimistic, P.PlannerConfig(optimism=0.5), jnp.float64) is optimistic  # wrapped once
+    mean_surface = without_optimism(optimistic)  # what the collision terms and the path check see
+    np.testing.assert_allclose(mean_surface.mean(x), plain.mean(x), rtol=1e-14)
+    assert without_optimism(plain).potential is belief
     for bad in (1.0, -0.1, "0.5"):
         with pytest.raises(ValueError, match="optimism"):
             P.PlannerConfig(optimism=bad)

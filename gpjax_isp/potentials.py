@@ -19,9 +19,28 @@ __all__ = ["OptimisticPotential", "ScaledPotential", "unwrap", "without_optimism
 STD_FLOOR = 1e-12  # variance floor, a fraction of the prior variance: sigma's gradient stays finite at the data
 
 
+class _Wrapper:
+    """What a wrapper of ``self.potential`` passes through: the wrapped potential's
+    variance (unscaled: the belief's own), its gradient, Vmax and dimension."""
+
+    def variance(self, x):
+        return self.potential.variance(x)
+
+    def variance_gradient(self, x):
+        return self.potential.variance_gradient(x)
+
+    @property
+    def max_variance(self):
+        return self.potential.max_variance
+
+    @property
+    def dim(self) -> int:
+        return self.potential.dim
+
+
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
-class ScaledPotential:
+class ScaledPotential(_Wrapper):
     """The potential ``s f(x)``: the same surface in other potential units.
 
     A GPISP mean with unit normals behaves like a signed distance in metres near its
@@ -51,25 +70,10 @@ class ScaledPotential:
         """s Hess f(x)."""
         return self.factor * self.potential.hessian(x)
 
-    def variance(self, x):
-        """The wrapped potential's variance v(x), unscaled."""
-        return self.potential.variance(x)
-
-    def variance_gradient(self, x):
-        return self.potential.variance_gradient(x)
-
-    @property
-    def max_variance(self):
-        return self.potential.max_variance
-
-    @property
-    def dim(self) -> int:
-        return self.potential.dim
-
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
-class OptimisticPotential:
+class OptimisticPotential(_Wrapper):
     r"""The potential of a belief lowered by beta of its standard deviations,
 
     .. math::
@@ -119,21 +123,6 @@ class OptimisticPotential:
         sigma = self._std(x)[..., None, None]
         outer = gv[..., :, None] * gv[..., None, :]
         return self.potential.hessian(x) - self.beta * (hv / (2.0 * sigma) - outer / (4.0 * sigma**3))
-
-    def variance(self, x):
-        """The belief's variance v(x)."""
-        return self.potential.variance(x)
-
-    def variance_gradient(self, x):
-        return self.potential.variance_gradient(x)
-
-    @property
-    def max_variance(self):
-        return self.potential.max_variance
-
-    @property
-    def dim(self) -> int:
-        return self.potential.dim
 
 
 def without_optimism(potential):

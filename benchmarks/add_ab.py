@@ -69,13 +69,14 @@ def main(argv=None):
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         model, obs = one(n)
-        if triangular.panels_on_this_backend():
+        if jax.default_backend() == "gpu":
             panels(model, obs, tilings)
 
 
 def panels(model, obs, tilings: bool):
-    """Prints the solves with XLA's panels against panel_times' and (``tilings``) the
-    two solves under each of :data:`TILINGS`."""
+    """Prints the solves with XLA's panels against panel_times', the add with
+    panel_times (:data:`gpjax_isp.triangular.PANELS_ON_GPU` set for it) and
+    (``tilings``) the two solves under each of :data:`TILINGS`."""
     chol, inv = model.cholesky, model.block_inverses
     rhs = jnp.asarray(np.random.default_rng(1).normal(size=(chol.shape[0], 4)))
     times = {}
@@ -84,8 +85,17 @@ def panels(model, obs, tilings: bool):
             times[name, use] = med(jax.jit(lambda c, i, r, fn=fn, use=use: fn(c, i, r, panels=use)), chol, inv, rhs)
     ref = jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)
     err = float(jnp.max(abs(triangular.solve_lower(chol, inv, rhs) - ref)) / jnp.max(abs(ref)))
+    triangular.PANELS_ON_GPU = True  # the add itself with the kernel's panels, traced again
+    jax.clear_caches()
+    try:
+        blocked = med(append_rows, model, obs.points, obs.mask, obs.targets, obs.noise)
+        in_place = 1e3 * in_place_add_seconds(model, obs, 9)
+    finally:
+        triangular.PANELS_ON_GPU = False
+        jax.clear_caches()
     print(f"  solves, XLA panels -> panel_times: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
-          f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e})", flush=True)
+          f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e}); "
+          f"add with panel_times {blocked:.3f} ms, in place {in_place:.3f} ms", flush=True)
     if not tilings:
         return
     for tiling in TILINGS:

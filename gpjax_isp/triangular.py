@@ -22,9 +22,10 @@ The stored inverses follow an appended slab of k rows through :func:`refresh_inv
 which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
 follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
 
-On GPUs the panel products ``L_{j,<j} x_{<j}`` and ``L_{>j,j}^T y_{>j}`` run as one
-Pallas (Triton) kernel each (:func:`panel_times`), which reads the panel where it lies
-in the factor. Through XLA each panel was first copied out of the factor and then read
+On GPUs the panel products ``L_{j,<j} x_{<j}`` and ``L_{>j,j}^T y_{>j}`` can run as one
+Pallas (Triton) kernel each (:func:`panel_times`, ``panels=True`` or
+:data:`PANELS_ON_GPU`), which reads the panel where it lies in the factor. Through XLA
+each panel was first copied out of the factor and then read
 by a matrix-vector product: one solve at 8196 rows took 0.75-0.85 ms on one H200, where
 reading the factor's lower half once takes about 0.06 ms at the card's bandwidth.
 """
@@ -38,9 +39,9 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "block_rows", "block_starts", "blocked_on_this_backend",
-           "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend", "solve_lower",
-           "solve_lower_transposed"]
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "block_rows", "block_starts",
+           "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
+           "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
@@ -145,10 +146,14 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
+PANELS_ON_GPU = False  # the kernel has run in Pallas' interpreter and lowered to Triton, not yet on a GPU
+
+
 def panels_on_this_backend() -> bool:
     """Whether the blocked solves take their panel products from :func:`panel_times`'s
-    Pallas kernel (GPUs) or from XLA (elsewhere)."""
-    return jax.default_backend() == "gpu"
+    Pallas kernel by default: on GPUs once :data:`PANELS_ON_GPU` is set (off until the
+    compiled kernel has been checked and timed on a card), else from XLA."""
+    return PANELS_ON_GPU and jax.default_backend() == "gpu"
 
 
 def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, steps, transpose):

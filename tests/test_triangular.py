@@ -187,13 +187,14 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve():
     x32 = solve(chol32, T.diagonal_inverses(chol32, 64), rhs.astype(jnp.float32))
     assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
     np.testing.assert_allclose(x32, ref_lower, rtol=1e-4, atol=1e-5)
+    assert not T.panels_on_this_backend()  # the CPU, and GPUs until PANELS_ON_GPU is set
     for fn in (T.solve_lower, T.solve_lower_transposed):
         lowered = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True, interpret=False)).trace(
             chol, inverses, rhs).lower(lowering_platforms=("cuda",))
         assert "xla.gpu.triton" in lowered.as_text()
 
 
-@pytest.mark.skipif(not T.panels_on_this_backend(), reason="the compiled panel kernel needs a GPU")
+@pytest.mark.skipif(jax.default_backend() != "gpu", reason="the compiled panel kernel needs a GPU")
 @pytest.mark.parametrize("dtype,rtol", [(jnp.float64, 1e-10), (jnp.float32, 1e-3)])
 def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
     chol = lower_factor(3000, seed=11).astype(dtype)
@@ -201,6 +202,6 @@ def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
     rhs = jnp.asarray(np.random.default_rng(4).normal(size=(3000, 4)), dtype)
     for fn, ref in ((T.solve_lower, jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)),
                     (T.solve_lower_transposed, jax.scipy.linalg.solve_triangular(chol.T, rhs, lower=False))):
-        got = jax.jit(fn)(chol, inverses, rhs)
+        got = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True))(chol, inverses, rhs)
         assert got.dtype == dtype and bool(jnp.all(jnp.isfinite(got)))
         np.testing.assert_allclose(got, ref, rtol=rtol, atol=rtol * float(jnp.max(jnp.abs(ref))))

@@ -25,9 +25,9 @@ follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
 On GPUs the panel products ``L_{j,<j} x_{<j}`` and ``L_{>j,j}^T y_{>j}`` can run as one
 Pallas (Triton) kernel each (:func:`panel_times`, ``panels=True`` or
 :data:`PANELS_ON_GPU`), which reads the panel where it lies in the factor. Through XLA
-each panel was first copied out of the factor and then read
-by a matrix-vector product: one solve at 8196 rows took 0.75-0.85 ms on one H200, where
-reading the factor's lower half once takes about 0.06 ms at the card's bandwidth.
+each panel is first copied out of the factor and then read by a matrix-vector product:
+one solve at 8196 rows took 0.75-0.85 ms on one H200, where reading the factor's lower
+half once takes about 0.06 ms at the card's bandwidth.
 """
 
 from __future__ import annotations
@@ -202,8 +202,16 @@ def panel_times(matrix, vec, rows, cols, *, transpose=False, tiling=PANEL_TILING
     are summed after; edges are masked loads, so the matrix is never copied or padded.
     ``interpret``: run in Pallas' interpreter (None: where the backend is not a GPU).
     """
-    (r0, nr), (c0, nc) = rows, cols
     _check_tiling(tiling)
+    if matrix.ndim != 2 or vec.ndim != 2:
+        raise ValueError(f"matrix and vec must be 2-D, got shapes {matrix.shape} and {vec.shape}")
+    for name, span, size in (("rows", rows, matrix.shape[0]), ("cols", cols, matrix.shape[1])):
+        if not (isinstance(span, tuple) and len(span) == 2 and all(isinstance(v, int) for v in span)
+                and span[0] >= 0 and span[1] >= 1 and span[0] + span[1] <= size):
+            raise ValueError(f"{name} must be (start, count) ints inside the matrix's {size}, got {span!r}")
+    (r0, nr), (c0, nc) = rows, cols
+    if vec.shape[0] < (r0 + nr if transpose else c0 + nc):
+        raise ValueError(f"vec has {vec.shape[0]} rows; the panel reads up to row {r0 + nr if transpose else c0 + nc}")
     tile, chunk, split, num_warps = tiling
     out_n, red_n = (nc, nr) if transpose else (nr, nc)
     p = vec.shape[1]

@@ -166,6 +166,11 @@ def test_panel_times_equals_the_sliced_product(rows, cols, p):
     for bad in ((16, 16, 8, 4), (24, 16, 32, 4), (16, 16, 32), [16, 16, 32, 4]):
         with pytest.raises(ValueError, match="tiling"):
             T.panel_times(mat, vec, rows, cols, tiling=bad, interpret=True)
+    for bad_rows, bad_cols in (((170, 20), cols), (rows, (-1, 5)), ([0, 5], cols), (rows, (0, 0))):
+        with pytest.raises(ValueError, match="rows|cols"):
+            T.panel_times(mat, vec, bad_rows, bad_cols, interpret=True)
+    with pytest.raises(ValueError, match="vec"):
+        T.panel_times(mat, vec[:10], (0, 20), (0, 20), interpret=True)
 
 
 def test_solves_through_the_panel_kernel_equal_the_library_solve():

@@ -100,7 +100,7 @@ def panels(model, obs, tilings: bool):
         return
     for tiling in TILINGS:
         both = jax.jit(lambda c, i, r, t=tiling: triangular.solve_lower_transposed(
-            c, i, triangular.solve_lower(c, i, r, tiling=t), tiling=t))
+            c, i, triangular.solve_lower(c, i, r, panels=True, tiling=t), panels=True, tiling=t))
         print(f"  tiling {tiling}: both solves {med(both, chol, inv, rhs):.3f} ms", flush=True)
 
 

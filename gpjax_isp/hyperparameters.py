@@ -501,7 +501,6 @@ def fit_hyperparameters(model: GPISP, config: FitConfig = FitConfig()) -> tuple[
             raise ValueError("model has a failed factorisation (model.ok is False); refit it first")
         if int(model.count) == 0:
             raise ValueError("model holds no observations to fit hyperparameters to")
-    # the prior's values are data, so fits under other (w0, s) share one compiled program
+    # the prior's values are data (None or two scalars), so other (w0, s) reuse the compiled fit
     width_prior = None if config.width_prior is None else tuple(jnp.asarray(v, model.dtype) for v in config.width_prior)
-    static = config if config.width_prior is None else dataclasses.replace(config, width_prior=(1.0, 1.0))
-    return _fit(model, static, width_prior)
+    return _fit(model, dataclasses.replace(config, width_prior=None), width_prior)

@@ -39,6 +39,8 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
+from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
+
 __all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
            "solve_lower", "solve_lower_transposed"]
@@ -47,8 +49,6 @@ MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
 PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
-_MIN_COLUMNS = 8  # Triton's float64 product needs at least 8 output columns
-_HIGHEST = jax.lax.Precision.HIGHEST
 
 
 def block_rows(rows: int) -> int:
@@ -176,7 +176,7 @@ def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, ste
             a = plt.load(mat_ref.at[pl.ds(r0 + i * tile, tile), pl.ds(c0 + first + t * chunk, chunk)], mask=mask,
                          other=0.0)
             v = plt.load(vec_ref.at[pl.ds(c0 + first + t * chunk, chunk), :], mask=(red_index < nc)[:, None], other=0.0)
-        return acc + jnp.dot(a, v, precision=_HIGHEST, preferred_element_type=acc.dtype)
+        return acc + jnp.dot(a, v, precision=HIGHEST, preferred_element_type=acc.dtype)
 
     out_ref[...] = jax.lax.fori_loop(0, steps, step, jnp.zeros(out_ref.shape[1:], out_ref.dtype))[None]
 
@@ -215,22 +215,19 @@ def panel_times(matrix, vec, rows, cols, *, transpose=False, tiling=PANEL_TILING
     tile, chunk, split, num_warps = tiling
     out_n, red_n = (nc, nr) if transpose else (nr, nc)
     p = vec.shape[1]
-    p_pad = max(pl.next_power_of_2(p), _MIN_COLUMNS)
+    p_pad = triton_columns(p)
     vec = jnp.pad(vec, ((0, 0), (0, p_pad - p))) if p_pad > p else vec
     steps = max(1, min(-(-red_n // chunk), split // chunk))
     splits, tiles = -(-red_n // (steps * chunk)), -(-out_n // tile)
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
-    params = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plt
-        params = {"compiler_params": plt.CompilerParams(num_warps=num_warps, num_stages=3)}
     kernel = partial(_panel_kernel, r0=r0, c0=c0, nr=nr, nc=nc, tile=tile, chunk=chunk, steps=steps,
                      transpose=transpose)
     out = pl.pallas_call(
         kernel, out_shape=jax.ShapeDtypeStruct((splits, tiles * tile, p_pad), vec.dtype), grid=(tiles, splits),
         in_specs=[pl.BlockSpec(matrix.shape, lambda i, k: (0, 0)), pl.BlockSpec(vec.shape, lambda i, k: (0, 0))],
-        out_specs=pl.BlockSpec((1, tile, p_pad), lambda i, k: (k, i, 0)), interpret=interpret, **params,
+        out_specs=pl.BlockSpec((1, tile, p_pad), lambda i, k: (k, i, 0)), interpret=interpret,
+        **triton_params(interpret, num_warps, 3),
     )(matrix, vec)
     return jnp.sum(out, 0)[:out_n, :p]
 

@@ -35,8 +35,8 @@ import jax
 import jax.numpy as jnp
 from jax.experimental import pallas as pl
 
-__all__ = ["FUSED_MIN_PAIRS", "BLOCK_QUERIES", "BLOCK_POINTS", "NUM_WARPS", "kernel_times", "kernel_times_reference",
-           "fused_available"]
+__all__ = ["FUSED_MIN_PAIRS", "BLOCK_QUERIES", "BLOCK_POINTS", "NUM_WARPS", "HIGHEST", "kernel_times",
+           "kernel_times_reference", "fused_available", "triton_columns", "triton_params"]
 
 FUSED_MIN_PAIRS = 2**22  # below this many pairs XLA's fusion with the surrounding program wins
 BLOCK_QUERIES = 32  # queries per program (a power of two, >= 16 for Triton's float64 product)
@@ -55,6 +55,21 @@ def kernel_times_reference(prior_variance, width, queries, points, columns):
 def fused_available() -> bool:
     """Whether :func:`kernel_times` can run its Pallas kernel: the default backend is a GPU."""
     return jax.default_backend() == "gpu"
+
+
+def triton_columns(columns: int) -> int:
+    """Columns to pad a float64 product's right-hand side to in a Triton kernel: a power
+    of two, at least 8."""
+    return max(pl.next_power_of_2(columns), _MIN_COLUMNS)
+
+
+def triton_params(interpret: bool, num_warps: int, num_stages: int) -> dict:
+    """``pallas_call``'s keyword for Triton's compiler settings; none in the interpreter."""
+    if interpret:
+        return {}
+    from jax.experimental.pallas import triton as plt
+
+    return {"compiler_params": plt.CompilerParams(num_warps=num_warps, num_stages=num_stages)}
 
 
 def _tile_kernel(scale_ref, xq_ref, xo_ref, cols_ref, out_ref, *, dim, n_steps, block_points):
@@ -82,17 +97,13 @@ def _fused(prior_variance, width, queries, points, columns, tiling, interpret):
     n, p = columns.shape
     dtype = columns.dtype
     m_pad, n_pad, p_pad = (-(-m // block_queries) * block_queries, -(-n // block_points) * block_points,
-                           max(pl.next_power_of_2(p), _MIN_COLUMNS))
+                           triton_columns(p))
     # padded points carry zero columns, so they add nothing wherever they sit
     xq_t = jnp.pad(queries.T.astype(dtype), ((0, 0), (0, m_pad - m)))
     xo_t = jnp.pad(points.T.astype(dtype), ((0, 0), (0, n_pad - n)))
     cols = jnp.pad(columns, ((0, n_pad - n), (0, p_pad - p)))
     scale = jnp.stack([jnp.asarray(prior_variance, dtype), 1.0 / (2.0 * jnp.asarray(width, dtype) ** 2)])
     kernel = partial(_tile_kernel, dim=d, n_steps=n_pad // block_points, block_points=block_points)
-    params = {}
-    if not interpret:
-        from jax.experimental.pallas import triton as plt
-        params = {"compiler_params": plt.CompilerParams(num_warps=num_warps, num_stages=2)}
     out = pl.pallas_call(
         kernel,
         out_shape=jax.ShapeDtypeStruct((m_pad, p_pad), dtype),
@@ -103,7 +114,7 @@ def _fused(prior_variance, width, queries, points, columns, tiling, interpret):
                   pl.BlockSpec((n_pad, p_pad), lambda i: (0, 0))],
         out_specs=pl.BlockSpec((block_queries, p_pad), lambda i: (i, 0)),
         interpret=interpret,
-        **params,
+        **triton_params(interpret, num_warps, 2),
     )(scale, xq_t, xo_t, cols)
     return out[:m, :p]
 

@@ -38,6 +38,7 @@ from gpjax_isp.kernels.fused import fused_available
 __all__ = [
     "map_chunks",
     "mean_chunk_elements",
+    "mean_chunk_rows",
     "prior_mean",
     "mean",
     "gradient",
@@ -76,6 +77,15 @@ def mean_chunk_elements() -> int:
     if jax.default_backend() == "cpu":
         return CHUNK_ELEMENTS
     return FUSED_CHUNK_ELEMENTS if fused_available() else MEAN_CHUNK_ELEMENTS
+
+
+def mean_chunk_rows() -> int:
+    """Query rows per chunk of a mean or gradient, paired with :func:`mean_chunk_elements`
+    (whichever is smaller bounds a chunk): 1024 on the CPU, 8192 on other accelerators,
+    :data:`FUSED_MEAN_ROWS` on GPUs."""
+    if jax.default_backend() == "cpu":
+        return 1024
+    return FUSED_MEAN_ROWS if fused_available() else 8192
 
 
 def _default_chunk(chunk, cpu, accelerator):
@@ -206,9 +216,8 @@ def prior_mean(model, x, *, chunk: int | None = MEAN_CHUNK):
 
 def mean_and_gradient(model, x, *, chunk: int | None = MEAN_CHUNK):
     """(m(x), grad m(x)) in closed form; shapes () and (d,) per point."""
-    if chunk is None and fused_available():
-        chunk = FUSED_MEAN_ROWS
-    return _query(model, x, _mean_gradient_chunk, chunk, mean_chunk_elements())
+    rows = mean_chunk_rows() if chunk is None else chunk
+    return _query(model, x, _mean_gradient_chunk, rows, mean_chunk_elements())
 
 
 def mean(model, x, *, chunk: int | None = MEAN_CHUNK):

@@ -150,3 +150,13 @@ def test_queries_bad_and_empty_inputs_and_a_nonnegative_variance():
     v = np.asarray(m32.variance(x))
     assert v.dtype == np.float32 and np.all(v >= 0) and np.all(np.isfinite(v))
     assert np.all(np.isfinite(np.asarray(m32.variance_gradient(x))))
+
+
+def test_mean_chunks_pair_rows_with_pairs_per_backend(monkeypatch):
+    assert posterior.mean_chunk_rows() == 1024 and posterior.mean_chunk_elements() == posterior.CHUNK_ELEMENTS
+    monkeypatch.setattr(posterior.jax, "default_backend", lambda: "gpu")
+    monkeypatch.setattr(posterior, "fused_available", lambda: True)  # the product never stores its block
+    assert posterior.mean_chunk_rows() == posterior.FUSED_MEAN_ROWS
+    assert posterior.mean_chunk_elements() == posterior.FUSED_CHUNK_ELEMENTS
+    monkeypatch.setattr(posterior, "fused_available", lambda: False)  # another accelerator
+    assert posterior.mean_chunk_rows() == 8192 and posterior.mean_chunk_elements() == posterior.MEAN_CHUNK_ELEMENTS

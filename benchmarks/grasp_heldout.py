@@ -19,6 +19,13 @@ Methods, each from the home posture:
   contacts drawn on the visible true surface (the explorer's belief settings), for
   every object.
 
+* ``planned_verified``, ``belief60_verified`` (with ``--verify``): the same plans with
+  the K candidates simulated before one is chosen
+  (:mod:`gpjax_isp.optimisation.planning.verify`): on the true object's scene for
+  ``planned`` (the planner knows that shape), on the belief's own zero surface above the
+  table (:func:`~gpjax_isp.robot.scene.belief_scene`) for a belief, never on the hidden
+  object.
+
 Each final posture gets :func:`~gpjax_isp.robot.grasp_check.check_grasp` (the thesis'
 criterion, plus contacts, force closure and Ferrari-Canny quality of the touching tips),
 :func:`~gpjax_isp.robot.grasp_check.physics_check` (squeeze and lift 10 cm: does the
@@ -49,11 +56,12 @@ from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
+from gpjax_isp.optimisation.planning.verify import make_verified_planner
 from gpjax_isp.robot.environment import make_environment, sample_object_surface
 from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.objects import held_out_primitives
-from gpjax_isp.robot.scene import Primitive, build_scene
+from gpjax_isp.robot.scene import Primitive, belief_scene, build_scene
 
 LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z -> world x
 OBJECTS = {
@@ -124,16 +132,17 @@ def run(args) -> None:
     belief_cfg = BeliefConfig()
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
-    methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
-    for set_name, seed0 in SEED_SETS.items():
+    for set_name in args.sets:
+        seed0 = SEED_SETS[set_name]
         for name in args.objects:
             envs = placements(name, seed0, args.placements, robot)
             for i, env in enumerate(envs):
                 scene = build_scene(env.primitives, env.position, env.quat, robot=robot, free_joint=True)
                 shape = true_potential(env)
-                for method in methods:
+                beliefs = {}
+                for method in args.methods:
                     key = (name, set_name, i, method)
-                    if key in done or (shape is None and method in ("feedback", "planned")):
+                    if key in done or (shape is None and method.startswith(("feedback", "planned"))):
                         continue
                     rec = dict(object=name, set=set_name, placement=i, method=method,
                                x=float(env.position[0]), y=float(env.position[1]), yaw=env.yaw)
@@ -143,16 +152,23 @@ def run(args) -> None:
                         q, traj = np.asarray(res.q_final), None
                         rec.update(feedback_status=int(res.status))
                     else:
-                        if method == "planned":
+                        base = method.removesuffix("_verified")
+                        if base == "planned":
                             potential = shape
                         else:
-                            n = int(method[len("belief"):])
-                            pts, nrm = sample_object_surface(env, n, seed0 + 7919 * i + n, robot=robot)
-                            potential = belief_cfg.fit(pts, nrm, BELIEF_CAPACITY)
-                        plan = jax.block_until_ready(planner(potential, q0, jax.random.PRNGKey(0), None))
+                            n = int(base[len("belief"):])
+                            if n not in beliefs:
+                                pts, nrm = sample_object_surface(env, n, seed0 + 7919 * i + n, robot=robot)
+                                beliefs[n] = belief_cfg.fit(pts, nrm, BELIEF_CAPACITY)
+                            potential = beliefs[n]
+                        if method == base:
+                            plan = planner(potential, q0, jax.random.PRNGKey(0), None)
+                        else:
+                            plan = verified_plan(robot, cfg, potential, q0, scene if base == "planned" else None, rec)
+                        plan = jax.block_until_ready(plan)
                         q, traj = np.asarray(plan.trajectory[-1]), np.asarray(plan.trajectory)
                         rec.update(plan_status=int(plan.status), converged=bool(plan.converged),
-                                   task_cost=float(plan.task_cost),
+                                   task_cost=float(plan.task_cost), candidate_index=int(plan.candidate_index),
                                    plan_path_penetration=float(plan.clearance.target_penetration),
                                    plan_table_penetration=float(plan.clearance.table_penetration))
                     rec["solve_s"] = time.perf_counter() - t0
@@ -162,6 +178,27 @@ def run(args) -> None:
                           f"{rec['force_closure']} holds {rec['holds']}"
                           + (f" path {rec['path_penetration'] * 1e3:.1f} mm" if traj is not None else ""),
                           flush=True)
+
+
+def verified_plan(robot, cfg, potential, q0, scene, rec: dict):
+    """The verified planner's plan on ``potential``, its candidates simulated in ``scene``
+    (the known object's scene), or, for None, in the belief's own scene
+    (:func:`~gpjax_isp.robot.scene.belief_scene`); the checks go into ``rec``. A belief
+    with no surface above the table gets the unverified choice."""
+    if scene is None:
+        try:
+            scene = belief_scene(potential, robot=robot)
+        except ValueError:
+            scene = None
+    if scene is None:
+        propose, finish = P.make_planner_parts(robot, cfg)
+        cands = propose(potential, q0, jax.random.PRNGKey(0), None)
+        rec.update(verified=False, checks=0, planner_index=int(cands.index))
+        return finish(potential, q0, cands, cands.index, None)
+    out = make_verified_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), scene)
+    rec.update(verified=out.checks.verified, checks=int(out.checks.checked.sum()),
+               planner_index=int(out.candidates.index))
+    return out.plan
 
 
 def confusion(records, predictor: str, truth: str = "holds") -> dict:
@@ -210,6 +247,10 @@ def summarise(records) -> dict:
                                  ok_and_holds=sum(r["plan_status"] == 0 and r["holds"] for r in rows),
                                  converged=sum(r["converged"] for r in rows),
                                  median_solve_s=float(np.median([r["solve_s"] for r in rows])))
+                if "verified" in rows[0]:
+                    entry.update(verified=sum(r["verified"] for r in rows),
+                                 changed_choice=sum(r["candidate_index"] != r["planner_index"] for r in rows),
+                                 median_checks=float(np.median([r["checks"] for r in rows])))
                 out["sets"][set_name][name][method] = entry
     out["confusion_vs_lift"] = {p: confusion(records, p) for p in
                                 ("success", "force_closure", "criterion_and_closure")}
@@ -255,7 +296,18 @@ def main(argv=None):
     p.add_argument("--contacts", nargs="*", type=int, default=[60], help="belief sizes to plan on")
     p.add_argument("--out", type=Path, default=T.RESULTS / "grasp_heldout")
     p.add_argument("--summarise", action="store_true", help="only rewrite the summary and figure")
+    p.add_argument("--verify", action="store_true",
+                   help="also plan with the candidates verified in physics (methods planned_verified, beliefN_verified)")
+    p.add_argument("--methods", nargs="+", help="only these methods (default: feedback, planned, beliefN and, "
+                   "with --verify, their verified twins)")
+    p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     args = p.parse_args(argv)
+    methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
+    if args.verify:
+        methods += ["planned_verified"] + [f"belief{n}_verified" for n in args.contacts]
+    if args.methods is not None and not set(args.methods) <= set(methods):
+        p.error(f"--methods must be among {methods}")
+    args.methods = args.methods or methods
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
         p.error(f"--placements must be >= 1 and --contacts in 1..{BELIEF_CAPACITY}")
     args.out.mkdir(parents=True, exist_ok=True)

@@ -32,9 +32,11 @@ from typing import NamedTuple, Sequence
 import mujoco
 import numpy as np
 
+from gpjax_isp.geometry.grid import infer_bounds
+from gpjax_isp.geometry.meshing import marching_cubes
 from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot, quat_matrix
 
-__all__ = ["MeshShape", "Primitive", "Scene", "build_scene", "OBJECT_PREFIX"]
+__all__ = ["MeshShape", "Primitive", "Scene", "belief_scene", "build_scene", "OBJECT_PREFIX"]
 
 OBJECT_PREFIX = "object"
 OBJECT_GROUP = 0  # shown by default renderers, like the table
@@ -172,6 +174,46 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
     spec = mujoco.MjSpec.from_file(robot.xml_path)
     _add_object(spec, parts, pos, quat, free_joint=free_joint, density=density, rgba=rgba)
     return _scene_of(spec.compile(), robot)._replace(spec=spec)
+
+
+def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
+                 table_clearance: float = 1e-3, free_joint: bool = True, density: float = 500.0) -> Scene:
+    """A scene whose object is a belief's zero surface above the table, to simulate
+    grasps on the belief (e.g. :mod:`gpjax_isp.optimisation.planning.verify`).
+
+    The surface is meshed by marching cubes (:func:`~gpjax_isp.geometry.meshing.marching_cubes`)
+    over the box of the belief's observations padded by the grid's default (in widths),
+    cut ``table_clearance`` above the table top (z = 0): the part of a belief below the
+    table is no object. MuJoCo collides the mesh through its convex hull, so a belief of
+    a non-convex object (a cup's cavity, an L) simulates as its hull.
+
+    Args:
+        belief: a 3-D GPISP in world coordinates (anything ``marching_cubes`` meshes
+            with bounds inferred from its observations).
+        robot: the robot; defaults to :func:`gpjax_isp.robot.model.load_robot`.
+        resolution: grid nodes per axis (>= 2).
+        table_clearance: metres between the table top and the mesh's lowest cut (> 0).
+        free_joint, density: as :func:`build_scene`.
+
+    Returns:
+        The Scene (object pose at the world origin, the mesh in world coordinates).
+
+    Raises:
+        ValueError: for a bad ``table_clearance``, or when the belief has no observations
+            or no zero surface above the table
+            (:class:`~gpjax_isp.geometry.meshing.NoSurfaceError`).
+    """
+    if not (np.isfinite(table_clearance) and table_clearance > 0):
+        raise ValueError(f"table_clearance must be a positive number of metres, got {table_clearance!r}")
+    bounds = infer_bounds(belief)
+    if bounds.shape != (2, 3):
+        raise ValueError(f"belief_scene needs a 3-D belief, got bounds of shape {bounds.shape}")
+    bounds[0, 2] = max(bounds[0, 2], table_clearance)
+    if bounds[1, 2] <= bounds[0, 2]:
+        raise ValueError("the belief's observations all lie below the table top")
+    mesh = marching_cubes(belief, bounds, resolution, with_variance=False)
+    return build_scene(MeshShape(mesh.vertices, mesh.faces), (0.0, 0.0, 0.0), robot=robot,
+                       free_joint=free_joint, density=density)
 
 
 def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -71,6 +71,7 @@ from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 __all__ = [
     "PLANNER_COMPILE_S",
     "VARIANCE_POINTS",
+    "Candidates",
     "GraspPlan",
     "PlanStatus",
     "PlannerConfig",
@@ -84,6 +85,7 @@ __all__ = [
     "grasp_residual",
     "kinematic_residual",
     "make_planner",
+    "make_planner_parts",
     "plan_grasp",
     "plan_status",
     "planner_stages",
@@ -632,10 +634,32 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     return PlannerStages(candidates, trajectory)
 
 
-def _build_planner(robot: Robot, config: PlannerConfig):
+class Candidates(NamedTuple):
+    """Stage 1 of a plan (:func:`make_planner_parts`; a leading batch axis when vmapped).
+
+    Attributes:
+      directions: (K, 3) the approach directions tried.
+      pregrasps: (K, n) stage 1a postures.
+      postures: (K, n) stage 1b postures.
+      costs: (K,) their grasp task costs (inf where failed).
+      status: (K,) int32 PlanStatus of each.
+      scores: (K,) the selection score of each (higher preferred; -inf where failed).
+      index: () int32 the candidate stage 1c picks.
+    """
+
+    directions: jax.Array
+    pregrasps: jax.Array
+    postures: jax.Array
+    costs: jax.Array
+    status: jax.Array
+    scores: jax.Array
+    index: jax.Array
+
+
+def _planner_parts(robot: Robot, config: PlannerConfig):
     stages = planner_stages(robot, config)
 
-    def plan(potential, q0, key, variance_target=None):
+    def propose(potential, q0, key, variance_target=None) -> Candidates:
         potential = planning_potential(potential, config, q0.dtype)
         dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
         pre_q, cand_q, cand_cost, cand_status = stages.candidates(potential, q0, dirs, variance_target)
@@ -643,27 +667,66 @@ def _build_planner(robot: Robot, config: PlannerConfig):
         scores = candidate_scores(robot, config, potential, cand_q, cand_cost, centre)
         best = (jnp.argmin(cand_cost) if config.selection == "cost"
                 else select_candidate(cand_cost, scores, config.selection_cost_factor))
-        q_goal = cand_q[best]
+        return Candidates(dirs, pre_q, cand_q, cand_cost, cand_status, scores, best.astype(jnp.int32))
+
+    def finish(potential, q0, cands: Candidates, best, variance_target=None) -> GraspPlan:
+        potential = planning_potential(potential, config, q0.dtype)
+        q_goal = cands.postures[best]
         res = stages.trajectory(potential, q0, q_goal, variance_target)
         traj = res.trajectory
         r_end = res.residuals[-1]  # the grasp residual at q_T (traj_fn at t = T)
         task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)
-        finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cand_cost[best])
+        finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cands.costs[best])
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
         clear = path_clearance(robot, traj, without_optimism(potential), substeps=config.path_substeps,
                                approach_steps=config.approach_steps, eps=config.weights.gradient_eps)
         collides = jnp.maximum(clear.target_penetration, clear.table_penetration) > config.path_tolerance
         status = plan_status(~finite, task_cost, config.max_task_cost, collides)
         return GraspPlan(
-            trajectory=traj, final_posture=q_goal, approach_direction=dirs[best], task_cost=task_cost,
+            trajectory=traj, final_posture=q_goal, approach_direction=cands.directions[best], task_cost=task_cost,
             total_cost=res.cost, tv_costs=costs,
-            candidate_costs=cand_cost, candidate_status=cand_status, candidate_scores=scores,
-            candidate_index=best.astype(jnp.int32), candidate_postures=cand_q,
-            directions=dirs, pregrasp=pre_q[best], candidate_pregrasps=pre_q, aico_cost_history=res.cost_history,
+            candidate_costs=cands.costs, candidate_status=cands.status, candidate_scores=cands.scores,
+            candidate_index=jnp.asarray(best, jnp.int32), candidate_postures=cands.postures,
+            directions=cands.directions, pregrasp=cands.pregrasps[best], candidate_pregrasps=cands.pregrasps,
+            aico_cost_history=res.cost_history,
             status=status, converged=res.status == SolverStatus.CONVERGED, clearance=clear,
         )
 
+    return propose, finish
+
+
+def _build_planner(robot: Robot, config: PlannerConfig):
+    propose, finish = _planner_parts(robot, config)
+
+    def plan(potential, q0, key, variance_target=None):
+        cands = propose(potential, q0, key, variance_target)
+        return finish(potential, q0, cands, cands.index, variance_target)
+
     return jax.jit(plan)
+
+
+def make_planner_parts(robot: Robot, config: PlannerConfig = PlannerConfig()):
+    """The planner of :func:`make_planner` in two jitted halves, for a caller that picks
+    the candidate itself (e.g. :mod:`gpjax_isp.optimisation.planning.verify`):
+
+    * ``propose(potential, q0, key, variance_target) -> Candidates``: stages 1a-1c;
+    * ``finish(potential, q0, candidates, index, variance_target) -> GraspPlan``: stage 2
+      (and 3) to ``candidates.postures[index]``, the path check and the status.
+
+    ``finish(p, q0, c, c.index, v)`` of ``c = propose(p, q0, key, v)`` is the planner's
+    plan. Cached per robot and config like :func:`make_planner`.
+
+    Raises:
+      TypeError: if ``config`` is not a PlannerConfig.
+    """
+    if not isinstance(config, PlannerConfig):
+        raise TypeError(f"config must be a PlannerConfig, got {type(config).__name__}")
+
+    def build():
+        propose, finish = _planner_parts(robot, config)
+        return jax.jit(propose), jax.jit(finish)
+
+    return robot.cached(("planner_parts", config), build)
 
 
 def effective_config(config: PlannerConfig | None = None, *, n_directions: int | None = None,

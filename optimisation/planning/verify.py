@@ -1,0 +1,149 @@
+"""Grasp candidates verified in physics before the trajectory is planned.
+
+The planner's stage 1c (:mod:`gpjax_isp.optimisation.planning.planner`) picks a candidate
+posture by its task cost (or a score), and the geometric grasp terms do not say whether
+the object will stay in the hand: on the held-out suite (``benchmarks/grasp_heldout.py``)
+the criterion predicts the MuJoCo lift test with a precision of about 0.6, and of the K = 8
+candidates of one plan on a 2.5 cm sphere, those from the side (lowest cost) dropped the
+object while those from above held it.
+
+Here the candidates are simulated before one is chosen: in the planner's order of
+preference (usable status first, then the planner's own pick, then by score), each
+candidate posture goes through the squeeze-and-lift test
+(:func:`~gpjax_isp.robot.grasp_check.physics_check`) in a *verification scene*, until one
+holds or ``max_checks`` have been simulated; stage 2 then plans the trajectory to the
+first that held (to the planner's own pick when none did). The scene is what the robot
+believes: the known object, or a belief's zero surface
+(:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
+
+The posture simulated is the stage 1b candidate; the trajectory ends near it (AICO's end
+bias), not exactly on it. Host-side (MuJoCo C): one check takes about 1-2 s on a CPU core.
+"""
+
+from __future__ import annotations
+
+from typing import NamedTuple
+
+import jax
+import numpy as np
+
+from gpjax_isp.robot.grasp_check import physics_check
+from gpjax_isp.robot.model import Robot
+from gpjax_isp.robot.scene import Scene
+from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
+                                                     make_planner_parts)
+
+__all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
+           "verification_order", "verify_candidates"]
+
+
+class CandidateChecks(NamedTuple):
+    """Outcome of :func:`verify_candidates` (host arrays over the K candidates).
+
+    Attributes:
+      order: (C,) int the finite candidates in the order they were (or would be) checked.
+      checked: (K,) bool, simulated.
+      holds: (K,) bool, held in the lift test (False where not checked).
+      object_rise: (K,) m, the object's rise in the lift test (NaN where not checked).
+      index: the candidate to plan to: the first that held, else the planner's own pick.
+      verified: whether ``index`` held.
+    """
+
+    order: np.ndarray
+    checked: np.ndarray
+    holds: np.ndarray
+    object_rise: np.ndarray
+    index: int
+    verified: bool
+
+
+class VerifiedPlan(NamedTuple):
+    """Result of a verified planner: the plan to the chosen candidate and its checks.
+
+    Attributes:
+      plan: the :class:`~gpjax_isp.optimisation.planning.planner.GraspPlan` (its
+        ``candidate_index`` is the verified choice).
+      candidates: the :class:`~gpjax_isp.optimisation.planning.planner.Candidates` of stage 1.
+      checks: the :class:`CandidateChecks`.
+    """
+
+    plan: GraspPlan
+    candidates: Candidates
+    checks: CandidateChecks
+
+
+def verification_order(candidates: Candidates) -> np.ndarray:
+    """(C,) indices of the finite candidates, usable (status OK) first, within that the
+    planner's own pick first, then by descending score."""
+    costs, status = np.asarray(candidates.costs), np.asarray(candidates.status)
+    scores, pick = np.asarray(candidates.scores), int(candidates.index)
+    finite = np.flatnonzero(np.isfinite(costs))
+    key = [(status[k] != PlanStatus.OK, k != pick, -scores[k], k) for k in finite]
+    return np.asarray([k for *_, k in sorted(key)], dtype=int)
+
+
+def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max_checks: int | None = None,
+                      **physics) -> CandidateChecks:
+    """Simulates the candidates (in :func:`verification_order`) in ``scene`` until one holds.
+
+    Args:
+      robot: the robot.
+      candidates: stage 1 of one plan (no batch axis).
+      scene: the verification scene, its object on a free joint.
+      max_checks: most candidates to simulate (>= 1); None: all finite ones.
+      **physics: keyword arguments of :func:`~gpjax_isp.robot.grasp_check.physics_check`.
+
+    Returns:
+      :class:`CandidateChecks`.
+
+    Raises:
+      TypeError: if ``scene`` is not a Scene.
+      ValueError: for a scene without a free object, a bad ``max_checks`` or batched candidates.
+    """
+    check_verification_args(scene, max_checks)
+    costs = np.asarray(candidates.costs)
+    if costs.ndim != 1:
+        raise ValueError(f"candidates must be of one plan (costs of shape (K,)), got costs of shape {costs.shape}")
+    order = verification_order(candidates)
+    k_total = costs.shape[0]
+    checked, holds = np.zeros(k_total, bool), np.zeros(k_total, bool)
+    rise = np.full(k_total, np.nan)
+    postures = np.asarray(candidates.postures)
+    budget = len(order) if max_checks is None else min(max_checks, len(order))
+    for k in order[:budget]:
+        result = physics_check(robot, postures[k], scene, **physics)
+        checked[k], holds[k], rise[k] = True, result.holds, result.object_rise
+        if result.holds:
+            return CandidateChecks(order, checked, holds, rise, int(k), True)
+    return CandidateChecks(order, checked, holds, rise, int(candidates.index), False)
+
+
+def check_verification_args(scene, max_checks) -> None:
+    """Host checks of a verification: ValueError naming ``scene`` or ``max_checks``."""
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a Scene (build_scene or belief_scene), got {type(scene).__name__}")
+    if scene.object_qpos_adr < 0:
+        raise ValueError("scene: the verification scene's object needs a free joint (free_joint=True)")
+    if max_checks is not None and (isinstance(max_checks, bool) or not isinstance(max_checks, (int, np.integer))
+                                   or max_checks < 1):
+        raise ValueError(f"max_checks must be None or an integer >= 1, got {max_checks!r}")
+
+
+def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
+    """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
+    **physics) -> VerifiedPlan`` that simulates the candidates in ``scene`` before
+    planning the trajectory (module docstring).
+
+    The two jitted halves are the planner's own (:func:`make_planner_parts`), compiled once
+    per robot and config; the checks run on the host between them. One plan at a time
+    (no ``vmap``: the checks are MuJoCo C).
+    """
+    propose, finish = make_planner_parts(robot, config)
+
+    def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, **physics) -> VerifiedPlan:
+        check_verification_args(scene, max_checks)
+        candidates = jax.block_until_ready(propose(potential, q0, key, variance_target))
+        checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, **physics)
+        return VerifiedPlan(finish(potential, q0, candidates, checks.index, variance_target), candidates, checks)
+
+    return plan

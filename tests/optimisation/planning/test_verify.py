@@ -1,0 +1,120 @@
+"""Candidates verified in physics: the order they are simulated in, the stop at the first
+that holds, the two jitted planner halves against the planner, the belief's own scene and
+the host checks."""
+
+import jax
+import jax.numpy as jnp
+import mujoco
+import numpy as np
+import pytest
+
+from gpjax_isp import GPISP
+from gpjax_isp.robot.grasp_check import physics_check
+from gpjax_isp.robot.scene import Primitive, belief_scene, build_scene
+from gpjax_isp.optimisation.planning import planner as P
+from gpjax_isp.optimisation.planning import verify as V
+
+
+@pytest.fixture(scope="module")
+def sphere_scene(robot, sphere):
+    """The conftest sphere (4.5 cm, at (0.55, 0, 0.045)) on a free joint."""
+    return build_scene(Primitive("sphere", (0.045,), (0.0, 0.0, 0.045)), (0.55, 0.0, 0.0), robot=robot,
+                       free_joint=True)
+
+
+@pytest.fixture(scope="module")
+def verified(robot, sphere, sphere_scene, planner_config):
+    return V.make_verified_planner(robot, planner_config)(sphere, jnp.asarray(robot.q_home),
+                                                          jax.random.PRNGKey(0), sphere_scene)
+
+
+def fake_candidates(costs, status, index, postures):
+    k = len(costs)
+    costs = np.asarray(costs, float)
+    return P.Candidates(np.zeros((k, 3)), np.asarray(postures), np.asarray(postures), costs,
+                        np.asarray(status, np.int32), np.where(np.isfinite(costs), -costs, -np.inf), np.int32(index))
+
+
+def test_verification_order_puts_usable_and_the_pick_first(robot):
+    q = np.tile(robot.q_home, (5, 1))
+    ok, no = P.PlanStatus.OK, P.PlanStatus.NO_GRASP
+    cands = fake_candidates([0.3, np.inf, 0.1, 5.0, 0.2], [ok, P.PlanStatus.FAILED, ok, no, ok], 4, q)
+    np.testing.assert_array_equal(V.verification_order(cands), [4, 2, 0, 3])  # failed never; NO_GRASP last
+
+
+def test_verified_plan_is_the_planner_plan_to_the_first_candidate_that_holds(robot, sphere, sphere_scene, verified,
+                                                                            planner, planner_config):
+    checks, cands = verified.checks, verified.candidates
+    order = list(checks.order)
+    tried = [k for k in order if checks.checked[k]]
+    assert tried == order[:len(tried)] and len(tried) >= 1             # checked in order, stopped early
+    assert not np.any(checks.holds[tried[:-1]])                       # every one before the last dropped
+    if checks.verified:
+        assert checks.index == tried[-1] and checks.holds[checks.index]
+    else:
+        assert checks.index == int(cands.index) and len(tried) == len(order)
+    again = physics_check(robot, np.asarray(cands.postures[tried[-1]]), sphere_scene)
+    assert again.holds == checks.holds[tried[-1]] and again.object_rise == pytest.approx(checks.object_rise[tried[-1]])
+    assert np.all(np.isnan(checks.object_rise[~checks.checked]))
+    # the two jitted halves are the planner: its own pick gives its plan
+    plain = planner(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), None)
+    assert int(cands.index) == int(plain.candidate_index)
+    np.testing.assert_allclose(cands.postures, plain.candidate_postures, atol=1e-9)
+    assert int(verified.plan.candidate_index) == checks.index
+    if checks.index == int(plain.candidate_index):
+        np.testing.assert_allclose(verified.plan.trajectory, plain.trajectory, atol=1e-8)
+        assert int(verified.plan.status) == int(plain.status)
+    assert verified.plan.trajectory.shape == (planner_config.horizon + 1, robot.n)
+
+
+def test_verify_candidates_stops_at_max_checks(robot, sphere_scene, verified):
+    # posture 0 (home, far from the object) drops it; with one check the planner's pick stays
+    q = np.stack([robot.q_home, np.asarray(verified.candidates.postures[verified.checks.index])])
+    cands = fake_candidates([0.1, 0.2], [P.PlanStatus.OK] * 2, 0, q)
+    one = V.verify_candidates(robot, cands, sphere_scene, max_checks=1)
+    assert list(one.checked) == [True, False] and not one.verified and one.index == 0
+    both = V.verify_candidates(robot, cands, sphere_scene)
+    assert both.checked[0] and not both.holds[0]
+    assert both.verified == bool(verified.checks.verified) and both.index == (1 if both.verified else 0)
+
+
+def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_scene):
+    fixed = build_scene(Primitive("sphere", (0.045,), (0.0, 0.0, 0.045)), (0.55, 0.0, 0.0), robot=robot)
+    cands = fake_candidates([0.1], [P.PlanStatus.OK], 0, robot.q_home[None])
+    with pytest.raises(ValueError, match="free joint"):
+        V.verify_candidates(robot, cands, fixed)
+    for bad in (0, 1.5, True):
+        with pytest.raises(ValueError, match="max_checks"):
+            V.verify_candidates(robot, cands, sphere_scene, max_checks=bad)
+    with pytest.raises(TypeError, match="scene"):
+        V.verify_candidates(robot, cands, "sphere")
+    batched = fake_candidates([0.1], [P.PlanStatus.OK], 0, robot.q_home[None])._replace(costs=np.zeros((2, 1)))
+    with pytest.raises(ValueError, match="one plan"):
+        V.verify_candidates(robot, batched, sphere_scene)
+
+
+def test_belief_scene_is_the_belief_above_the_table(robot):
+    rng = np.random.default_rng(1)
+    u = rng.normal(size=(40, 3))
+    u[:, 2] = np.abs(u[:, 2])  # the table hides the underside
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    centre = np.array([0.55, 0.05, 0.04])
+    belief = GPISP.fit(centre + 0.04 * u, u, width=0.03, bias=0.04)
+    scene = belief_scene(belief, robot=robot, resolution=32)
+    assert scene.object_qpos_adr >= 0
+    m = scene.model
+    mesh_id = int(m.geom_dataid[scene.object_geom_ids[0]])
+    v = m.mesh_vert[m.mesh_vertadr[mesh_id]:m.mesh_vertadr[mesh_id] + m.mesh_vertnum[mesh_id]]
+    d = mujoco.MjData(m)
+    d.qpos[:] = scene.qpos(robot.q_home)
+    mujoco.mj_forward(m, d)
+    g = scene.object_geom_ids[0]  # MuJoCo stores mesh vertices in the geom's frame
+    world = v @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g]
+    assert world[:, 2].min() >= 1e-3 - 1e-9                      # cut above the table top
+    r = np.linalg.norm(world - centre, axis=1)
+    assert np.median(r) == pytest.approx(0.04, abs=0.01)           # the 4 cm sphere the contacts show
+    with pytest.raises(ValueError, match="table_clearance"):
+        belief_scene(belief, robot=robot, table_clearance=0.0)
+    sunk = GPISP.fit(centre - [0.0, 0.0, 0.5] + 0.04 * u, u, width=0.03, bias=0.04)
+    with pytest.raises(ValueError, match="below the table"):
+        belief_scene(sunk, robot=robot, resolution=8)

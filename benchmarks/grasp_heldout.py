@@ -33,7 +33,8 @@ object follow? ``holds`` with its default squeeze along the contact normals,
 ``holds_joint_squeeze`` with the joint-space squeeze it had before) and, for planned ones, :func:`~gpjax_isp.robot.grasp_check.path_check`
 (robot-object penetration before the final approach step, 4 sub-steps per step).
 
-Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR]``. Records are
+Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR] [--verify]
+[--directions K] [--methods ...] [--sets ...]``. Records are
 appended to ``grasp_heldout.jsonl`` one grasp at a time (a rerun skips what is there);
 the summary ``grasp_heldout.json`` (per object, method and seed set; confusion matrices
 of each predictor against the lift test) and ``grasp_heldout.png`` are rewritten at the end.
@@ -127,7 +128,7 @@ def score(robot, q, traj, scene, shape) -> dict:
 def run(args) -> None:
     robot = load_robot()
     q0 = jnp.asarray(robot.q_home)
-    cfg = P.PlannerConfig(n_directions=8, horizon=16)
+    cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
     planner = P.make_planner(robot, cfg)
     belief_cfg = BeliefConfig()
     jsonl = args.out / "grasp_heldout.jsonl"
@@ -193,11 +194,11 @@ def verified_plan(robot, cfg, potential, q0, scene, rec: dict):
     if scene is None:
         propose, finish = P.make_planner_parts(robot, cfg)
         cands = propose(potential, q0, jax.random.PRNGKey(0), None)
-        rec.update(verified=False, checks=0, planner_index=int(cands.index))
+        rec.update(verified=False, accepted=False, checks=0, rejected=0, planner_index=int(cands.index))
         return finish(potential, q0, cands, cands.index, None)
     out = make_verified_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), scene)
-    rec.update(verified=out.checks.verified, checks=int(out.checks.checked.sum()),
-               planner_index=int(out.candidates.index))
+    rec.update(verified=out.checks.verified, accepted=out.checks.accepted, checks=int(out.checks.checked.sum()),
+               rejected=int(out.checks.rejected.sum()), planner_index=int(out.candidates.index))
     return out.plan
 
 
@@ -248,6 +249,8 @@ def summarise(records) -> dict:
                                  converged=sum(r["converged"] for r in rows),
                                  median_solve_s=float(np.median([r["solve_s"] for r in rows])))
                 if "verified" in rows[0]:
+                    if "accepted" in rows[0]:  # held on a clear path (the verified planner's default)
+                        entry["accepted"] = sum(r["accepted"] for r in rows)
                     entry.update(verified=sum(r["verified"] for r in rows),
                                  changed_choice=sum(r["candidate_index"] != r["planner_index"] for r in rows),
                                  median_checks=float(np.median([r["checks"] for r in rows])))
@@ -300,6 +303,7 @@ def main(argv=None):
                    help="also plan with the candidates verified in physics (methods planned_verified, beliefN_verified)")
     p.add_argument("--methods", nargs="+", help="only these methods (default: feedback, planned, beliefN and, "
                    "with --verify, their verified twins)")
+    p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     args = p.parse_args(argv)
     methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
@@ -308,6 +312,8 @@ def main(argv=None):
     if args.methods is not None and not set(args.methods) <= set(methods):
         p.error(f"--methods must be among {methods}")
     args.methods = args.methods or methods
+    if args.directions < 1:
+        p.error("--directions must be >= 1")
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
         p.error(f"--placements must be >= 1 and --contacts in 1..{BELIEF_CAPACITY}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -319,7 +325,7 @@ def main(argv=None):
         run(args)
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
-    summary.update(run_info, planner=dict(n_directions=8, horizon=16), feedback="FeedbackConfig()",
+    summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16), feedback="FeedbackConfig()",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
     plot(summary, args.out / "grasp_heldout.png")

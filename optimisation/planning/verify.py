@@ -12,7 +12,9 @@ preference (usable status first, then the planner's own pick, then by score), ea
 candidate posture goes through the squeeze-and-lift test
 (:func:`~gpjax_isp.robot.grasp_check.physics_check`) in a *verification scene*, until one
 holds or ``max_checks`` have been simulated; stage 2 then plans the trajectory to the
-first that held (to the planner's own pick when none did). The scene is what the robot
+first that held (to the planner's own pick when none did). Optionally (the planner's
+default) a candidate that holds is taken only if the trajectory to it is clear of the
+object and the table (plan status OK), so the search goes on past one whose path collides. The scene is what the robot
 believes: the known object, or a belief's zero surface
 (:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
 
@@ -22,7 +24,7 @@ bias), not exactly on it. Host-side (MuJoCo C): one check takes about 1-2 s on a
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from typing import Callable, NamedTuple
 
 import jax
 import numpy as np
@@ -45,16 +47,21 @@ class CandidateChecks(NamedTuple):
       checked: (K,) bool, simulated.
       holds: (K,) bool, held in the lift test (False where not checked).
       object_rise: (K,) m, the object's rise in the lift test (NaN where not checked).
-      index: the candidate to plan to: the first that held, else the planner's own pick.
+      rejected: (K,) bool, held but refused by ``accept`` (e.g. a colliding path).
+      index: the candidate to plan to: the first that held and was accepted, else the
+        first that held, else the planner's own pick.
       verified: whether ``index`` held.
+      accepted: whether ``index`` held and was accepted.
     """
 
     order: np.ndarray
     checked: np.ndarray
     holds: np.ndarray
     object_rise: np.ndarray
+    rejected: np.ndarray
     index: int
     verified: bool
+    accepted: bool
 
 
 class VerifiedPlan(NamedTuple):
@@ -83,14 +90,16 @@ def verification_order(candidates: Candidates) -> np.ndarray:
 
 
 def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max_checks: int | None = None,
-                      **physics) -> CandidateChecks:
-    """Simulates the candidates (in :func:`verification_order`) in ``scene`` until one holds.
+                      accept: Callable[[int], bool] | None = None, **physics) -> CandidateChecks:
+    """Simulates the candidates (in :func:`verification_order`) in ``scene`` until one
+    holds and is accepted.
 
     Args:
       robot: the robot.
       candidates: stage 1 of one plan (no batch axis).
       scene: the verification scene, its object on a free joint.
       max_checks: most candidates to simulate (>= 1); None: all finite ones.
+      accept: ``k -> bool`` asked of each candidate that held (None: all accepted).
       **physics: keyword arguments of :func:`~gpjax_isp.robot.grasp_check.physics_check`.
 
     Returns:
@@ -106,7 +115,7 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
         raise ValueError(f"candidates must be of one plan (costs of shape (K,)), got costs of shape {costs.shape}")
     order = verification_order(candidates)
     k_total = costs.shape[0]
-    checked, holds = np.zeros(k_total, bool), np.zeros(k_total, bool)
+    checked, holds, rejected = np.zeros(k_total, bool), np.zeros(k_total, bool), np.zeros(k_total, bool)
     rise = np.full(k_total, np.nan)
     postures = np.asarray(candidates.postures)
     budget = len(order) if max_checks is None else min(max_checks, len(order))
@@ -114,8 +123,12 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
         result = physics_check(robot, postures[k], scene, **physics)
         checked[k], holds[k], rise[k] = True, result.holds, result.object_rise
         if result.holds:
-            return CandidateChecks(order, checked, holds, rise, int(k), True)
-    return CandidateChecks(order, checked, holds, rise, int(candidates.index), False)
+            if accept is None or accept(int(k)):
+                return CandidateChecks(order, checked, holds, rise, rejected, int(k), True, True)
+            rejected[k] = True
+    held = [int(k) for k in order if holds[k]]
+    index = held[0] if held else int(candidates.index)
+    return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False)
 
 
 def check_verification_args(scene, max_checks) -> None:
@@ -131,19 +144,31 @@ def check_verification_args(scene, max_checks) -> None:
 
 def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
-    **physics) -> VerifiedPlan`` that simulates the candidates in ``scene`` before
-    planning the trajectory (module docstring).
+    clear_path=True, **physics) -> VerifiedPlan`` that simulates the candidates in
+    ``scene`` before planning the trajectory (module docstring).
 
-    The two jitted halves are the planner's own (:func:`make_planner_parts`), compiled once
-    per robot and config; the checks run on the host between them. One plan at a time
-    (no ``vmap``: the checks are MuJoCo C).
+    With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
+    has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
+    and if no candidate that held is accepted, the first that held is planned to. The two
+    jitted halves are the planner's own (:func:`make_planner_parts`), compiled once per
+    robot and config; the checks run on the host between them. One plan at a time (no
+    ``vmap``: the checks are MuJoCo C).
     """
     propose, finish = make_planner_parts(robot, config)
 
-    def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, **physics) -> VerifiedPlan:
+    def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, clear_path: bool = True,
+             **physics) -> VerifiedPlan:
         check_verification_args(scene, max_checks)
         candidates = jax.block_until_ready(propose(potential, q0, key, variance_target))
-        checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, **physics)
-        return VerifiedPlan(finish(potential, q0, candidates, checks.index, variance_target), candidates, checks)
+        plans = {}
+
+        def planned(k: int) -> GraspPlan:
+            if k not in plans:
+                plans[k] = finish(potential, q0, candidates, k, variance_target)
+            return plans[k]
+
+        accept = (lambda k: int(planned(k).status) == PlanStatus.OK) if clear_path else None
+        checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, accept=accept, **physics)
+        return VerifiedPlan(planned(checks.index), candidates, checks)
 
     return plan

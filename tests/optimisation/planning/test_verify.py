@@ -45,12 +45,18 @@ def test_verification_order_puts_usable_and_the_pick_first(robot):
 def test_verified_plan_is_the_planner_plan_to_the_first_candidate_that_holds(robot, sphere, sphere_scene, verified,
                                                                             planner, planner_config):
     checks, cands = verified.checks, verified.candidates
+    assert checks.accepted  # this sphere from home: a candidate holds on a clear path
     order = list(checks.order)
     tried = [k for k in order if checks.checked[k]]
     assert tried == order[:len(tried)] and len(tried) >= 1             # checked in order, stopped early
-    assert not np.any(checks.holds[tried[:-1]])                       # every one before the last dropped
-    if checks.verified:
-        assert checks.index == tried[-1] and checks.holds[checks.index]
+    before = np.asarray(tried[:-1], int)
+    assert not np.any(checks.holds[before] & ~checks.rejected[before])  # dropped, or held on a colliding path
+    assert np.all(checks.holds[checks.rejected])
+    if checks.accepted:
+        assert checks.index == tried[-1] and checks.holds[checks.index] and checks.verified
+        assert int(verified.plan.status) == P.PlanStatus.OK             # the path to it is clear
+    elif checks.verified:
+        assert checks.index == [k for k in order if checks.holds[k]][0] and len(tried) == len(order)
     else:
         assert checks.index == int(cands.index) and len(tried) == len(order)
     again = physics_check(robot, np.asarray(cands.postures[tried[-1]]), sphere_scene)
@@ -75,7 +81,12 @@ def test_verify_candidates_stops_at_max_checks(robot, sphere_scene, verified):
     assert list(one.checked) == [True, False] and not one.verified and one.index == 0
     both = V.verify_candidates(robot, cands, sphere_scene)
     assert both.checked[0] and not both.holds[0]
-    assert both.verified == bool(verified.checks.verified) and both.index == (1 if both.verified else 0)
+    assert both.holds[1] and both.verified and both.accepted and both.index == 1
+    # refused by accept: the search goes on, and the first that held is the fallback
+    asked = []
+    refused = V.verify_candidates(robot, cands, sphere_scene, accept=lambda k: asked.append(k) or False)
+    assert asked == [1] and list(refused.rejected) == [False, True]
+    assert refused.index == 1 and refused.verified and not refused.accepted
 
 
 def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_scene):

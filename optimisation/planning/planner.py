@@ -62,7 +62,7 @@ from gpjax_isp.robot.model import Robot
 from gpjax_isp.tasks import grasp as tv
 from gpjax_isp.tasks.collision import (PathClearance, collision_profile, collision_values, joint_limit_task,
                                        path_clearance)
-from gpjax_isp.tasks.common import TaskValue
+from gpjax_isp.tasks.common import TaskValue, blend
 from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import SOLVES, AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
@@ -93,6 +93,7 @@ __all__ = [
     "resolved_trajectory_solve",
     "planner_name",
     "potential_centre",
+    "reach_residual",
     "residual_costs",
     "select_candidate",
     "surface_point_along",
@@ -197,6 +198,19 @@ class PlannerConfig:
         variance (a solve with the factor per point) to the grasp centre and the tips;
         0 (default): the mean's surface. Below 1, so the far space stays outside (b (1 - beta) > 0 for a
         constant prior mean b of prior variance b^2).
+      reach_precision: rho_r >= 0 of a reach term in stage 1b,
+        ``sqrt(rho_r) b(f_c) (x_c - p_a)``: the grasp centre x_c is pulled towards the
+        surface point p_a of its approach ray while the blend b(f_c) of the potential at
+        x_c says it is far (it vanishes on the surface, where the grasp TVs take over).
+        A GPISP mean is not monotone away from its data: it rises past its bias about
+        one width out and falls back to it further away, so from the pre-grasp (the
+        offset grasp centre some 9 cm out, three 3 cm widths) descending the hand
+        potential can lead away from the object (on a 60-contact belief of a 6 cm cube,
+        5 of 8 candidates ended with the grasp centre at the bias, tips 6-10 cm off the
+        cube). 0 (default): no reach term. A CPU pilot (6 objects x 5 tuning placements
+        of ``benchmarks/grasp_heldout.py``, 60-contact beliefs, K = 8) did not make it the
+        default: criterion success 12 / 14 / 16 of 30 and lift holds 9 / 11 / 9 for
+        rho_r = 0 / 1000 / 3000, one cylinder's tips 20 cm off with rho_r > 0.
     """
 
     n_directions: int = 16
@@ -227,6 +241,7 @@ class PlannerConfig:
     path_tolerance: float = 0.005
     potential_scale: float = 10.0
     optimism: float = 0.0
+    reach_precision: float = 0.0
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -253,7 +268,7 @@ class PlannerConfig:
         if not isinstance(self.approach_steps, int) or not 0 <= self.approach_steps <= self.horizon:
             raise ValueError(f"approach_steps must be an int in [0, horizon], got {self.approach_steps!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
-                     "max_task_cost", "path_tolerance"):
+                     "max_task_cost", "path_tolerance", "reach_precision"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if not (isinstance(self.optimism, (int, float)) and 0 <= self.optimism < 1):
@@ -442,6 +457,16 @@ def grasp_residual(robot: Robot, config: PlannerConfig, kin, q, potential, varia
     return jnp.concatenate(parts)
 
 
+def reach_residual(robot: Robot, config: PlannerConfig, kin, potential, surface_point) -> jax.Array:
+    """(3,) the reach term of stage 1b, ``sqrt(rho_r) b(f(x_c)) (x_c - p_a)``
+    (:attr:`PlannerConfig.reach_precision`): b the reach-to-grasp blend of the potential
+    at the grasp centre x_c (1 far away, 0 on the surface), p_a the surface point of the
+    candidate's approach ray."""
+    x_c = tv.grasp_centre(robot, kin, config.mode, config.weights.centre_offset)
+    b = blend(potential.mean(x_c), config.weights.blend_potential)
+    return jnp.sqrt(config.reach_precision) * b * (x_c - surface_point)
+
+
 def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
     c = tv.grasp_centre_index(robot, config.mode)
     palm = robot.site_names.index("palm")
@@ -589,8 +614,11 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
         return _pregrasp_residual(robot, config, kin, q, target, direction, potential)
 
     def grasp_fn(kin, q, p):  # stage 1b
-        potential, variance_target = p
-        return grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config))
+        potential, variance_target, surface_point = p
+        r = grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config))
+        if config.reach_precision == 0:
+            return r
+        return jnp.concatenate([r, reach_residual(robot, config, kin, potential, surface_point)])
 
     pre_r, grasp_r = kinematic_residual(robot, pre_fn), kinematic_residual(robot, grasp_fn)
 
@@ -609,7 +637,7 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
             p_a = surface_point_along(potential, centre, a, config.ray_length)
             target = p_a + config.standoff * a
             pre = gauss_newton(lambda q: pre_r(q, (target, a, potential)), q0, gn_pre, lower=lower, upper=upper)
-            grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target)), pre.q, gn_grasp,
+            grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target, p_a)), pre.q, gn_grasp,
                                  W=config.posture_metric, lower=lower, upper=upper)
             cost = grasp.cost  # task cost plus the (small) posture metric term
             failed = ((grasp.status == SolverStatus.NON_FINITE) | (pre.status == SolverStatus.NON_FINITE)

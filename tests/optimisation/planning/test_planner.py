@@ -348,3 +348,22 @@ def test_optimism_plans_a_belief_on_its_optimistic_surface():
     for bad in (1.0, -0.1, "0.5"):
         with pytest.raises(ValueError, match="optimism"):
             P.PlannerConfig(optimism=bad)
+
+
+def test_reach_residual_pulls_the_grasp_centre_only_while_far(robot, sphere, planner_config):
+    """sqrt(rho_r) b(f(x_c)) (x_c - p_a): the blend b is 1 far away and 0 inside."""
+    from gpjax_isp.tasks import grasp as tv
+    from gpjax_isp.tasks.common import blend
+
+    cfg = dataclasses.replace(planner_config, reach_precision=400.0)
+    kin = make_kinematics(robot).fk(jnp.asarray(robot.q_home))
+    x_c = tv.grasp_centre(robot, kin, cfg.mode, cfg.weights.centre_offset)
+    p = jnp.asarray(sphere.center)
+    r = P.reach_residual(robot, cfg, kin, sphere, p)
+    b = float(blend(sphere.mean(x_c), cfg.weights.blend_potential))
+    assert 0.5 < b <= 1.0                                   # home is far from the sphere
+    np.testing.assert_allclose(r, 20.0 * b * (np.asarray(x_c) - np.asarray(p)), rtol=1e-12)
+    inside = dataclasses.replace(sphere, center=jnp.asarray(x_c))  # the grasp centre inside: no pull
+    np.testing.assert_allclose(P.reach_residual(robot, cfg, kin, inside, p), 0.0, atol=1e-15)
+    with pytest.raises(ValueError, match="reach_precision"):
+        P.PlannerConfig(reach_precision=-1.0)

@@ -24,6 +24,7 @@ bias), not exactly on it. Host-side (MuJoCo C): one check takes about 1-2 s on a
 
 from __future__ import annotations
 
+import inspect
 from typing import Callable, NamedTuple
 
 import jax
@@ -34,6 +35,8 @@ from gpjax_isp.robot.model import Robot
 from gpjax_isp.robot.scene import Scene
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
+
+PHYSICS_KEYWORDS = frozenset(inspect.signature(physics_check).parameters) - {"robot", "q", "scene"}
 
 __all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
            "verification_order", "verify_candidates"]
@@ -109,7 +112,7 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
       TypeError: if ``scene`` is not a Scene.
       ValueError: for a scene without a free object, a bad ``max_checks`` or batched candidates.
     """
-    check_verification_args(scene, max_checks)
+    check_verification_args(scene, max_checks, physics)
     costs = np.asarray(candidates.costs)
     if costs.ndim != 1:
         raise ValueError(f"candidates must be of one plan (costs of shape (K,)), got costs of shape {costs.shape}")
@@ -131,8 +134,12 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
     return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False)
 
 
-def check_verification_args(scene, max_checks) -> None:
-    """Host checks of a verification: ValueError naming ``scene`` or ``max_checks``."""
+def check_verification_args(scene, max_checks, physics: dict | None = None) -> None:
+    """Host checks of a verification: TypeError or ValueError naming ``scene``,
+    ``max_checks`` or an unknown keyword of :func:`~gpjax_isp.robot.grasp_check.physics_check`."""
+    unknown = sorted(set(physics or {}) - PHYSICS_KEYWORDS)
+    if unknown:
+        raise TypeError(f"unknown physics_check keyword(s) {unknown}; known: {sorted(PHYSICS_KEYWORDS)}")
     if not isinstance(scene, Scene):
         raise TypeError(f"scene must be a Scene (build_scene or belief_scene), got {type(scene).__name__}")
     if scene.object_qpos_adr < 0:
@@ -158,7 +165,7 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
 
     def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, clear_path: bool = True,
              **physics) -> VerifiedPlan:
-        check_verification_args(scene, max_checks)
+        check_verification_args(scene, max_checks, physics)
         candidates = jax.block_until_ready(propose(potential, q0, key, variance_target))
         plans = {}
 

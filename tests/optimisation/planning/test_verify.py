@@ -99,6 +99,8 @@ def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_sc
             V.verify_candidates(robot, cands, sphere_scene, max_checks=bad)
     with pytest.raises(TypeError, match="scene"):
         V.verify_candidates(robot, cands, "sphere")
+    with pytest.raises(TypeError, match="squeez"):
+        V.verify_candidates(robot, cands, sphere_scene, squeez="normal")
     batched = fake_candidates([0.1], [P.PlanStatus.OK], 0, robot.q_home[None])._replace(costs=np.zeros((2, 1)))
     with pytest.raises(ValueError, match="one plan"):
         V.verify_candidates(robot, batched, sphere_scene)

@@ -185,17 +185,15 @@ def verified_plan(robot, cfg, potential, q0, scene, rec: dict):
     """The verified planner's plan on ``potential``, its candidates simulated in ``scene``
     (the known object's scene), or, for None, in the belief's own scene
     (:func:`~gpjax_isp.robot.scene.belief_scene`); the checks go into ``rec``. A belief
-    with no surface above the table gets the unverified choice."""
+    with no surface above the table gets the unverified plan."""
     if scene is None:
         try:
             scene = belief_scene(potential, robot=robot)
         except ValueError:
-            scene = None
-    if scene is None:
-        propose, finish = P.make_planner_parts(robot, cfg)
-        cands = propose(potential, q0, jax.random.PRNGKey(0), None)
-        rec.update(verified=False, accepted=False, checks=0, rejected=0, planner_index=int(cands.index))
-        return finish(potential, q0, cands, cands.index, None)
+            rec.update(verified=False, accepted=False, checks=0, rejected=0)
+            plan = P.make_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), None)
+            rec["planner_index"] = int(plan.candidate_index)
+            return plan
     out = make_verified_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), scene)
     rec.update(verified=out.checks.verified, accepted=out.checks.accepted, checks=int(out.checks.checked.sum()),
                rejected=int(out.checks.rejected.sum()), planner_index=int(out.candidates.index))

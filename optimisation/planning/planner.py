@@ -420,7 +420,7 @@ def _sqrt_weighted(t: TaskValue):
 
 
 def grasp_residual(robot: Robot, config: PlannerConfig, kin, q, potential, variance_target,
-                   collision_scale=None, grasp_mask=1.0) -> jax.Array:
+                   collision_scale=None, grasp_mask=1.0, reach_target=None) -> jax.Array:
     """Stacked residual of all grasp TVs (+ fingertip variance), joint limits, collisions.
 
     ``r = sqrt(rho) (y - y*)`` of every grasp TV (``grasp_mask`` times all but the
@@ -437,9 +437,11 @@ def grasp_residual(robot: Robot, config: PlannerConfig, kin, q, potential, varia
       variance_target: None, or (3,) fingertip variance targets (needs a GPISP).
       collision_scale: optional (5,) collision margin multipliers.
       grasp_mask: () multiplier of the grasp TVs (0 switches them off along a trajectory).
+      reach_target: None, or (3,) the surface point p_a of stage 1b's reach term
+        (:func:`reach_residual`; only with ``config.reach_precision > 0``).
 
     Returns:
-      (K,) residual, K = 28 (+ 3 with a variance target).
+      (K,) residual, K = 28 (+ 3 with a variance target, + 3 with a reach target).
     """
     tvs = tv.grasp_task(robot, kin, potential, config.weights, config.mode, collision_scale=collision_scale,
                         collision_potential=without_optimism(potential))
@@ -454,17 +456,18 @@ def grasp_residual(robot: Robot, config: PlannerConfig, kin, q, potential, varia
         v = read(robot, kin, belief)
         vmax = belief.max_variance
         parts.append(grasp_mask * jnp.sqrt(config.variance_precision) * (v - variance_target) / vmax)
+    if reach_target is not None and config.reach_precision > 0:
+        x_c = tv.grasp_centre(robot, kin, config.mode, config.weights.centre_offset)
+        parts.append(reach_residual(config, x_c, tvs["hand_potential"].value[0], reach_target))
     return jnp.concatenate(parts)
 
 
-def reach_residual(robot: Robot, config: PlannerConfig, kin, potential, surface_point) -> jax.Array:
-    """(3,) the reach term of stage 1b, ``sqrt(rho_r) b(f(x_c)) (x_c - p_a)``
-    (:attr:`PlannerConfig.reach_precision`): b the reach-to-grasp blend of the potential
-    at the grasp centre x_c (1 far away, 0 on the surface), p_a the surface point of the
-    candidate's approach ray."""
-    x_c = tv.grasp_centre(robot, kin, config.mode, config.weights.centre_offset)
-    b = blend(potential.mean(x_c), config.weights.blend_potential)
-    return jnp.sqrt(config.reach_precision) * b * (x_c - surface_point)
+def reach_residual(config: PlannerConfig, x_c, f_c, surface_point) -> jax.Array:
+    """(3,) the reach term of stage 1b, ``sqrt(rho_r) b(f_c) (x_c - p_a)``
+    (:attr:`PlannerConfig.reach_precision`): x_c (3,) the grasp centre, f_c () the
+    potential there (the hand-potential TV's value), b the reach-to-grasp blend (1 far
+    away, 0 on the surface), p_a (3,) the surface point of the candidate's approach ray."""
+    return jnp.sqrt(config.reach_precision) * blend(f_c, config.weights.blend_potential) * (x_c - surface_point)
 
 
 def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
@@ -615,10 +618,8 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
 
     def grasp_fn(kin, q, p):  # stage 1b
         potential, variance_target, surface_point = p
-        r = grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config))
-        if config.reach_precision == 0:
-            return r
-        return jnp.concatenate([r, reach_residual(robot, config, kin, potential, surface_point)])
+        return grasp_residual(robot, config, kin, q, potential, variance_target, grasp_collision_scale(config),
+                              reach_target=surface_point)
 
     pre_r, grasp_r = kinematic_residual(robot, pre_fn), kinematic_residual(robot, grasp_fn)
 

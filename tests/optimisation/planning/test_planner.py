@@ -359,11 +359,16 @@ def test_reach_residual_pulls_the_grasp_centre_only_while_far(robot, sphere, pla
     kin = make_kinematics(robot).fk(jnp.asarray(robot.q_home))
     x_c = tv.grasp_centre(robot, kin, cfg.mode, cfg.weights.centre_offset)
     p = jnp.asarray(sphere.center)
-    r = P.reach_residual(robot, cfg, kin, sphere, p)
+    full = P.grasp_residual(robot, cfg, kin, robot.q_home, sphere, None, reach_target=p)
+    plain = P.grasp_residual(robot, cfg, kin, robot.q_home, sphere, None)
+    np.testing.assert_allclose(full[:-3], plain, rtol=1e-15)    # three rows appended, the rest unchanged
     b = float(blend(sphere.mean(x_c), cfg.weights.blend_potential))
     assert 0.5 < b <= 1.0                                   # home is far from the sphere
-    np.testing.assert_allclose(r, 20.0 * b * (np.asarray(x_c) - np.asarray(p)), rtol=1e-12)
+    np.testing.assert_allclose(full[-3:], 20.0 * b * (np.asarray(x_c) - np.asarray(p)), rtol=1e-12)
+    off = P.grasp_residual(robot, planner_config, kin, robot.q_home, sphere, None, reach_target=p)
+    assert off.shape == plain.shape                          # reach_precision 0: no reach rows
     inside = dataclasses.replace(sphere, center=jnp.asarray(x_c))  # the grasp centre inside: no pull
-    np.testing.assert_allclose(P.reach_residual(robot, cfg, kin, inside, p), 0.0, atol=1e-15)
+    np.testing.assert_allclose(P.grasp_residual(robot, cfg, kin, robot.q_home, inside, None, reach_target=p)[-3:],
+                               0.0, atol=1e-15)
     with pytest.raises(ValueError, match="reach_precision"):
         P.PlannerConfig(reach_precision=-1.0)

@@ -19,7 +19,8 @@ believes: the known object, or a belief's zero surface
 (:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
 
 The posture simulated is the stage 1b candidate; the trajectory ends near it (AICO's end
-bias), not exactly on it. Host-side (MuJoCo C): one check takes about 1-2 s on a CPU core.
+bias), within 0.04 rad in ``benchmarks/grasp_heldout.py``. Host-side (MuJoCo C): one check
+took 0.1-1.5 s on a CPU core there.
 """
 
 from __future__ import annotations
@@ -36,10 +37,11 @@ from gpjax_isp.robot.scene import Scene
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
 
-PHYSICS_KEYWORDS = frozenset(inspect.signature(physics_check).parameters) - {"robot", "q", "scene"}
-
 __all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
            "verification_order", "verify_candidates"]
+
+# the keywords a verification passes on to physics_check (checked on the host, before any plan)
+PHYSICS_KEYWORDS = frozenset(inspect.signature(physics_check).parameters) - {"robot", "q", "scene"}
 
 
 class CandidateChecks(NamedTuple):

@@ -66,13 +66,14 @@ from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "ResumeState", "initial_belief", "explore_sequences",
-           "belief_measures", "measure_grid", "free_space_points", "CONTROLLERS"]
+           "belief_measures", "measure_grid", "free_space_points", "select_contacts", "CONTROLLERS", "CONTACT_MERGE_DISTANCE"]
 
 CONTROLLERS = ("naive", "aware", "infogain")
 AWARE_OBJECTIVES = ("constraint", "weighted")
 FANTASY_ROWS = 3  # room for the fantasised fingertip contacts of the infogain controller
 F_SCORE_THRESHOLD = 0.005  # m, as touch-shape studies report it (Smith et al. 2021)
 AGREEMENT_SAMPLES = 4000  # visible true-surface points for Chamfer and F-score
+CONTACT_MERGE_DISTANCE = 1e-3  # m: contacts of one grasp nearer than this are one touch
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,8 +96,8 @@ class ExploreConfig:
         grasps (:meth:`BeliefConfig.refit`; off by default, see its module).
         With ``belief.free_space`` a grasp without object contact adds free-space value
         observations m = r at the fingertip caps where the belief has m < r.
-      max_contacts: observations kept per grasp (contacts: one per robot geom first; or
-        free-space values).
+      max_contacts: observations kept per grasp (distinct contacts, at least
+        ``CONTACT_MERGE_DISTANCE`` apart: one per robot geom first; or free-space values).
       measure_cells: voxels per axis of the eps / omega' grids.
       surface_samples: true-surface points for omega.
       planner: planner settings.
@@ -314,18 +315,33 @@ class _BatchMeasures:
         return measures.Surface(surface.points[keep], surface.weights[keep])
 
 
-def _select_contacts(result, k: int):
-    """At most k contacts, spread over distinct robot geoms."""
+def select_contacts(result, k: int):
+    """At most k contacts of a play or close result, spread over distinct robot geoms,
+    none within ``CONTACT_MERGE_DISTANCE`` of one kept before it (MuJoCo reports one
+    touch of a box edge or corner as several coincident contacts, which would enter the
+    belief twice).
+
+    Args:
+      result: anything with ``points`` (N, 3), ``normals`` (N, 3) and ``geoms`` (N,)
+        (:class:`~gpjax_isp.robot.tactile_world.PlayResult`).
+      k: most contacts kept.
+
+    Returns:
+      (points (K, 3), normals (K, 3)), K <= k: first one contact per robot geom, in the
+      result's order, then the other distinct contacts.
+    """
     pts, nrm, geoms = result.points, result.normals, np.asarray(result.geoms)
-    if len(pts) <= k:
-        return pts, nrm
+    distinct = []
+    for i in range(len(pts)):
+        if all(np.linalg.norm(pts[i] - pts[j]) >= CONTACT_MERGE_DISTANCE for j in distinct):
+            distinct.append(i)
     order, seen = [], set()
-    for i, g in enumerate(geoms):
-        if g not in seen:
-            seen.add(g)
+    for i in distinct:
+        if geoms[i] not in seen:
+            seen.add(geoms[i])
             order.append(i)
-    order += [i for i in range(len(pts)) if i not in order]
-    idx = np.asarray(order[:k])
+    order += [i for i in distinct if i not in order]
+    idx = np.asarray(order[:k], dtype=int)
     return pts[idx], nrm[idx]
 
 
@@ -418,7 +434,7 @@ def _play_grasp(robot: Robot, world: TactileWorld, model: GPISP, trajectory,
         played = world.close_fingers(played.q)
     n_new = n_free = 0
     if played.contact and len(played.points):
-        pts, nrm = _select_contacts(played, config.max_contacts)
+        pts, nrm = select_contacts(played, config.max_contacts)
         model = config.belief.add_contacts(model, pts, nrm)
         n_new = len(pts)
     elif config.belief.free_space:

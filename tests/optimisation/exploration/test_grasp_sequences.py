@@ -212,3 +212,24 @@ def test_free_space_points_correct_the_belief_only_where_it_contradicts_the_miss
                     bias=0.04)
     pts, vals = free_space_points(robot, far, qs, limit=6)
     assert pts.shape == (0, 3) and vals.shape == (0,)
+
+
+def test_select_contacts_keeps_one_of_coincident_contacts_and_spreads_over_geoms():
+    """MuJoCo reports a touch of a box edge as several coincident contacts: the belief
+    gets it once; the kept contacts cover distinct robot geoms first."""
+    from types import SimpleNamespace
+
+    from gpjax_isp.optimisation.exploration.grasp_sequences import CONTACT_MERGE_DISTANCE, select_contacts
+
+    up, side = [0.0, 0.0, 1.0], [0.0, 1.0, 0.0]
+    pts = np.array([[0.5, 0.0, 0.14], [0.5, 0.0, 0.14 + 0.2 * CONTACT_MERGE_DISTANCE], [0.45, 0.0, 0.14],
+                    [0.44, 0.0, 0.14], [0.5, 0.02, 0.10]])
+    result = SimpleNamespace(points=pts, normals=np.array([up, up, up, up, side]), geoms=np.array([7, 7, 7, 8, 9]))
+    p, n = select_contacts(result, 6)
+    np.testing.assert_array_equal(p, pts[[0, 3, 4, 2]])
+    np.testing.assert_array_equal(n[-1], up)
+    p, n = select_contacts(result, 2)
+    np.testing.assert_array_equal(p, pts[[0, 3]])
+    empty = SimpleNamespace(points=np.zeros((0, 3)), normals=np.zeros((0, 3)), geoms=np.zeros(0, int))
+    p, n = select_contacts(empty, 3)
+    assert p.shape == (0, 3) and n.shape == (0, 3)

@@ -268,15 +268,31 @@ def contact_prior(model: GPISP, kind: str = "ellipsoid", amplitude=None) -> Elli
     return dataclasses.replace(prior, amplitude=amp)
 
 
-def model_hull(model: GPISP, *, amplitude, edge_radius) -> ContactHull:
+def model_hull(model: GPISP, *, amplitude, edge_radius, support_height=None) -> ContactHull:
     """The :class:`~gpjax_isp.hull_prior.ContactHull` of the model's contacts (host, not
     traced), with room for :data:`HULL_FACES_PER_POINT` faces per held point, so every
-    model of a capacity gets a prior of one shape."""
+    model of a capacity gets a prior of one shape.
+
+    With ``support_height`` h (m, the supporting table's top in the model's last
+    coordinate) the hull also holds each contact's shadow on the table (the point with
+    its last coordinate set to h; room for twice the faces): the *support hull*, the
+    hull of the contacts extruded down to the table they rest on, as tabletop
+    perception completes a partial view. A contact at or below h casts no shadow.
+    """
     if V.is_traced(model.points):
         raise ValueError("model must be concrete (not traced) for the hull prior: it is computed on the host")
     held = np.asarray(contact_weights(model)) > 0
-    return contact_hull(np.asarray(model.points)[held], HULL_FACES_PER_POINT * model.capacity,
-                        amplitude=float(amplitude), edge_radius=float(edge_radius), dtype=model.dtype)
+    points = np.asarray(model.points)[held]
+    capacity = HULL_FACES_PER_POINT * model.capacity
+    if support_height is not None:
+        h = float(support_height)
+        if not np.isfinite(h):
+            raise ValueError(f"support_height must be a finite number, got {support_height!r}")
+        shadows = points[points[:, -1] > h].copy()
+        shadows[:, -1] = h
+        points, capacity = np.concatenate([points, shadows]), 2 * capacity
+    return contact_hull(points, capacity, amplitude=float(amplitude), edge_radius=float(edge_radius),
+                        dtype=model.dtype)
 
 
 @partial(jax.jit, static_argnames=("name",))  # one program: eagerly, the prior fit's many small operations compile one by one

@@ -53,7 +53,7 @@ from gpjax_isp.optimisation.checks import check_number
 
 __all__ = ["BeliefConfig", "PRIORS", "WIDTH_FIT"]
 
-PRIORS = ("constant", "ellipsoid", "hull")
+PRIORS = ("constant", "ellipsoid", "hull", "support")
 
 HULL_EDGE_FRACTION = 0.5  # the hull prior's edge radius, a fraction of the width
 
@@ -104,6 +104,12 @@ class BeliefConfig:
             0.03, but in an 8-pair x 10-grasp pilot of the explorer
             (``benchmarks/results/explore_prior_pilot_cpu``) the grasps' few, clustered
             contacts span thin hulls and eps did not change (paired p 0.84 naive).
+            Or 'support': the hull of the contacts and of their shadows on the table
+            (:func:`gpjax_isp.priors.model_hull` with ``support_height=table_top``):
+            an object rests on the table, so the space between a touched top and the
+            table is taken as filled until contacts say otherwise.
+        table_top: height of the table the object stands on (m, world z; the robot's
+            world has it at 0), for the 'support' prior.
     """
     width: float = 0.03
     bias: float = 0.04
@@ -116,6 +122,7 @@ class BeliefConfig:
     refit_every: int = 0
     prior: str = "constant"
     width_prior_std: float = 0.0
+    table_top: float = 0.0
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",
@@ -127,6 +134,7 @@ class BeliefConfig:
             raise ValueError(f"free_space must be a bool, got {self.free_space!r}")
         check_number("refit_every", self.refit_every, low=0, integer=True)
         check_number("width_prior_std", self.width_prior_std, low=0.0)
+        check_number("table_top", self.table_top)
         if self.prior not in PRIORS:
             raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
 
@@ -159,8 +167,9 @@ class BeliefConfig:
         unchanged ('constant')."""
         if self.prior == "constant":
             return belief
-        if self.prior == "hull":
-            return _with_prior(belief, model_hull(belief, amplitude=self.bias,
+        if self.prior in ("hull", "support"):
+            support = self.table_top if self.prior == "support" else None
+            return _with_prior(belief, model_hull(belief, amplitude=self.bias, support_height=support,
                                                   edge_radius=HULL_EDGE_FRACTION * self.width))
         contacts = int(jnp.sum(contact_weights(belief)))
         return _with_contact_prior(belief, "ellipsoid" if contacts >= ML_MIN_POINTS else "sphere")

@@ -181,3 +181,33 @@ def test_hull_prior_fills_the_touched_solid_and_keeps_the_structure():
     np.testing.assert_allclose(float(belief.prior.edge_radius), 0.5 * cfg.width)
     assert np.max(np.abs(np.asarray(belief.mean(pts)))) < 3e-3
     assert float(belief.mean(centre)) < 0 < float(plain.mean(centre))
+
+
+def test_support_prior_fills_the_space_under_a_touched_top_down_to_the_table():
+    """prior='support': the hull of the contacts and their shadows on the table. A box
+    touched on its top only (no 3-D hull of the contacts, so prior='hull' is the constant
+    bias) is solid down to the table under the touched area, empty beside it and under
+    the table; the contacts stay on the zero level set; a contact on the table casts no
+    shadow; a non-finite table is refused."""
+    from gpjax_isp.priors import model_hull
+
+    rng = np.random.default_rng(3)
+    top = 0.14
+    pts = np.column_stack([rng.uniform(0.45, 0.55, 12), rng.uniform(-0.05, 0.05, 12), np.full(12, top)])
+    nrm = np.tile([0.0, 0.0, 1.0], (12, 1))
+    support = BeliefConfig(prior="support").fit(pts, nrm, capacity=16)
+    hull = BeliefConfig(prior="hull").fit(pts, nrm, capacity=16)
+    assert float(hull.prior.face_mask.sum()) == 0 < float(support.prior.face_mask.sum())
+    assert np.max(np.abs(np.asarray(support.mean(pts)))) < 3e-3
+    inside = np.array([[0.5, 0.0, z] for z in (0.02, 0.05, 0.08)])
+    assert np.all(np.asarray(support.mean(inside)) < 0) and np.all(np.asarray(hull.mean(inside)) > 0)
+    beside = np.array([[0.5, 0.2, 0.05], [0.7, 0.0, 0.05], [0.5, 0.0, -0.05]])
+    assert np.all(np.asarray(support.mean(beside)) > 0)
+    raised = model_hull(support, amplitude=0.04, edge_radius=0.015, support_height=0.02)
+    assert float(raised.mean(np.array([0.5, 0.0, 0.01]))) > 0 > float(raised.mean(np.array([0.5, 0.0, 0.05])))
+    on_table = BeliefConfig(prior="support").fit(np.array([[0.5, 0.0, 0.0]]), np.array([[1.0, 0.0, 0.0]]), 4)
+    assert float(on_table.prior.face_mask.sum()) == 0
+    with pytest.raises(ValueError, match="support_height"):
+        model_hull(support, amplitude=0.04, edge_radius=0.015, support_height=float("nan"))
+    with pytest.raises(ValueError, match="table_top"):
+        BeliefConfig(prior="support", table_top=float("inf"))

@@ -13,7 +13,7 @@ radius) and ``held_out`` (2-4, not), reported apart.
 Rows go to ``belief_priors.jsonl`` as they finish (a rerun skips done rows), then the
 per-kind mean table ``belief_priors.md``, ``belief_priors.json`` and ``belief_priors.png``
 (held-out seeds).
-Run: ``python -m benchmarks.belief_priors [--out DIR] [--priors constant hull]``.
+Run: ``python -m benchmarks.belief_priors [--out DIR] [--priors constant hull support]``.
 """
 
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
@@ -106,7 +106,7 @@ def plot(rows, priors, path: Path) -> None:
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=T.RESULTS / "belief_priors")
-    p.add_argument("--priors", nargs="+", default=["constant", "hull"], choices=PRIORS)
+    p.add_argument("--priors", nargs="+", default=["constant", "hull", "support"], choices=PRIORS)
     args = p.parse_args(argv)
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "belief_priors.jsonl"

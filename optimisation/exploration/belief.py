@@ -107,7 +107,11 @@ class BeliefConfig:
             Or 'support': the hull of the contacts and of their shadows on the table
             (:func:`gpjax_isp.priors.model_hull` with ``support_height=table_top``):
             an object rests on the table, so the space between a touched top and the
-            table is taken as filled until contacts say otherwise.
+            table is taken as filled until contacts say otherwise. Not the default:
+            in a 16-pair x 10-grasp CPU pilot (``benchmarks/results/explore_support_pilot_cpu``)
+            it lowered eps on the thesis kinds (naive paired median -0.09, p 0.03;
+            big box 0.90 -> 0.71), not on the held-out ones (the cup's cavity fills:
+            1.3 -> 2.3), and its hull's faces make the planner 2.5-3.7x slower.
         table_top: height of the table the object stands on (m, world z; the robot's
             world has it at 0), for the 'support' prior.
     """

@@ -55,7 +55,7 @@ import numpy as np
 
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
-from gpjax_isp.optimisation.exploration.belief import BeliefConfig
+from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
 from gpjax_isp.optimisation.planning.verify import make_verified_planner
 from gpjax_isp.robot.environment import make_environment, sample_object_surface
@@ -130,7 +130,7 @@ def run(args) -> None:
     q0 = jnp.asarray(robot.q_home)
     cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
     planner = P.make_planner(robot, cfg)
-    belief_cfg = BeliefConfig()
+    belief_cfg = BeliefConfig(prior=args.prior)
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
     for set_name in args.sets:
@@ -303,6 +303,7 @@ def main(argv=None):
                    "with --verify, their verified twins)")
     p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
+    p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     args = p.parse_args(argv)
     methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
     if args.verify:
@@ -324,6 +325,7 @@ def main(argv=None):
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
     summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16), feedback="FeedbackConfig()",
+                   belief_prior=args.prior,
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
     plot(summary, args.out / "grasp_heldout.png")

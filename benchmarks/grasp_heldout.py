@@ -161,7 +161,10 @@ def run(args) -> None:
                             if n not in beliefs:
                                 pts, nrm = sample_object_surface(env, n, seed0 + 7919 * i + n, robot=robot)
                                 beliefs[n] = belief_cfg.fit(pts, nrm, BELIEF_CAPACITY)
+                                if args.fit_width:
+                                    beliefs[n] = belief_cfg.refit(beliefs[n])
                             potential = beliefs[n]
+                            rec["width"] = float(potential.width)
                         if method == base:
                             plan = planner(potential, q0, jax.random.PRNGKey(0), None)
                         else:
@@ -304,6 +307,8 @@ def main(argv=None):
     p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
+    p.add_argument("--fit-width", action="store_true",
+                   help="the beliefs' width by marginal likelihood (BeliefConfig.refit) instead of the explorer's 3 cm")
     args = p.parse_args(argv)
     methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
     if args.verify:
@@ -325,7 +330,7 @@ def main(argv=None):
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
     summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16), feedback="FeedbackConfig()",
-                   belief_prior=args.prior,
+                   belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
     plot(summary, args.out / "grasp_heldout.png")

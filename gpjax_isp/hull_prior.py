@@ -53,7 +53,7 @@ from scipy.spatial import ConvexHull, QhullError
 from gpjax_isp import validation as V
 from gpjax_isp.shapes import ShapePotential
 
-__all__ = ["ContactHull", "contact_hull", "hull_faces", "FAR", "EDGE_RADIUS"]
+__all__ = ["ContactHull", "contact_hull", "hull_faces", "hull_subset", "farthest_point_order", "FAR", "EDGE_RADIUS"]
 
 FAR = 1.0e3  # m: the face distance of padding, beyond any object
 EDGE_RADIUS = 0.003  # m: tau, the rounding of the hull's edges
@@ -126,6 +126,53 @@ def hull_faces(points, capacity: int):
     if len(eq) > capacity:
         raise ValueError(f"capacity must hold the hull's {len(eq)} faces, got {capacity}")
     return eq[:, :d], -eq[:, d]
+
+
+def farthest_point_order(points) -> np.ndarray:
+    """(N,) indices of ``points`` (N, d) in farthest-point order: the point farthest from
+    their mean first, then each the point farthest from all chosen before it."""
+    pts = np.asarray(points, float)
+    if len(pts) == 0:
+        return np.zeros(0, int)
+    order = [int(np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1)))]
+    gap = np.linalg.norm(pts - pts[order[0]], axis=1)
+    for _ in range(len(pts) - 1):
+        nxt = int(np.argmax(gap))
+        order.append(nxt)
+        gap = np.minimum(gap, np.linalg.norm(pts - pts[nxt], axis=1))
+    return np.asarray(order)
+
+
+def hull_subset(points, capacity: int) -> np.ndarray:
+    """The most points, taken in farthest-point order, whose convex hull has at most
+    ``capacity`` faces (:func:`hull_faces`); all of them when their hull fits. The hull
+    of a subset lies inside the hull of all, so a prior thinned this way still fills
+    only space the full hull covers.
+
+    Args:
+        points: (N, d) points.
+        capacity: most faces (>= 1).
+
+    Returns:
+        (M, d) points, M <= N; fewer than d + 1 (no hull) only if no hull of more fits.
+    """
+    pts = np.asarray(points, float)
+
+    def fits(m):
+        try:
+            hull_faces(pts[order[:m]], capacity)
+            return True
+        except ValueError:
+            return False
+
+    order = farthest_point_order(pts)
+    if fits(len(pts)):
+        return pts
+    lo, hi = 0, len(pts)  # fits(lo) (no hull), not fits(hi)
+    while hi - lo > 1:
+        mid = (lo + hi) // 2
+        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+    return pts[order[:lo]]
 
 
 def inradius(normals, offsets):

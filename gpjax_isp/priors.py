@@ -67,7 +67,7 @@ import numpy as np
 
 from gpjax_isp import validation as V
 from gpjax_isp.distances import radial
-from gpjax_isp.hull_prior import ContactHull, contact_hull
+from gpjax_isp.hull_prior import ContactHull, contact_hull, hull_subset
 from gpjax_isp.hyperparameters import FitConfig, FitReport, data_extent, fit_hyperparameters
 from gpjax_isp.model import ML_MIN_POINTS, GPISP
 from gpjax_isp.shapes import ShapePotential
@@ -268,19 +268,35 @@ def contact_prior(model: GPISP, kind: str = "ellipsoid", amplitude=None) -> Elli
     return dataclasses.replace(prior, amplitude=amp)
 
 
-def model_hull(model: GPISP, *, amplitude, edge_radius, support_height=None) -> ContactHull:
+def model_hull(model: GPISP, *, amplitude, edge_radius, support_height=None, faces=None) -> ContactHull:
     """The :class:`~gpjax_isp.hull_prior.ContactHull` of the model's contacts (host, not
-    traced), with room for :data:`HULL_FACES_PER_POINT` faces per held point, so every
-    model of a capacity gets a prior of one shape.
+    traced), so every model of a capacity gets a prior of one shape.
 
     With ``support_height`` h (m, the supporting table's top in the model's last
     coordinate) the hull also holds each contact's shadow on the table (the point with
-    its last coordinate set to h; room for twice the faces): the *support hull*, the
-    hull of the contacts extruded down to the table they rest on, as tabletop
-    perception completes a partial view. A contact at or below h casts no shadow.
+    its last coordinate set to h): the *support hull*, the hull of the contacts extruded
+    down to the table they rest on, as tabletop perception completes a partial view. A
+    contact at or below h casts no shadow.
+
+    Args:
+        model: a concrete GPISP.
+        amplitude, edge_radius: as :func:`~gpjax_isp.hull_prior.contact_hull`.
+        support_height: h (m), or None for the hull of the contacts alone.
+        faces: P, the prior's face capacity. Every potential query evaluates all P
+            faces, so a P near the hull's real face count keeps the prior cheap. None:
+            room for any hull of the model's capacity C (:data:`HULL_FACES_PER_POINT`
+            C faces, twice that with shadows). A hull with more than P faces is built
+            from the most points, in farthest-point order, whose hull fits
+            (:func:`~gpjax_isp.hull_prior.hull_subset`): a hull inside the full one.
+
+    Raises:
+        ValueError: for a traced model, a non-finite ``support_height`` or a ``faces``
+            that is not a positive int.
     """
     if V.is_traced(model.points):
         raise ValueError("model must be concrete (not traced) for the hull prior: it is computed on the host")
+    if faces is not None and (isinstance(faces, bool) or not isinstance(faces, (int, np.integer)) or faces < 1):
+        raise ValueError(f"faces must be a positive int or None, got {faces!r}")
     held = np.asarray(contact_weights(model)) > 0
     points = np.asarray(model.points)[held]
     capacity = HULL_FACES_PER_POINT * model.capacity
@@ -291,6 +307,8 @@ def model_hull(model: GPISP, *, amplitude, edge_radius, support_height=None) -> 
         shadows = points[points[:, -1] > h].copy()
         shadows[:, -1] = h
         points, capacity = np.concatenate([points, shadows]), 2 * capacity
+    if faces is not None:
+        points, capacity = hull_subset(points, int(faces)), int(faces)
     return contact_hull(points, capacity, amplitude=float(amplitude), edge_radius=float(edge_radius),
                         dtype=model.dtype)
 

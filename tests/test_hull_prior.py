@@ -140,3 +140,27 @@ def test_bad_input_names_the_argument():
     with pytest.raises(ValueError, match="min_radius"):
         contact_hull(pts, 30, amplitude=0.04, min_radius=-1.0)
     assert isinstance(contact_hull(pts, 30, amplitude=0.04), ContactHull) and FAR > 1.0
+
+
+def test_hull_subset_thins_a_hull_to_its_face_capacity():
+    """hull_subset keeps every point when their hull fits, else the most points in
+    farthest-point order whose hull does: a hull of original points, so inside the full
+    one, with at most the capacity's faces."""
+    from gpjax_isp.hull_prior import farthest_point_order, hull_subset
+
+    u = np.random.default_rng(4).normal(size=(40, 3))
+    pts = 0.05 * u / np.linalg.norm(u, axis=1, keepdims=True)
+    full = len(hull_faces(pts, 200)[1])
+    assert full > 40
+    np.testing.assert_array_equal(hull_subset(pts, full), pts)
+    order = farthest_point_order(pts)
+    assert sorted(order.tolist()) == list(range(40))
+    assert np.linalg.norm(pts[order[1]] - pts[order[0]]) == pytest.approx(
+        np.max(np.linalg.norm(pts - pts[order[0]], axis=1)))
+    thin = hull_subset(pts, 20)
+    assert 4 <= len(thin) < 40 and len(hull_faces(thin, 20)[1]) <= 20
+    np.testing.assert_array_equal(thin, pts[order[:len(thin)]])
+    with pytest.raises(ValueError):
+        hull_faces(pts[order[:len(thin) + 8]], 20)
+    prior = contact_hull(thin, 20, amplitude=0.04)
+    assert np.all(np.asarray(jax.vmap(prior.mean)(jnp.asarray(pts * 1.02))) > 0)  # outside the full hull

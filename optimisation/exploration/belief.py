@@ -114,6 +114,11 @@ class BeliefConfig:
             1.3 -> 2.3), and its hull's faces make the planner 2.5-3.7x slower.
         table_top: height of the table the object stands on (m, world z; the robot's
             world has it at 0), for the 'support' prior.
+        hull_faces: face capacity of the 'hull' and 'support' priors
+            (:func:`gpjax_isp.priors.model_hull` ``faces``): every potential query of the
+            planner evaluates all of them. A hull with more faces is built from fewer
+            contacts, in farthest-point order (a hull inside the full one). 64 holds the
+            support hull of 20 contacts (25 faces) with room.
     """
     width: float = 0.03
     bias: float = 0.04
@@ -127,6 +132,7 @@ class BeliefConfig:
     prior: str = "constant"
     width_prior_std: float = 0.0
     table_top: float = 0.0
+    hull_faces: int = 64
 
     def __post_init__(self):
         for name in ("width", "bias", "point_noise_variance", "normal_noise_variance",
@@ -139,6 +145,7 @@ class BeliefConfig:
         check_number("refit_every", self.refit_every, low=0, integer=True)
         check_number("width_prior_std", self.width_prior_std, low=0.0)
         check_number("table_top", self.table_top)
+        check_number("hull_faces", self.hull_faces, low=1, integer=True)
         if self.prior not in PRIORS:
             raise ValueError(f"prior must be one of {PRIORS}, got {self.prior!r}")
 
@@ -174,6 +181,7 @@ class BeliefConfig:
         if self.prior in ("hull", "support"):
             support = self.table_top if self.prior == "support" else None
             return _with_prior(belief, model_hull(belief, amplitude=self.bias, support_height=support,
+                                                  faces=self.hull_faces,
                                                   edge_radius=HULL_EDGE_FRACTION * self.width))
         contacts = int(jnp.sum(contact_weights(belief)))
         return _with_contact_prior(belief, "ellipsoid" if contacts >= ML_MIN_POINTS else "sphere")

@@ -198,6 +198,7 @@ def test_support_prior_fills_the_space_under_a_touched_top_down_to_the_table():
     support = BeliefConfig(prior="support").fit(pts, nrm, capacity=16)
     hull = BeliefConfig(prior="hull").fit(pts, nrm, capacity=16)
     assert float(hull.prior.face_mask.sum()) == 0 < float(support.prior.face_mask.sum())
+    assert support.prior.face_mask.shape == (BeliefConfig().hull_faces,)
     assert np.max(np.abs(np.asarray(support.mean(pts)))) < 3e-3
     inside = np.array([[0.5, 0.0, z] for z in (0.02, 0.05, 0.08)])
     assert np.all(np.asarray(support.mean(inside)) < 0) and np.all(np.asarray(hull.mean(inside)) > 0)
@@ -211,3 +212,10 @@ def test_support_prior_fills_the_space_under_a_touched_top_down_to_the_table():
         model_hull(support, amplitude=0.04, edge_radius=0.015, support_height=float("nan"))
     with pytest.raises(ValueError, match="table_top"):
         BeliefConfig(prior="support", table_top=float("inf"))
+    with pytest.raises(ValueError, match="hull_faces"):
+        BeliefConfig(prior="support", hull_faces=0)
+    with pytest.raises(ValueError, match="faces"):
+        model_hull(support, amplitude=0.04, edge_radius=0.015, faces=2.5)
+    few = model_hull(support, amplitude=0.04, edge_radius=0.015, support_height=0.0, faces=6)
+    assert few.face_mask.shape == (6,) and 0 < float(few.face_mask.sum()) <= 6
+    assert float(few.mean(np.array([0.5, 0.2, 0.05]))) > 0

@@ -51,9 +51,10 @@ from scipy.optimize import linprog
 from scipy.spatial import ConvexHull, QhullError
 
 from gpjax_isp import validation as V
+from gpjax_isp.conjugate_gradients import farthest_point_indices
 from gpjax_isp.shapes import ShapePotential
 
-__all__ = ["ContactHull", "contact_hull", "hull_faces", "hull_subset", "farthest_point_order", "FAR", "EDGE_RADIUS"]
+__all__ = ["ContactHull", "contact_hull", "hull_faces", "hull_subset", "FAR", "EDGE_RADIUS"]
 
 FAR = 1.0e3  # m: the face distance of padding, beyond any object
 EDGE_RADIUS = 0.003  # m: tau, the rounding of the hull's edges
@@ -128,23 +129,9 @@ def hull_faces(points, capacity: int):
     return eq[:, :d], -eq[:, d]
 
 
-def farthest_point_order(points) -> np.ndarray:
-    """(N,) indices of ``points`` (N, d) in farthest-point order: the point farthest from
-    their mean first, then each the point farthest from all chosen before it."""
-    pts = np.asarray(points, float)
-    if len(pts) == 0:
-        return np.zeros(0, int)
-    order = [int(np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1)))]
-    gap = np.linalg.norm(pts - pts[order[0]], axis=1)
-    for _ in range(len(pts) - 1):
-        nxt = int(np.argmax(gap))
-        order.append(nxt)
-        gap = np.minimum(gap, np.linalg.norm(pts - pts[nxt], axis=1))
-    return np.asarray(order)
-
-
 def hull_subset(points, capacity: int) -> np.ndarray:
-    """The most points, taken in farthest-point order, whose convex hull has at most
+    """The most points, taken in farthest-point order
+    (:func:`gpjax_isp.conjugate_gradients.farthest_point_indices`), whose convex hull has at most
     ``capacity`` faces (:func:`hull_faces`); all of them when their hull fits. The hull
     of a subset lies inside the hull of all, so a prior thinned this way still fills
     only space the full hull covers.
@@ -158,20 +145,20 @@ def hull_subset(points, capacity: int) -> np.ndarray:
     """
     pts = np.asarray(points, float)
 
-    def fits(m):
+    def fits(subset):
         try:
-            hull_faces(pts[order[:m]], capacity)
+            hull_faces(subset, capacity)
             return True
         except ValueError:
             return False
 
-    order = farthest_point_order(pts)
-    if fits(len(pts)):
+    if fits(pts):
         return pts
-    lo, hi = 0, len(pts)  # fits(lo) (no hull), not fits(hi)
+    order = np.asarray(farthest_point_indices(jnp.asarray(pts), jnp.ones(len(pts), bool), len(pts)))
+    lo, hi = 0, len(pts)  # fits with lo points (no hull), not with hi
     while hi - lo > 1:
         mid = (lo + hi) // 2
-        lo, hi = (mid, hi) if fits(mid) else (lo, mid)
+        lo, hi = (mid, hi) if fits(pts[order[:mid]]) else (lo, mid)
     return pts[order[:lo]]
 
 

@@ -146,17 +146,18 @@ def test_hull_subset_thins_a_hull_to_its_face_capacity():
     """hull_subset keeps every point when their hull fits, else the most points in
     farthest-point order whose hull does: a hull of original points, so inside the full
     one, with at most the capacity's faces."""
-    from gpjax_isp.hull_prior import farthest_point_order, hull_subset
+    from gpjax_isp.conjugate_gradients import farthest_point_indices
+    from gpjax_isp.hull_prior import hull_subset
 
     u = np.random.default_rng(4).normal(size=(40, 3))
     pts = 0.05 * u / np.linalg.norm(u, axis=1, keepdims=True)
     full = len(hull_faces(pts, 200)[1])
     assert full > 40
     np.testing.assert_array_equal(hull_subset(pts, full), pts)
-    order = farthest_point_order(pts)
+    order = np.asarray(farthest_point_indices(jnp.asarray(pts), jnp.ones(40, bool), 40))
     assert sorted(order.tolist()) == list(range(40))
-    assert np.linalg.norm(pts[order[1]] - pts[order[0]]) == pytest.approx(
-        np.max(np.linalg.norm(pts - pts[order[0]], axis=1)))
+    gap = np.minimum(np.linalg.norm(pts - pts.mean(0), axis=1), np.linalg.norm(pts - pts[order[0]], axis=1))
+    assert order[0] == np.argmax(np.linalg.norm(pts - pts.mean(0), axis=1)) and order[1] == np.argmax(gap)
     thin = hull_subset(pts, 20)
     assert 4 <= len(thin) < 40 and len(hull_faces(thin, 20)[1]) <= 20
     np.testing.assert_array_equal(thin, pts[order[:len(thin)]])

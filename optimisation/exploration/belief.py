@@ -111,7 +111,9 @@ class BeliefConfig:
             in a 16-pair x 10-grasp CPU pilot (``benchmarks/results/explore_support_pilot_cpu``)
             it lowered eps on the thesis kinds (naive paired median -0.09, p 0.03;
             big box 0.90 -> 0.71), not on the held-out ones (the cup's cavity fills:
-            1.3 -> 2.3), and its hull's faces make the planner 2.5-3.7x slower.
+            1.3 -> 2.3); a 32-pair x 20-grasp confirmation on fresh seeds found no
+            significant change (aware, thesis kinds 0.588 -> 0.558, p 0.27). With the
+            64-face budget a plan takes about 1.5x that of the constant prior.
         table_top: height of the table the object stands on (m, world z; the robot's
             world has it at 0), for the 'support' prior.
         hull_faces: face capacity of the 'hull' and 'support' priors

@@ -26,6 +26,10 @@ Methods, each from the home posture:
   table (:func:`~gpjax_isp.robot.scene.belief_scene`) for a belief, never on the hidden
   object.
 
+``--selection`` sets stage 1c (``PlannerConfig.selection``) of the belief plans only, e.g.
+``confidence``: among candidates within twice the lowest cost, the one whose tips lie
+where the belief's surface variance is lowest (checked first by the verified planner).
+
 Each final posture gets :func:`~gpjax_isp.robot.grasp_check.check_grasp` (the thesis'
 criterion, plus contacts, force closure and Ferrari-Canny quality of the touching tips),
 :func:`~gpjax_isp.robot.grasp_check.physics_check` (squeeze and lift 10 cm: does the
@@ -34,7 +38,7 @@ object follow? ``holds`` with its default squeeze along the contact normals,
 (robot-object penetration before the final approach step, 4 sub-steps per step).
 
 Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR] [--verify]
-[--directions K] [--methods ...] [--sets ...]``. Records are
+[--directions K] [--selection S] [--methods ...] [--sets ...]``. Records are
 appended to ``grasp_heldout.jsonl`` one grasp at a time (a rerun skips what is there);
 the summary ``grasp_heldout.json`` (per object, method and seed set; confusion matrices
 of each predictor against the lift test) and ``grasp_heldout.png`` are rewritten at the end.
@@ -128,8 +132,8 @@ def score(robot, q, traj, scene, shape) -> dict:
 def run(args) -> None:
     robot = load_robot()
     q0 = jnp.asarray(robot.q_home)
-    cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
-    planner = P.make_planner(robot, cfg)
+    true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
+    cfgs = dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection))
     belief_cfg = BeliefConfig(prior=args.prior)
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
@@ -154,6 +158,7 @@ def run(args) -> None:
                         rec.update(feedback_status=int(res.status))
                     else:
                         base = method.removesuffix("_verified")
+                        cfg = cfgs["planned" if base == "planned" else "belief"]
                         if base == "planned":
                             potential = shape
                         else:
@@ -166,7 +171,7 @@ def run(args) -> None:
                             potential = beliefs[n]
                             rec["width"] = float(potential.width)
                         if method == base:
-                            plan = planner(potential, q0, jax.random.PRNGKey(0), None)
+                            plan = P.make_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), None)
                         else:
                             plan = verified_plan(robot, cfg, potential, q0, scene if base == "planned" else None, rec)
                         plan = jax.block_until_ready(plan)
@@ -305,6 +310,8 @@ def main(argv=None):
     p.add_argument("--methods", nargs="+", help="only these methods (default: feedback, planned, beliefN and, "
                    "with --verify, their verified twins)")
     p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
+    p.add_argument("--selection", choices=P.SELECTIONS, default="cost",
+                   help="stage 1c of the belief plans (PlannerConfig.selection; the true shape always takes 'cost')")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     p.add_argument("--fit-width", action="store_true",
@@ -329,7 +336,8 @@ def main(argv=None):
         run(args)
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
-    summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16), feedback="FeedbackConfig()",
+    summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16,
+                                                                    selection=args.selection), feedback="FeedbackConfig()",
                    belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)

@@ -19,7 +19,9 @@ The planner samples K approach directions and, for all of them at once (``vmap``
     ``'information'``, the mean variance reduction on the belief surface if the
     candidate's fingertip contacts were observed
     (:func:`~gpjax_isp.geometry.variance_field.fantasised_variance_reduction`; the belief
-    surface sampled where ``information_points`` rays from the centre leave it).
+    surface sampled where ``information_points`` rays from the centre leave it), or, to
+    exploit a belief, ``'confidence'``, the same surface variance with the opposite sign
+    (the tips where the belief is surest of its surface).
 
 Then (2) kinematic AICO from the start posture q_0 to it, the final posture as
 an end bias, collision and joint-limit TVs along the trajectory (with the margin
@@ -102,7 +104,7 @@ __all__ = [
 VARIANCE_POINTS = ("tips", "surface")
 PLANNER_COMPILE_S = 12.0  # s, K = 8, T = 16 on a 2-core CPU (trace 3 s, compile 8 s): the first estimate
 LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
-SELECTIONS = ("cost", "variance", "information")
+SELECTIONS = ("cost", "variance", "information", "confidence")
 TRAJECTORY_SOLVES = ("auto",) + SOLVES
 
 
@@ -171,9 +173,9 @@ class PlannerConfig:
         explore-grasp lifts the tips off the belief into free space, where v is largest:
         in a 12-pair CPU study 41 of 240 aware grasps touched nothing (4 naive), and
         without a contact the next plan repeats the grasp.
-      selection: how stage 1c picks the candidate: 'cost' (lowest task cost), 'variance'
-        or 'information' (highest score within ``selection_cost_factor`` of the lowest
-        cost; module docstring; both need a GPISP belief).
+      selection: how stage 1c picks the candidate: 'cost' (lowest task cost), 'variance',
+        'information' or 'confidence' (highest score within ``selection_cost_factor`` of
+        the lowest cost; module docstring; all three need a GPISP belief).
       selection_cost_factor: the constraint of the score selections (>= 1).
       information_points: rays (over the whole sphere) whose belief-surface points count
         for 'information'.
@@ -527,18 +529,20 @@ def select_candidate(costs, scores, cost_factor: float) -> jax.Array:
 
 def candidate_scores(robot: Robot, config: PlannerConfig, potential, postures, costs, centre) -> jax.Array:
     """(K,) selection scores of the candidate postures (K, n): -cost ('cost'), the mean
-    surface variance under the tips over Vmax ('variance') or the fantasised variance
-    reduction on the belief surface over Vmax ('information'); -inf where the cost is not
-    finite (module docstring)."""
+    surface variance under the tips over Vmax ('variance', minus it for 'confidence') or
+    the fantasised variance reduction on the belief surface over Vmax ('information');
+    -inf where the cost is not finite (module docstring)."""
     if config.selection == "cost":
         return -costs
     belief = unwrap(potential)
     if not isinstance(belief, GPISP_TYPES):
         raise TypeError(f"selection {config.selection!r} needs a GPISP belief, got {type(belief).__name__}")
     tips = jnp.asarray(robot.tip_index)
-    if config.selection == "variance":
+    if config.selection in ("variance", "confidence"):
+        sign = 1.0 if config.selection == "variance" else -1.0
+
         def score(q):
-            return jnp.mean(surface_variance_values(robot, forward_kinematics(robot, q), belief))
+            return sign * jnp.mean(surface_variance_values(robot, forward_kinematics(robot, q), belief))
     else:
         rays = approach_directions(config.information_points, min_elevation=-np.pi / 2).astype(centre.dtype)
         surface = jax.vmap(lambda a: surface_point_along(belief, centre, a, config.ray_length))(rays)

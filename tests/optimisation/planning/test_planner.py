@@ -274,8 +274,9 @@ def test_auto_trajectory_solve_is_messages_on_the_cpu_and_dense_elsewhere(monkey
 
 def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
     """Two hand postures over a half-observed dome: the one whose tips sit over its unseen
-    side scores higher by variance and by fantasised information; failed candidates
-    score -inf; 'cost' scores are minus the costs. No planner is compiled."""
+    side scores higher by variance and by fantasised information, lower by confidence
+    (minus the variance score); failed candidates score -inf; 'cost' scores are minus the
+    costs. No planner is compiled."""
     from gpjax_isp import GPISP
     from gpjax_isp.robot.kinematics import forward_kinematics
 
@@ -287,7 +288,7 @@ def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
     u[:, 1] = np.abs(u[:, 1])                  # only +y of the sphere seen
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     costs = jnp.asarray([0.1, 0.1, jnp.inf])
-    selections = ("variance", "information")
+    selections = ("variance", "information", "confidence")
     cfgs = [dataclasses.replace(planner_config, selection=s, information_points=16) for s in selections]
     scores = jax.jit(lambda b, p, c: [P.candidate_scores(robot, cfg, b, p, c, jnp.asarray(centre)) for cfg in cfgs])
     out = {}
@@ -297,10 +298,13 @@ def test_candidate_scores_prefer_the_unseen_side(robot, planner_config):
         postures = jnp.stack([jnp.asarray(q)] * 3)
         for selection, s in zip(selections, scores(belief, postures, costs)):
             s = np.asarray(s)
-            assert s[2] == -np.inf and np.all(np.isfinite(s[:2])) and s[0] >= 0
+            assert s[2] == -np.inf and np.all(np.isfinite(s[:2]))
+            assert s[0] >= 0 if selection != "confidence" else s[0] <= 0
             out[selection, side] = s[0]
     for selection in ("variance", "information"):
         assert out[selection, 1.0] > 2 * out[selection, -1.0], out
+    for side in (1.0, -1.0):
+        np.testing.assert_allclose(out["confidence", side], -out["variance", side], rtol=1e-12)
     np.testing.assert_array_equal(P.candidate_scores(robot, planner_config, None, None, costs, None), -costs)
 
 

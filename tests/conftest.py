@@ -8,7 +8,9 @@ small programs that then run briefly, and on two CPU cores this cut the planner 
 Compiled executables go to a persistent cache under ``.pytest_cache/jax`` (JAX's own
 compilation cache, keyed by the program and the flags), so the two xdist workers, which
 compile many of the same kinematics and GP programs, compile each once, and a rerun on
-the same machine reuses them. ``GPISP_TEST_JAX_CACHE=0`` turns it off. The command line
+the same machine reuses them. Programs that compiled in 0.1 s or more are kept (with
+0.5 s a cold run took 418-426 s on two cores, with 0.1 s 406 s; the cache holds about
+19 MB). ``GPISP_TEST_JAX_CACHE=0`` turns it off. The command line
 under test gets the same folder (``GPJAX_ISP_CACHE``), so tests never write to the
 user's own cache.
 """
@@ -22,7 +24,7 @@ configure(compilation_cache=False)
 
 TEST_CACHE = Path(__file__).resolve().parents[1] / ".pytest_cache" / "jax"
 if os.environ.get("GPISP_TEST_JAX_CACHE", "1") != "0":
-    enable_compilation_cache(TEST_CACHE, min_compile_seconds=0.5)
+    enable_compilation_cache(TEST_CACHE, min_compile_seconds=0.1)
     os.environ["GPJAX_ISP_CACHE"] = str(TEST_CACHE)  # the CLI under test: this cache, never the user's
 else:
     os.environ["GPJAX_ISP_CACHE"] = ""

@@ -26,7 +26,9 @@ Methods, each from the home posture:
   table (:func:`~gpjax_isp.robot.scene.belief_scene`) for a belief, never on the hidden
   object.
 
-``--selection`` sets stage 1c (``PlannerConfig.selection``) of the belief plans only, e.g.
+``--funnel-slope`` sets ``PlannerConfig.funnel_slope`` of the belief plans (a far field
+that rises away from the contacts). ``--selection`` sets stage 1c (``PlannerConfig.selection``)
+of the belief plans only, e.g.
 ``confidence``: among candidates within twice the lowest cost, the one whose tips lie
 where the belief's surface variance is lowest (checked first by the verified planner).
 
@@ -38,7 +40,7 @@ object follow? ``holds`` with its default squeeze along the contact normals,
 (robot-object penetration before the final approach step, 4 sub-steps per step).
 
 Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR] [--verify]
-[--directions K] [--selection S] [--methods ...] [--sets ...]``. Records are
+[--directions K] [--selection S] [--funnel-slope KAPPA] [--methods ...] [--sets ...]``. Records are
 appended to ``grasp_heldout.jsonl`` one grasp at a time (a rerun skips what is there);
 the summary ``grasp_heldout.json`` (per object, method and seed set; confusion matrices
 of each predictor against the lift test) and ``grasp_heldout.png`` are rewritten at the end.
@@ -133,7 +135,8 @@ def run(args) -> None:
     robot = load_robot()
     q0 = jnp.asarray(robot.q_home)
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
-    cfgs = dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection))
+    cfgs = dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection,
+                                                             funnel_slope=args.funnel_slope))
     belief_cfg = BeliefConfig(prior=args.prior)
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
@@ -312,6 +315,8 @@ def main(argv=None):
     p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
     p.add_argument("--selection", choices=P.SELECTIONS, default="cost",
                    help="stage 1c of the belief plans (PlannerConfig.selection; the true shape always takes 'cost')")
+    p.add_argument("--funnel-slope", type=float, default=P.PlannerConfig().funnel_slope,
+                   help="PlannerConfig.funnel_slope of the belief plans (0: no funnel)")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     p.add_argument("--fit-width", action="store_true",
@@ -323,6 +328,8 @@ def main(argv=None):
     if args.methods is not None and not set(args.methods) <= set(methods):
         p.error(f"--methods must be among {methods}")
     args.methods = args.methods or methods
+    if not (np.isfinite(args.funnel_slope) and args.funnel_slope >= 0):
+        p.error("--funnel-slope must be a finite number >= 0")
     if args.directions < 1:
         p.error("--directions must be >= 1")
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
@@ -337,7 +344,8 @@ def main(argv=None):
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
     summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16,
-                                                                    selection=args.selection), feedback="FeedbackConfig()",
+                                                                    selection=args.selection,
+                                                                    funnel_slope=args.funnel_slope), feedback="FeedbackConfig()",
                    belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)

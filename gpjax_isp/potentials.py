@@ -3,7 +3,8 @@
 A potential is any pytree with ``mean``, ``gradient`` and ``hessian`` on (d,) or
 (M, d) points (a GPISP posterior or an analytic shape of :mod:`gpjax_isp.shapes`).
 :class:`ScaledPotential` changes its units; :class:`OptimisticPotential` plans on the
-largest object a belief allows at beta standard deviations.
+largest object a belief allows at beta standard deviations; :class:`FunnelPotential`
+makes a belief's far field rise away from its contacts.
 """
 
 from __future__ import annotations
@@ -14,8 +15,9 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-__all__ = ["OptimisticPotential", "ScaledPotential", "unwrap", "without_optimism"]
+__all__ = ["FunnelPotential", "OptimisticPotential", "ScaledPotential", "unwrap", "without_optimism"]
 
+RADIAL_FLOOR = 1e-6  # m: r = sqrt(|x - c|^2 + floor^2) in FunnelPotential, finite at the centre
 STD_FLOOR = 1e-12  # variance floor, a fraction of the prior variance: sigma's gradient stays finite at the data
 
 
@@ -125,12 +127,80 @@ class OptimisticPotential(_Wrapper):
         return self.potential.hessian(x) - self.beta * (hv / (2.0 * sigma) - outer / (4.0 * sigma**3))
 
 
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True, eq=False)
+class FunnelPotential(_Wrapper):
+    r"""A potential plus a funnel that rises outside a ball around the contacts,
+
+    .. math::
+
+        f(x) = p(x) + \kappa \tau \,\mathrm{softplus}((r - R) / \tau), \qquad r = |x - c|,
+
+    with slope kappa (potential units per metre), ball centre c and radius R, and the
+    softplus's width tau. Inside the ball (r < R - a few tau) f = p, so a belief's zero
+    surface inside it stays where it is; outside, f grows by kappa per metre.
+
+    Why: a GPISP mean with a constant bias is not monotone away from a flat face. Along
+    its normal it rises past the bias (on a 6 cm cube's 60-contact belief to 2.6 times
+    the 4 cm bias, 5 cm above the top), then falls back to it. A descent of f from a
+    pre-grasp beyond that peak leads away from the object. With kappa above the slope
+    of that fall the funnel keeps f rising outwards, as an analytic shape's potential
+    does (:func:`gpjax_isp.shapes.phi` is monotone).
+
+    Derivatives, with ``u = (x - c) / r`` and ``s = sigmoid((r - R) / tau)``:
+    :math:`\nabla f = \nabla p + \kappa s u`,
+    :math:`H_f = H_p + \kappa (s (1 - s) / \tau \, u u^T + s (I - u u^T) / r)`.
+
+    Attributes:
+      potential: the wrapped potential.
+      centre: (d,) c.
+      radius: () R (m).
+      slope: () kappa >= 0.
+      softness: () tau > 0 (m).
+    """
+
+    potential: Any
+    centre: jax.Array
+    radius: jax.Array
+    slope: jax.Array
+    softness: jax.Array
+
+    def _radial(self, x):
+        offset = x - self.centre
+        r = jnp.sqrt(jnp.sum(offset**2, -1) + RADIAL_FLOOR**2)  # smooth at the centre; exact derivatives
+        return offset, r, (r - self.radius) / self.softness
+
+    def mean(self, x):
+        """p(x) + kappa tau softplus((r - R) / tau); (d,) -> (), (M, d) -> (M,)."""
+        _, _, z = self._radial(x)
+        return self.potential.mean(x) + self.slope * self.softness * jax.nn.softplus(z)
+
+    __call__ = mean
+
+    def gradient(self, x):
+        """grad p + kappa sigmoid((r - R) / tau) u; (d,) -> (d,), (M, d) -> (M, d)."""
+        offset, r, z = self._radial(x)
+        return self.potential.gradient(x) + (self.slope * jax.nn.sigmoid(z) / r)[..., None] * offset
+
+    def hessian(self, x):
+        """H_p + kappa (s (1 - s) / tau u u^T + s (I - u u^T) / r); (d,) -> (d, d), (M, d) -> (M, d, d)."""
+        offset, r, z = self._radial(x)
+        s = jax.nn.sigmoid(z)[..., None, None]
+        u = offset / r[..., None]
+        uu = u[..., :, None] * u[..., None, :]
+        eye = jnp.eye(x.shape[-1], dtype=x.dtype)
+        radial = s * (1.0 - s) / self.softness * uu + s * (eye - uu) / r[..., None, None]
+        return self.potential.hessian(x) + self.slope * radial
+
+
 def without_optimism(potential):
     """The potential with its :class:`OptimisticPotential` layers removed and its scaling
     kept: the mean's surface, which collision terms keep the robot out of while the
     grasp reaches for the optimistic one."""
     if isinstance(potential, ScaledPotential):
         return ScaledPotential(without_optimism(potential.potential), potential.factor)
+    if isinstance(potential, FunnelPotential):
+        return dataclasses.replace(potential, potential=without_optimism(potential.potential))
     if isinstance(potential, OptimisticPotential):
         return without_optimism(potential.potential)
     return potential
@@ -138,6 +208,6 @@ def without_optimism(potential):
 
 def unwrap(potential):
     """The innermost potential of nested wrappers."""
-    while isinstance(potential, (ScaledPotential, OptimisticPotential)):
+    while isinstance(potential, (ScaledPotential, OptimisticPotential, FunnelPotential)):
         potential = potential.potential
     return potential

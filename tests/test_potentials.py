@@ -3,7 +3,9 @@ against the wrapped potential and autodiff), passes variances through unscaled, 
 nested wrappers, and runs under jit and vmap over the factor, in float32 too.
 OptimisticPotential: m - beta sigma with closed-form gradient and Hessian (against
 autodiff and finite differences), far value b (1 - beta), a surface that encloses the
-mean's, vmap over beta and float32."""
+mean's, vmap over beta and float32. FunnelPotential: p plus a softplus funnel outside a
+ball, closed-form derivatives against autodiff and finite differences, unchanged inside,
+rising outwards where a flat face's belief falls back to its bias, float32."""
 
 import jax
 import jax.numpy as jnp
@@ -11,7 +13,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP, OptimisticPotential, ScaledPotential, Sphere
-from gpjax_isp.potentials import unwrap
+from gpjax_isp.potentials import FunnelPotential, unwrap, without_optimism
 
 
 def belief():
@@ -100,3 +102,67 @@ def test_optimistic_surface_encloses_the_mean_surface_and_keeps_the_far_space_ou
     model32 = GPISP.fit(pts32, nrm32, hyperparameters="rule")
     g32 = OptimisticPotential(model32, jnp.asarray(0.5, jnp.float32)).hessian(jnp.asarray(x[:4], jnp.float32))
     assert g32.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(g32)))
+
+
+def funnel(inner, slope=2.0, dtype=jnp.float64):
+    return FunnelPotential(inner, jnp.asarray([0.01, 0.0, 0.0], dtype), jnp.asarray(0.06, dtype),
+                           jnp.asarray(slope, dtype), jnp.asarray(0.01, dtype))
+
+
+def test_funnel_derivatives_match_autodiff_and_finite_differences():
+    inner = belief()
+    f = funnel(OptimisticPotential(inner, jnp.asarray(0.3)))
+    u = np.random.default_rng(5).normal(size=(6, 3))
+    r = np.array([0.02, 0.05, 0.058, 0.062, 0.07, 0.12])  # inside, across and outside the ball
+    x = jnp.asarray([0.01, 0.0, 0.0] + r[:, None] * u / np.linalg.norm(u, axis=1, keepdims=True))
+    added = 2.0 * 0.01 * np.logaddexp(0.0, (np.sqrt(r**2 + 1e-12) - 0.06) / 0.01)
+    np.testing.assert_allclose(f.mean(x), f.potential.mean(x) + added, rtol=1e-12)
+    np.testing.assert_allclose(f(x[0]), f.mean(x)[0], rtol=1e-13)
+    np.testing.assert_allclose(f.gradient(x), jax.vmap(jax.grad(lambda p: f.mean(p)))(x), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(f.hessian(x), jax.vmap(jax.hessian(lambda p: f.mean(p)))(x), rtol=1e-7, atol=1e-8)
+    np.testing.assert_allclose(f.hessian(x[2]), f.hessian(x)[2], rtol=1e-10, atol=1e-12)
+    h = 1e-6
+    for e in range(3):
+        step = jnp.zeros(3).at[e].set(h)
+        np.testing.assert_allclose(f.gradient(x)[:, e], (f.mean(x + step) - f.mean(x - step)) / (2 * h),
+                                   rtol=1e-5, atol=1e-8)
+        np.testing.assert_allclose(f.hessian(x)[:, :, e], (f.gradient(x + step) - f.gradient(x - step)) / (2 * h),
+                                   rtol=1e-4, atol=1e-5)
+    assert np.all(np.isfinite(np.asarray(f.hessian(jnp.asarray([0.01, 0.0, 0.0])))))  # at the centre
+    assert unwrap(ScaledPotential(f, jnp.asarray(10.0))) is inner
+    plain = without_optimism(ScaledPotential(f, jnp.asarray(10.0)))
+    assert isinstance(plain.potential, FunnelPotential) and plain.potential.potential is inner
+    np.testing.assert_allclose(f.variance(x), inner.variance(x))
+    g32 = funnel(inner, dtype=jnp.float32).hessian(jnp.asarray(x, jnp.float32))
+    assert np.all(np.isfinite(np.asarray(g32)))
+
+
+def test_funnel_keeps_the_surface_and_makes_a_flat_face_rise_outwards():
+    """Contacts on the top and sides of a 6 cm cube: along the top's normal the belief's
+    mean rises past its bias, then falls back to it; with the funnel (from 1 cm beyond the
+    farthest contact, softness 2 mm) of slope 3 it rises all the way out (slope 1 is
+    below the fall), and at the contacts it is the belief's own mean within 0.1 mm."""
+    rng = np.random.default_rng(7)
+    a, pts, nrm = 0.06, [], []
+    for axis, sign in [(0, 1.0), (0, -1.0), (1, 1.0), (1, -1.0), (2, 1.0)]:
+        p = rng.uniform(0.0, a, size=(12, 3))
+        p[:, axis] = a if sign > 0 else 0.0
+        n = np.zeros((12, 3))
+        n[:, axis] = sign
+        pts.append(p), nrm.append(n)
+    pts, nrm = np.concatenate(pts), np.concatenate(nrm)
+    inner = GPISP.fit(pts, nrm, width=0.03, bias=0.04, point_noise=1e-6, normal_noise=0.01)
+    centre = pts.mean(0)
+    radius = np.linalg.norm(pts - centre, axis=1).max() + 0.01
+    def funnelled(slope):
+        return FunnelPotential(inner, jnp.asarray(centre), jnp.asarray(radius), jnp.asarray(slope), jnp.asarray(0.002))
+
+    f = funnelled(3.0)
+    ray = np.array([a / 2, a / 2, a]) + np.linspace(0.0, 0.25, 101)[:, None] * np.array([0.0, 0.0, 1.0])
+    m, fm = np.asarray(inner.mean(ray)), np.asarray(f.mean(ray))
+    assert m.max() > 1.5 * 0.04 and np.any(np.diff(m) < -1e-4)  # the belief falls back outwards
+    assert np.all(np.diff(fm) > 0)                                 # the funnel keeps rising
+    assert np.any(np.diff(np.asarray(funnelled(1.0).mean(ray))) < 0)
+    np.testing.assert_allclose(np.asarray(f.mean(pts)), np.asarray(inner.mean(pts)), atol=1e-4)
+    inside = np.asarray(inner.mean(pts - 0.01 * nrm) < 0)
+    assert np.all(np.asarray(f.mean(pts - 0.01 * nrm))[inside] < 0)

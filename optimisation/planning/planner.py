@@ -56,7 +56,8 @@ import numpy as np
 
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.iterative import GPISP_TYPES
-from gpjax_isp.potentials import OptimisticPotential, ScaledPotential, unwrap, without_optimism
+from gpjax_isp.potentials import FunnelPotential, OptimisticPotential, ScaledPotential, unwrap, without_optimism
+from gpjax_isp.priors import contact_weights
 from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
@@ -71,6 +72,7 @@ from gpjax_isp.optimisation.checks import SolverStatus, StatusCode, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 
 __all__ = [
+    "FUNNEL_SOFTNESS",
     "PLANNER_COMPILE_S",
     "VARIANCE_POINTS",
     "Candidates",
@@ -82,6 +84,7 @@ __all__ = [
     "TRAJECTORY_SOLVES",
     "approach_directions",
     "candidate_scores",
+    "contact_funnel",
     "effective_config",
     "grasp_collision_scale",
     "grasp_residual",
@@ -213,6 +216,12 @@ class PlannerConfig:
         of ``benchmarks/grasp_heldout.py``, 60-contact beliefs, K = 8) did not make it the
         default: criterion success 12 / 14 / 16 of 30 and lift holds 9 / 11 / 9 for
         rho_r = 0 / 1000 / 3000, one cylinder's tips 20 cm off with rho_r > 0.
+      funnel_slope: kappa >= 0 (potential units per metre, before ``potential_scale``) of
+        a funnel added to a GPISP belief's mean outside the ball of its contacts
+        (:class:`~gpjax_isp.potentials.FunnelPotential`: centre the contacts' mean,
+        radius the farthest contact's distance plus ``funnel_margin``), so the far field
+        rises away from the object instead of falling back to the bias; 0: none.
+      funnel_margin: metres between the farthest contact and where the funnel starts.
     """
 
     n_directions: int = 16
@@ -244,6 +253,8 @@ class PlannerConfig:
     potential_scale: float = 10.0
     optimism: float = 0.0
     reach_precision: float = 0.0
+    funnel_slope: float = 0.0
+    funnel_margin: float = 0.01
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -270,9 +281,11 @@ class PlannerConfig:
         if not isinstance(self.approach_steps, int) or not 0 <= self.approach_steps <= self.horizon:
             raise ValueError(f"approach_steps must be an int in [0, horizon], got {self.approach_steps!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
-                     "max_task_cost", "path_tolerance", "reach_precision"):
+                     "max_task_cost", "path_tolerance", "reach_precision", "funnel_slope", "funnel_margin"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if self.funnel_slope > 0 and not self.funnel_margin > 0:
+            raise ValueError(f"funnel_margin must be positive with a funnel, got {self.funnel_margin!r}")
         if not (isinstance(self.optimism, (int, float)) and 0 <= self.optimism < 1):
             raise ValueError(f"optimism must be a number in [0, 1), got {self.optimism!r}")
 
@@ -590,12 +603,34 @@ def planning_potential(potential, config: PlannerConfig, dtype):
     """The potential the stages plan on: a GPISP as ``potential_scale * m(x)``
     (:class:`~gpjax_isp.potentials.ScaledPotential`), or with ``optimism`` beta > 0 as
     ``potential_scale * (m(x) - beta sigma(x))``
-    (:class:`~gpjax_isp.potentials.OptimisticPotential`); any other potential as given."""
+    (:class:`~gpjax_isp.potentials.OptimisticPotential`), with ``funnel_slope`` > 0 plus
+    the funnel (:func:`contact_funnel`) inside the scale; any other potential as given."""
     if isinstance(potential, GPISP_TYPES):
+        belief = potential
         if config.optimism > 0:
             potential = OptimisticPotential(potential, jnp.asarray(config.optimism, dtype))
+        if config.funnel_slope > 0:
+            potential = contact_funnel(belief, potential, config.funnel_slope, config.funnel_margin, dtype)
         return ScaledPotential(potential, jnp.asarray(config.potential_scale, dtype))
     return potential
+
+
+FUNNEL_SOFTNESS = 0.2  # tau of the funnel's softplus, a fraction of the margin: 2.7e-5 m of the funnel at slope 2 is left at the farthest contact
+
+
+def contact_funnel(belief, potential, slope: float, margin: float, dtype) -> FunnelPotential:
+    """``potential`` in a :class:`~gpjax_isp.potentials.FunnelPotential` around the
+    belief's contacts (held points with an observed normal): centre their mean, radius
+    the farthest one's distance plus ``margin``, softness ``FUNNEL_SOFTNESS * margin``;
+    slope 0 while the belief holds no contact (traceable: no recompilation when
+    contacts arrive)."""
+    w = contact_weights(belief).astype(dtype)
+    count = jnp.sum(w)
+    centre = jnp.sum(belief.points * w[:, None], 0) / jnp.maximum(count, 1.0)
+    radius = jnp.max(w * jnp.linalg.norm(belief.points - centre, axis=-1)) + margin
+    return FunnelPotential(potential, centre.astype(dtype), radius.astype(dtype),
+                           jnp.where(count > 0, slope, 0.0).astype(dtype),
+                           jnp.asarray(FUNNEL_SOFTNESS * margin, dtype))
 
 
 def resolved_trajectory_solve(config: PlannerConfig) -> str:

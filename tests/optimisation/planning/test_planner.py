@@ -354,6 +354,43 @@ def test_optimism_plans_a_belief_on_its_optimistic_surface():
             P.PlannerConfig(optimism=bad)
 
 
+def test_funnel_surrounds_the_contacts_only():
+    """funnel_slope > 0: the belief is planned on inside a FunnelPotential whose ball is
+    centred on the contacts' mean and reaches the farthest contact plus the margin
+    (free-space points do not count); no contact, no funnel; traced, so a belief of the
+    same capacity with other contacts gives other values without a new compile."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.potentials import FunnelPotential, without_optimism
+
+    rng = np.random.default_rng(4)
+    nrm = rng.normal(size=(8, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    pts = 0.5 + 0.03 * nrm
+    belief = GPISP.fit(pts, nrm, width=0.03, bias=0.04, capacity=12)
+    free = belief.add(np.array([[0.9, 0.0, 0.0]]), None, values=np.array([0.2]))  # a free-space point far out
+    cfg = P.PlannerConfig(funnel_slope=2.0, funnel_margin=0.01)
+    scaled = P.planning_potential(free, cfg, jnp.float64)
+    f = scaled.potential
+    assert isinstance(f, FunnelPotential) and f.potential is free
+    np.testing.assert_allclose(f.centre, pts.mean(0), rtol=1e-12)
+    np.testing.assert_allclose(f.radius, np.linalg.norm(pts - pts.mean(0), axis=1).max() + 0.01, rtol=1e-12)
+    np.testing.assert_allclose([f.slope, f.softness], [2.0, P.FUNNEL_SOFTNESS * 0.01], rtol=1e-12)
+    x = jnp.asarray([pts[0], pts.mean(0) + [0.2, 0.0, 0.0]])
+    plain = P.planning_potential(free, P.PlannerConfig(), jnp.float64)
+    np.testing.assert_allclose(scaled.mean(x)[0], plain.mean(x)[0], atol=3e-4)  # a contact: 10 x 2.7e-5 m at most
+    assert float(scaled.mean(x)[1]) > float(plain.mean(x)[1]) + 10.0 * 2.0 * 0.1  # 20 cm out: risen
+    assert without_optimism(scaled).potential.potential is free
+    empty = GPISP.fit(pts[:1] + 0.3, None, values=np.array([0.1]), width=0.03, bias=0.04, capacity=12)
+    assert float(P.planning_potential(empty, cfg, jnp.float64).potential.slope) == 0.0
+    traced = jax.jit(lambda b: P.planning_potential(b, cfg, jnp.float64).mean(x))
+    moved = GPISP.fit(pts + 0.01, nrm, width=0.03, bias=0.04, capacity=12)
+    np.testing.assert_allclose(traced(moved), P.planning_potential(moved, cfg, jnp.float64).mean(x), rtol=1e-12)
+    for kw, match in ((dict(funnel_slope=-1.0), "funnel_slope"), (dict(funnel_slope=1.0, funnel_margin=0.0),
+                                                                  "funnel_margin")):
+        with pytest.raises(ValueError, match=match):
+            P.PlannerConfig(**kw)
+
+
 def test_reach_residual_pulls_the_grasp_centre_only_while_far(robot, sphere, planner_config):
     """sqrt(rho_r) b(f(x_c)) (x_c - p_a): the blend b is 1 far away and 0 inside."""
     from gpjax_isp.tasks import grasp as tv

@@ -5,6 +5,13 @@ The library never changes global JAX configuration on import; an entry point cal
 
 * ``jax_enable_x64``: GP solves need float64 (an RBF Gram of 1000 points, condition
   4e5, left a residual of 3e-2 in float32 and 7e-11 in float64);
+* ``jax_default_matmul_precision="highest"``: float32 products in float32. JAX's
+  default on GPUs is TF32 (10 mantissa bits), which on one H200 moved a float32 log
+  marginal likelihood by 1.7e-3 relative and a rotated box's potential by 2e-3, against
+  a few 1e-7 on the CPU. Float64 products are unaffected. Python users who run float32 on
+  a GPU without :func:`configure` get TF32 unless they set it (``with
+  jax.default_matmul_precision("highest"):``); the blocked triangular solves and the
+  fused kernel products ask for it themselves.
 * ``XLA_FLAGS=--xla_cpu_use_fusion_emitters=false`` unless XLA_FLAGS is already set,
   with jaxlib older than 0.11 only: on the CPU (jax 0.10.2), MJX kinematics of the
   16-body arm and hand ran 100x faster and compiled about twice as fast with the flag
@@ -120,16 +127,20 @@ def headless_gl() -> None:
                 return
 
 
-def configure(*, x64: bool = True, cpu_flags: bool = True, compilation_cache: bool = True) -> None:
-    """Sets float64, the CPU XLA flag, the persistent compilation cache and a headless
-    OpenGL backend for MuJoCo (module docstring); idempotent. An unusable cache folder
-    only prints a warning."""
+def configure(*, x64: bool = True, cpu_flags: bool = True, compilation_cache: bool = True,
+              matmul_precision: str | None = "highest") -> None:
+    """Sets float64, full float32 products (``matmul_precision``; None keeps JAX's
+    default), the CPU XLA flag, the persistent compilation cache and a headless OpenGL
+    backend for MuJoCo (module docstring); idempotent. An unusable cache folder only
+    prints a warning."""
     if cpu_flags and cpu_xla_flags():
         os.environ.setdefault("XLA_FLAGS", cpu_xla_flags())
     headless_gl()
     import jax
 
     jax.config.update("jax_enable_x64", bool(x64))
+    if matmul_precision is not None:
+        jax.config.update("jax_default_matmul_precision", matmul_precision)
     if compilation_cache:
         try:
             enable_compilation_cache()

@@ -128,7 +128,7 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         before = local < first_row - start  # P: block rows before the slab
         c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
         e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
-        x = jax.scipy.linalg.solve_triangular(d, e - c @ old, lower=True)  # (k, B): the new rows
+        x = jax.scipy.linalg.solve_triangular(d, e - jnp.matmul(c, old, precision=HIGHEST), lower=True)  # (k, B): the new rows
         at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
         offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
         inside = apply & (offset >= 0) & (offset < count)
@@ -252,8 +252,8 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
         elif panels:
             r = b[s:s + block] - panel_times(cholesky, x, (s, block), (0, s), tiling=tiling, interpret=interpret)
         else:
-            r = b[s:s + block] - cholesky[s:s + block, :s] @ x[:s]
-        x = x.at[s:s + block].set(inverses[j] @ r)
+            r = b[s:s + block] - jnp.matmul(cholesky[s:s + block, :s], x[:s], precision=HIGHEST)
+        x = x.at[s:s + block].set(jnp.matmul(inverses[j], r, precision=HIGHEST))
     return x[:, 0] if vector else x
 
 
@@ -273,6 +273,6 @@ def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Ar
             r = c[s:e] - panel_times(cholesky, y, (e, rows - e), (s, block), transpose=True, tiling=tiling,
                                      interpret=interpret)
         else:
-            r = c[s:e] - (y[e:].T @ cholesky[e:, s:e]).T
-        y = y.at[s:e].set((r.T @ inverses[j]).T)
+            r = c[s:e] - jnp.matmul(y[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
+        y = y.at[s:e].set(jnp.matmul(r.T, inverses[j], precision=HIGHEST).T)
     return y[:, 0] if vector else y

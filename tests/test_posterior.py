@@ -153,6 +153,7 @@ def test_queries_bad_and_empty_inputs_and_a_nonnegative_variance():
 
 
 def test_mean_chunks_pair_rows_with_pairs_per_backend(monkeypatch):
+    monkeypatch.setattr(posterior.jax, "default_backend", lambda: "cpu")
     assert posterior.mean_chunk_rows() == 1024 and posterior.mean_chunk_elements() == posterior.CHUNK_ELEMENTS
     monkeypatch.setattr(posterior.jax, "default_backend", lambda: "gpu")
     monkeypatch.setattr(posterior, "fused_available", lambda: True)  # the product never stores its block

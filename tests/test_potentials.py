@@ -54,7 +54,8 @@ def test_jit_and_vmap_over_the_factor_equal_the_loop_in_float32_too():
     factors = jnp.asarray([0.5, 1.0, 4.0], jnp.float32)
     batched = jax.jit(jax.vmap(lambda s: ScaledPotential(shape, s).gradient(x)))(factors)
     for i, s in enumerate(factors):
-        np.testing.assert_allclose(batched[i], ScaledPotential(shape, s).gradient(x), rtol=1e-6)
+        # rtol 1e-5: a fused GPU program rounds sqrt differently from op-by-op (2e-6 on an H200)
+        np.testing.assert_allclose(batched[i], ScaledPotential(shape, s).gradient(x), rtol=1e-5)
     assert batched.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(batched)))
 
 

@@ -4,6 +4,7 @@ the cache on (the test process's own cache setting is restored afterwards)."""
 from pathlib import Path
 
 import jax
+import jax.numpy as jnp
 import pytest
 
 from gpjax_isp import runtime
@@ -52,6 +53,8 @@ def test_cpu_flags_are_known_to_the_installed_jaxlib_and_never_overwrite_the_use
     monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nonexistent")
     runtime.configure(compilation_cache=False)
     assert os.environ["XLA_FLAGS"] == "--xla_dump_to=/nonexistent"
+    product = jax.jit(lambda a: a @ a).lower(jnp.ones((2, 2), jnp.float32)).as_text()
+    assert "precision = [HIGHEST, HIGHEST]" in product  # float32 products in float32, not TF32 on GPUs
 
 
 def test_compile_notice_prints_one_line_and_keeps_the_time_as_the_next_estimate(tmp_path, capsys):

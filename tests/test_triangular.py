@@ -130,13 +130,14 @@ def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
 
 
 def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
-    """The accelerators' path of add, forced on the CPU: the same model as LAPACK's."""
+    """The accelerators' path of add, forced: the same model as the library solves' path (LAPACK's on the CPU)."""
     rng = np.random.default_rng(6)
     nrm = rng.normal(size=(264, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
     start = GPISP.fit(0.05 * nrm[:250], nrm[:250], width=0.03, bias=0.03, capacity=264)
+    monkeypatch.setattr(T, "blocked_on_this_backend", lambda: False)  # the CPU's default path on any backend
+    append_rows.clear_cache()
     lapack = start.add(0.05 * nrm[250:], nrm[250:])
-    assert not T.blocked_on_this_backend()
     monkeypatch.setattr(T, "blocked_on_this_backend", lambda: True)
     calls = []
     solve = T.solve_lower

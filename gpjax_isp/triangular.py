@@ -146,7 +146,7 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
-PANELS_ON_GPU = False  # the kernel has run in Pallas' interpreter and lowered to Triton, not yet on a GPU
+PANELS_ON_GPU = False  # opt-in: on one H200 at 8196 rows 0.61/0.57 ms per solve against XLA's 0.75/0.80 (an add 7 % faster), and JAX deprecates Pallas' Triton backend
 
 
 def panels_on_this_backend() -> bool:

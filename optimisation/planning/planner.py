@@ -220,7 +220,11 @@ class PlannerConfig:
         a funnel added to a GPISP belief's mean outside the ball of its contacts
         (:class:`~gpjax_isp.potentials.FunnelPotential`: centre the contacts' mean,
         radius the farthest contact's distance plus ``funnel_margin``), so the far field
-        rises away from the object instead of falling back to the bias; 0: none.
+        rises away from the object instead of falling back to the bias; 0: none. For
+        beliefs whose contacts surround the object: with kappa = 2 the verified planner's
+        held-out lift holds went 45 -> 62 of 120 on 60-contact beliefs (K = 16, McNemar
+        p = 0.012; ``benchmarks/results/grasp_heldout_funnel/``). Off by default, because
+        a belief of a few touches would be cut down to the touched region.
       funnel_margin: metres between the farthest contact and where the funnel starts.
     """
 

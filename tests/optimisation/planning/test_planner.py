@@ -265,7 +265,8 @@ def test_select_candidate_is_a_constraint_not_a_weighted_sum():
 
 def test_auto_trajectory_solve_is_messages_on_the_cpu_and_dense_elsewhere(monkeypatch):
     assert P.PlannerConfig().trajectory_solve == "auto"
-    assert P.resolved_trajectory_solve(P.PlannerConfig()) == "messages"  # this suite runs on the CPU
+    monkeypatch.setattr(P.jax, "default_backend", lambda: "cpu")
+    assert P.resolved_trajectory_solve(P.PlannerConfig()) == "messages"
     assert P.resolved_trajectory_solve(P.PlannerConfig(trajectory_solve="dense")) == "dense"
     monkeypatch.setattr(P.jax, "default_backend", lambda: "gpu")
     assert P.resolved_trajectory_solve(P.PlannerConfig()) == "dense"

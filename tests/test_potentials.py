@@ -136,6 +136,10 @@ def test_funnel_derivatives_match_autodiff_and_finite_differences():
     np.testing.assert_allclose(f.variance(x), inner.variance(x))
     g32 = funnel(inner, dtype=jnp.float32).hessian(jnp.asarray(x, jnp.float32))
     assert np.all(np.isfinite(np.asarray(g32)))
+    slopes = jnp.asarray([0.0, 1.0, 4.0])
+    batched = jax.jit(jax.vmap(lambda k: funnel(inner, k).gradient(x)))(slopes)  # slopes as leaves: one program
+    for i, k in enumerate(slopes):
+        np.testing.assert_allclose(batched[i], funnel(inner, k).gradient(x), rtol=1e-12, atol=1e-14)
 
 
 def test_funnel_keeps_the_surface_and_makes_a_flat_face_rise_outwards():

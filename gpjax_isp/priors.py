@@ -78,6 +78,7 @@ __all__ = [
     "SEMI_AXIS_RANGE",
     "PriorChoice",
     "contact_weights",
+    "weighted_mean",
     "fit_sphere",
     "fit_ellipsoid",
     "contact_prior",
@@ -164,7 +165,8 @@ def contact_weights(model: GPISP) -> jax.Array:
     return jnp.all(model.mask[:, 1:], axis=1).astype(model.dtype) * model.mask[:, 0]
 
 
-def _weighted_mean(weights, x):
+def weighted_mean(weights, x):
+    """(d,) sum_i w_i x_i / max(sum_i w_i, 1) of x (C, d) with weights (C,): 0 for no weight."""
     return jnp.sum(weights[:, None] * x, axis=0) / jnp.maximum(jnp.sum(weights), 1.0)
 
 
@@ -176,7 +178,7 @@ def fit_sphere(points, normals, weights, extent):
       weights: (C,) 1 for contacts to use, 0 to ignore.
       extent: () L, for the fallback and the clip to ``SEMI_AXIS_RANGE``.
     """
-    xbar, nbar = _weighted_mean(weights, points), _weighted_mean(weights, normals)
+    xbar, nbar = weighted_mean(weights, points), weighted_mean(weights, normals)
     dn = normals - nbar
     spread = jnp.sum(weights * jnp.sum(dn * dn, axis=1))
     along = jnp.sum(weights * jnp.sum((points - xbar) * dn, axis=1))

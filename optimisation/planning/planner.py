@@ -57,7 +57,7 @@ import numpy as np
 from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.iterative import GPISP_TYPES
 from gpjax_isp.potentials import FunnelPotential, OptimisticPotential, ScaledPotential, unwrap, without_optimism
-from gpjax_isp.priors import contact_weights
+from gpjax_isp.priors import contact_weights, weighted_mean
 from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 from gpjax_isp.robot.kinematics import forward_kinematics, kinematics_jacobian
@@ -375,8 +375,7 @@ def potential_centre(potential) -> jax.Array:
     potential = unwrap(potential)
     if hasattr(potential, "center"):
         return jnp.asarray(potential.center)
-    w = potential.mask[:, 0].astype(potential.points.dtype)
-    return jnp.sum(potential.points * w[:, None], 0) / jnp.maximum(jnp.sum(w), 1.0)
+    return weighted_mean(potential.mask[:, 0].astype(potential.points.dtype), potential.points)
 
 
 def surface_point_along(potential, centre, direction, length: float, samples: int = 48, refine: int = 20):
@@ -630,7 +629,7 @@ def contact_funnel(belief, potential, slope: float, margin: float, dtype) -> Fun
     contacts arrive)."""
     w = contact_weights(belief).astype(dtype)
     count = jnp.sum(w)
-    centre = jnp.sum(belief.points * w[:, None], 0) / jnp.maximum(count, 1.0)
+    centre = weighted_mean(w, belief.points)
     radius = jnp.max(w * jnp.linalg.norm(belief.points - centre, axis=-1)) + margin
     return FunnelPotential(potential, centre.astype(dtype), radius.astype(dtype),
                            jnp.where(count > 0, slope, 0.0).astype(dtype),

@@ -7,7 +7,10 @@ a select over the whole factor for the past-capacity case), kept here as
 ``GPISP.add`` (host checks included), and a refit of the same n + 1 contacts; medians
 after ``block_until_ready``, compile excluded.
 
-On GPUs a second line per N times the two blocked solves with their panel products
+On accelerators the add keeps the whole inverse of the factor (one block, up to
+:data:`gpjax_isp.triangular.FULL_INVERSE_ROWS` rows); per N a second line says how far 64
+successive adds drift from a fresh fit, a third repeats the A/B with the CPU's diagonal
+blocks, refit included, and a fourth times the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
@@ -19,7 +22,9 @@ lines per N. ``benchmarks/results/add/`` holds its output.
 
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
 
+import collections
 import dataclasses
+import re
 import sys
 
 import jax
@@ -68,9 +73,54 @@ def main(argv=None):
     sizes = [int(a) for a in args if a != "--tilings"] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
-        model, obs = one(n)
-        if jax.default_backend() == "gpu":
+        one(n)  # the default stored inverses: on accelerators the whole inverse up to FULL_INVERSE_ROWS
+        if jax.default_backend() == "cpu":
+            continue
+        drift(n)
+        whole = triangular.FULL_INVERSE_ROWS
+        triangular.FULL_INVERSE_ROWS = 0  # the diagonal blocks of the CPU's rule, refit and add traced again
+        jax.clear_caches()
+        try:
+            model, obs = one(n)
             panels(model, obs, tilings)
+        finally:
+            triangular.FULL_INVERSE_ROWS = whole
+            jax.clear_caches()
+
+
+def kernel_counts(model, obs) -> str:
+    """The compiled add's (model donated) top-level instructions by kind: each fusion and library call
+    (custom call) is at least one kernel launch, which bounds how fast a small add can be."""
+    donated = jax.jit(lambda m, *a: append_rows(m, *a), donate_argnums=0)  # as append_rows_in_place
+    text = donated.lower(model, obs.points, obs.mask, obs.targets, obs.noise).compile().as_text()
+    entry = text[text.index("\nENTRY"):]
+    entry = entry[:entry.index("\n}")]
+    kinds = collections.Counter()
+    for line in entry.splitlines()[1:]:
+        found = re.search(r" = .*?\s([a-z][a-z0-9-]*)\(", line)
+        if found and found.group(1) not in ("parameter", "constant", "tuple", "get-tuple-element", "bitcast"):
+            target = re.search(r'custom_call_target="([^"]+)"', line)
+            kinds[found.group(1) + (f" {target.group(1)}" if target else "")] += 1
+    return ", ".join(f"{k} {v}" for k, v in kinds.most_common())
+
+
+def drift(n, adds=64):
+    """Prints how far ``adds`` successive one-contact adds (the default inverses) leave the
+    weights, the factor and the stored inverses from a fresh fit of the same contacts."""
+    rng = np.random.default_rng(0)
+    u = rng.normal(size=(n, 3))
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    kw = dict(width=0.02, bias=0.02, point_noise=1e-6, normal_noise=1e-2, capacity=n, solver="dense")
+    model = GPISP.fit(u[:n - adds] * 0.05, u[:n - adds], **kw)
+    for i in range(n - adds, n):
+        obs = pack_observations(jnp.asarray(u[i:i + 1] * 0.05), jnp.asarray(u[i:i + 1]), None, 1e-6, 1e-2,
+                                model.default_point_noise, model.default_normal_noise, model.dtype)
+        model = append_rows(model, obs.points, obs.mask, obs.targets, obs.noise)
+    full = GPISP.fit(u * 0.05, u, **kw)
+    rel = lambda a, b: float(jnp.max(abs(a - b)) / jnp.max(abs(b)))  # noqa: E731
+    print(f"  {adds} adds to {n} contacts, blocks {model.block_inverses.shape}, relative to a fresh fit: "
+          f"alpha {rel(model.alpha, full.alpha):.1e}, factor {rel(model.cholesky, full.cholesky):.1e}, "
+          f"inverses {rel(model.block_inverses, full.block_inverses):.1e}", flush=True)
 
 
 def panels(model, obs, tilings: bool):
@@ -120,6 +170,7 @@ def one(n):
     old, blocked, refit = med(old_append, mc, *a), med(append_rows, mc, *a), med(GPISP.refit, full, reps=7)
     in_place = 1e3 * in_place_add_seconds(mc, obs, 9)
     api = med(lambda m: m.add(u[n:] * 0.05, u[n:], point_noise=1e-6, normal_noise=1e-2), mc)
+    print(f"  compiled add, top-level instructions: {kernel_counts(mc, obs)}", flush=True)
     print(f"n {n} rows {mc.cholesky.shape[0]} blocks {mc.block_inverses.shape}: old add {old:.3f} ms, "
           f"blocked {blocked:.3f} ms, in place {in_place:.3f} ms, GPISP.add (host checks) {api:.3f} ms, "
           f"refit {refit:.3f} ms; speedup vs refit: old {refit / old:.1f}, blocked {refit / blocked:.1f}, "

@@ -94,6 +94,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp.kernels import SquaredExponential, gram
+from gpjax_isp.kernels.fused import HIGHEST
 from gpjax_isp import triangular
 from gpjax_isp import validation as V
 from gpjax_isp.observations import (HYPERPARAMETER_CHOICES, ML_MIN_POINTS, Hyperparameters, addition, check_prior,
@@ -137,7 +138,9 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     complement S = G22 - V^T V = L22 L22^T, the weights follow from the block
     inverse: alpha2 = S^-1 (y2 - G12^T alpha1), alpha1' = alpha1 - L^-T (V alpha2).
     Unused rows of L are identity and unused rows of G12 zero, so the padded
-    factor can be used as is. On accelerators both solves with L are the blocked ones
+    factor can be used as is. With the whole inverse stored (one block), L^-T V gives
+    both alpha1' and the inverse's new rows, so the add reads the inverse twice. On
+    accelerators both solves with L are the blocked ones
     of :mod:`gpjax_isp.triangular` (on one H200 at 8196 rows, 2.2 and 2.6 ms with the
     library triangular solve, 0.87 and 0.79 ms blocked), on the CPU LAPACK's
     (:func:`~gpjax_isp.triangular.blocked_on_this_backend`); only the b (d + 1) new
@@ -161,12 +164,17 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     l22 = jnp.linalg.cholesky(block - v.T @ v)
     y2 = residual_rows(model.prior, model.bias, new_points, new_targets, new_mask)
     alpha2 = _solve(l22, y2 - cross.T @ model.alpha)
-    alpha1 = model.alpha - upper(v @ alpha2)
+    if model.block_inverses.shape[0] == 1:  # the whole inverse: L^-T V also gives its new rows
+        inverse_times_v = upper(v)
+        alpha1 = model.alpha - jnp.matmul(inverse_times_v, alpha2, precision=HIGHEST)
+        product = inverse_times_v.T
+    else:
+        alpha1, product = model.alpha - upper(v @ alpha2), None
     alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))  # the new rows of L
     row = jnp.minimum(start, c - b) * d1  # past capacity: the last rows, written back unchanged
     slab = jnp.where(fits, slab, jax.lax.dynamic_slice(model.cholesky, (row, zero), slab.shape))
-    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits)
+    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits, product=product)
     chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (row, zero))
     points = jax.lax.dynamic_update_slice(model.points, new_points, (start, zero))
     mask = jax.lax.dynamic_update_slice(model.mask, new_mask, (start, zero))
@@ -262,9 +270,9 @@ class GPISP(ModelMethods):
       noise: (C, d + 1) noise variances of the rows.
       cholesky: (R, R) lower Cholesky factor of the Gram matrix plus noise.
       block_inverses: (nb, B, B) inverses of the factor's diagonal blocks
-        (:func:`gpjax_isp.triangular.diagonal_inverses`: B = R up to 1024 rows, about
-        R / 8 above), which make the triangular solves of :meth:`add` matrix products
-        on accelerators.
+        (:func:`gpjax_isp.triangular.diagonal_inverses`: B = R, the whole inverse, up
+        to 1024 rows on the CPU and 16384 on accelerators, about R / 8 above), which
+        make the triangular solves of :meth:`add` matrix products on accelerators.
       alpha: (R,) G^-1 (y - m0(X)).
       count: () int, number of observation points held.
       jitter: () relative diagonal jitter.

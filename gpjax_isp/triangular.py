@@ -18,6 +18,10 @@ divide R, so every block is a full (B, B) square (the overlapping rows are solve
 twice, to the same values). The loops are unrolled over the static nb (at most
 :data:`MAX_BLOCKS`), so no step waits on a device-side loop condition.
 
+On accelerators one block holds the whole inverse L^-1 up to :data:`FULL_INVERSE_ROWS`
+rows (:func:`block_rows`): each solve is then a single product, one pass over the
+inverse with no dependent steps, at the price of an inverse as large as the factor.
+
 The stored inverses follow an appended slab of k rows through :func:`refresh_inverses`,
 which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
 follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
@@ -41,31 +45,37 @@ from jax.experimental import pallas as pl
 
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "block_rows", "block_starts",
+__all__ = ["FULL_INVERSE_ROWS", "MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
            "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
+FULL_INVERSE_ROWS = 16384  # accelerators: one block up to here (2.1 GB in float64 next to a factor as large)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
 PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
 
 
-def block_rows(rows: int) -> int:
-    """B, the rows of one diagonal block for a factor of ``rows`` rows.
+def block_rows(rows: int, backend: str | None = None) -> int:
+    """B, the rows of one diagonal block for a factor of ``rows`` rows on ``backend``
+    (None: JAX's default backend).
 
-    Up to :data:`SINGLE_BLOCK_ROWS` rows, B = rows: the inverse of the whole factor
-    (at most 8 MB), so a solve is one product and compiles as one; unrolled blocks cost
-    compile time inside every jitted program that adds (the exploration tests took 155 ->
-    211 s on two CPU cores with 64-row blocks at 500 rows). Above, about rows / 8, a
-    multiple of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth of
-    the factor's or less), and large enough that there are at most :data:`MAX_BLOCKS`
-    blocks. On one H200 at 8196 rows the two solves took 1.68 ms with 16 blocks, 1.57 ms
-    with 8 and 1.50 ms with 4."""
+    On the CPU up to :data:`SINGLE_BLOCK_ROWS` rows, on accelerators up to
+    :data:`FULL_INVERSE_ROWS`, B = rows: the inverse of the whole factor, so a solve is
+    one product and compiles as one; unrolled blocks cost compile time inside every
+    jitted program that adds (the exploration tests took 155 -> 211 s on two CPU cores
+    with 64-row blocks at 500 rows). The whole inverse holds as many entries as the
+    factor; on accelerators each solve is then one pass over it at the memory bandwidth
+    instead of a chain of nb dependent panel products. Above, about rows / 8, a multiple
+    of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth of the
+    factor's or less), and large enough that there are at most :data:`MAX_BLOCKS` blocks.
+    On one H200 at 8196 rows the two solves took 1.68 ms with 16 blocks, 1.57 ms with 8
+    and 1.50 ms with 4."""
     rows = int(rows)
     if rows < 1:
         raise ValueError(f"rows must be positive, got {rows}")
-    if rows <= SINGLE_BLOCK_ROWS:
+    backend = jax.default_backend() if backend is None else backend
+    if rows <= (SINGLE_BLOCK_ROWS if backend == "cpu" else max(SINGLE_BLOCK_ROWS, FULL_INVERSE_ROWS)):
         return rows
     block = 8 * math.ceil(math.ceil(rows / _TARGET_BLOCKS) / 8)
     block = min(max(block, _MIN_BLOCK), _MAX_BLOCK)
@@ -88,7 +98,7 @@ def diagonal_inverses(cholesky: jax.Array, block: int | None = None) -> jax.Arra
     return jax.scipy.linalg.solve_triangular(blocks, eye, lower=True)
 
 
-def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True) -> jax.Array:
+def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True, product=None) -> jax.Array:
     r"""The stored inverses once an appended slab (k, R) becomes rows
     ``[first_row, first_row + k)`` of the factor (``first_row`` and ``apply`` may be
     traced; with ``apply`` False the inverses come back unchanged).
@@ -106,10 +116,17 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
     with E_S the identity rows of S: O(k B^2) per block, no pass over the factor and no
     re-inversion; only k rows of each touched block are written. Other blocks are
     returned as they were.
+
+    ``product``: for a single block (nb = 1) the caller may pass C L^-1 (k, R), which it
+    may hold already (an add's V^T L^-1 = (L^-T V)^T, with V = L^-1 G12 the slab's
+    columns before it), saving this function's one pass over the (R, R) inverse.
     """
     rows = slab.shape[-1]
     nb, block = inverses.shape[0], inverses.shape[-1]
     count = slab.shape[0]
+    if product is not None and (nb != 1 or product.shape != (count, block)):
+        raise ValueError(f"product must be (k, R) = {(count, block)} for a single block, got shape "
+                         f"{product.shape} with {nb} blocks")
     first_row = jnp.asarray(first_row, jnp.int32)
     last_row = first_row + count - 1
     zero = jnp.zeros((), jnp.int32)
@@ -128,7 +145,8 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         before = local < first_row - start  # P: block rows before the slab
         c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
         e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
-        x = jax.scipy.linalg.solve_triangular(d, e - jnp.matmul(c, old, precision=HIGHEST), lower=True)  # (k, B): the new rows
+        times_old = jnp.matmul(c, old, precision=HIGHEST) if product is None else product
+        x = jax.scipy.linalg.solve_triangular(d, e - times_old, lower=True)  # (k, B): the new rows
         at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
         offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
         inside = apply & (offset >= 0) & (offset < count)

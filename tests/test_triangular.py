@@ -2,6 +2,8 @@
 solve (vectors, matrices, overlapping last block, float32, vmap); the inverses follow
 appended slabs exactly; GPISP.add keeps them equal to a fresh fit's, in place too."""
 
+import dataclasses
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -31,13 +33,15 @@ def appended(rows, first, count, seed=0):
 
 
 def test_block_rows_bounds_and_named_error():
-    for rows in (1, 7, 64, 65, 100, 1024, 1037, 8196, 40000, 200000):
-        block = T.block_rows(rows)
-        assert 1 <= block <= rows and (block == rows) == (rows <= T.SINGLE_BLOCK_ROWS)
-        assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
-        starts = T.block_starts(rows, block)
-        assert starts[0] == 0 and starts[-1] + block == rows
-    assert T.block_rows(8196) == 1032
+    for backend, single in (("cpu", T.SINGLE_BLOCK_ROWS), ("gpu", T.FULL_INVERSE_ROWS)):
+        for rows in (1, 7, 64, 65, 100, 1024, 1037, 8196, 16384, 16385, 40000, 200000):
+            block = T.block_rows(rows, backend)
+            assert 1 <= block <= rows and (block == rows) == (rows <= single)
+            assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
+            starts = T.block_starts(rows, block)
+            assert starts[0] == 0 and starts[-1] + block == rows
+    assert T.block_rows(8196, "cpu") == 1032 and T.block_rows(8196, "gpu") == 8196
+    assert T.block_rows(300) == T.block_rows(300, jax.default_backend())
     with pytest.raises(ValueError, match="rows"):
         T.block_rows(0)
 
@@ -84,6 +88,14 @@ def test_refreshed_inverses_equal_the_appended_factors(rows, first, count, block
     np.testing.assert_allclose(refreshed, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
     kept = jax.jit(T.refresh_inverses)(inverses, after[first:first + count], jnp.int32(first), jnp.bool_(False))
     np.testing.assert_array_equal(kept, inverses)  # apply=False (past capacity): unchanged
+    slab = after[first:first + count]
+    if inverses.shape[0] == 1:  # one block: the caller's product C L^-1 stands in for the pass over it
+        product = slab[:, :first] @ inverses[0][:first]
+        given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product)
+        np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
+    else:
+        with pytest.raises(ValueError, match="product"):
+            T.refresh_inverses(inverses, slab, first, product=jnp.zeros((count, inverses.shape[-1])))
 
 
 def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
@@ -93,7 +105,8 @@ def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
     pts = 0.05 * nrm
     full = GPISP.fit(pts, nrm, width=0.03, bias=0.03, capacity=270)
     model = GPISP.fit(pts[:200], nrm[:200], width=0.03, bias=0.03, capacity=270)
-    assert model.block_inverses.shape == (8, 136, 136)  # 1080 rows: the last block overlaps
+    block = T.block_rows(1080)  # on the CPU 8 blocks of 136 rows, the last one overlapping
+    assert model.block_inverses.shape == (len(T.block_starts(1080, block)), block, block)
     for i in range(200, 270, 3):  # slabs of 12 rows, across block boundaries and into the overlap
         model = model.add(pts[i:i + 3], nrm[i:i + 3])
     scale = float(jnp.max(jnp.abs(full.block_inverses)))
@@ -152,6 +165,35 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
                                atol=1e-9 * float(jnp.max(jnp.abs(lapack.block_inverses))))
 
 
+def test_add_with_the_whole_inverse_takes_its_rows_from_the_weights_product(monkeypatch):
+    """Accelerators keep the whole inverse up to FULL_INVERSE_ROWS; the add then hands
+    L^-T V, which its weights need anyway, to refresh_inverses: on both solve paths the
+    result equals the add with blocks and a fresh inverse of the new factor."""
+    rng = np.random.default_rng(7)
+    nrm = rng.normal(size=(264, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    start = GPISP.fit(0.05 * nrm[:250], nrm[:250], width=0.03, bias=0.03, capacity=264)
+    rows = start.cholesky.shape[0]
+    whole = dataclasses.replace(start, block_inverses=T.diagonal_inverses(start.cholesky, rows))
+    monkeypatch.setattr(T, "blocked_on_this_backend", lambda: False)
+    append_rows.clear_cache()
+    reference = start.add(0.05 * nrm[250:], nrm[250:])
+    products = []
+    refresh = T.refresh_inverses
+    monkeypatch.setattr(T, "refresh_inverses", lambda *a, **k: products.append(k["product"]) or refresh(*a, **k))
+    for blocked in (False, True):
+        monkeypatch.setattr(T, "blocked_on_this_backend", lambda blocked=blocked: blocked)
+        append_rows.clear_cache()
+        got = whole.add(0.05 * nrm[250:], nrm[250:])
+        assert got.block_inverses.shape == (1, rows, rows) and products[-1] is not None
+        scale = float(jnp.max(jnp.abs(reference.alpha)))
+        np.testing.assert_allclose(got.alpha, reference.alpha, rtol=1e-8, atol=1e-10 * scale)
+        np.testing.assert_allclose(got.cholesky, reference.cholesky, atol=1e-10 * float(jnp.max(reference.cholesky)))
+        fresh = T.diagonal_inverses(got.cholesky, rows)
+        np.testing.assert_allclose(got.block_inverses, fresh, atol=1e-9 * float(jnp.max(jnp.abs(fresh))))
+    append_rows.clear_cache()
+
+
 @pytest.mark.parametrize("rows,cols,p", [((40, 37), (0, 40), 4), ((100, 70), (3, 91), 1), ((0, 130), (0, 130), 8)])
 def test_panel_times_equals_the_sliced_product(rows, cols, p):
     """Pallas' interpreter: edges that are no multiple of a tile, one to eight columns, both
@@ -204,7 +246,7 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve():
 @pytest.mark.parametrize("dtype,rtol", [(jnp.float64, 1e-10), (jnp.float32, 1e-3)])
 def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
     chol = lower_factor(3000, seed=11).astype(dtype)
-    inverses = T.diagonal_inverses(chol)
+    inverses = T.diagonal_inverses(chol, T.block_rows(3000, "cpu"))  # blocks (the GPUs' default is one)
     rhs = jnp.asarray(np.random.default_rng(4).normal(size=(3000, 4)), dtype)
     for fn, ref in ((T.solve_lower, jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)),
                     (T.solve_lower_transposed, jax.scipy.linalg.solve_triangular(chol.T, rhs, lower=False))):

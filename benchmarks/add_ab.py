@@ -8,9 +8,10 @@ a select over the whole factor for the past-capacity case), kept here as
 after ``block_until_ready``, compile excluded.
 
 On accelerators the add keeps the whole inverse of the factor (one block, up to
-:data:`gpjax_isp.triangular.FULL_INVERSE_ROWS` rows); per N a second line says how far 64
-successive adds drift from a fresh fit, a third repeats the A/B with the CPU's diagonal
-blocks, refit included, and a fourth times the two blocked solves with their panel products
+:data:`gpjax_isp.triangular.FULL_INVERSE_ROWS` rows); per N further lines say how far 64
+successive adds drift from a fresh fit, repeat the A/B with the small (d + 1)-row
+Cholesky and solves through the library calls (``UNROLL_ROWS = 0``) and with the CPU's
+diagonal blocks, refit included, and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
@@ -23,6 +24,7 @@ lines per N. ``benchmarks/results/add/`` holds its output.
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
 
 import collections
+import contextlib
 import dataclasses
 import re
 import sys
@@ -73,19 +75,32 @@ def main(argv=None):
     sizes = [int(a) for a in args if a != "--tilings"] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
-        one(n)  # the default stored inverses: on accelerators the whole inverse up to FULL_INVERSE_ROWS
+        one(n)  # the defaults: on accelerators the whole inverse up to FULL_INVERSE_ROWS
         if jax.default_backend() == "cpu":
             continue
         drift(n)
-        whole = triangular.FULL_INVERSE_ROWS
-        triangular.FULL_INVERSE_ROWS = 0  # the diagonal blocks of the CPU's rule, refit and add traced again
-        jax.clear_caches()
-        try:
+        with settings(UNROLL_ROWS=0):
+            one(n)
+        with settings(FULL_INVERSE_ROWS=0):  # the diagonal blocks of the CPU's rule
             model, obs = one(n)
             panels(model, obs, tilings)
-        finally:
-            triangular.FULL_INVERSE_ROWS = whole
-            jax.clear_caches()
+
+
+@contextlib.contextmanager
+def settings(**values):
+    """:mod:`gpjax_isp.triangular`'s module settings changed for a block, printed, with
+    every jitted program traced again inside and after it."""
+    old = {k: getattr(triangular, k) for k in values}
+    print("  with", ", ".join(f"{k} = {v}" for k, v in values.items()), flush=True)
+    for k, v in values.items():
+        setattr(triangular, k, v)
+    jax.clear_caches()
+    try:
+        yield
+    finally:
+        for k, v in old.items():
+            setattr(triangular, k, v)
+        jax.clear_caches()
 
 
 def kernel_counts(model, obs) -> str:
@@ -105,8 +120,9 @@ def kernel_counts(model, obs) -> str:
 
 
 def drift(n, adds=64):
-    """Prints how far ``adds`` successive one-contact adds (the default inverses) leave the
-    weights, the factor and the stored inverses from a fresh fit of the same contacts."""
+    """Prints how far ``adds`` (at most n / 2) successive one-contact adds (the default
+    inverses) leave the weights, the factor and the stored inverses from a fresh fit."""
+    adds = min(adds, n // 2)
     rng = np.random.default_rng(0)
     u = rng.normal(size=(n, 3))
     u /= np.linalg.norm(u, axis=1, keepdims=True)
@@ -135,14 +151,9 @@ def panels(model, obs, tilings: bool):
             times[name, use] = med(jax.jit(lambda c, i, r, fn=fn, use=use: fn(c, i, r, panels=use)), chol, inv, rhs)
     ref = jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)
     err = float(jnp.max(abs(triangular.solve_lower(chol, inv, rhs) - ref)) / jnp.max(abs(ref)))
-    triangular.PANELS_ON_GPU = True  # the add itself with the kernel's panels, traced again
-    jax.clear_caches()
-    try:
+    with settings(PANELS_ON_GPU=True):  # the add itself with the kernel's panels
         blocked = med(append_rows, model, obs.points, obs.mask, obs.targets, obs.noise)
         in_place = 1e3 * in_place_add_seconds(model, obs, 9)
-    finally:
-        triangular.PANELS_ON_GPU = False
-        jax.clear_caches()
     print(f"  solves, XLA panels -> panel_times: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
           f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e}); "
           f"add with panel_times {blocked:.3f} ms, in place {in_place:.3f} ms", flush=True)

@@ -12,8 +12,22 @@ import jax.scipy.linalg as jsl
 import numpy as np
 
 from benchmarks.gp_throughput import contacts
-from gpjax_isp import GPISP
+from gpjax_isp import GPISP, triangular
 from gpjax_isp.kernels import gram
+
+
+def unrolled_cholesky(a):
+    """The lower Cholesky factor of a small (m, m) matrix as m^2 / 2 scalar steps, which XLA
+    fuses: a reference against the library call's fixed cost on GPUs."""
+    m = a.shape[-1]
+    rows = [[None] * m for _ in range(m)]
+    for j in range(m):
+        d = jnp.sqrt(a[j, j] - sum(rows[j][k] ** 2 for k in range(j)))
+        rows[j][j] = d
+        for i in range(j + 1, m):
+            rows[i][j] = (a[i, j] - sum(rows[i][k] * rows[j][k] for k in range(j))) / d
+    zero = jnp.zeros((), a.dtype)
+    return jnp.stack([jnp.stack([rows[i][j] if j <= i else zero for j in range(m)]) for i in range(m)])
 
 
 def main(argv=None, n: int = 2048):
@@ -22,6 +36,7 @@ def main(argv=None, n: int = 2048):
     chol = model.cholesky
     rows = chol.shape[0]
     rhs = jnp.asarray(np.random.default_rng(0).normal(size=(rows, 4)))
+    small = jnp.asarray(np.cov(np.random.default_rng(1).normal(size=(4, 12))) + np.eye(4))
     pieces = {
         "trsm4": (jax.jit(lambda L, B: jsl.solve_triangular(L, B, lower=True)), (chol, rhs)),
         "trsm4_T": (jax.jit(lambda L, B: jsl.solve_triangular(L.T, B, lower=False)), (chol, rhs)),
@@ -32,10 +47,26 @@ def main(argv=None, n: int = 2048):
         "gram_cross": (jax.jit(lambda m: gram(m.kernel, m.points, m.mask, m.points[:1], m.mask[:1])), (model,)),
         "chol": (jax.jit(jnp.linalg.cholesky), (chol @ chol.T,)),
         "inv_trsm": (jax.jit(lambda L: jsl.solve_triangular(L, jnp.eye(L.shape[0]), lower=True)), (chol,)),
+        "gemm4_T": (jax.jit(lambda L, B: B.T @ L), (chol, rhs)),
+        "gemm4_f32": (jax.jit(lambda L, B: L @ B), (chol.astype(jnp.float32), rhs.astype(jnp.float32))),
+        "read_pass": (jax.jit(jnp.sum), (chol,)),
+        "gemm4_as_reduce": (jax.jit(lambda L, B: jnp.sum(L[:, :, None] * B[None, :, :], axis=1)), (chol, rhs)),
+        "gemm4_T_as_reduce": (jax.jit(lambda L, B: jnp.sum(L[:, :, None] * B[:, None, :], axis=0)), (chol, rhs)),
+        "copy": (jax.jit(jnp.copy), (chol,)),
+        "chol4": (jax.jit(jnp.linalg.cholesky), (small,)),
+        "chol4_unrolled": (jax.jit(unrolled_cholesky), (small,)),
+        "trsm_4x4": (jax.jit(lambda L, B: jsl.solve_triangular(L, B, lower=True)), (jnp.linalg.cholesky(small), small)),
+        "dispatch_model": (jax.jit(lambda m: m.count + 1), (model,)),
+        "blocked_solves": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(c, i, triangular.solve_lower(c, i, r))),
+                           (chol, model.block_inverses, rhs)),
+        "blocked_solves_cpu_blocks": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(
+            c, i, triangular.solve_lower(c, i, r))), (chol, triangular.diagonal_inverses(chol, triangular.block_rows(rows, "cpu")), rhs)),
     }
+    np.testing.assert_allclose(unrolled_cholesky(small), jnp.linalg.cholesky(small), rtol=1e-12)
+    print(jax.devices()[0].device_kind, jax.__version__, f"{n} contacts, {rows} rows, blocks {model.block_inverses.shape}")
     for name, (fn, args) in pieces.items():
-        _, median, _ = T.time_call(fn, *args, repeats=10)
-        print(f"{name}: {1e3 * median:.3f} ms")
+        _, median, _ = T.time_call(fn, *args, repeats=20)
+        print(f"{name}: {1e3 * median:.3f} ms", flush=True)
 
 
 if __name__ == "__main__":

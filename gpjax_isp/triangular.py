@@ -45,12 +45,13 @@ from jax.experimental import pallas as pl
 
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
 
-__all__ = ["FULL_INVERSE_ROWS", "MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "block_rows", "block_starts",
+__all__ = ["FULL_INVERSE_ROWS", "MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
-           "solve_lower", "solve_lower_transposed"]
+           "small_cholesky", "small_solve", "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
+UNROLL_ROWS = 8  # small_cholesky / small_solve: unrolled scalar steps up to here (0: always the library calls)
 FULL_INVERSE_ROWS = 16384  # accelerators: one block up to here (2.1 GB in float64 next to a factor as large)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
 PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
@@ -146,7 +147,7 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
         e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
         times_old = jnp.matmul(c, old, precision=HIGHEST) if product is None else product
-        x = jax.scipy.linalg.solve_triangular(d, e - times_old, lower=True)  # (k, B): the new rows
+        x = small_solve(d, e - times_old)  # (k, B): the new rows
         at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
         offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
         inside = apply & (offset >= 0) & (offset < count)
@@ -154,6 +155,39 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         new = jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], kept)
         inverses = jax.lax.dynamic_update_slice(inverses, new[None], (j, at, zero))
     return inverses
+
+
+def small_cholesky(matrix: jax.Array) -> jax.Array:
+    """Lower Cholesky factor of ``matrix`` (..., m, m). Up to :data:`UNROLL_ROWS` rows as
+    m (m + 1) / 2 scalar steps, which XLA fuses into a few kernels, instead of a library
+    call whose fixed cost on GPUs exceeds the arithmetic of an add's (d + 1)-row block;
+    a matrix that is not positive definite gives NaNs, as ``jnp.linalg.cholesky`` does."""
+    m = matrix.shape[-1]
+    if m > UNROLL_ROWS:
+        return jnp.linalg.cholesky(matrix)
+    f = [[None] * m for _ in range(m)]
+    for j in range(m):
+        f[j][j] = jnp.sqrt(matrix[..., j, j] - sum(f[j][k] ** 2 for k in range(j)))
+        for i in range(j + 1, m):
+            f[i][j] = (matrix[..., i, j] - sum(f[i][k] * f[j][k] for k in range(j))) / f[j][j]
+    zero = jnp.zeros_like(matrix[..., 0, 0])
+    return jnp.stack([jnp.stack([f[i][j] if j <= i else zero for j in range(m)], -1) for i in range(m)], -2)
+
+
+def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False) -> jax.Array:
+    """x = F^-1 rhs (or F^-T rhs) for a lower factor F (m, m) and rhs (m,) or (m, p): up to
+    :data:`UNROLL_ROWS` rows by substitution, row by row (fused by XLA), else the library
+    triangular solve."""
+    m = factor.shape[-1]
+    if m > UNROLL_ROWS:
+        return jax.scipy.linalg.solve_triangular(factor.T if transposed else factor, rhs, lower=not transposed)
+    entry = (lambda i, k: factor[k, i]) if transposed else (lambda i, k: factor[i, k])  # noqa: E731
+    order = range(m - 1, -1, -1) if transposed else range(m)
+    x = [None] * m
+    for i in order:
+        done = [k for k in range(m) if x[k] is not None]
+        x[i] = (rhs[i] - sum(entry(i, k) * x[k] for k in done)) / factor[i, i]
+    return jnp.stack(x)
 
 
 def blocked_on_this_backend() -> bool:

@@ -253,3 +253,27 @@ def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
         got = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True))(chol, inverses, rhs)
         assert got.dtype == dtype and bool(jnp.all(jnp.isfinite(got)))
         np.testing.assert_allclose(got, ref, rtol=rtol, atol=rtol * float(jnp.max(jnp.abs(ref))))
+
+
+@pytest.mark.parametrize("m", [1, 4, 8, 9])
+def test_small_cholesky_and_solves_equal_the_library_ones(m):
+    """Unrolled up to UNROLL_ROWS (the library calls above): batched, vectors, float32, and
+    NaNs for a matrix that is not positive definite, as jnp.linalg.cholesky gives."""
+    rng = np.random.default_rng(m)
+    a = rng.normal(size=(3, m, m + 2))
+    spd = jnp.asarray(a @ np.swapaxes(a, 1, 2) + 0.1 * np.eye(m))
+    factor = jax.jit(T.small_cholesky)(spd)
+    np.testing.assert_allclose(factor, jnp.linalg.cholesky(spd), rtol=1e-12, atol=1e-13)
+    rhs = jnp.asarray(rng.normal(size=(m, 5)))
+    for transposed in (False, True):
+        ref = jax.scipy.linalg.solve_triangular(factor[0].T if transposed else factor[0], rhs, lower=not transposed)
+        solve = jax.jit(lambda f, r, t=transposed: T.small_solve(f, r, transposed=t))
+        np.testing.assert_allclose(solve(factor[0], rhs), ref, rtol=1e-11, atol=1e-12)
+        np.testing.assert_allclose(solve(factor[0], rhs[:, 0]), ref[:, 0], rtol=1e-11, atol=1e-12)
+        f32 = solve(factor[0].astype(jnp.float32), rhs.astype(jnp.float32))
+        assert f32.dtype == jnp.float32
+        np.testing.assert_allclose(f32, ref, rtol=1e-3, atol=1e-3 * float(jnp.max(jnp.abs(ref))))
+    if m > 1:
+        bad = spd[0].at[m - 1, m - 1].set(-1.0)
+        assert bool(jnp.all(jnp.isnan(T.small_cholesky(bad)[-1, -1])))
+        assert bool(jnp.isnan(jnp.linalg.cholesky(bad)[-1, -1]))

@@ -7,11 +7,10 @@ a select over the whole factor for the past-capacity case), kept here as
 ``GPISP.add`` (host checks included), and a refit of the same n + 1 contacts; medians
 after ``block_until_ready``, compile excluded.
 
-On accelerators the add keeps the whole inverse of the factor (one block, up to
-:data:`gpjax_isp.triangular.FULL_INVERSE_ROWS` rows); per N further lines say how far 64
-successive adds drift from a fresh fit, repeat the A/B with the small (d + 1)-row
-Cholesky and solves through the library calls (``UNROLL_ROWS = 0``) and with the CPU's
-diagonal blocks, refit included, and time the two blocked solves with their panel products
+On accelerators further lines per N say how far 64 successive adds drift from a fresh
+fit, repeat the A/B with the small (d + 1)-row Cholesky and solves through the library
+calls (``UNROLL_ROWS = 0``), time the donated add with the whole inverse as its one block,
+and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
@@ -75,15 +74,25 @@ def main(argv=None):
     sizes = [int(a) for a in args if a != "--tilings"] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
-        one(n)  # the defaults: on accelerators the whole inverse up to FULL_INVERSE_ROWS
+        model, obs = one(n)
         if jax.default_backend() == "cpu":
             continue
         drift(n)
         with settings(UNROLL_ROWS=0):
             one(n)
-        with settings(FULL_INVERSE_ROWS=0):  # the diagonal blocks of the CPU's rule
-            model, obs = one(n)
-            panels(model, obs, tilings)
+        whole(model, obs)
+        panels(model, obs, tilings)
+
+
+def whole(model, obs):
+    """Prints the donated add with the whole inverse as its one block (B = R) instead of
+    :func:`gpjax_isp.triangular.block_rows`' blocks, and the inverse's cost in a fit."""
+    rows = model.cholesky.shape[0]
+    invert = jax.jit(lambda c: triangular.diagonal_inverses(c, rows))
+    one_block = dataclasses.replace(model, block_inverses=invert(model.cholesky))
+    in_place = 1e3 * in_place_add_seconds(one_block, obs, 9)
+    print(f"  the whole inverse as one block: add in place {in_place:.3f} ms; computing it {med(invert, model.cholesky):.3f} "
+          f"ms, the blocks {med(triangular.diagonal_inverses, model.cholesky):.3f} ms", flush=True)
 
 
 @contextlib.contextmanager

@@ -59,8 +59,8 @@ def main(argv=None, n: int = 2048):
         "dispatch_model": (jax.jit(lambda m: m.count + 1), (model,)),
         "blocked_solves": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(c, i, triangular.solve_lower(c, i, r))),
                            (chol, model.block_inverses, rhs)),
-        "blocked_solves_cpu_blocks": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(
-            c, i, triangular.solve_lower(c, i, r))), (chol, triangular.diagonal_inverses(chol, triangular.block_rows(rows, "cpu")), rhs)),
+        "whole_inverse_solves": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(
+            c, i, triangular.solve_lower(c, i, r))), (chol, triangular.diagonal_inverses(chol, rows), rhs)),
     }
     np.testing.assert_allclose(unrolled_cholesky(small), jnp.linalg.cholesky(small), rtol=1e-12)
     print(jax.devices()[0].device_kind, jax.__version__, f"{n} contacts, {rows} rows, blocks {model.block_inverses.shape}")

@@ -270,9 +270,9 @@ class GPISP(ModelMethods):
       noise: (C, d + 1) noise variances of the rows.
       cholesky: (R, R) lower Cholesky factor of the Gram matrix plus noise.
       block_inverses: (nb, B, B) inverses of the factor's diagonal blocks
-        (:func:`gpjax_isp.triangular.diagonal_inverses`: B = R, the whole inverse, up
-        to 1024 rows on the CPU and 16384 on accelerators, about R / 8 above), which
-        make the triangular solves of :meth:`add` matrix products on accelerators.
+        (:func:`gpjax_isp.triangular.diagonal_inverses`: B = R up to 1024 rows, about
+        R / 8 above), which make the triangular solves of :meth:`add` matrix products
+        on accelerators.
       alpha: (R,) G^-1 (y - m0(X)).
       count: () int, number of observation points held.
       jitter: () relative diagonal jitter.

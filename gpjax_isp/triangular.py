@@ -18,10 +18,6 @@ divide R, so every block is a full (B, B) square (the overlapping rows are solve
 twice, to the same values). The loops are unrolled over the static nb (at most
 :data:`MAX_BLOCKS`), so no step waits on a device-side loop condition.
 
-On accelerators one block holds the whole inverse L^-1 up to :data:`FULL_INVERSE_ROWS`
-rows (:func:`block_rows`): each solve is then a single product, one pass over the
-inverse with no dependent steps, at the price of an inverse as large as the factor.
-
 The stored inverses follow an appended slab of k rows through :func:`refresh_inverses`,
 which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
 follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
@@ -45,38 +41,35 @@ from jax.experimental import pallas as pl
 
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
 
-__all__ = ["FULL_INVERSE_ROWS", "MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "block_rows", "block_starts",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 UNROLL_ROWS = 8  # small_cholesky / small_solve: unrolled scalar steps up to here (0: always the library calls)
-FULL_INVERSE_ROWS = 16384  # accelerators: one block up to here (2.1 GB in float64 next to a factor as large)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
 PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
 
 
-def block_rows(rows: int, backend: str | None = None) -> int:
-    """B, the rows of one diagonal block for a factor of ``rows`` rows on ``backend``
-    (None: JAX's default backend).
+def block_rows(rows: int) -> int:
+    """B, the rows of one diagonal block for a factor of ``rows`` rows.
 
-    On the CPU up to :data:`SINGLE_BLOCK_ROWS` rows, on accelerators up to
-    :data:`FULL_INVERSE_ROWS`, B = rows: the inverse of the whole factor, so a solve is
-    one product and compiles as one; unrolled blocks cost compile time inside every
-    jitted program that adds (the exploration tests took 155 -> 211 s on two CPU cores
-    with 64-row blocks at 500 rows). The whole inverse holds as many entries as the
-    factor; on accelerators each solve is then one pass over it at the memory bandwidth
-    instead of a chain of nb dependent panel products. Above, about rows / 8, a multiple
-    of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth of the
-    factor's or less), and large enough that there are at most :data:`MAX_BLOCKS` blocks.
-    On one H200 at 8196 rows the two solves took 1.68 ms with 16 blocks, 1.57 ms with 8
-    and 1.50 ms with 4."""
+    Up to :data:`SINGLE_BLOCK_ROWS` rows, B = rows: the inverse of the whole factor
+    (at most 8 MB), so a solve is one product and compiles as one; unrolled blocks cost
+    compile time inside every jitted program that adds (the exploration tests took 155 ->
+    211 s on two CPU cores with 64-row blocks at 500 rows). Above, about rows / 8, a
+    multiple of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth of
+    the factor's or less), and large enough that there are at most :data:`MAX_BLOCKS`
+    blocks. On one H200 at 8196 rows the two solves took 1.68 ms with 16 blocks, 1.57 ms
+    with 8 and 1.50 ms with 4. The whole inverse there (one block) made the donated add
+    slower, 1.65 against 1.48 ms, since each of its two products reads all of an (R, R)
+    inverse where a blocked solve reads the factor's lower half, and the fit 2.6x slower
+    (31.3 against 12.2 ms: the inverse is a triangular solve with R right-hand sides)."""
     rows = int(rows)
     if rows < 1:
         raise ValueError(f"rows must be positive, got {rows}")
-    backend = jax.default_backend() if backend is None else backend
-    if rows <= (SINGLE_BLOCK_ROWS if backend == "cpu" else max(SINGLE_BLOCK_ROWS, FULL_INVERSE_ROWS)):
+    if rows <= SINGLE_BLOCK_ROWS:
         return rows
     block = 8 * math.ceil(math.ceil(rows / _TARGET_BLOCKS) / 8)
     block = min(max(block, _MIN_BLOCK), _MAX_BLOCK)

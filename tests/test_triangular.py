@@ -33,15 +33,13 @@ def appended(rows, first, count, seed=0):
 
 
 def test_block_rows_bounds_and_named_error():
-    for backend, single in (("cpu", T.SINGLE_BLOCK_ROWS), ("gpu", T.FULL_INVERSE_ROWS)):
-        for rows in (1, 7, 64, 65, 100, 1024, 1037, 8196, 16384, 16385, 40000, 200000):
-            block = T.block_rows(rows, backend)
-            assert 1 <= block <= rows and (block == rows) == (rows <= single)
-            assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
-            starts = T.block_starts(rows, block)
-            assert starts[0] == 0 and starts[-1] + block == rows
-    assert T.block_rows(8196, "cpu") == 1032 and T.block_rows(8196, "gpu") == 8196
-    assert T.block_rows(300) == T.block_rows(300, jax.default_backend())
+    for rows in (1, 7, 64, 65, 100, 1024, 1037, 8196, 40000, 200000):
+        block = T.block_rows(rows)
+        assert 1 <= block <= rows and (block == rows) == (rows <= T.SINGLE_BLOCK_ROWS)
+        assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
+        starts = T.block_starts(rows, block)
+        assert starts[0] == 0 and starts[-1] + block == rows
+    assert T.block_rows(8196) == 1032
     with pytest.raises(ValueError, match="rows"):
         T.block_rows(0)
 
@@ -105,8 +103,7 @@ def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
     pts = 0.05 * nrm
     full = GPISP.fit(pts, nrm, width=0.03, bias=0.03, capacity=270)
     model = GPISP.fit(pts[:200], nrm[:200], width=0.03, bias=0.03, capacity=270)
-    block = T.block_rows(1080)  # on the CPU 8 blocks of 136 rows, the last one overlapping
-    assert model.block_inverses.shape == (len(T.block_starts(1080, block)), block, block)
+    assert model.block_inverses.shape == (8, 136, 136)  # 1080 rows: the last block overlaps
     for i in range(200, 270, 3):  # slabs of 12 rows, across block boundaries and into the overlap
         model = model.add(pts[i:i + 3], nrm[i:i + 3])
     scale = float(jnp.max(jnp.abs(full.block_inverses)))
@@ -166,9 +163,9 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
 
 
 def test_add_with_the_whole_inverse_takes_its_rows_from_the_weights_product(monkeypatch):
-    """Accelerators keep the whole inverse up to FULL_INVERSE_ROWS; the add then hands
-    L^-T V, which its weights need anyway, to refresh_inverses: on both solve paths the
-    result equals the add with blocks and a fresh inverse of the new factor."""
+    """With one block (the whole inverse: up to SINGLE_BLOCK_ROWS, here forced at 1056 rows)
+    the add hands L^-T V, which its weights need anyway, to refresh_inverses: on both solve
+    paths the result equals the add with blocks and a fresh inverse of the new factor."""
     rng = np.random.default_rng(7)
     nrm = rng.normal(size=(264, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
@@ -246,7 +243,7 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve():
 @pytest.mark.parametrize("dtype,rtol", [(jnp.float64, 1e-10), (jnp.float32, 1e-3)])
 def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
     chol = lower_factor(3000, seed=11).astype(dtype)
-    inverses = T.diagonal_inverses(chol, T.block_rows(3000, "cpu"))  # blocks (the GPUs' default is one)
+    inverses = T.diagonal_inverses(chol)
     rhs = jnp.asarray(np.random.default_rng(4).normal(size=(3000, 4)), dtype)
     for fn, ref in ((T.solve_lower, jax.scipy.linalg.solve_triangular(chol, rhs, lower=True)),
                     (T.solve_lower_transposed, jax.scipy.linalg.solve_triangular(chol.T, rhs, lower=False))):

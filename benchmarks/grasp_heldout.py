@@ -27,7 +27,8 @@ Methods, each from the home posture:
   object.
 
 ``--funnel-slope`` sets ``PlannerConfig.funnel_slope`` of the belief plans (a far field
-that rises away from the contacts). ``--selection`` sets stage 1c (``PlannerConfig.selection``)
+that rises away from the contacts), ``--axis-precision`` their ``PlannerConfig.axis_precision``
+(the hand turned to close across the contacts' long horizontal axis). ``--selection`` sets stage 1c (``PlannerConfig.selection``)
 of the belief plans only, e.g.
 ``confidence``: among candidates within twice the lowest cost, the one whose tips lie
 where the belief's surface variance is lowest (checked first by the verified planner).
@@ -136,7 +137,8 @@ def run(args) -> None:
     q0 = jnp.asarray(robot.q_home)
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
     cfgs = dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection,
-                                                             funnel_slope=args.funnel_slope))
+                                                             funnel_slope=args.funnel_slope,
+                                                             axis_precision=args.axis_precision))
     belief_cfg = BeliefConfig(prior=args.prior)
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
@@ -317,6 +319,8 @@ def main(argv=None):
                    help="stage 1c of the belief plans (PlannerConfig.selection; the true shape always takes 'cost')")
     p.add_argument("--funnel-slope", type=float, default=P.PlannerConfig().funnel_slope,
                    help="PlannerConfig.funnel_slope of the belief plans (0: no funnel)")
+    p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
+                   help="PlannerConfig.axis_precision of the belief plans (0: the hand's roll is free)")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     p.add_argument("--fit-width", action="store_true",
@@ -328,8 +332,9 @@ def main(argv=None):
     if args.methods is not None and not set(args.methods) <= set(methods):
         p.error(f"--methods must be among {methods}")
     args.methods = args.methods or methods
-    if not (np.isfinite(args.funnel_slope) and args.funnel_slope >= 0):
-        p.error("--funnel-slope must be a finite number >= 0")
+    for name in ("funnel_slope", "axis_precision"):
+        if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
+            p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.directions < 1:
         p.error("--directions must be >= 1")
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
@@ -345,7 +350,8 @@ def main(argv=None):
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
     summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16,
                                                                     selection=args.selection,
-                                                                    funnel_slope=args.funnel_slope), feedback="FeedbackConfig()",
+                                                                    funnel_slope=args.funnel_slope,
+                                                                    axis_precision=args.axis_precision), feedback="FeedbackConfig()",
                    belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)

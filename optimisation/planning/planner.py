@@ -98,6 +98,9 @@ __all__ = [
     "resolved_trajectory_solve",
     "planner_name",
     "potential_centre",
+    "pregrasp_residual",
+    "closing_axis",
+    "long_axis",
     "reach_residual",
     "residual_costs",
     "select_candidate",
@@ -226,6 +229,11 @@ class PlannerConfig:
         p = 0.012; ``benchmarks/results/grasp_heldout_funnel/``). Off by default, because
         a belief of a few touches would be cut down to the touched region.
       funnel_margin: metres between the farthest contact and where the funnel starts.
+      axis_precision: rho_e >= 0 of a stage-1a term ``sqrt(rho_e) u . (a e)`` that turns
+        the hand about its approach axis until it closes across a GPISP belief's long
+        horizontal axis: u the hand's closing axis (:func:`closing_axis`), e the
+        contacts' horizontal principal axis and a its anisotropy (:func:`long_axis`;
+        0 for a round footprint, so round objects feel nothing); 0 (default): none.
     """
 
     n_directions: int = 16
@@ -259,6 +267,7 @@ class PlannerConfig:
     reach_precision: float = 0.0
     funnel_slope: float = 0.0
     funnel_margin: float = 0.01
+    axis_precision: float = 0.0
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -285,7 +294,8 @@ class PlannerConfig:
         if not isinstance(self.approach_steps, int) or not 0 <= self.approach_steps <= self.horizon:
             raise ValueError(f"approach_steps must be an int in [0, horizon], got {self.approach_steps!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
-                     "max_task_cost", "path_tolerance", "reach_precision", "funnel_slope", "funnel_margin"):
+                     "max_task_cost", "path_tolerance", "reach_precision", "funnel_slope", "funnel_margin",
+                     "axis_precision"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if self.funnel_slope > 0 and not self.funnel_margin > 0:
@@ -488,7 +498,40 @@ def reach_residual(config: PlannerConfig, x_c, f_c, surface_point) -> jax.Array:
     return jnp.sqrt(config.reach_precision) * blend(f_c, config.weights.blend_potential) * (x_c - surface_point)
 
 
-def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
+def closing_axis(robot: Robot, kin) -> jax.Array:
+    """(3,) unit vector from the middle of fingertips 1 and 2 to fingertip 3 (the thumb,
+    which closes against them): the direction in which the hand closes."""
+    t1, t2, t3 = (kin.site_pos[i] for i in robot.tip_index)
+    d = t3 - 0.5 * (t1 + t2)
+    return d / jnp.linalg.norm(d)
+
+
+def long_axis(potential, dtype) -> jax.Array:
+    """(3,) a e for a GPISP belief: e the horizontal principal axis of its contacts (the
+    leading eigenvector of the weighted 2 x 2 covariance of their x, y), a = 1 - l2 / l1
+    in [0, 1] its anisotropy (0 for a round footprint or fewer than two contacts); zeros
+    for any other potential."""
+    belief = unwrap(potential)
+    if not isinstance(belief, GPISP_TYPES):
+        return jnp.zeros(3, dtype)
+    w = contact_weights(belief).astype(dtype)
+    xy = belief.points[:, :2].astype(dtype)
+    d = xy - weighted_mean(w, xy)
+    cov = (w[:, None] * d).T @ d / jnp.maximum(jnp.sum(w), 1.0)
+    half_trace, half_gap = 0.5 * (cov[0, 0] + cov[1, 1]), 0.5 * (cov[0, 0] - cov[1, 1])
+    radius = jnp.sqrt(half_gap ** 2 + cov[0, 1] ** 2)
+    l1, l2 = half_trace + radius, half_trace - radius
+    angle = 0.5 * jnp.arctan2(2.0 * cov[0, 1], 2.0 * half_gap)
+    anisotropy = jnp.where(l1 > 0, 1.0 - l2 / jnp.where(l1 > 0, l1, 1.0), 0.0)
+    return anisotropy * jnp.stack([jnp.cos(angle), jnp.sin(angle), jnp.zeros((), dtype)])
+
+
+def pregrasp_residual(robot: Robot, config: PlannerConfig, kin, q, target, direction, potential, axis) -> jax.Array:
+    """Stage 1a's residual: the grasp centre at ``target`` (3,), the palm facing along
+    -``direction`` (3,), the fingers open, the collision TVs arm-arm, arm-world and
+    hand-arm-world (not hand-target) and the joint limits, and with ``config.axis_precision`` > 0 one row
+    ``sqrt(rho_e) u . axis`` (u :func:`closing_axis`, ``axis`` (3,) from
+    :func:`long_axis`); wrap it with :func:`kinematic_residual` to differentiate it."""
     c = tv.grasp_centre_index(robot, config.mode)
     palm = robot.site_names.index("palm")
     w = config.weights
@@ -500,6 +543,8 @@ def _pregrasp_residual(robot, config, kin, q, target, direction, potential):
         jnp.sqrt(jnp.asarray(w.collision, q.dtype)[:3]) * collision[:3],
         _sqrt_weighted(joint_limit_task(robot, q, w)),
     ]
+    if config.axis_precision > 0:  # close across the belief's long axis: closing axis . a e -> 0
+        parts.append(jnp.sqrt(config.axis_precision) * jnp.dot(closing_axis(robot, kin), axis)[None])
     return jnp.concatenate(parts)
 
 
@@ -655,8 +700,8 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
                           solve=resolved_trajectory_solve(config))
 
     def pre_fn(kin, q, p):  # stage 1a
-        target, direction, potential = p
-        return _pregrasp_residual(robot, config, kin, q, target, direction, potential)
+        target, direction, potential, axis = p
+        return pregrasp_residual(robot, config, kin, q, target, direction, potential, axis)
 
     def grasp_fn(kin, q, p):  # stage 1b
         potential, variance_target, surface_point = p
@@ -675,11 +720,12 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
 
     def candidates(potential, q0, dirs, variance_target):
         centre = potential_centre(potential).astype(q0.dtype)
+        axis = long_axis(potential, q0.dtype)
 
         def candidate(a):
             p_a = surface_point_along(potential, centre, a, config.ray_length)
             target = p_a + config.standoff * a
-            pre = gauss_newton(lambda q: pre_r(q, (target, a, potential)), q0, gn_pre, lower=lower, upper=upper)
+            pre = gauss_newton(lambda q: pre_r(q, (target, a, potential, axis)), q0, gn_pre, lower=lower, upper=upper)
             grasp = gauss_newton(lambda q: grasp_r(q, (potential, variance_target, p_a)), pre.q, gn_grasp,
                                  W=config.posture_metric, lower=lower, upper=upper)
             cost = grasp.cost  # task cost plus the (small) posture metric term

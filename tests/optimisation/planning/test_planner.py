@@ -414,3 +414,41 @@ def test_reach_residual_pulls_the_grasp_centre_only_while_far(robot, sphere, pla
                                0.0, atol=1e-15)
     with pytest.raises(ValueError, match="reach_precision"):
         P.PlannerConfig(reach_precision=-1.0)
+
+
+def test_long_axis_and_the_roll_row_of_stage_1a(robot, sphere, planner_config):
+    """long_axis: a e with e the contacts' horizontal principal axis and a = 1 - l2 / l1
+    (about 1 along a line, 0 on a ring, zeros for an analytic shape); the hand's closing
+    axis at home points from fingers 1, 2 to the thumb; axis_precision > 0 appends one
+    stage-1a row sqrt(rho_e) u . (a e), whose custom JVP matches finite differences."""
+    from gpjax_isp import GPISP
+
+    rng = np.random.default_rng(8)
+    t = rng.uniform(-1.0, 1.0, 40)
+    angle = 0.7
+    line = np.stack([0.06 * t * np.cos(angle), 0.06 * t * np.sin(angle), 0.03 + 0.02 * t ** 2], 1) + [0.5, 0.0, 0.0]
+    nrm = rng.normal(size=(40, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    belief = GPISP.fit(line, nrm, width=0.03, bias=0.04, capacity=48)
+    axis = P.long_axis(P.planning_potential(belief, planner_config, jnp.float64), jnp.float64)
+    np.testing.assert_allclose(axis, [np.cos(angle), np.sin(angle), 0.0], atol=1e-12)  # no spread across the line
+    phi = np.linspace(0.0, 2 * np.pi, 40, endpoint=False)
+    ring = np.stack([0.05 * np.cos(phi), 0.05 * np.sin(phi), np.full(40, 0.03)], 1) + [0.5, 0.0, 0.0]
+    assert float(jnp.linalg.norm(P.long_axis(GPISP.fit(ring, nrm, width=0.03, bias=0.04), jnp.float64))) < 1e-12
+    np.testing.assert_array_equal(P.long_axis(sphere, jnp.float64), np.zeros(3))
+    kin = make_kinematics(robot).fk(jnp.asarray(robot.q_home))
+    u = P.closing_axis(robot, kin)
+    tips = np.asarray(kin.site_pos)[list(robot.tip_index)]
+    np.testing.assert_allclose(u, (tips[2] - tips[:2].mean(0)) / np.linalg.norm(tips[2] - tips[:2].mean(0)), rtol=1e-12)
+    cfg = dataclasses.replace(planner_config, axis_precision=10.0)
+    target, direction = jnp.asarray([0.5, 0.0, 0.2]), jnp.asarray([0.0, 0.0, 1.0])
+    args = (target, direction, sphere, axis)
+    with_row = P.pregrasp_residual(robot, cfg, kin, robot.q_home, *args)
+    plain = P.pregrasp_residual(robot, planner_config, kin, robot.q_home, *args)
+    np.testing.assert_allclose(with_row[:-1], plain, rtol=1e-15)
+    np.testing.assert_allclose(with_row[-1], np.sqrt(10.0) * float(jnp.dot(u, axis)), rtol=1e-12)
+    fn = P.kinematic_residual(robot, lambda kin, q, p: P.pregrasp_residual(robot, cfg, kin, q, *p))
+    jac, fd = central_differences(fn, jnp.asarray(robot.q_home) + 0.05, args)
+    np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
+    with pytest.raises(ValueError, match="axis_precision"):
+        P.PlannerConfig(axis_precision=-1.0)

@@ -163,6 +163,9 @@ def panels(model, obs, tilings: bool):
     with settings(PANELS_ON_GPU=True):  # the add itself with the kernel's panels
         blocked = med(append_rows, model, obs.points, obs.mask, obs.targets, obs.noise)
         in_place = 1e3 * in_place_add_seconds(model, obs, 9)
+    with settings(PANELS_ON_GPU=True, UNROLL_ROWS=0):
+        print(f"  add with panel_times, in place, small blocks through library calls: "
+              f"{1e3 * in_place_add_seconds(model, obs, 9):.3f} ms", flush=True)
     print(f"  solves, XLA panels -> panel_times: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
           f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e}); "
           f"add with panel_times {blocked:.3f} ms, in place {in_place:.3f} ms", flush=True)

@@ -178,7 +178,8 @@ def run(args) -> None:
                         if method == base:
                             plan = P.make_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), None)
                         else:
-                            plan = verified_plan(robot, cfg, potential, q0, scene if base == "planned" else None, rec)
+                            plan = verified_plan(robot, cfg, potential, q0, scene if base == "planned" else None, rec,
+                                                 args.robust_std)
                         plan = jax.block_until_ready(plan)
                         q, traj = np.asarray(plan.trajectory[-1]), np.asarray(plan.trajectory)
                         rec.update(plan_status=int(plan.status), converged=bool(plan.converged),
@@ -194,11 +195,14 @@ def run(args) -> None:
                           flush=True)
 
 
-def verified_plan(robot, cfg, potential, q0, scene, rec: dict):
+def verified_plan(robot, cfg, potential, q0, scene, rec: dict, robust_std: float = 0.0):
     """The verified planner's plan on ``potential``, its candidates simulated in ``scene``
     (the known object's scene), or, for None, in the belief's own scene
-    (:func:`~gpjax_isp.robot.scene.belief_scene`); the checks go into ``rec``. A belief
-    with no surface above the table gets the unverified plan."""
+    (:func:`~gpjax_isp.robot.scene.belief_scene`; with ``robust_std`` > 0 a candidate
+    must also hold on the belief's surface m + robust_std sigma = 0 to end the search);
+    the checks go into ``rec``. A belief with no surface above the table gets the
+    unverified plan."""
+    robust = ()
     if scene is None:
         try:
             scene = belief_scene(potential, robot=robot)
@@ -207,9 +211,16 @@ def verified_plan(robot, cfg, potential, q0, scene, rec: dict):
             plan = P.make_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), None)
             rec["planner_index"] = int(plan.candidate_index)
             return plan
-    out = make_verified_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), scene)
+        if robust_std > 0:
+            try:
+                robust = (belief_scene(potential, robot=robot, level_std=robust_std),)
+            except ValueError:  # nothing of the pessimistic surface above the table
+                pass
+    out = make_verified_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), scene, robust_scenes=robust)
     rec.update(verified=out.checks.verified, accepted=out.checks.accepted, checks=int(out.checks.checked.sum()),
                rejected=int(out.checks.rejected.sum()), planner_index=int(out.candidates.index))
+    if robust:
+        rec["robust"] = bool(out.checks.robust[out.checks.index])
     return out.plan
 
 
@@ -321,6 +332,8 @@ def main(argv=None):
                    help="PlannerConfig.funnel_slope of the belief plans (0: no funnel)")
     p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
                    help="PlannerConfig.axis_precision of the belief plans (0: the hand's roll is free)")
+    p.add_argument("--robust-std", type=float, default=0.0,
+                   help="beliefN_verified: a candidate must also hold on the belief's surface m + c sigma = 0 (c > 0)")
     p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     p.add_argument("--fit-width", action="store_true",
@@ -332,7 +345,7 @@ def main(argv=None):
     if args.methods is not None and not set(args.methods) <= set(methods):
         p.error(f"--methods must be among {methods}")
     args.methods = args.methods or methods
-    for name in ("funnel_slope", "axis_precision"):
+    for name in ("funnel_slope", "axis_precision", "robust_std"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.directions < 1:

@@ -29,11 +29,13 @@ from __future__ import annotations
 
 from typing import NamedTuple, Sequence
 
+import jax.numpy as jnp
 import mujoco
 import numpy as np
 
 from gpjax_isp.geometry.grid import infer_bounds
 from gpjax_isp.geometry.meshing import marching_cubes
+from gpjax_isp.potentials import OptimisticPotential
 from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot, quat_matrix
 
 __all__ = ["MeshShape", "Primitive", "Scene", "belief_scene", "build_scene", "OBJECT_PREFIX"]
@@ -177,7 +179,8 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
 
 
 def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
-                 table_clearance: float = 1e-3, free_joint: bool = True, density: float = 500.0) -> Scene:
+                 table_clearance: float = 1e-3, free_joint: bool = True, density: float = 500.0,
+                 level_std: float = 0.0) -> Scene:
     """A scene whose object is a belief's zero surface above the table, to simulate
     grasps on the belief (e.g. :mod:`gpjax_isp.optimisation.planning.verify`).
 
@@ -194,6 +197,10 @@ def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
         resolution: grid nodes per axis (>= 2).
         table_clearance: metres between the table top and the mesh's lowest cut (> 0).
         free_joint, density: as :func:`build_scene`.
+        level_std: c, standard deviations: the zero set of m(x) + c sigma(x)
+            (:class:`~gpjax_isp.potentials.OptimisticPotential` with beta = -c) instead
+            of the mean's; c > 0 shrinks the object where the belief is unsure (a
+            pessimistic belief), c < 0 grows it. 0 (default): the mean's surface.
 
     Returns:
         The Scene (object pose at the world origin, the mesh in world coordinates).
@@ -205,13 +212,16 @@ def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
     """
     if not (np.isfinite(table_clearance) and table_clearance > 0):
         raise ValueError(f"table_clearance must be a positive number of metres, got {table_clearance!r}")
+    if isinstance(level_std, bool) or not isinstance(level_std, (int, float)) or not np.isfinite(level_std):
+        raise ValueError(f"level_std must be a finite number of standard deviations, got {level_std!r}")
     bounds = infer_bounds(belief)
     if bounds.shape != (2, 3):
         raise ValueError(f"belief_scene needs a 3-D belief, got bounds of shape {bounds.shape}")
     bounds[0, 2] = max(bounds[0, 2], table_clearance)
     if bounds[1, 2] <= bounds[0, 2]:
         raise ValueError("the belief's observations all lie below the table top")
-    mesh = marching_cubes(belief, bounds, resolution, with_variance=False)
+    surface = belief if level_std == 0 else OptimisticPotential(belief, jnp.asarray(-level_std, belief.dtype))
+    mesh = marching_cubes(surface, bounds, resolution, with_variance=False)
     return build_scene(MeshShape(mesh.vertices, mesh.faces), (0.0, 0.0, 0.0), robot=robot,
                        free_joint=free_joint, density=density)
 

@@ -26,7 +26,7 @@ took 0.1-1.5 s on a CPU core there.
 from __future__ import annotations
 
 import inspect
-from typing import Callable, NamedTuple
+from typing import Callable, NamedTuple, Sequence
 
 import jax
 import numpy as np
@@ -57,6 +57,8 @@ class CandidateChecks(NamedTuple):
         first that held, else the planner's own pick.
       verified: whether ``index`` held.
       accepted: whether ``index`` held and was accepted.
+      robust: (K,) bool, held and accepted, and held in every robustness scene too
+        (False where not checked; all that held and were accepted when there are none).
     """
 
     order: np.ndarray
@@ -67,6 +69,7 @@ class CandidateChecks(NamedTuple):
     index: int
     verified: bool
     accepted: bool
+    robust: np.ndarray | None = None
 
 
 class VerifiedPlan(NamedTuple):
@@ -95,9 +98,10 @@ def verification_order(candidates: Candidates) -> np.ndarray:
 
 
 def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max_checks: int | None = None,
-                      accept: Callable[[int], bool] | None = None, **physics) -> CandidateChecks:
+                      accept: Callable[[int], bool] | None = None, robust_scenes: Sequence[Scene] = (),
+                      **physics) -> CandidateChecks:
     """Simulates the candidates (in :func:`verification_order`) in ``scene`` until one
-    holds and is accepted.
+    holds and is accepted (and, with ``robust_scenes``, holds in each of them too).
 
     Args:
       robot: the robot.
@@ -105,6 +109,10 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
       scene: the verification scene, its object on a free joint.
       max_checks: most candidates to simulate (>= 1); None: all finite ones.
       accept: ``k -> bool`` asked of each candidate that held (None: all accepted).
+      robust_scenes: further scenes (e.g. a belief's pessimistic surface,
+        :func:`~gpjax_isp.robot.scene.belief_scene` with ``level_std``) that a candidate
+        which held and was accepted must also hold in to end the search; when none does,
+        the first that held and was accepted is taken.
       **physics: keyword arguments of :func:`~gpjax_isp.robot.grasp_check.physics_check`.
 
     Returns:
@@ -115,25 +123,35 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
       ValueError: for a scene without a free object, a bad ``max_checks`` or batched candidates.
     """
     check_verification_args(scene, max_checks, physics)
+    for extra in robust_scenes:
+        check_verification_args(extra, None)
     costs = np.asarray(candidates.costs)
     if costs.ndim != 1:
         raise ValueError(f"candidates must be of one plan (costs of shape (K,)), got costs of shape {costs.shape}")
     order = verification_order(candidates)
     k_total = costs.shape[0]
     checked, holds, rejected = np.zeros(k_total, bool), np.zeros(k_total, bool), np.zeros(k_total, bool)
+    robust = np.zeros(k_total, bool)
     rise = np.full(k_total, np.nan)
     postures = np.asarray(candidates.postures)
     budget = len(order) if max_checks is None else min(max_checks, len(order))
+    first_accepted = None
     for k in order[:budget]:
         result = physics_check(robot, postures[k], scene, **physics)
         checked[k], holds[k], rise[k] = True, result.holds, result.object_rise
         if result.holds:
             if accept is None or accept(int(k)):
-                return CandidateChecks(order, checked, holds, rise, rejected, int(k), True, True)
-            rejected[k] = True
+                robust[k] = all(physics_check(robot, postures[k], extra, **physics).holds for extra in robust_scenes)
+                if robust[k]:
+                    return CandidateChecks(order, checked, holds, rise, rejected, int(k), True, True, robust)
+                first_accepted = int(k) if first_accepted is None else first_accepted
+            else:
+                rejected[k] = True
+    if first_accepted is not None:
+        return CandidateChecks(order, checked, holds, rise, rejected, first_accepted, True, True, robust)
     held = [int(k) for k in order if holds[k]]
     index = held[0] if held else int(candidates.index)
-    return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False)
+    return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False, robust)
 
 
 def check_verification_args(scene, max_checks, physics: dict | None = None) -> None:
@@ -153,8 +171,9 @@ def check_verification_args(scene, max_checks, physics: dict | None = None) -> N
 
 def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
-    clear_path=True, **physics) -> VerifiedPlan`` that simulates the candidates in
-    ``scene`` before planning the trajectory (module docstring).
+    clear_path=True, robust_scenes=(), **physics) -> VerifiedPlan`` that simulates the
+    candidates in ``scene`` (and ``robust_scenes``, :func:`verify_candidates`) before
+    planning the trajectory (module docstring).
 
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
@@ -166,8 +185,10 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     propose, finish = make_planner_parts(robot, config)
 
     def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, clear_path: bool = True,
-             **physics) -> VerifiedPlan:
+             robust_scenes: Sequence[Scene] = (), **physics) -> VerifiedPlan:
         check_verification_args(scene, max_checks, physics)
+        for extra in robust_scenes:
+            check_verification_args(extra, None)
         candidates = jax.block_until_ready(propose(potential, q0, key, variance_target))
         plans = {}
 
@@ -177,7 +198,8 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
             return plans[k]
 
         accept = (lambda k: int(planned(k).status) == PlanStatus.OK) if clear_path else None
-        checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, accept=accept, **physics)
+        checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, accept=accept,
+                                   robust_scenes=robust_scenes, **physics)
         return VerifiedPlan(planned(checks.index), candidates, checks)
 
     return plan

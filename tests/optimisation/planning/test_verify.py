@@ -87,6 +87,15 @@ def test_verify_candidates_stops_at_max_checks(robot, sphere_scene, verified):
     refused = V.verify_candidates(robot, cands, sphere_scene, accept=lambda k: asked.append(k) or False)
     assert asked == [1] and list(refused.rejected) == [False, True]
     assert refused.index == 1 and refused.verified and not refused.accepted
+    # robustness scenes: a candidate that held must hold there too to end the search
+    empty = build_scene(Primitive("sphere", (0.01,), (0.0, 0.0, 0.01)), (0.9, 0.3, 0.0), robot=robot, free_joint=True)
+    robust = V.verify_candidates(robot, cands, sphere_scene, robust_scenes=(sphere_scene,))
+    assert robust.index == 1 and robust.accepted and list(robust.robust) == [False, True]
+    fragile = V.verify_candidates(robot, cands, sphere_scene, robust_scenes=(empty,))  # holds nothing there
+    assert fragile.index == 1 and fragile.accepted and not fragile.robust.any()  # the first that held and was accepted
+    assert list(both.robust) == [False, True]  # no robustness scenes: held and accepted
+    with pytest.raises(TypeError, match="scene"):
+        V.verify_candidates(robot, cands, sphere_scene, robust_scenes=("sphere",))
 
 
 def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_scene):
@@ -128,6 +137,17 @@ def test_belief_scene_is_the_belief_above_the_table(robot):
     assert np.median(r) == pytest.approx(0.04, abs=0.01)           # the 4 cm sphere the contacts show
     with pytest.raises(ValueError, match="table_clearance"):
         belief_scene(belief, robot=robot, table_clearance=0.0)
+    # level_std c: the zero set of m + c sigma, inside the mean's where the belief is unsure
+    spans = []
+    for c in (-1.0, 0.0, 1.0):
+        shifted = belief_scene(belief, robot=robot, resolution=32, level_std=c)
+        mid = int(shifted.model.geom_dataid[shifted.object_geom_ids[0]])
+        n0, n = shifted.model.mesh_vertadr[mid], shifted.model.mesh_vertnum[mid]
+        spans.append(np.ptp(shifted.model.mesh_vert[n0:n0 + n], axis=0).max())
+    assert spans[0] > spans[1] > spans[2] > 0.5 * spans[1]
+    for bad in (np.nan, "1", True):
+        with pytest.raises(ValueError, match="level_std"):
+            belief_scene(belief, robot=robot, level_std=bad)
     sunk = GPISP.fit(centre - [0.0, 0.0, 0.5] + 0.04 * u, u, width=0.03, bias=0.04)
     with pytest.raises(ValueError, match="below the table"):
         belief_scene(sunk, robot=robot, resolution=8)

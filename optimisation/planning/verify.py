@@ -14,8 +14,9 @@ candidate posture goes through the squeeze-and-lift test
 holds or ``max_checks`` have been simulated; stage 2 then plans the trajectory to the
 first that held (to the planner's own pick when none did). Optionally (the planner's
 default) a candidate that holds is taken only if the trajectory to it is clear of the
-object and the table (plan status OK), so the search goes on past one whose path collides. The scene is what the robot
-believes: the known object, or a belief's zero surface
+object and the table (plan status OK), so the search goes on past one whose path collides;
+when every one that held collides, the one whose path penetrates least is taken. The
+scene is what the robot believes: the known object, or a belief's zero surface
 (:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
 
 The posture simulated is the stage 1b candidate; the trajectory ends near it (AICO's end
@@ -37,7 +38,7 @@ from gpjax_isp.robot.scene import Scene
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
 
-__all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
+__all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner", "penetration",
            "verification_order", "verify_candidates"]
 
 # the keywords a verification passes on to physics_check (checked on the host, before any plan)
@@ -99,7 +100,7 @@ def verification_order(candidates: Candidates) -> np.ndarray:
 
 def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max_checks: int | None = None,
                       accept: Callable[[int], bool] | None = None, robust_scenes: Sequence[Scene] = (),
-                      **physics) -> CandidateChecks:
+                      fallback_rank: Callable[[int], float] | None = None, **physics) -> CandidateChecks:
     """Simulates the candidates (in :func:`verification_order`) in ``scene`` until one
     holds and is accepted (and, with ``robust_scenes``, holds in each of them too).
 
@@ -113,6 +114,9 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
         :func:`~gpjax_isp.robot.scene.belief_scene` with ``level_std``) that a candidate
         which held and was accepted must also hold in to end the search; when none does,
         the first that held and was accepted is taken.
+      fallback_rank: ``k -> float`` for the case that candidates held but none was
+        accepted: the one of lowest rank is taken (e.g. the shallowest path penetration);
+        None: the first that held.
       **physics: keyword arguments of :func:`~gpjax_isp.robot.grasp_check.physics_check`.
 
     Returns:
@@ -150,6 +154,8 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
     if first_accepted is not None:
         return CandidateChecks(order, checked, holds, rise, rejected, first_accepted, True, True, robust)
     held = [int(k) for k in order if holds[k]]
+    if held and fallback_rank is not None:
+        held = sorted(held, key=fallback_rank)  # stable: ties keep the verification order
     index = held[0] if held else int(candidates.index)
     return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False, robust)
 
@@ -169,6 +175,12 @@ def check_verification_args(scene, max_checks, physics: dict | None = None) -> N
         raise ValueError(f"max_checks must be None or an integer >= 1, got {max_checks!r}")
 
 
+def penetration(plan: GraspPlan) -> float:
+    """The deepest penetration (m) of a plan's path check: the target before the final
+    approach, or the table anywhere (host float)."""
+    return float(max(plan.clearance.target_penetration, plan.clearance.table_penetration))
+
+
 def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
     clear_path=True, robust_scenes=(), **physics) -> VerifiedPlan`` that simulates the
@@ -177,7 +189,8 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
 
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
-    and if no candidate that held is accepted, the first that held is planned to. The two
+    and if no candidate that held is accepted, the one that held whose path penetrates
+    the object or the table least (:func:`penetration`) is planned to. The two
     jitted halves are the planner's own (:func:`make_planner_parts`), compiled once per
     robot and config; the checks run on the host between them. One plan at a time (no
     ``vmap``: the checks are MuJoCo C).
@@ -198,8 +211,9 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
             return plans[k]
 
         accept = (lambda k: int(planned(k).status) == PlanStatus.OK) if clear_path else None
+        rank = (lambda k: penetration(planned(k))) if clear_path else None
         checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, accept=accept,
-                                   robust_scenes=robust_scenes, **physics)
+                                   robust_scenes=robust_scenes, fallback_rank=rank, **physics)
         return VerifiedPlan(planned(checks.index), candidates, checks)
 
     return plan

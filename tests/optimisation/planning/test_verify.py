@@ -87,6 +87,12 @@ def test_verify_candidates_stops_at_max_checks(robot, sphere_scene, verified):
     refused = V.verify_candidates(robot, cands, sphere_scene, accept=lambda k: asked.append(k) or False)
     assert asked == [1] and list(refused.rejected) == [False, True]
     assert refused.index == 1 and refused.verified and not refused.accepted
+    # none accepted: fallback_rank picks among those that held (the lowest rank)
+    twice = fake_candidates([0.1, 0.2], [P.PlanStatus.OK] * 2, 0, np.stack([q[1], q[1]]))
+    first = V.verify_candidates(robot, twice, sphere_scene, accept=lambda k: False)
+    ranked = V.verify_candidates(robot, twice, sphere_scene, accept=lambda k: False,
+                                 fallback_rank=lambda k: [0.02, 0.001][k])
+    assert first.holds.all() and first.index == 0 and ranked.index == 1 and not ranked.accepted
     # robustness scenes: a candidate that held must hold there too to end the search
     empty = build_scene(Primitive("sphere", (0.01,), (0.0, 0.0, 0.01)), (0.9, 0.3, 0.0), robot=robot, free_joint=True)
     robust = V.verify_candidates(robot, cands, sphere_scene, robust_scenes=(sphere_scene,))

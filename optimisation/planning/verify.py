@@ -15,8 +15,9 @@ holds or ``max_checks`` have been simulated; stage 2 then plans the trajectory t
 first that held (to the planner's own pick when none did). Optionally (the planner's
 default) a candidate that holds is taken only if the trajectory to it is clear of the
 object and the table (plan status OK), so the search goes on past one whose path collides;
-when every one that held collides, the one whose path penetrates least is taken. The
-scene is what the robot believes: the known object, or a belief's zero surface
+when every one that held collides, the one whose path penetrates least is taken, and
+when none held, the first with a clear path (else the least penetrating). The scene is
+what the robot believes: the known object, or a belief's zero surface
 (:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
 
 The posture simulated is the stage 1b candidate; the trajectory ends near it (AICO's end
@@ -116,7 +117,9 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
         the first that held and was accepted is taken.
       fallback_rank: ``k -> float`` for the case that candidates held but none was
         accepted: the one of lowest rank is taken (e.g. the shallowest path penetration);
-        None: the first that held.
+        None: the first that held. When nothing held, the first candidate in the order
+        that ``accept`` takes is planned to, else the one of lowest rank (without
+        ``accept``: the planner's own pick).
       **physics: keyword arguments of :func:`~gpjax_isp.robot.grasp_check.physics_check`.
 
     Returns:
@@ -154,9 +157,15 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
     if first_accepted is not None:
         return CandidateChecks(order, checked, holds, rise, rejected, first_accepted, True, True, robust)
     held = [int(k) for k in order if holds[k]]
-    if held and fallback_rank is not None:
-        held = sorted(held, key=fallback_rank)  # stable: ties keep the verification order
-    index = held[0] if held else int(candidates.index)
+    if held:
+        index = sorted(held, key=fallback_rank)[0] if fallback_rank is not None else held[0]  # stable sort
+    elif accept is None:
+        index = int(candidates.index)
+    else:  # nothing held: the first candidate accepted (a clear path), else the lowest rank
+        index = next((int(k) for k in order if accept(int(k))), None)
+        if index is None:
+            index = (min((int(k) for k in order), key=fallback_rank) if fallback_rank is not None and len(order)
+                     else int(candidates.index))
     return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False, robust)
 
 
@@ -190,7 +199,9 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
     and if no candidate that held is accepted, the one that held whose path penetrates
-    the object or the table least (:func:`penetration`) is planned to. The two
+    the object or the table least (:func:`penetration`) is planned to; if none held, the
+    first candidate (in :func:`verification_order`) with a clear path, else the least
+    penetrating one. The two
     jitted halves are the planner's own (:func:`make_planner_parts`), compiled once per
     robot and config; the checks run on the host between them. One plan at a time (no
     ``vmap``: the checks are MuJoCo C).

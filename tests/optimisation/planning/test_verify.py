@@ -93,6 +93,14 @@ def test_verify_candidates_stops_at_max_checks(robot, sphere_scene, verified):
     ranked = V.verify_candidates(robot, twice, sphere_scene, accept=lambda k: False,
                                  fallback_rank=lambda k: [0.02, 0.001][k])
     assert first.holds.all() and first.index == 0 and ranked.index == 1 and not ranked.accepted
+    # nothing held: the first accepted (a clear path), else the lowest rank, else the pick
+    home = fake_candidates([0.1, 0.2, 0.3], [P.PlanStatus.OK] * 3, 0, np.tile(robot.q_home, (3, 1)))
+    clear = V.verify_candidates(robot, home, sphere_scene, accept=lambda k: k == 2)
+    assert not clear.holds.any() and clear.index == 2 and not clear.verified and not clear.accepted
+    shallow = V.verify_candidates(robot, home, sphere_scene, accept=lambda k: False,
+                                  fallback_rank=lambda k: [0.03, 0.01, 0.02][k])
+    assert shallow.index == 1
+    assert V.verify_candidates(robot, home, sphere_scene, accept=lambda k: False).index == 0
     # robustness scenes: a candidate that held must hold there too to end the search
     empty = build_scene(Primitive("sphere", (0.01,), (0.0, 0.0, 0.01)), (0.9, 0.3, 0.0), robot=robot, free_joint=True)
     robust = V.verify_candidates(robot, cands, sphere_scene, robust_scenes=(sphere_scene,))

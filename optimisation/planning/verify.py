@@ -12,8 +12,8 @@ preference (usable status first, then the planner's own pick, then by score), ea
 candidate posture goes through the squeeze-and-lift test
 (:func:`~gpjax_isp.robot.grasp_check.physics_check`) in a *verification scene*, until one
 holds or ``max_checks`` have been simulated; stage 2 then plans the trajectory to the
-first that held (to the planner's own pick when none did). Optionally (the planner's
-default) a candidate that holds is taken only if the trajectory to it is clear of the
+first that held (to the planner's own pick when none did, unless paths are checked, as
+follows). Optionally (the planner's default) a candidate that holds is taken only if the trajectory to it is clear of the
 object and the table (plan status OK), so the search goes on past one whose path collides;
 when every one that held collides, the one whose path penetrates least is taken, and
 when none held, the first with a clear path (else the least penetrating). The scene is
@@ -55,8 +55,10 @@ class CandidateChecks(NamedTuple):
       holds: (K,) bool, held in the lift test (False where not checked).
       object_rise: (K,) m, the object's rise in the lift test (NaN where not checked).
       rejected: (K,) bool, held but refused by ``accept`` (e.g. a colliding path).
-      index: the candidate to plan to: the first that held and was accepted, else the
-        first that held, else the planner's own pick.
+      index: the candidate to plan to: the first that held and was accepted (and held in
+        every robustness scene, else the first that held and was accepted); if none was
+        accepted, the first that held (of lowest ``fallback_rank``); if none held, the
+        first accepted, else the lowest rank, else the planner's own pick.
       verified: whether ``index`` held.
       accepted: whether ``index`` held and was accepted.
       robust: (K,) bool, held and accepted, and held in every robustness scene too

@@ -16,20 +16,6 @@ from gpjax_isp import GPISP, triangular
 from gpjax_isp.kernels import gram
 
 
-def unrolled_cholesky(a):
-    """The lower Cholesky factor of a small (m, m) matrix as m^2 / 2 scalar steps, which XLA
-    fuses: a reference against the library call's fixed cost on GPUs."""
-    m = a.shape[-1]
-    rows = [[None] * m for _ in range(m)]
-    for j in range(m):
-        d = jnp.sqrt(a[j, j] - sum(rows[j][k] ** 2 for k in range(j)))
-        rows[j][j] = d
-        for i in range(j + 1, m):
-            rows[i][j] = (a[i, j] - sum(rows[i][k] * rows[j][k] for k in range(j))) / d
-    zero = jnp.zeros((), a.dtype)
-    return jnp.stack([jnp.stack([rows[i][j] if j <= i else zero for j in range(m)]) for i in range(m)])
-
-
 def main(argv=None, n: int = 2048):
     pts, nrm = contacts(n + 1)
     model = GPISP.fit(pts[:n], nrm[:n], width=0.03, bias=0.03, capacity=n + 1)
@@ -54,7 +40,7 @@ def main(argv=None, n: int = 2048):
         "gemm4_T_as_reduce": (jax.jit(lambda L, B: jnp.sum(L[:, :, None] * B[:, None, :], axis=0)), (chol, rhs)),
         "copy": (jax.jit(jnp.copy), (chol,)),
         "chol4": (jax.jit(jnp.linalg.cholesky), (small,)),
-        "chol4_unrolled": (jax.jit(unrolled_cholesky), (small,)),
+        "chol4_unrolled": (jax.jit(triangular.small_cholesky), (small,)),  # the add's, at UNROLL_ROWS >= 4
         "trsm_4x4": (jax.jit(lambda L, B: jsl.solve_triangular(L, B, lower=True)), (jnp.linalg.cholesky(small), small)),
         "dispatch_model": (jax.jit(lambda m: m.count + 1), (model,)),
         "blocked_solves": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(c, i, triangular.solve_lower(c, i, r))),
@@ -62,7 +48,6 @@ def main(argv=None, n: int = 2048):
         "whole_inverse_solves": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(
             c, i, triangular.solve_lower(c, i, r))), (chol, triangular.diagonal_inverses(chol, rows), rhs)),
     }
-    np.testing.assert_allclose(unrolled_cholesky(small), jnp.linalg.cholesky(small), rtol=1e-12)
     print(jax.devices()[0].device_kind, jax.__version__, f"{n} contacts, {rows} rows, blocks {model.block_inverses.shape}")
     for name, (fn, args) in pieces.items():
         _, median, _ = T.time_call(fn, *args, repeats=20)

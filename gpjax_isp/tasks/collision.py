@@ -212,6 +212,12 @@ class PathClearance(NamedTuple):
     target_penetration: jax.Array
     table_penetration: jax.Array
 
+    @property
+    def penetration(self) -> jax.Array:
+        """() the deepest penetration (m) the path check counts: the target's before the
+        final approach or the table's, whichever is deeper."""
+        return jnp.maximum(self.target_penetration, self.table_penetration)
+
 
 def path_clearance(robot: Robot, trajectory: jax.Array, potential, *, substeps: int = 4,
                    approach_steps: int = 1, eps: float = 1e-9) -> PathClearance:

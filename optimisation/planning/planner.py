@@ -797,7 +797,7 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
         clear = path_clearance(robot, traj, without_optimism(potential), substeps=config.path_substeps,
                                approach_steps=config.approach_steps, eps=config.weights.gradient_eps)
-        collides = jnp.maximum(clear.target_penetration, clear.table_penetration) > config.path_tolerance
+        collides = clear.penetration > config.path_tolerance
         status = plan_status(~finite, task_cost, config.max_task_cost, collides)
         return GraspPlan(
             trajectory=traj, final_posture=q_goal, approach_direction=cands.directions[best], task_cost=task_cost,

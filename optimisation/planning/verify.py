@@ -39,7 +39,7 @@ from gpjax_isp.robot.scene import Scene
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
 
-__all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner", "penetration",
+__all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
            "verification_order", "verify_candidates"]
 
 # the keywords a verification passes on to physics_check (checked on the host, before any plan)
@@ -186,12 +186,6 @@ def check_verification_args(scene, max_checks, physics: dict | None = None) -> N
         raise ValueError(f"max_checks must be None or an integer >= 1, got {max_checks!r}")
 
 
-def penetration(plan: GraspPlan) -> float:
-    """The deepest penetration (m) of a plan's path check: the target before the final
-    approach, or the table anywhere (host float)."""
-    return float(max(plan.clearance.target_penetration, plan.clearance.table_penetration))
-
-
 def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
     clear_path=True, robust_scenes=(), **physics) -> VerifiedPlan`` that simulates the
@@ -201,7 +195,7 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
     and if no candidate that held is accepted, the one that held whose path penetrates
-    the object or the table least (:func:`penetration`) is planned to; if none held, the
+    the object or the table least (``PathClearance.penetration``) is planned to; if none held, the
     first candidate (in :func:`verification_order`) with a clear path, else the least
     penetrating one. The two
     jitted halves are the planner's own (:func:`make_planner_parts`), compiled once per
@@ -224,7 +218,7 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
             return plans[k]
 
         accept = (lambda k: int(planned(k).status) == PlanStatus.OK) if clear_path else None
-        rank = (lambda k: penetration(planned(k))) if clear_path else None
+        rank = (lambda k: float(planned(k).clearance.penetration)) if clear_path else None
         checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, accept=accept,
                                    robust_scenes=robust_scenes, fallback_rank=rank, **physics)
         return VerifiedPlan(planned(checks.index), candidates, checks)

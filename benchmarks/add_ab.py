@@ -8,8 +8,9 @@ a select over the whole factor for the past-capacity case), kept here as
 after ``block_until_ready``, compile excluded.
 
 On accelerators further lines per N say how far 64 successive adds drift from a fresh
-fit, repeat the A/B with the small (d + 1)-row Cholesky and solves through the library
-calls (``UNROLL_ROWS = 0``), time the donated add with the whole inverse as its one block,
+fit, repeat the A/B with the small (d + 1)-row Cholesky and solves unrolled
+(``UNROLL_ROWS_ON_GPU = 8``; the library calls by default there), time the donated add
+with the whole inverse as its one block,
 and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
@@ -78,7 +79,7 @@ def main(argv=None):
         if jax.default_backend() == "cpu":
             continue
         drift(n)
-        with settings(UNROLL_ROWS=0):
+        with settings(UNROLL_ROWS_ON_GPU=8):
             one(n)
         whole(model, obs)
         panels(model, obs, tilings)
@@ -163,8 +164,8 @@ def panels(model, obs, tilings: bool):
     with settings(PANELS_ON_GPU=True):  # the add itself with the kernel's panels
         blocked = med(append_rows, model, obs.points, obs.mask, obs.targets, obs.noise)
         in_place = 1e3 * in_place_add_seconds(model, obs, 9)
-    with settings(PANELS_ON_GPU=True, UNROLL_ROWS=0):
-        print(f"  add with panel_times, in place, small blocks through library calls: "
+    with settings(PANELS_ON_GPU=True, UNROLL_ROWS_ON_GPU=8):
+        print(f"  add with panel_times, in place, small blocks unrolled: "
               f"{1e3 * in_place_add_seconds(model, obs, 9):.3f} ms", flush=True)
     print(f"  solves, XLA panels -> panel_times: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
           f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e}); "

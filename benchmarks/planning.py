@@ -5,6 +5,9 @@ Measures, on a GPISP belief of a 10 cm sphere on the table (30 contacts):
 * throughput of a batch of B plans (``vmap`` over B beliefs) at K = 8;
 * stage 1b posture optimisation by damped Gauss-Newton against optax Adam on the
   same grasp residual (cost reached and time), the benchmark that picks the solver;
+* ``--dtypes float64 float32``: the latency and throughput rows in each dtype (the belief
+  fitted in float64 and cast, :func:`~gpjax_isp.validation.cast_floats`; the planner
+  follows its inputs' dtype), in one process, so the ratio is on one card;
 * ``--stage-times K``: where one plan's time goes at K directions: stages 1a+1b (the
   candidates), stage 2 (the AICO trajectory) and the path check, each jitted and timed
   apart (compile apart), with their sequential iteration budgets and time per iteration;
@@ -36,6 +39,7 @@ from gpjax_isp import GPISP  # noqa: E402
 from gpjax_isp.io.files import save_figure  # noqa: E402
 from gpjax_isp.robot.model import load_robot  # noqa: E402
 from gpjax_isp.tasks.collision import path_clearance  # noqa: E402
+from gpjax_isp.validation import cast_floats  # noqa: E402
 from gpjax_isp.optimisation.planning import planner as P  # noqa: E402
 
 CENTRE = np.array([0.55, 0.0, 0.05])
@@ -103,35 +107,40 @@ def optimiser_comparison(robot, model, config, iters_adam=300):
     return out
 
 
-def run(ks, batch, horizon, out_path, compare, solve="auto"):
+def run(ks, batch, horizon, out_path, compare, solve="auto", dtypes=("float64",)):
+    """Latency rows (one per dtype and K) and the batch throughput (one per dtype; the
+    first dtype's under ``throughput``, the others' under ``throughput_<dtype>``)."""
     robot = load_robot()
-    model = belief()
-    q0 = jnp.asarray(robot.q_home)
     key = jax.random.PRNGKey(0)
     result = {"environment": T.environment(), "horizon": horizon, "belief_contacts": 30,
               "trajectory_solve": P.resolved_trajectory_solve(P.PlannerConfig(trajectory_solve=solve)),
               "latency": [],
               "throughput": None}
-    for k in ks:
-        cfg = P.PlannerConfig(n_directions=k, horizon=horizon, trajectory_solve=solve)
-        fn = P.make_planner(robot, cfg)
-        first, med, plan = T.time_call(fn, model, q0, key, None, repeats=3)
-        result["latency"].append({"K": k, "run_ms": 1e3 * med, "compile_s": first - med,
-                                  "task_cost": float(plan.task_cost), "status": P.PlanStatus.names(plan.status),
-                                  "plans_per_s": 1.0 / med, "candidates_per_s": k / med})
-        T.write_json(out_path, result)
-        print(result["latency"][-1], flush=True)
-    if batch:
+    for name in dtypes:
+        model, q0 = cast_floats((belief(), jnp.asarray(robot.q_home)), jnp.dtype(name))
+        for k in ks:
+            cfg = P.PlannerConfig(n_directions=k, horizon=horizon, trajectory_solve=solve)
+            fn = P.make_planner(robot, cfg)
+            first, med, plan = T.time_call(fn, model, q0, key, None, repeats=3)
+            result["latency"].append({"K": k, "dtype": name, "run_ms": 1e3 * med, "compile_s": first - med,
+                                      "task_cost": float(plan.task_cost), "status": P.PlanStatus.names(plan.status),
+                                      "candidate": int(plan.candidate_index),
+                                      "plans_per_s": 1.0 / med, "candidates_per_s": k / med})
+            T.write_json(out_path, result)
+            print(result["latency"][-1], flush=True)
+    for i, name in enumerate(dtypes if batch else ()):
         cfg = P.PlannerConfig(n_directions=8, horizon=horizon, trajectory_solve=solve)
         models = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[belief(seed=s) for s in range(batch)])
+        models, q0 = cast_floats((models, jnp.asarray(robot.q_home)), jnp.dtype(name))
         fn = jax.jit(jax.vmap(P.make_planner(robot, cfg), in_axes=(0, None, None, None)))
         first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
-        result["throughput"] = {"B": batch, "K": 8, "batch_ms": 1e3 * med, "compile_s": first - med,
-                                "plans_per_s": batch / med,
-                                "ok": int(np.sum(np.asarray(plans.status) == P.PlanStatus.OK)),
-                                "status_counts": status_counts(plans.status)}
+        row = {"B": batch, "K": 8, "dtype": name, "batch_ms": 1e3 * med, "compile_s": first - med,
+               "plans_per_s": batch / med,
+               "ok": int(np.sum(np.asarray(plans.status) == P.PlanStatus.OK)),
+               "status_counts": status_counts(plans.status)}
+        result["throughput" if i == 0 else f"throughput_{name}"] = row
         T.write_json(out_path, result)
-        print(result["throughput"], flush=True)
+        print(row, flush=True)
     if compare:
         result["stage_1b_solvers"] = optimiser_comparison(robot, model, P.PlannerConfig())
         T.write_json(out_path, result)
@@ -230,9 +239,12 @@ def plot(result, path):
     if result.get("baseline"):
         series.append(("baseline (same card, same call)", result["baseline"]["latency"]))
     for label, lat in series:
-        ks = [r["K"] for r in lat]
-        a.loglog(ks, [r["run_ms"] for r in lat], "o-", label=label)
-        b.semilogx(ks, [r["candidates_per_s"] for r in lat], "o-", label=label)
+        for name in dict.fromkeys(r.get("dtype", "float64") for r in lat):
+            rows = [r for r in lat if r.get("dtype", "float64") == name]
+            ks = [r["K"] for r in rows]
+            tag = f"{label}, {name}" if len({r.get("dtype", "float64") for r in lat}) > 1 else label
+            a.loglog(ks, [r["run_ms"] for r in rows], "o-", label=tag)
+            b.semilogx(ks, [r["candidates_per_s"] for r in rows], "o-", label=tag)
     a.set_xlabel("approach directions K")
     a.set_ylabel("one plan [ms]")
     a.grid(True, which="both", alpha=0.3)
@@ -256,6 +268,8 @@ def main(argv=None):
     p.add_argument("--compile-profile", action="store_true", help="only the compile profile at K = 8, T = 16")
     p.add_argument("--trajectory-solve", choices=P.TRAJECTORY_SOLVES, default="auto",
                    help="PlannerConfig.trajectory_solve of every plan timed")
+    p.add_argument("--dtypes", nargs="+", choices=("float64", "float32"), default=["float64"],
+                   help="plan in each of these dtypes (the latency and throughput rows per dtype)")
     p.add_argument("--stage-times", type=int, default=0, metavar="K",
                    help="also time the planner's stages apart at K directions (0: not)")
     args = p.parse_args(argv)
@@ -266,7 +280,7 @@ def main(argv=None):
         print(f"wrote {out} and its PNG")
         return
     out = args.out or T.RESULTS / f"planning_{T.device_tag()}.json"
-    result = run(args.ks, args.batch, args.horizon, out, not args.no_compare, args.trajectory_solve)
+    result = run(args.ks, args.batch, args.horizon, out, not args.no_compare, args.trajectory_solve, args.dtypes)
     if args.stage_times:
         result["stages"] = stage_times(args.stage_times, args.horizon, solve=args.trajectory_solve)
         T.write_json(out, result)

@@ -41,13 +41,15 @@ from jax.experimental import pallas as pl
 
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "block_rows", "block_starts",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
+           "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
-           "small_cholesky", "small_solve", "solve_lower", "solve_lower_transposed"]
+           "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
-UNROLL_ROWS = 8  # small_cholesky / small_solve: unrolled scalar steps up to here (0: always the library calls)
+UNROLL_ROWS = 8  # small_cholesky / small_solve on the CPU: unrolled scalar steps up to here (0: the library calls)
+UNROLL_ROWS_ON_GPU = 0  # accelerators: the library calls (one H100, add in place unrolled 1.15 vs 0.79 ms at 16 contacts)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
 PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
 
@@ -151,12 +153,12 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
 
 
 def small_cholesky(matrix: jax.Array) -> jax.Array:
-    """Lower Cholesky factor of ``matrix`` (..., m, m). Up to :data:`UNROLL_ROWS` rows as
+    """Lower Cholesky factor of ``matrix`` (..., m, m). Up to :func:`unroll_rows` rows as
     m (m + 1) / 2 scalar steps, which XLA fuses into a few kernels, instead of a library
     call whose fixed cost on GPUs exceeds the arithmetic of an add's (d + 1)-row block;
     a matrix that is not positive definite gives NaNs, as ``jnp.linalg.cholesky`` does."""
     m = matrix.shape[-1]
-    if m > UNROLL_ROWS:
+    if m > unroll_rows():
         return jnp.linalg.cholesky(matrix)
     f = [[None] * m for _ in range(m)]
     for j in range(m):
@@ -169,10 +171,10 @@ def small_cholesky(matrix: jax.Array) -> jax.Array:
 
 def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False) -> jax.Array:
     """x = F^-1 rhs (or F^-T rhs) for a lower factor F (m, m) and rhs (m,) or (m, p): up to
-    :data:`UNROLL_ROWS` rows by substitution, row by row (fused by XLA), else the library
+    :func:`unroll_rows` rows by substitution, row by row (fused by XLA), else the library
     triangular solve."""
     m = factor.shape[-1]
-    if m > UNROLL_ROWS:
+    if m > unroll_rows():
         return jax.scipy.linalg.solve_triangular(factor.T if transposed else factor, rhs, lower=not transposed)
     entry = (lambda i, k: factor[k, i]) if transposed else (lambda i, k: factor[i, k])  # noqa: E731
     order = range(m - 1, -1, -1) if transposed else range(m)
@@ -181,6 +183,13 @@ def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False) 
         done = [k for k in range(m) if x[k] is not None]
         x[i] = (rhs[i] - sum(entry(i, k) * x[k] for k in done)) / factor[i, i]
     return jnp.stack(x)
+
+
+def unroll_rows() -> int:
+    """Up to how many rows :func:`small_cholesky` and :func:`small_solve` unroll on this
+    backend: :data:`UNROLL_ROWS` on the CPU (an add at 64 contacts 0.61 against 0.71 ms
+    donated, two cores), :data:`UNROLL_ROWS_ON_GPU` elsewhere."""
+    return UNROLL_ROWS if jax.default_backend() == "cpu" else UNROLL_ROWS_ON_GPU
 
 
 def blocked_on_this_backend() -> bool:

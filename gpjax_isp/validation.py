@@ -16,6 +16,7 @@ __all__ = [
     "check_finite",
     "check_positive",
     "float_dtype",
+    "cast_floats",
     "shape_dtype",
     "check_array",
     "check_center",
@@ -36,6 +37,13 @@ def float_dtype(*xs):
     if dtypes and all(dt == jnp.float32 for dt in dtypes):
         return jnp.dtype(jnp.float32)
     return jnp.dtype(jnp.result_type(float))
+
+
+def cast_floats(tree, dtype):
+    """``tree`` with every floating leaf cast to ``dtype`` (integer and boolean leaves,
+    masks and indices, unchanged): e.g. a float64 belief for a float32 plan."""
+    return jax.tree_util.tree_map(
+        lambda x: x.astype(dtype) if hasattr(x, "dtype") and jnp.issubdtype(x.dtype, jnp.floating) else x, tree)
 
 
 def as_float_array(name: str, x, dtype, ndim: int | tuple[int, ...] | None = None, *, host: bool = False):

@@ -254,7 +254,7 @@ def test_gpu_panel_solves_equal_the_library_solve(dtype, rtol):
 
 @pytest.mark.parametrize("m", [1, 4, 8, 9])
 def test_small_cholesky_and_solves_equal_the_library_ones(m):
-    """Unrolled up to UNROLL_ROWS (the library calls above): batched, vectors, float32, and
+    """Unrolled up to unroll_rows() (the library calls above): batched, vectors, float32, and
     NaNs for a matrix that is not positive definite, as jnp.linalg.cholesky gives."""
     rng = np.random.default_rng(m)
     a = rng.normal(size=(3, m, m + 2))

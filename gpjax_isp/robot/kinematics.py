@@ -168,7 +168,7 @@ def kinematics_jacobian(robot: Robot, q: jax.Array, sites: Sequence[str] | None 
 
 def _moving_axes(robot: Robot, d, bodies) -> jax.Array:
     """(K, njnt, 3) world joint axes, zero for the joints that do not move body k."""
-    return d.xaxis[None] * _joint_ancestor(robot)[bodies][..., None]
+    return d.xaxis[None] * jnp.asarray(_joint_ancestor(robot)[bodies], d.xaxis.dtype)[..., None]
 
 
 def _chain(robot: Robot, columns) -> jax.Array:
@@ -295,7 +295,7 @@ def _forward(robot: Robot, q, sites, spheres):
     if spheres:
         body = robot.spheres.body
         sphere_pos = d.xpos[body] + jnp.einsum("pij,pj->pi", d.xmat[body],
-                                               robot.spheres.offset)
+                                               jnp.asarray(robot.spheres.offset, d.xmat.dtype))
     else:
         sphere_pos = jnp.zeros((0, 3), site_pos.dtype)
     return Kinematics(site_pos, site_z, sphere_pos), d, site_ids

@@ -83,8 +83,9 @@ def sphere_table_distance(robot: Robot, centres: jax.Array, radii) -> jax.Array:
         (M,) distances.
     """
     t = robot.table
-    y = (centres - jnp.asarray(t.center)) @ jnp.asarray(t.mat)
-    q = jnp.abs(y) - jnp.asarray(t.half_size)
+    dt = centres.dtype
+    y = (centres - jnp.asarray(t.center, dt)) @ jnp.asarray(t.mat, dt)
+    q = jnp.abs(y) - jnp.asarray(t.half_size, dt)
     outside = safe_norm(jnp.maximum(q, 0.0))
     inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
     return outside + inside - radii
@@ -131,7 +132,8 @@ def collision_values(robot: Robot, kin: Kinematics, potential, weights: GraspWei
         (5,) values in ``COLLISION_GROUPS`` order (metres; 0 when every pair keeps its
         margin).
     """
-    c, r = kin.sphere_pos, jnp.asarray(robot.spheres.radius)
+    c = kin.sphere_pos
+    r = jnp.asarray(robot.spheres.radius, c.dtype)
     arm, hand = robot.sphere_index("arm"), robot.sphere_index("hand")
     table = sphere_table_distance(robot, c, r)
     target = sphere_target_distance(potential, c, r, weights.gradient_eps)
@@ -142,9 +144,9 @@ def collision_values(robot: Robot, kin: Kinematics, potential, weights: GraspWei
         (target[hand],),
         (_pair_distance(c, r, robot.sphere_pairs("hand")),),
     )
-    margin = jnp.asarray(weights.collision_margin)
+    margin = jnp.asarray(weights.collision_margin, c.dtype)
     if scale is not None:
-        margin = margin * jnp.asarray(scale)
+        margin = margin * jnp.asarray(scale, c.dtype)
     out = []
     for k, group in enumerate(dists):
         d = jnp.concatenate(group)
@@ -155,7 +157,7 @@ def collision_values(robot: Robot, kin: Kinematics, potential, weights: GraspWei
 
 def joint_limit_values(robot: Robot, q: jax.Array, weights: GraspWeights) -> jax.Array:
     """y_l = h(l + m_q - q) + h(q - u + m_q), per joint; (n,) radians."""
-    lo, hi = jnp.asarray(robot.q_limits[:, 0]), jnp.asarray(robot.q_limits[:, 1])
+    lo, hi = jnp.asarray(robot.q_limits[:, 0], q.dtype), jnp.asarray(robot.q_limits[:, 1], q.dtype)
     m, w = weights.joint_margin, weights.joint_hinge_width
     return smooth_hinge(lo + m - q, w) + smooth_hinge(q - hi + m, w)
 

@@ -368,8 +368,8 @@ def grasp_precisions(robot: Robot, kin: Kinematics, potential, weights: GraspWei
         hand_axis=far(weights.hand_axis, weights.hand_axis_floor),
         fingers_oppose=far(weights.fingers_oppose, weights.fingers_oppose_floor),
         tips_surface=near(weights.tips_surface, weights.tips_surface_floor)
-        * jnp.ones(3),
-        tips_aligned=near(weights.tips_aligned, weights.tips_aligned_floor) * jnp.ones(3),
+        * jnp.ones(3, bt.dtype),
+        tips_aligned=near(weights.tips_aligned, weights.tips_aligned_floor) * jnp.ones(3, bt.dtype),
     )
 
 

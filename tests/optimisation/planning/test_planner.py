@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp.robot.kinematics import make_kinematics
+from gpjax_isp.validation import cast_floats
 from gpjax_isp.optimisation.planning import planner as P
 
 
@@ -59,6 +60,44 @@ def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere, planne
     q = jnp.asarray(robot.q_home) + 0.05
     jac, fd = central_differences(fn, q, sphere)
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
+
+
+def as_float32(tree):
+    return cast_floats(tree, jnp.float32)
+
+
+@pytest.mark.parametrize("kind", ["sphere", "belief"])
+def test_a_float32_potential_plans_in_float32(robot, sphere, planner_config, kind):
+    """No robot or config constant promotes a float32 plan to float64 (traced only: no
+    compile); the belief's path includes the funnel and the variance target."""
+    from gpjax_isp import GPISP
+
+    rng = np.random.default_rng(0)
+    n = rng.normal(size=(12, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    potential = sphere if kind == "sphere" else GPISP.fit(np.asarray(sphere.center) + 0.045 * n, n, width=0.04,
+                                                          bias=0.04)
+    config = dataclasses.replace(planner_config, funnel_slope=2.0) if kind == "belief" else planner_config
+    planner = P.make_planner(robot, config)
+    target = None if kind == "sphere" else jnp.float32(0.5)
+    out = jax.eval_shape(planner.__wrapped__, as_float32(potential), jnp.asarray(robot.q_home, jnp.float32),
+                         jax.random.PRNGKey(0), target)
+    leaves = jax.tree_util.tree_leaves_with_path(out)
+    floats = {jax.tree_util.keystr(k): v.dtype for k, v in leaves if jnp.issubdtype(v.dtype, jnp.floating)}
+    assert floats and all(dt == jnp.float32 for dt in floats.values()), floats
+
+
+def test_grasp_residual_in_float32_agrees_with_float64(robot, sphere, planner_config):
+    """The grasp residual and its custom-JVP Jacobian in float32, within float32 rounding
+    of the float64 ones (relative to their largest entries)."""
+    r = P.kinematic_residual(robot, lambda kin, q, p: P.grasp_residual(robot, planner_config, kin, q, p, None))
+    both = jax.jit(lambda q, p: (r(q, p), jax.jacfwd(r)(q, p)))
+    q = jnp.asarray(robot.q_home) + 0.05
+    v64, j64 = both(q, sphere)
+    v32, j32 = both(q.astype(jnp.float32), as_float32(sphere))
+    assert v32.dtype == j32.dtype == jnp.float32
+    np.testing.assert_allclose(v32, v64, atol=1e-5 * float(jnp.abs(v64).max()))
+    np.testing.assert_allclose(j32, j64, atol=1e-5 * float(jnp.abs(j64).max()))
 
 
 def test_plan_status_codes_are_fixed():
@@ -164,6 +203,23 @@ def test_config_wins_unless_a_keyword_is_given(robot, sphere, monkeypatch):
     assert P.plan_grasp(robot, sphere, robot.q_home, config=wide, n_directions=8) == "plan"
     assert P.plan_grasp(robot, sphere, robot.q_home) == "plan"
     assert seen == [wide, dataclasses.replace(wide, n_directions=8), P.PlannerConfig()]
+
+
+def test_plan_grasp_plans_in_the_beliefs_dtype(robot, monkeypatch):
+    """A float32 GPISP plans from a float32 start posture; a float64 one from float64.
+    Checked without compiling a planner."""
+    from gpjax_isp import GPISP
+
+    rng = np.random.default_rng(1)
+    n = rng.normal(size=(6, 3))
+    n /= np.linalg.norm(n, axis=1, keepdims=True)
+    belief = GPISP.fit(np.array([0.55, 0.0, 0.05]) + 0.04 * n, n, width=0.04, bias=0.04)
+    seen = []
+    monkeypatch.setattr(P, "make_planner", lambda robot, config: lambda potential, q0, key, target: seen.append(
+        (q0.dtype, None if target is None else target.dtype)))
+    P.plan_grasp(robot, belief, robot.q_home)
+    P.plan_grasp(robot, cast_floats(belief, jnp.float32), robot.q_home, variance_target=0.1)
+    assert seen == [(jnp.float64, None), (jnp.float32, jnp.float32)]
 
 
 def test_bad_config_and_inputs(robot, sphere, planner_config):

@@ -105,7 +105,7 @@ def run_study(args) -> dict:
     jsonl = args.out / args.jsonl
     done = load_records(study_files(args.out))
     planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
-                            optimism=args.optimism)
+                            optimism=args.optimism, via_steps=args.via_steps)
     belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior,
                                  width_prior_std=args.width_prior_std)
     timings, start_time = {}, time.perf_counter()
@@ -159,7 +159,8 @@ def run_parallel(args) -> dict:
             "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
             "--random-directions", str(args.random_directions),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior,
-            "--width-prior-std", str(args.width_prior_std)]
+            "--width-prior-std", str(args.width_prior_std), "--optimism", str(args.optimism),
+            "--via-steps", str(args.via_steps)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
@@ -504,6 +505,9 @@ def main(argv=None):
     p.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
     p.add_argument("--optimism", type=float, default=0.0,
                    help="plan on the belief's optimistic surface m - beta sigma (PlannerConfig.optimism; default 0)")
+    p.add_argument("--via-steps", type=int, default=PlannerConfig().via_steps,
+                   help="PlannerConfig.via_steps: the trajectory passes the pre-grasp this many steps before "
+                        "its end (0: no via point)")
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--prior", choices=PRIORS, default="constant",
@@ -531,6 +535,8 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.distributed and (args.processes or args.summarise is not None):
         p.error("--distributed runs one process per host: leave out --processes and --summarise")
+    if not 0 <= args.via_steps < args.horizon:
+        p.error("--via-steps must be in [0, --horizon)")
     args.out.mkdir(parents=True, exist_ok=True)
     if args.compare is not None:
         text = compare(load_records(study_files(args.compare)), load_records(study_files(args.out)), args.grasps)
@@ -552,6 +558,7 @@ def main(argv=None):
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
     summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
                    refit_every=args.refit_every, prior=args.prior, width_prior_std=args.width_prior_std,
+                   optimism=args.optimism, via_steps=args.via_steps,
                    sources=sources)
     write_results(summary, runs, arr, args.out)
 

@@ -28,7 +28,8 @@ Methods, each from the home posture:
 
 ``--funnel-slope`` sets ``PlannerConfig.funnel_slope`` of the belief plans (a far field
 that rises away from the contacts), ``--axis-precision`` their ``PlannerConfig.axis_precision``
-(the hand turned to close across the contacts' long horizontal axis). ``--selection`` sets stage 1c (``PlannerConfig.selection``)
+(the hand turned to close across the contacts' long horizontal axis), ``--via-steps`` every
+plan's ``PlannerConfig.via_steps`` (the trajectory through the pre-grasp). ``--selection`` sets stage 1c (``PlannerConfig.selection``)
 of the belief plans only, e.g.
 ``confidence``: among candidates within twice the lowest cost, the one whose tips lie
 where the belief's surface variance is lowest (checked first by the verified planner).
@@ -135,7 +136,7 @@ def score(robot, q, traj, scene, shape) -> dict:
 def run(args) -> None:
     robot = load_robot()
     q0 = jnp.asarray(robot.q_home)
-    true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=16)
+    true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=16, via_steps=args.via_steps)
     cfgs = dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection,
                                                              funnel_slope=args.funnel_slope,
                                                              axis_precision=args.axis_precision))
@@ -330,6 +331,8 @@ def main(argv=None):
                    help="stage 1c of the belief plans (PlannerConfig.selection; the true shape always takes 'cost')")
     p.add_argument("--funnel-slope", type=float, default=P.PlannerConfig().funnel_slope,
                    help="PlannerConfig.funnel_slope of the belief plans (0: no funnel)")
+    p.add_argument("--via-steps", type=int, default=P.PlannerConfig().via_steps,
+                   help="PlannerConfig.via_steps of every plan (0: no via point; below the horizon, 16)")
     p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
                    help="PlannerConfig.axis_precision of the belief plans (0: the hand's roll is free)")
     p.add_argument("--robust-std", type=float, default=0.0,
@@ -350,6 +353,8 @@ def main(argv=None):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.directions < 1:
         p.error("--directions must be >= 1")
+    if not 0 <= args.via_steps < 16:
+        p.error("--via-steps must be in [0, 16)")
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
         p.error(f"--placements must be >= 1 and --contacts in 1..{BELIEF_CAPACITY}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -364,7 +369,8 @@ def main(argv=None):
     summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16,
                                                                     selection=args.selection,
                                                                     funnel_slope=args.funnel_slope,
-                                                                    axis_precision=args.axis_precision), feedback="FeedbackConfig()",
+                                                                    axis_precision=args.axis_precision,
+                                                                    via_steps=args.via_steps), feedback="FeedbackConfig()",
                    belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)

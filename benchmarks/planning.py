@@ -168,8 +168,9 @@ def stage_times(k: int, horizon: int, repeats: int = 5, solve: str = "auto") -> 
     iters = cfg.pregrasp_iterations + cfg.grasp_iterations
     out["candidates"] = {"run_ms": 1e3 * med, "compile_s": first - med, "iterations": iters,
                          "ms_per_iteration": 1e3 * med / iters}
-    goal = cands[1][jnp.argmin(cands[2])]
-    first, med, res = T.time_call(jax.jit(stages.trajectory), potential, q0, goal, None, repeats=repeats)
+    best = jnp.argmin(cands[2])
+    first, med, res = T.time_call(jax.jit(stages.trajectory), potential, q0, cands[1][best], None, cands[0][best],
+                                  repeats=repeats)
     sweeps = cfg.aico_sweeps * (3 if cfg.reverse else 1)
     out["trajectory"] = {"run_ms": 1e3 * med, "compile_s": first - med, "iterations": sweeps,
                          "ms_per_iteration": 1e3 * med / sweeps}
@@ -201,7 +202,7 @@ def compile_profile(out_path, k: int = 8, horizon: int = 16) -> dict:
     result = {"environment": T.environment(), "K": k, "horizon": horizon, "belief_contacts": 30}
     parts = {"planner": (P.make_planner(robot, cfg).__wrapped__, (model, q0, key, None)),
              "stage_1_candidates": (stages.candidates, (potential, q0, dirs, None)),
-             "stage_2_trajectory": (stages.trajectory, (potential, q0, q0, None))}
+             "stage_2_trajectory": (stages.trajectory, (potential, q0, q0, None, q0))}
     for name, (fn, args) in parts.items():
         result[name] = lowered_sizes(fn, *args)
         T.write_json(out_path, result)

@@ -26,7 +26,9 @@ The planner samples K approach directions and, for all of them at once (``vmap``
 Then (2) kinematic AICO from the start posture q_0 to it, the final posture as
 an end bias, collision and joint-limit TVs along the trajectory (with the margin
 profile of :func:`~gpjax_isp.tasks.collision.collision_profile`) and the grasp
-TVs at t = T; (3) optionally the reversed trajectory is optimised as well.
+TVs at t = T, through the candidate's pre-grasp at t = T - ``via_steps`` (so the hand
+comes in along its approach direction); (3) optionally the reversed trajectory is
+optimised as well.
 
 Both posture stages are damped Gauss-Newton (:mod:`gpjax_isp.optimisation.gauss_newton`) on
 the least-squares task variables. ``benchmarks/planning.py`` (``stage_1b_solvers``)
@@ -235,6 +237,17 @@ class PlannerConfig:
         horizontal axis: u the hand's closing axis (:func:`closing_axis`), e the
         contacts' horizontal principal axis and a its anisotropy (:func:`long_axis`;
         0 for a round footprint, so round objects feel nothing); 0 (default): none.
+      via_steps: v >= 0; v > 0: stage 2 passes the chosen candidate's stage-1a pre-grasp
+        (the grasp centre ``standoff`` out along the approach direction, fingers open)
+        at step T - v, by a term ``sqrt(rho_v) (q_t - q_pre)`` at that step, from a
+        start trajectory through it, so the hand comes in along its approach direction
+        over the last v steps instead of wherever the shortest joint path leads; 0: no
+        via point. Default 4: on ``benchmarks/grasp_heldout.py`` (K = 16, T = 16, verified
+        plans, ``benchmarks/results/grasp_heldout_funnel/via4/``) paths deeper than 5 mm
+        went 17 -> 2 (tuning seeds) and 13 -> 3 (held out) of 120 on 60-contact beliefs
+        and 2 -> 0, 3 -> 1 of 80 on the true shapes; lift holds 72 -> 68 and 62 -> 65 of
+        120 (beliefs), 63 -> 64 and 67 -> 68 of 80 (true shapes).
+      via_precision: rho_v > 0 of the via point (per squared radian).
     """
 
     n_directions: int = 16
@@ -269,6 +282,8 @@ class PlannerConfig:
     funnel_slope: float = 0.0
     funnel_margin: float = 0.01
     axis_precision: float = 0.0
+    via_steps: int = 4
+    via_precision: float = 100.0
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -294,6 +309,11 @@ class PlannerConfig:
             raise ValueError(f"open_fingers must have 7 entries, got {len(self.open_fingers)}")
         if not isinstance(self.approach_steps, int) or not 0 <= self.approach_steps <= self.horizon:
             raise ValueError(f"approach_steps must be an int in [0, horizon], got {self.approach_steps!r}")
+        if (isinstance(self.via_steps, bool) or not isinstance(self.via_steps, int)
+                or not 0 <= self.via_steps < self.horizon):
+            raise ValueError(f"via_steps must be an int in [0, horizon), got {self.via_steps!r}")
+        if not self.via_precision > 0:
+            raise ValueError(f"via_precision must be positive, got {self.via_precision!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
                      "max_task_cost", "path_tolerance", "reach_precision", "funnel_slope", "funnel_margin",
                      "axis_precision"):
@@ -640,8 +660,9 @@ class PlannerStages(NamedTuple):
       candidates: ``(potential, q0 (n,), directions (K, 3), variance_target) ->
         (pregrasps (K, n), postures (K, n), costs (K,), status (K,))``: stages 1a and 1b
         for every direction (costs inf where a stage failed).
-      trajectory: ``(potential, q0 (n,), q_goal (n,), variance_target) -> AICOResult``:
-        stage 2 (and 3 with ``config.reverse``), the end biased to q_goal.
+      trajectory: ``(potential, q0 (n,), q_goal (n,), variance_target, q_via=None) ->
+        AICOResult``: stage 2 (and 3 with ``config.reverse``), the end biased to q_goal,
+        through q_via (n,) at step T - ``config.via_steps`` when that is > 0.
     """
 
     candidates: Callable
@@ -712,10 +733,14 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     pre_r, grasp_r = kinematic_residual(robot, pre_fn), kinematic_residual(robot, grasp_fn)
 
     def traj_fn(kin, q, p):
-        potential, variance_target, t = p
+        potential, variance_target, t, q_via = p
         scale = collision_profile(t, config.horizon)
         mask = (t == config.horizon).astype(q.dtype)
-        return grasp_residual(robot, config, kin, q, potential, variance_target, scale, mask)
+        r = grasp_residual(robot, config, kin, q, potential, variance_target, scale, mask)
+        if not config.via_steps:
+            return r
+        at_via = (t == config.horizon - config.via_steps).astype(q.dtype)
+        return jnp.concatenate([r, at_via * jnp.sqrt(jnp.asarray(config.via_precision, q.dtype)) * (q - q_via)])
 
     traj_r = kinematic_residual(robot, traj_fn)
 
@@ -738,11 +763,16 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
 
         return jax.vmap(candidate)(dirs)
 
-    def trajectory(potential, q0, q_goal, variance_target):
+    def trajectory(potential, q0, q_goal, variance_target, q_via=None):
         w = jnp.full((n,), config.transition_metric, q0.dtype)
         bias = jnp.full((n,), config.bias_metric, q0.dtype)
-        task = lambda t, q: traj_r(q, (potential, variance_target, t))  # noqa: E731
-        res = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal, W_bias=bias)
+        init = None
+        if config.via_steps:
+            if q_via is None:
+                raise ValueError("q_via: a planner with via_steps > 0 needs the via posture")
+            init = via_start(q0, q_via, q_goal, config.horizon, config.via_steps)
+        task = lambda t, q: traj_r(q, (potential, variance_target, t, q_via))  # noqa: E731
+        res = aico_solve(aico_cfg, task, q0, w, q_bias=q_goal, W_bias=bias, init=init)
         if config.reverse:
             rev = aico_solve(dataclasses.replace(aico_cfg, reverse=True), task, q0, w, q_bias=q_goal,
                              W_bias=bias, init=res.trajectory)
@@ -751,6 +781,16 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
         return res
 
     return PlannerStages(candidates, trajectory)
+
+
+def via_start(q0, q_via, q_goal, horizon: int, via_steps: int) -> jax.Array:
+    """(T+1, n) the piecewise linear start trajectory of a via point: q0 -> q_via over
+    the first T - v steps, q_via -> q_goal over the last v."""
+    t = jnp.arange(horizon + 1, dtype=q0.dtype)[:, None]
+    split = horizon - via_steps
+    first = q0 + (t / split) * (q_via - q0)
+    last = q_via + ((t - split) / via_steps) * (q_goal - q_via)
+    return jnp.where(t <= split, first, last)
 
 
 class Candidates(NamedTuple):
@@ -791,7 +831,8 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
     def finish(potential, q0, cands: Candidates, best, variance_target=None) -> GraspPlan:
         potential = planning_potential(potential, config, q0.dtype)
         q_goal = cands.postures[best]
-        res = stages.trajectory(potential, q0, q_goal, variance_target)
+        res = stages.trajectory(potential, q0, q_goal, variance_target,
+                                cands.pregrasps[best] if config.via_steps else None)
         traj = res.trajectory
         r_end = res.residuals[-1]  # the grasp residual at q_T (traj_fn at t = T)
         task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)

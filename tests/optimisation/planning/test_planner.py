@@ -508,3 +508,37 @@ def test_long_axis_and_the_roll_row_of_stage_1a(robot, sphere, planner_config):
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
     with pytest.raises(ValueError, match="axis_precision"):
         P.PlannerConfig(axis_precision=-1.0)
+
+
+def test_via_start_passes_the_via_posture():
+    q0, via, goal = jnp.zeros(3), jnp.ones(3), jnp.asarray([1.0, 2.0, 3.0])
+    start = P.via_start(q0, via, goal, 10, 4)
+    assert start.shape == (11, 3)
+    np.testing.assert_allclose(start[0], q0)
+    np.testing.assert_allclose(start[6], via)
+    np.testing.assert_allclose(start[-1], goal)
+    np.testing.assert_allclose(start[3], 0.5 * via)
+    with pytest.raises(ValueError, match="via_steps"):
+        P.PlannerConfig(horizon=10, via_steps=10)
+    with pytest.raises(ValueError, match="via_steps"):
+        P.PlannerConfig(via_steps=True)
+    with pytest.raises(ValueError, match="via_precision"):
+        P.PlannerConfig(via_steps=2, via_precision=0.0)
+
+
+def test_stage_2_through_the_pregrasp(robot, sphere, planner_config, plan):
+    """With via_steps v the trajectory passes the candidate's pre-grasp at step T - v
+    (closer than without the via point, within 0.1 rad per joint), and still ends at
+    the candidate's posture."""
+    cfg = dataclasses.replace(planner_config, via_steps=3)
+    stages = P.planner_stages(robot, cfg)
+    potential = P.planning_potential(sphere, cfg, jnp.float64)
+    q0, goal, via = jnp.asarray(robot.q_home), plan.final_posture, plan.pregrasp
+    res = jax.jit(stages.trajectory)(potential, q0, goal, None, via)
+    step = cfg.horizon - cfg.via_steps
+    with_via = float(jnp.max(jnp.abs(res.trajectory[step] - via)))
+    without = float(jnp.max(jnp.abs(plan.trajectory[step] - via)))
+    assert with_via < 0.1 and with_via < without, (with_via, without)
+    assert float(jnp.max(jnp.abs(res.trajectory[-1] - goal))) < 0.1
+    with pytest.raises(ValueError, match="q_via"):
+        stages.trajectory(potential, q0, goal, None)

@@ -1,5 +1,10 @@
-"""Holds per object of two grasp_heldout.jsonl files (A, B), paired: python compare.py A B [set]."""
+"""Holds and mid-path penetrations (> 5 mm) per object of two grasp_heldout.jsonl files
+(A, B), paired, with McNemar (exact binomial) p-values:
+python compare.py A B [set] [method]   (defaults: tuning, belief60_verified)."""
 import json, sys, collections
+from scipy.stats import binomtest
+
+
 def load(p, method="belief60_verified", s="tuning"):
     out = {}
     for l in open(p):
@@ -7,14 +12,26 @@ def load(p, method="belief60_verified", s="tuning"):
         if r.get("method") == method and r.get("set") == s:
             out[(r["object"], r["placement"])] = r
     return out
+
+
+def mcnemar(gain, loss):
+    return binomtest(gain, gain + loss).pvalue if gain + loss else 1.0
+
+
 s = sys.argv[3] if len(sys.argv) > 3 else "tuning"
-a, b = load(sys.argv[1], s=s), load(sys.argv[2], s=s)
+method = sys.argv[4] if len(sys.argv) > 4 else "belief60_verified"
+a, b = load(sys.argv[1], method, s), load(sys.argv[2], method, s)
 keys = sorted(set(a) & set(b))
-per = collections.defaultdict(lambda: [0, 0, 0])
+pen = lambda r: r.get("path_penetration", 0.0) > 0.005  # noqa: E731
+per = collections.defaultdict(lambda: [0, 0, 0, 0, 0])
 for k in keys:
-    per[k[0]][0] += 1; per[k[0]][1] += bool(a[k]["holds"]); per[k[0]][2] += bool(b[k]["holds"])
-for o, (n, x, y) in per.items(): print(f"{o:20s} n {n:2d} holds A {x} B {y}")
+    p = per[k[0]]
+    p[0] += 1; p[1] += bool(a[k]["holds"]); p[2] += bool(b[k]["holds"]); p[3] += pen(a[k]); p[4] += pen(b[k])
+for o, (n, x, y, u, v) in per.items():
+    print(f"{o:20s} n {n:2d} holds A {x} B {y}   paths > 5 mm A {u} B {v}")
 gain = sum(1 for k in keys if b[k]["holds"] and not a[k]["holds"]); loss = sum(1 for k in keys if a[k]["holds"] and not b[k]["holds"])
-from scipy.stats import binomtest
-print("total", len(keys), sum(bool(a[k]["holds"]) for k in keys), sum(bool(b[k]["holds"]) for k in keys), "gained", gain, "lost", loss,
-      "McNemar p", binomtest(gain, gain + loss).pvalue if gain + loss else 1.0)
+print(method, s, "total", len(keys), "holds", sum(bool(a[k]["holds"]) for k in keys), sum(bool(b[k]["holds"]) for k in keys),
+      "gained", gain, "lost", loss, "McNemar p", mcnemar(gain, loss))
+fixed = sum(1 for k in keys if pen(a[k]) and not pen(b[k])); new = sum(1 for k in keys if pen(b[k]) and not pen(a[k]))
+print(method, s, "paths > 5 mm", sum(pen(a[k]) for k in keys), sum(pen(b[k]) for k in keys),
+      "fixed", fixed, "new", new, "McNemar p", mcnemar(fixed, new))

@@ -153,3 +153,10 @@ def test_compare_pairs_two_studies_on_their_common_runs(study):
     naive_all = next(r for r in rows if r[0] == "| naive" and r[2] == "all")
     assert "paired median -0.05" in naive_all[5] and "(15 pairs)" in naive_all[5]
     assert float(naive_all[3]) - float(naive_all[4]) == pytest.approx(0.05, abs=5e-3)
+
+
+def test_a_via_point_past_the_horizon_is_refused_before_any_file(study, tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit):
+        study.main(["--via-steps", "16", "--horizon", "16", "--pairs", "1", "--out", str(out)])
+    assert not out.exists()

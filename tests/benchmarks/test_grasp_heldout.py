@@ -61,3 +61,10 @@ def test_committed_summary_is_recomputed_from_its_records(bench):
             for method, entry in methods.items():
                 for field, value in entry.items():
                     np.testing.assert_allclose(value, committed["sets"][set_name][name][method][field])
+
+
+def test_a_via_point_past_the_horizon_is_refused_before_any_file(bench, tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit):
+        bench.main(["--via-steps", "16", "--placements", "1", "--out", str(out)])
+    assert not out.exists()

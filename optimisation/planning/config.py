@@ -216,7 +216,8 @@ class PlannerConfig:
             raise ValueError(f"approach_steps must be an int in [0, horizon], got {self.approach_steps!r}")
         if (isinstance(self.via_steps, bool) or not isinstance(self.via_steps, int)
                 or not 0 <= self.via_steps < self.horizon):
-            raise ValueError(f"via_steps must be an int in [0, horizon), got {self.via_steps!r}")
+            raise ValueError(f"via_steps must be an int in [0, horizon), got {self.via_steps!r} with horizon "
+                             f"{self.horizon!r} (a horizon of at least 5 for the default via_steps 4, or via_steps=0)")
         if not self.via_precision > 0:
             raise ValueError(f"via_precision must be positive, got {self.via_precision!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",

@@ -96,6 +96,13 @@ def resume_point(out: Path, controller: str, run: int, records: dict):
     return k, ResumeState(k, model, int(records[k]["total_contacts"]))
 
 
+def planner_config(args) -> PlannerConfig:
+    """The explorers' planner settings from the command line (raises ValueError as
+    :class:`PlannerConfig` does)."""
+    return PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
+                         optimism=args.optimism, via_steps=args.via_steps)
+
+
 def run_study(args) -> dict:
     """Runs the missing sequences of ``args.runs`` in batches; returns wall seconds per
     controller. No new batch starts once the longest batch so far would overrun
@@ -104,8 +111,7 @@ def run_study(args) -> dict:
 
     jsonl = args.out / args.jsonl
     done = load_records(study_files(args.out))
-    planner = PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
-                            optimism=args.optimism, via_steps=args.via_steps)
+    planner = planner_config(args)
     belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior,
                                  width_prior_std=args.width_prior_std)
     timings, start_time = {}, time.perf_counter()
@@ -535,8 +541,10 @@ def main(argv=None):
     args = p.parse_args(argv)
     if args.distributed and (args.processes or args.summarise is not None):
         p.error("--distributed runs one process per host: leave out --processes and --summarise")
-    if not 0 <= args.via_steps < args.horizon:
-        p.error("--via-steps must be in [0, --horizon)")
+    try:
+        planner_config(args)  # the planner's own checks, before any folder is made
+    except ValueError as err:
+        p.error(str(err))
     args.out.mkdir(parents=True, exist_ok=True)
     if args.compare is not None:
         text = compare(load_records(study_files(args.compare)), load_records(study_files(args.out)), args.grasps)

@@ -89,6 +89,7 @@ OBJECTS = {
 }
 SEED_SETS = {"tuning": 20000, "held_out": 30000}
 SCALE = 10.0  # 1/m, the scale the grasp precisions are tuned for
+HORIZON = 16  # trajectory steps of every plan
 BELIEF_CAPACITY = 128
 
 
@@ -136,10 +137,7 @@ def score(robot, q, traj, scene, shape) -> dict:
 def run(args) -> None:
     robot = load_robot()
     q0 = jnp.asarray(robot.q_home)
-    true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=16, via_steps=args.via_steps)
-    cfgs = dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection,
-                                                             funnel_slope=args.funnel_slope,
-                                                             axis_precision=args.axis_precision))
+    cfgs = planner_configs(args)
     belief_cfg = BeliefConfig(prior=args.prior)
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
@@ -194,6 +192,15 @@ def run(args) -> None:
                           f"{rec['force_closure']} holds {rec['holds']}"
                           + (f" path {rec['path_penetration'] * 1e3:.1f} mm" if traj is not None else ""),
                           flush=True)
+
+
+def planner_configs(args) -> dict:
+    """The planner settings of the true-shape plans ('planned') and of the belief plans
+    ('belief') from the command line (raises ValueError as ``PlannerConfig`` does)."""
+    true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=HORIZON, via_steps=args.via_steps)
+    return dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection,
+                                                             funnel_slope=args.funnel_slope,
+                                                             axis_precision=args.axis_precision))
 
 
 def verified_plan(robot, cfg, potential, q0, scene, rec: dict, robust_std: float = 0.0):
@@ -332,7 +339,7 @@ def main(argv=None):
     p.add_argument("--funnel-slope", type=float, default=P.PlannerConfig().funnel_slope,
                    help="PlannerConfig.funnel_slope of the belief plans (0: no funnel)")
     p.add_argument("--via-steps", type=int, default=P.PlannerConfig().via_steps,
-                   help="PlannerConfig.via_steps of every plan (0: no via point; below the horizon, 16)")
+                   help=f"PlannerConfig.via_steps of every plan (0: no via point; below the horizon, {HORIZON})")
     p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
                    help="PlannerConfig.axis_precision of the belief plans (0: the hand's roll is free)")
     p.add_argument("--robust-std", type=float, default=0.0,
@@ -353,8 +360,10 @@ def main(argv=None):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.directions < 1:
         p.error("--directions must be >= 1")
-    if not 0 <= args.via_steps < 16:
-        p.error("--via-steps must be in [0, 16)")
+    try:
+        planner_configs(args)  # the planner's own checks, before any folder is made
+    except ValueError as err:
+        p.error(str(err))
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):
         p.error(f"--placements must be >= 1 and --contacts in 1..{BELIEF_CAPACITY}")
     args.out.mkdir(parents=True, exist_ok=True)
@@ -366,7 +375,7 @@ def main(argv=None):
         run(args)
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
-    summary.update(run_info, planner=dict(n_directions=args.directions, horizon=16,
+    summary.update(run_info, planner=dict(n_directions=args.directions, horizon=HORIZON,
                                                                     selection=args.selection,
                                                                     funnel_slope=args.funnel_slope,
                                                                     axis_precision=args.axis_precision,

@@ -116,8 +116,9 @@ def run(ks, batch, horizon, out_path, compare, solve="auto", dtypes=("float64",)
               "trajectory_solve": P.resolved_trajectory_solve(P.PlannerConfig(trajectory_solve=solve)),
               "latency": [],
               "throughput": None}
+    fitted = belief()
     for name in dtypes:
-        model, q0 = cast_floats((belief(), jnp.asarray(robot.q_home)), jnp.dtype(name))
+        model, q0 = cast_floats((fitted, jnp.asarray(robot.q_home)), jnp.dtype(name))
         for k in ks:
             cfg = P.PlannerConfig(n_directions=k, horizon=horizon, trajectory_solve=solve)
             fn = P.make_planner(robot, cfg)
@@ -128,11 +129,12 @@ def run(ks, batch, horizon, out_path, compare, solve="auto", dtypes=("float64",)
                                       "plans_per_s": 1.0 / med, "candidates_per_s": k / med})
             T.write_json(out_path, result)
             print(result["latency"][-1], flush=True)
-    for i, name in enumerate(dtypes if batch else ()):
+    if batch:  # one batch of beliefs and one batched planner, timed in each dtype
         cfg = P.PlannerConfig(n_directions=8, horizon=horizon, trajectory_solve=solve)
-        models = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[belief(seed=s) for s in range(batch)])
-        models, q0 = cast_floats((models, jnp.asarray(robot.q_home)), jnp.dtype(name))
+        stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[belief(seed=s) for s in range(batch)])
         fn = jax.jit(jax.vmap(P.make_planner(robot, cfg), in_axes=(0, None, None, None)))
+    for i, name in enumerate(dtypes if batch else ()):
+        models, q0 = cast_floats((stacked, jnp.asarray(robot.q_home)), jnp.dtype(name))
         first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
         row = {"B": batch, "K": 8, "dtype": name, "batch_ms": 1e3 * med, "compile_s": first - med,
                "plans_per_s": batch / med,

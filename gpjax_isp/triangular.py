@@ -154,9 +154,10 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
 
 def small_cholesky(matrix: jax.Array) -> jax.Array:
     """Lower Cholesky factor of ``matrix`` (..., m, m). Up to :func:`unroll_rows` rows as
-    m (m + 1) / 2 scalar steps, which XLA fuses into a few kernels, instead of a library
-    call whose fixed cost on GPUs exceeds the arithmetic of an add's (d + 1)-row block;
-    a matrix that is not positive definite gives NaNs, as ``jnp.linalg.cholesky`` does."""
+    m (m + 1) / 2 scalar steps, which XLA fuses, instead of a library call (on the CPU
+    that cut an add's (d + 1)-row block; on GPUs the fused steps were slower, so there
+    it is the library call); a matrix that is not positive definite gives NaNs, as
+    ``jnp.linalg.cholesky`` does."""
     m = matrix.shape[-1]
     if m > unroll_rows():
         return jnp.linalg.cholesky(matrix)

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from gpjax_isp import GPISP, Sphere, posterior
+from gpjax_isp.validation import cast_floats
 from tests.reference import row_covariance
 
 
@@ -145,7 +146,7 @@ def test_queries_bad_and_empty_inputs_and_a_nonnegative_variance():
     for bad in ("0,0,0", np.array([["a", "b", "c"]]), np.array([[object(), 1, 2]], dtype=object)):
         with pytest.raises(TypeError, match="x"):
             model.variance(bad)
-    m32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if a.dtype == jnp.float64 else a, model)
+    m32 = cast_floats(model, jnp.float32)
     x = (0.05 * u[None] + 1e-4 * rng.normal(size=(250, 40, 3))).reshape(-1, 3).astype(np.float32)
     v = np.asarray(m32.variance(x))
     assert v.dtype == np.float32 and np.all(v >= 0) and np.all(np.isfinite(v))

@@ -160,14 +160,13 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
         return CandidateChecks(order, checked, holds, rise, rejected, first_accepted, True, True, robust)
     held = [int(k) for k in order if holds[k]]
     if held:
-        index = sorted(held, key=fallback_rank)[0] if fallback_rank is not None else held[0]  # stable sort
-    elif accept is None:
+        index = min(held, key=fallback_rank) if fallback_rank is not None else held[0]  # min keeps the first of ties
+    elif accept is None or not len(order):
         index = int(candidates.index)
     else:  # nothing held: the first candidate accepted (a clear path), else the lowest rank
         index = next((int(k) for k in order if accept(int(k))), None)
         if index is None:
-            index = (min((int(k) for k in order), key=fallback_rank) if fallback_rank is not None and len(order)
-                     else int(candidates.index))
+            index = min(map(int, order), key=fallback_rank) if fallback_rank is not None else int(candidates.index)
     return CandidateChecks(order, checked, holds, rise, rejected, index, bool(held), False, robust)
 
 

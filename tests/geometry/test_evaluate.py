@@ -1,13 +1,13 @@
 """The one host evaluator: values against the potentials' own methods, grids, bucketed
 chunks that compile once, empty inputs, pytree and plain potentials."""
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from gpjax_isp import GPISP, posterior
 from gpjax_isp.geometry import evaluate as E
+from gpjax_isp.validation import cast_floats
 from tests.geometry.examples import BOX, R, SignedDistanceBlobs, cap_model, fibonacci_sphere, sphere_model
 
 
@@ -107,8 +107,7 @@ def test_map_rows_compiles_once_per_bucket_and_capacity():
 
 
 def test_map_rows_keeps_float32():
-    model = jax.tree_util.tree_map(lambda v: v.astype(jnp.float32) if jnp.issubdtype(v.dtype, jnp.floating) else v,
-                                   cap_model())
+    model = cast_floats(cap_model(), jnp.float32)
     x = np.random.default_rng(2).uniform(-0.08, 0.08, (50, 3))
     f = E.evaluate(model, x)
     assert f.dtype == np.float32 and np.all(np.isfinite(f))

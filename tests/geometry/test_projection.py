@@ -11,6 +11,7 @@ from gpjax_isp.geometry import measures
 from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.geometry.projection import PROJECTION_EPS, newton_step, project, project_to_surface
 from gpjax_isp.geometry.variance_field import surface_projection
+from gpjax_isp.validation import cast_floats
 from tests.geometry.examples import BOX, R, SignedDistanceBlobs, cap_model, sphere_model
 
 
@@ -73,8 +74,7 @@ def test_flat_mean_stays_put_and_float32_is_finite():
     far = np.array([[0.5, 0.5, 0.5], [-0.4, 0.3, 0.6]])           # about 10 widths away: m = bias, n ~ 0
     out = project_to_surface(model, far, steps=8)
     assert np.all(np.linalg.norm(out.points - far, axis=1) < 1e-6)
-    m32 = jax.tree_util.tree_map(lambda v: v.astype(jnp.float32) if jnp.issubdtype(v.dtype, jnp.floating) else v,
-                                 model)
+    m32 = cast_floats(model, jnp.float32)
     out32 = project_to_surface(m32, np.concatenate([far, [[0.06, 0.0, 0.0]]]), steps=8)
     assert out32.points.dtype == np.float32 and np.all(np.isfinite(out32.points))
     assert abs(float(out32.mean[-1])) < 1e-5

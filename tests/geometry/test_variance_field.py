@@ -15,6 +15,7 @@ from gpjax_isp.geometry.variance_field import (explore_mask, fantasised_contacts
                                                surface_projection, surface_variance,
                                                tangential_variance_gradient, variance_gradient_parts,
                                                variance_targets)
+from gpjax_isp.validation import cast_floats
 
 CENTRE = np.array([0.555, 0.0, 0.10])   # 3 cm below the fingertips at the home posture
 RADIUS = 0.05
@@ -124,8 +125,7 @@ def test_surface_variance_gradient_matches_finite_differences(model):
 
 
 def test_float32_surface_variance_and_its_gradient_stay_finite(model):
-    m32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a,
-                                 model)
+    m32 = cast_floats(model, jnp.float32)
     x = jnp.asarray(CENTRE + [0.0, 0.06, 0.0], jnp.float32)
     v32 = surface_variance(m32, x)
     assert v32.dtype == jnp.float32 and bool(jnp.isfinite(v32))

@@ -22,6 +22,7 @@ from gpjax_isp.tasks.common import TaskValue
 from gpjax_isp.geometry.variance_field import (explore_mask, surface_variance, tangential_variance_gradient,
                                                variance_gradient_parts, variance_targets)
 from gpjax_isp.tasks.variance import linearise_variance_task, variance_task, variance_task_jacobian
+from gpjax_isp.validation import cast_floats
 
 CENTRE = np.array([0.555, 0.0, 0.10])   # 3 cm below the fingertips at the home posture
 RADIUS = 0.05
@@ -202,8 +203,7 @@ def test_surface_variance_values_on_tips_vmap_and_float32(robot, model, linearis
     value = jax.jit(surface_variance)
     np.testing.assert_allclose(np.asarray(vals), np.stack([np.asarray(value(model, t)) for t in tips]),
                                rtol=1e-12)
-    m32 = jax.tree_util.tree_map(lambda a: a.astype(jnp.float32) if jnp.issubdtype(a.dtype, jnp.floating) else a,
-                                 model)
+    m32 = cast_floats(model, jnp.float32)
     v32 = value(m32, jnp.asarray(tips[0], jnp.float32))
     assert v32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(v32)))
     # its gradient stays finite in float32, also where the mean is flat (n = 0 far away)

@@ -62,10 +62,6 @@ def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere, planne
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
 
 
-def as_float32(tree):
-    return cast_floats(tree, jnp.float32)
-
-
 @pytest.mark.parametrize("kind", ["sphere", "belief"])
 def test_a_float32_potential_plans_in_float32(robot, sphere, planner_config, kind):
     """No robot or config constant promotes a float32 plan to float64 (traced only: no
@@ -80,7 +76,7 @@ def test_a_float32_potential_plans_in_float32(robot, sphere, planner_config, kin
     config = dataclasses.replace(planner_config, funnel_slope=2.0) if kind == "belief" else planner_config
     planner = P.make_planner(robot, config)
     target = None if kind == "sphere" else jnp.float32(0.5)
-    out = jax.eval_shape(planner.__wrapped__, as_float32(potential), jnp.asarray(robot.q_home, jnp.float32),
+    out = jax.eval_shape(planner.__wrapped__, cast_floats(potential, jnp.float32), jnp.asarray(robot.q_home, jnp.float32),
                          jax.random.PRNGKey(0), target)
     leaves = jax.tree_util.tree_leaves_with_path(out)
     floats = {jax.tree_util.keystr(k): v.dtype for k, v in leaves if jnp.issubdtype(v.dtype, jnp.floating)}
@@ -94,7 +90,7 @@ def test_grasp_residual_in_float32_agrees_with_float64(robot, sphere, planner_co
     both = jax.jit(lambda q, p: (r(q, p), jax.jacfwd(r)(q, p)))
     q = jnp.asarray(robot.q_home) + 0.05
     v64, j64 = both(q, sphere)
-    v32, j32 = both(q.astype(jnp.float32), as_float32(sphere))
+    v32, j32 = both(q.astype(jnp.float32), cast_floats(sphere, jnp.float32))
     assert v32.dtype == j32.dtype == jnp.float32
     np.testing.assert_allclose(v32, v64, atol=1e-5 * float(jnp.abs(v64).max()))
     np.testing.assert_allclose(j32, j64, atol=1e-5 * float(jnp.abs(j64).max()))

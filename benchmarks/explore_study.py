@@ -12,6 +12,9 @@ every grasp is appended to a JSONL file as it ends, with the belief after it sav
 last recorded grasp (as if never stopped), a last line cut mid-write is skipped. Each batch
 is split over the process's local devices (:mod:`gpjax_isp.sharding`); ``--distributed``
 spreads the runs over the hosts of a ``jax.distributed`` job, one process per host.
+GPU reductions are made deterministic (:func:`gpjax_isp.runtime.deterministic_gpu_ops`)
+unless ``--nondeterministic``, so a rerun on the same card repeats every record: without
+it the information-gain controller's near-tied candidates flipped between two H200 runs.
 
 Usage:
   python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 100] [--out DIR]
@@ -40,6 +43,7 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 
 import numpy as np  # noqa: E402
 
+from gpjax_isp import runtime  # noqa: E402
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure  # noqa: E402
 from gpjax_isp.model_files import load_model, save_model  # noqa: E402
 
@@ -168,6 +172,7 @@ def run_parallel(args) -> dict:
             "--width-prior-std", str(args.width_prior_std), "--optimism", str(args.optimism),
             "--via-steps", str(args.via_steps)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
+    keep += ["--nondeterministic"] if args.nondeterministic else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
     logs = args.out / "logs"
@@ -521,6 +526,9 @@ def main(argv=None):
     p.add_argument("--width-prior-std", type=float, default=0.0,
                    help="refits: log-std of the width prior around the configured width "
                         "(BeliefConfig.width_prior_std; default 0, maximum likelihood)")
+    p.add_argument("--nondeterministic", action="store_true",
+                   help="leave out XLA's deterministic GPU ops (faster reductions, records that may differ "
+                        "between runs)")
     p.add_argument("--summarise", nargs="*", type=Path, default=None, metavar="JSON")
     p.add_argument("--compare", type=Path, default=None, metavar="DIR_A",
                    help="write comparison.md in --out: its records (B) against DIR_A's on the same runs")
@@ -539,6 +547,8 @@ def main(argv=None):
     p.add_argument("--wait", type=float, default=3600.0,
                    help="with --distributed: how long host 0 waits for the other hosts' run files (s)")
     args = p.parse_args(argv)
+    if not args.nondeterministic:
+        runtime.deterministic_gpu_ops()  # before the first array; subprocesses inherit it
     if args.distributed and (args.processes or args.summarise is not None):
         p.error("--distributed runs one process per host: leave out --processes and --summarise")
     try:

@@ -57,6 +57,26 @@ def test_cpu_flags_are_known_to_the_installed_jaxlib_and_never_overwrite_the_use
     assert "precision = [HIGHEST, HIGHEST]" in product  # float32 products in float32, not TF32 on GPUs
 
 
+def test_deterministic_flag_is_added_once_keeps_the_users_flags_and_starts_jax(monkeypatch):
+    """configure(deterministic=True) appends the GPU flag to a user's XLA_FLAGS once; a
+    CPU process starts with the result (an unknown flag would abort it)."""
+    import os
+    import subprocess
+    import sys
+
+    monkeypatch.setenv("XLA_FLAGS", "--xla_dump_to=/nonexistent")
+    runtime.configure(compilation_cache=False, deterministic=True)
+    runtime.configure(compilation_cache=False, deterministic=True)
+    assert os.environ["XLA_FLAGS"] == f"--xla_dump_to=/nonexistent {runtime.DETERMINISTIC_XLA_FLAG}"
+    monkeypatch.delenv("XLA_FLAGS")
+    flags = runtime.deterministic_gpu_ops()
+    assert flags == runtime.DETERMINISTIC_XLA_FLAG
+    env = dict(os.environ, XLA_FLAGS=f"{runtime.cpu_xla_flags()} {flags}", JAX_PLATFORMS="cpu")
+    done = subprocess.run([sys.executable, "-c", "import jax.numpy as jnp; print(float(jnp.ones(2).sum()))"],
+                          env=env, capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0 and done.stdout.strip() == "2.0", done.stderr[-500:]
+
+
 def test_compile_notice_prints_one_line_and_keeps_the_time_as_the_next_estimate(tmp_path, capsys):
     before = jax.config.jax_compilation_cache_dir
     try:

@@ -20,7 +20,8 @@ The library never changes global JAX configuration on import; an entry point cal
 
 * JAX's persistent compilation cache (:func:`enable_compilation_cache`): compiled
   programs (the planner takes about a minute to compile on two CPU cores) are kept on
-  disk, so a second process with the same programs and flags loads them instead. The
+  disk, so a second process with the same programs and flags loads them instead (all
+  of them, however short their compile). The
   folder is ``$GPJAX_ISP_CACHE`` if set (empty: no cache), else
   ``$XDG_CACHE_HOME/gpjax_isp`` (default ``~/.cache/gpjax_isp``). Python users call
   :func:`enable_compilation_cache` themselves.
@@ -107,10 +108,14 @@ def cache_directory():
     return Path(base) / "gpjax_isp"
 
 
-def enable_compilation_cache(directory=None, *, min_compile_seconds: float = 1.0):
+def enable_compilation_cache(directory=None, *, min_compile_seconds: float = 0.0):
     """Turns on JAX's persistent compilation cache in ``directory`` (default
     :func:`cache_directory`); programs that compiled in less than
     ``min_compile_seconds`` are not stored. Returns the folder, or None when disabled.
+    The default 0 keeps every program, where JAX keeps only those above 1 s. A
+    ``gpisp explore`` run has about a hundred programs below 1 s (the play, the belief
+    updates, the measures), 3-4 s of compiling in all on two CPU cores. Keeping them
+    made a second 3-grasp run take 16 s instead of 19 s.
 
     Raises:
         ValueError: if the folder cannot be created.

@@ -44,7 +44,8 @@ the kinematics) evaluated the grasp residual, collisions included, in all 55 ite
 on the 2-core CPU (K = 8, T = 16, a 30-contact belief) the candidates now take 328-403 ms
 against 467-748 ms, the plan 578-662 against 738-923 ms, at 3-5 s more compile. Jacobians
 use the geometric kinematic Jacobian through a ``jax.custom_jvp`` rule, so the kinematics
-themselves are never differentiated.
+themselves are never differentiated. The directions, surface points and selection scores
+of stages 1a and 1c live in :mod:`gpjax_isp.optimisation.planning.candidates`.
 """
 
 from __future__ import annotations
@@ -57,7 +58,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from gpjax_isp.geometry.evaluate import dtype_of
-from gpjax_isp.geometry.variance_field import fantasised_variance_reduction
 from gpjax_isp.iterative import GPISP_TYPES
 from gpjax_isp.potentials import FunnelPotential, OptimisticPotential, ScaledPotential, unwrap, without_optimism
 from gpjax_isp.priors import contact_weights, weighted_mean
@@ -72,6 +72,8 @@ from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
+from gpjax_isp.optimisation.planning.candidates import (approach_directions, candidate_scores, potential_centre,
+                                                        select_candidate, surface_point_along)
 from gpjax_isp.optimisation.planning.config import (SELECTIONS, TRAJECTORY_SOLVES, VARIANCE_POINTS, GraspPlan,
                                                     PlannerConfig, PlanStatus, effective_config,
                                                     resolved_trajectory_solve)
@@ -114,69 +116,6 @@ __all__ = [
 
 PLANNER_COMPILE_S = 12.0  # s, K = 8, T = 16 on a 2-core CPU (trace 3 s, compile 8 s): the first estimate
 LIMIT_TOLERANCE = 1e-6  # rad: a start posture this far outside a joint limit is still accepted
-
-# ------------------------------------------------------------------ directions
-def approach_directions(n: int, key=None, n_random: int = 0, min_elevation: float = 0.15) -> jax.Array:
-    """Quasi-uniform unit directions on the half-sphere above the table plane.
-
-    A Fibonacci spiral over the cap ``z >= sin(min_elevation)`` (equal-area spacing),
-    plus ``n_random`` directions drawn uniformly on the same cap from ``key``.
-
-    Returns:
-      (n + n_random, 3) unit vectors with z >= sin(min_elevation).
-    """
-    if n < 1:
-        raise ValueError(f"n must be >= 1, got {n}")
-    z0 = float(np.sin(min_elevation))
-    i = np.arange(n) + 0.5
-    z = 1.0 - (1.0 - z0) * i / n
-    phi = np.pi * (3.0 - np.sqrt(5.0)) * np.arange(n)
-    r = np.sqrt(np.maximum(1.0 - z * z, 0.0))
-    dirs = jnp.asarray(np.stack([r * np.cos(phi), r * np.sin(phi), z], axis=1))
-    if n_random:
-        if key is None:
-            raise ValueError("key must be given when n_random > 0")
-        k1, k2 = jax.random.split(key)
-        zr = jax.random.uniform(k1, (n_random,), minval=z0, maxval=1.0)
-        pr = jax.random.uniform(k2, (n_random,), maxval=2 * jnp.pi)
-        rr = jnp.sqrt(jnp.maximum(1.0 - zr * zr, 0.0))
-        dirs = jnp.concatenate([dirs, jnp.stack([rr * jnp.cos(pr), rr * jnp.sin(pr), zr], 1).astype(dirs.dtype)])
-    return dirs
-
-
-def potential_centre(potential) -> jax.Array:
-    """A point inside the object: a shape's centre or the mean of a GPISP's observed points."""
-    potential = unwrap(potential)
-    if hasattr(potential, "center"):
-        return jnp.asarray(potential.center)
-    return weighted_mean(potential.mask[:, 0].astype(potential.points.dtype), potential.points)
-
-
-def surface_point_along(potential, centre, direction, length: float, samples: int = 48, refine: int = 20):
-    """The outermost zero crossing of the potential on the ray centre + t a, t in [0, length].
-
-    Samples the ray, takes the last sample inside (f <= 0) and bisects between it and
-    the next; returns the centre itself when no sample is inside.
-
-    Returns:
-      (3,) the surface point.
-    """
-    t = jnp.linspace(0.0, length, samples, dtype=centre.dtype)
-    f = potential.mean(centre[None] + t[:, None] * direction[None])
-    inside = f <= 0
-    last = jnp.max(jnp.where(inside, jnp.arange(samples), -1))
-    lo = t[jnp.maximum(last, 0)]
-    hi = t[jnp.clip(last + 1, 0, samples - 1)]
-
-    def bisect(_, bounds):
-        lo, hi = bounds
-        mid = 0.5 * (lo + hi)
-        inner = potential.mean(centre + mid * direction) <= 0
-        return jnp.where(inner, mid, lo), jnp.where(inner, hi, mid)
-
-    lo, hi = jax.lax.fori_loop(0, refine, bisect, (lo, hi))
-    return centre + jnp.where(last >= 0, 0.5 * (lo + hi), 0.0) * direction
-
 
 # ------------------------------------------------------------------ residuals
 def kinematic_residual(robot: Robot, fn):
@@ -331,52 +270,6 @@ def residual_costs(robot: Robot, r) -> dict:
     """Per-TV costs (dict name -> (), ``TV_NAMES``) of a :func:`grasp_residual` r (K,):
     the sums of its squared entries in each TV's rows (:func:`~gpjax_isp.tasks.grasp.task_layout`)."""
     return {name: jnp.sum(r[rows] ** 2) for name, rows in tv.task_layout(robot).items()}
-
-
-def select_candidate(costs, scores, cost_factor: float) -> jax.Array:
-    """Stage 1c of the score selections: the index of the highest score among the
-    candidates whose cost is finite and at most ``cost_factor`` times the lowest; the
-    lowest cost where no such candidate has a finite score.
-
-    Args:
-      costs: (K,) task costs (inf where failed).
-      scores: (K,) scores (higher preferred).
-      cost_factor: >= 1.
-
-    Returns:
-      () int index.
-    """
-    low = jnp.argmin(costs)
-    ok = jnp.isfinite(costs) & (costs <= cost_factor * costs[low]) & jnp.isfinite(scores)
-    pick = jnp.argmax(jnp.where(ok, scores, -jnp.inf))
-    return jnp.where(jnp.any(ok), pick, low)
-
-
-def candidate_scores(robot: Robot, config: PlannerConfig, potential, postures, costs, centre) -> jax.Array:
-    """(K,) selection scores of the candidate postures (K, n): -cost ('cost'), the mean
-    surface variance under the tips over Vmax ('variance', minus it for 'confidence') or
-    the fantasised variance reduction on the belief surface over Vmax ('information');
-    -inf where the cost is not finite (module docstring)."""
-    if config.selection == "cost":
-        return -costs
-    belief = unwrap(potential)
-    if not isinstance(belief, GPISP_TYPES):
-        raise TypeError(f"selection {config.selection!r} needs a GPISP belief, got {type(belief).__name__}")
-    tips = jnp.asarray(robot.tip_index)
-    if config.selection in ("variance", "confidence"):
-        sign = 1.0 if config.selection == "variance" else -1.0
-
-        def score(q):
-            return sign * jnp.mean(surface_variance_values(robot, forward_kinematics(robot, q), belief))
-    else:
-        rays = approach_directions(config.information_points, min_elevation=-np.pi / 2).astype(centre.dtype)
-        surface = jax.vmap(lambda a: surface_point_along(belief, centre, a, config.ray_length))(rays)
-
-        def score(q):
-            x = forward_kinematics(robot, q).site_pos[tips]
-            return fantasised_variance_reduction(belief, x, surface)
-    s = jax.vmap(score)(postures) / belief.max_variance
-    return jnp.where(jnp.isfinite(costs), s, -jnp.inf)
 
 
 def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):

@@ -31,7 +31,7 @@ moved along a short joint trajectory (Jacobian steps of the palm site, orientati
 kept) that lifts the palm by ``lift`` (10 cm); the grasp *holds* when the object rose
 with the hand.
 
-:func:`render_grasp` draws a posture with ``mujoco.Renderer`` (``MUJOCO_GL=egl`` or
+:func:`render_grasp` draws a posture with MuJoCo's renderer (``MUJOCO_GL=egl`` or
 ``osmesa`` on a headless machine; set it before ``mujoco`` is first imported), falling
 back to a matplotlib 3-D view of the collision spheres.
 
@@ -49,6 +49,7 @@ import numpy as np
 
 from gpjax_isp.geometry.grasp_quality import balanced_normal_forces, ferrari_canny
 from gpjax_isp.robot.model import Robot
+from gpjax_isp.robot.rendering import RenderingUnavailable, look_at, render_postures
 from gpjax_isp.robot.scene import Primitive, Scene, build_scene
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
 
@@ -669,14 +670,15 @@ def render_grasp(scene: Scene, q, *, width: int = 480, height: int = 360,
                  azimuth: float = 135.0, elevation: float = -25.0) -> np.ndarray:
     """An RGB picture (height, width, 3) uint8 of the scene at posture q.
 
-    Uses ``mujoco.Renderer`` (needs an OpenGL back end: ``MUJOCO_GL=egl`` or ``osmesa``
-    set before ``mujoco`` is imported); on failure falls back to a matplotlib 3-D view
-    of the robot's collision spheres and the object's geom centres.
+    Uses :func:`gpjax_isp.robot.rendering.render_postures` (needs an OpenGL back end:
+    ``MUJOCO_GL=egl`` or ``osmesa`` set before ``mujoco`` is imported); where it raises
+    :class:`~gpjax_isp.robot.rendering.RenderingUnavailable`, falls back to a matplotlib
+    3-D view of the robot's collision spheres and the object's geom centres.
 
     Args:
         scene: the scene.
         q: (n,) configuration.
-        width, height: image size (pixels).
+        width, height: image size (pixels, 16-4096).
         lookat: (3,) camera target; default the object body's position.
         distance, azimuth, elevation: free camera placement (m, degrees).
 
@@ -684,18 +686,13 @@ def render_grasp(scene: Scene, q, *, width: int = 480, height: int = 360,
     """
     m = scene.model
     d = _data(scene, q)
-    target = np.asarray(lookat if lookat is not None else d.xpos[scene.object_body_id])
+    target = np.asarray(lookat if lookat is not None else d.xpos[scene.object_body_id], float)
     m.vis.headlight.ambient[:] = 0.35      # the scene's one light leaves the hand dark
     m.vis.headlight.diffuse[:] = 0.5
+    camera = look_at(target, distance, azimuth, elevation)
     try:
-        with mujoco.Renderer(m, height=height, width=width) as renderer:
-            cam = mujoco.MjvCamera()
-            cam.type = mujoco.mjtCamera.mjCAMERA_FREE
-            cam.lookat[:] = target
-            cam.distance, cam.azimuth, cam.elevation = distance, azimuth, elevation
-            renderer.update_scene(d, camera=cam)
-            return renderer.render().copy()
-    except Exception:  # no GL context: a plain 3-D scatter instead
+        return render_postures(m, d.qpos[None], camera, width=width, height=height)[0]
+    except RenderingUnavailable:
         return _render_matplotlib(scene, d, target, width, height)
 
 

@@ -8,7 +8,7 @@ import jax.numpy as jnp
 import pytest
 
 from gpjax_isp import runtime
-from gpjax_isp.io.compile_times import COMPILE_TIMES_FILE, compile_notice
+from gpjax_isp.io.compile_times import CACHE_HIT_EVENT, COMPILE_TIMES_FILE, compile_notice
 
 
 def test_cache_directory_rules(monkeypatch, tmp_path):
@@ -94,6 +94,33 @@ def test_compile_notice_prints_one_line_and_keeps_the_time_as_the_next_estimate(
         with compile_notice("the widget (K=3)", typical_s=7.0):
             pass
         assert capsys.readouterr().err.endswith("about 7 s\n")
+    finally:
+        jax.config.update("jax_compilation_cache_dir", before)
+
+
+def test_compile_notice_keeps_a_cached_call_apart_and_then_gives_both_estimates(tmp_path, capsys):
+    """A call during which JAX reports a persistent-cache hit keeps its time as the cached
+    estimate; the compile estimate stays, and the next line names both."""
+    import json
+
+    before = jax.config.jax_compilation_cache_dir
+    try:
+        jax.config.update("jax_compilation_cache_dir", str(tmp_path))
+        key = f"{jax.default_backend()}:the widget (K=5)"
+        (tmp_path / COMPILE_TIMES_FILE).write_text(json.dumps({key: 30.0}))
+        with compile_notice("the widget (K=5)", typical_s=42.0) as notice:
+            jax.monitoring.record_event(CACHE_HIT_EVENT)
+        assert notice.cache_hits == 1
+        assert capsys.readouterr().err == "compiling the widget (K=5), about 30 s\n"
+        times = json.loads((tmp_path / COMPILE_TIMES_FILE).read_text())
+        assert times[key] == 30.0 and times[key + "|cached"] < 1
+        with compile_notice("the widget (K=5)", typical_s=42.0) as notice:
+            pass
+        assert notice.cache_hits == 0
+        assert capsys.readouterr().err == "compiling the widget (K=5), about 30 s, about 1 s from the compilation cache\n"
+        assert json.loads((tmp_path / COMPILE_TIMES_FILE).read_text())[key] < 1  # a compile again: its own key
+        jax.monitoring.record_event(CACHE_HIT_EVENT)  # outside a notice: nobody counts it
+        assert notice.cache_hits == 0
     finally:
         jax.config.update("jax_compilation_cache_dir", before)
 

@@ -49,7 +49,8 @@ from __future__ import annotations
 import os
 
 __all__ = ["CPU_XLA_FLAGS", "DETERMINISTIC_XLA_FLAG", "abstract_signature", "cache_directory", "configure",
-           "cpu_xla_flags", "deterministic_gpu_ops", "enable_compilation_cache", "headless_gl", "jaxlib_version", "package_version", "quiet_mjx_import"]
+           "cpu_xla_flags", "deterministic_gpu_ops", "enable_compilation_cache", "headless_gl", "jaxlib_version",
+           "package_version", "quiet_mjx_import"]
 
 CPU_XLA_FLAGS = "--xla_cpu_use_fusion_emitters=false"
 FLAG_LAST_JAXLIB = (0, 10)  # newest jaxlib (major, minor) whose XLA accepts CPU_XLA_FLAGS

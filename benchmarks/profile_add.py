@@ -6,6 +6,8 @@ Run: ``python -m benchmarks.profile_add`` (prints medians in ms; writes nothing)
 
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import jax.scipy.linalg as jsl
@@ -40,7 +42,8 @@ def main(argv=None, n: int = 2048):
         "gemm4_T_as_reduce": (jax.jit(lambda L, B: jnp.sum(L[:, :, None] * B[:, None, :], axis=0)), (chol, rhs)),
         "copy": (jax.jit(jnp.copy), (chol,)),
         "chol4": (jax.jit(jnp.linalg.cholesky), (small,)),
-        "chol4_unrolled": (jax.jit(triangular.small_cholesky), (small,)),  # the add's, at UNROLL_ROWS >= 4
+        # the add's unrolled steps on every backend (on GPUs it takes the library call, chol4)
+        "chol4_unrolled": (jax.jit(functools.partial(triangular.small_cholesky, unroll=4)), (small,)),
         "trsm_4x4": (jax.jit(lambda L, B: jsl.solve_triangular(L, B, lower=True)), (jnp.linalg.cholesky(small), small)),
         "dispatch_model": (jax.jit(lambda m: m.count + 1), (model,)),
         "blocked_solves": (jax.jit(lambda c, i, r: triangular.solve_lower_transposed(c, i, triangular.solve_lower(c, i, r))),

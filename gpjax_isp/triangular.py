@@ -152,14 +152,14 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
     return inverses
 
 
-def small_cholesky(matrix: jax.Array) -> jax.Array:
-    """Lower Cholesky factor of ``matrix`` (..., m, m). Up to :func:`unroll_rows` rows as
-    m (m + 1) / 2 scalar steps, which XLA fuses, instead of a library call (on the CPU
-    that cut an add's (d + 1)-row block; on GPUs the fused steps were slower, so there
-    it is the library call); a matrix that is not positive definite gives NaNs, as
-    ``jnp.linalg.cholesky`` does."""
+def small_cholesky(matrix: jax.Array, *, unroll: int | None = None) -> jax.Array:
+    """Lower Cholesky factor of ``matrix`` (..., m, m). Up to ``unroll`` rows (default
+    :func:`unroll_rows`, this backend's) as m (m + 1) / 2 scalar steps, which XLA fuses,
+    instead of a library call (on the CPU that cut an add's (d + 1)-row block; on GPUs
+    the fused steps were slower, so there it is the library call); a matrix that is not
+    positive definite gives NaNs, as ``jnp.linalg.cholesky`` does."""
     m = matrix.shape[-1]
-    if m > unroll_rows():
+    if m > (unroll_rows() if unroll is None else unroll):
         return jnp.linalg.cholesky(matrix)
     f = [[None] * m for _ in range(m)]
     for j in range(m):
@@ -170,12 +170,13 @@ def small_cholesky(matrix: jax.Array) -> jax.Array:
     return jnp.stack([jnp.stack([f[i][j] if j <= i else zero for j in range(m)], -1) for i in range(m)], -2)
 
 
-def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False) -> jax.Array:
+def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False,
+                unroll: int | None = None) -> jax.Array:
     """x = F^-1 rhs (or F^-T rhs) for a lower factor F (m, m) and rhs (m,) or (m, p): up to
-    :func:`unroll_rows` rows by substitution, row by row (fused by XLA), else the library
-    triangular solve."""
+    ``unroll`` rows (default :func:`unroll_rows`) by substitution, row by row (fused by
+    XLA), else the library triangular solve."""
     m = factor.shape[-1]
-    if m > unroll_rows():
+    if m > (unroll_rows() if unroll is None else unroll):
         return jax.scipy.linalg.solve_triangular(factor.T if transposed else factor, rhs, lower=not transposed)
     entry = (lambda i, k: factor[k, i]) if transposed else (lambda i, k: factor[i, k])  # noqa: E731
     order = range(m - 1, -1, -1) if transposed else range(m)

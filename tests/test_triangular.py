@@ -270,6 +270,10 @@ def test_small_cholesky_and_solves_equal_the_library_ones(m):
         f32 = solve(factor[0].astype(jnp.float32), rhs.astype(jnp.float32))
         assert f32.dtype == jnp.float32
         np.testing.assert_allclose(f32, ref, rtol=1e-3, atol=1e-3 * float(jnp.max(jnp.abs(ref))))
+    for unroll in (0, m):  # either path on any backend when asked for: the library call, the unrolled steps
+        np.testing.assert_allclose(T.small_cholesky(spd, unroll=unroll), factor, rtol=1e-12, atol=1e-13)
+        np.testing.assert_allclose(T.small_solve(factor[0], rhs, transposed=True, unroll=unroll),
+                                   T.small_solve(factor[0], rhs, transposed=True), rtol=1e-11, atol=1e-12)
     if m > 1:
         bad = spd[0].at[m - 1, m - 1].set(-1.0)
         assert bool(jnp.all(jnp.isnan(T.small_cholesky(bad)[-1, -1])))

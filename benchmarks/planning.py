@@ -133,18 +133,18 @@ def run(ks, batch, horizon, out_path, compare, solve="auto", dtypes=("float64",)
         cfg = P.PlannerConfig(n_directions=8, horizon=horizon, trajectory_solve=solve)
         stacked = jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *[belief(seed=s) for s in range(batch)])
         fn = jax.jit(jax.vmap(P.make_planner(robot, cfg), in_axes=(0, None, None, None)))
-    for i, name in enumerate(dtypes if batch else ()):
-        models, q0 = cast_floats((stacked, jnp.asarray(robot.q_home)), jnp.dtype(name))
-        first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
-        row = {"B": batch, "K": 8, "dtype": name, "batch_ms": 1e3 * med, "compile_s": first - med,
-               "plans_per_s": batch / med,
-               "ok": int(np.sum(np.asarray(plans.status) == P.PlanStatus.OK)),
-               "status_counts": status_counts(plans.status)}
-        result["throughput" if i == 0 else f"throughput_{name}"] = row
-        T.write_json(out_path, result)
-        print(row, flush=True)
-    if compare:
-        result["stage_1b_solvers"] = optimiser_comparison(robot, model, P.PlannerConfig())
+        for i, name in enumerate(dtypes):
+            models, q0 = cast_floats((stacked, jnp.asarray(robot.q_home)), jnp.dtype(name))
+            first, med, plans = T.time_call(fn, models, q0, key, None, repeats=2)
+            row = {"B": batch, "K": 8, "dtype": name, "batch_ms": 1e3 * med, "compile_s": first - med,
+                   "plans_per_s": batch / med,
+                   "ok": int(np.sum(np.asarray(plans.status) == P.PlanStatus.OK)),
+                   "status_counts": status_counts(plans.status)}
+            result["throughput" if i == 0 else f"throughput_{name}"] = row
+            T.write_json(out_path, result)
+            print(row, flush=True)
+    if compare:  # on the float64 belief, whatever the dtypes timed
+        result["stage_1b_solvers"] = optimiser_comparison(robot, fitted, P.PlannerConfig())
         T.write_json(out_path, result)
         print(result["stage_1b_solvers"], flush=True)
     return result

@@ -29,8 +29,8 @@ Methods, each from the home posture:
 ``--funnel-slope`` sets ``PlannerConfig.funnel_slope`` of the belief plans (a far field
 that rises away from the contacts), ``--axis-precision`` their ``PlannerConfig.axis_precision``
 (the hand turned to close across the contacts' long horizontal axis), ``--via-steps`` every
-plan's ``PlannerConfig.via_steps`` (the trajectory through the pre-grasp). ``--selection`` sets stage 1c (``PlannerConfig.selection``)
-of the belief plans only, e.g.
+plan's ``PlannerConfig.via_steps`` (the trajectory through the pre-grasp). ``--selection``
+sets stage 1c (``PlannerConfig.selection``) of the belief plans only, e.g.
 ``confidence``: among candidates within twice the lowest cost, the one whose tips lie
 where the belief's surface variance is lowest (checked first by the verified planner).
 

@@ -13,8 +13,9 @@ candidate posture goes through the squeeze-and-lift test
 (:func:`~gpjax_isp.robot.grasp_check.physics_check`) in a *verification scene*, until one
 holds or ``max_checks`` have been simulated; stage 2 then plans the trajectory to the
 first that held (to the planner's own pick when none did, unless paths are checked, as
-follows). Optionally (the planner's default) a candidate that holds is taken only if the trajectory to it is clear of the
-object and the table (plan status OK), so the search goes on past one whose path collides;
+follows). Optionally (the planner's default) a candidate that holds is taken only if the
+trajectory to it is clear of the object and the table (plan status OK), so the search
+goes on past one whose path collides;
 when every one that held collides, the one whose path penetrates least is taken, and
 when none held, the first with a clear path (else the least penetrating). The scene is
 what the robot believes: the known object, or a belief's zero surface
@@ -194,9 +195,9 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
     and if no candidate that held is accepted, the one that held whose path penetrates
-    the object or the table least (``PathClearance.penetration``) is planned to; if none held, the
-    first candidate (in :func:`verification_order`) with a clear path, else the least
-    penetrating one. The two
+    the object or the table least (``PathClearance.penetration``) is planned to; if none
+    held, the first candidate (in :func:`verification_order`) with a clear path, else the
+    least penetrating one. The two
     jitted halves are the planner's own (:func:`make_planner_parts`), compiled once per
     robot and config; the checks run on the host between them. One plan at a time (no
     ``vmap``: the checks are MuJoCo C).

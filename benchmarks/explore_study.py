@@ -104,7 +104,8 @@ def planner_config(args) -> PlannerConfig:
     """The explorers' planner settings from the command line (raises ValueError as
     :class:`PlannerConfig` does)."""
     return PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
-                         optimism=args.optimism, via_steps=args.via_steps)
+                         optimism=args.optimism, via_steps=args.via_steps,
+                         selection_cost_factor=args.selection_cost_factor)
 
 
 def run_study(args) -> dict:
@@ -170,7 +171,7 @@ def run_parallel(args) -> dict:
             "--random-directions", str(args.random_directions),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior,
             "--width-prior-std", str(args.width_prior_std), "--optimism", str(args.optimism),
-            "--via-steps", str(args.via_steps)]
+            "--via-steps", str(args.via_steps), "--selection-cost-factor", str(args.selection_cost_factor)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
     keep += ["--nondeterministic"] if args.nondeterministic else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
@@ -519,6 +520,9 @@ def main(argv=None):
     p.add_argument("--via-steps", type=int, default=PlannerConfig().via_steps,
                    help="PlannerConfig.via_steps: the trajectory passes the pre-grasp this many steps before "
                         "its end (0: no via point)")
+    p.add_argument("--selection-cost-factor", type=float, default=PlannerConfig().selection_cost_factor,
+                   help="PlannerConfig.selection_cost_factor: aware and infogain choose among the candidates "
+                        "within this factor of the lowest task cost")
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--prior", choices=PRIORS, default="constant",
@@ -577,7 +581,7 @@ def main(argv=None):
     summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
                    refit_every=args.refit_every, prior=args.prior, width_prior_std=args.width_prior_std,
                    optimism=args.optimism, via_steps=args.via_steps,
-                   sources=sources)
+                   selection_cost_factor=args.selection_cost_factor, sources=sources)
     write_results(summary, runs, arr, args.out)
 
 

@@ -160,3 +160,10 @@ def test_a_via_point_past_the_horizon_is_refused_before_any_file(study, tmp_path
     with pytest.raises(SystemExit):
         study.main(["--via-steps", "16", "--horizon", "16", "--pairs", "1", "--out", str(out)])
     assert not out.exists()
+
+
+def test_a_selection_cost_factor_below_one_is_refused_before_any_file(study, tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit):
+        study.main(["--selection-cost-factor", "0.5", "--pairs", "1", "--out", str(out)])
+    assert not out.exists()

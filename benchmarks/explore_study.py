@@ -105,7 +105,8 @@ def planner_config(args) -> PlannerConfig:
     :class:`PlannerConfig` does)."""
     return PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
                          optimism=args.optimism, via_steps=args.via_steps,
-                         selection_cost_factor=args.selection_cost_factor)
+                         selection_cost_factor=args.selection_cost_factor,
+                         variance_directions=args.variance_directions)
 
 
 def run_study(args) -> dict:
@@ -171,7 +172,8 @@ def run_parallel(args) -> dict:
             "--random-directions", str(args.random_directions),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior,
             "--width-prior-std", str(args.width_prior_std), "--optimism", str(args.optimism),
-            "--via-steps", str(args.via_steps), "--selection-cost-factor", str(args.selection_cost_factor)]
+            "--via-steps", str(args.via_steps), "--selection-cost-factor", str(args.selection_cost_factor),
+            "--variance-directions", str(args.variance_directions)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
     keep += ["--nondeterministic"] if args.nondeterministic else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
@@ -523,6 +525,9 @@ def main(argv=None):
     p.add_argument("--selection-cost-factor", type=float, default=PlannerConfig().selection_cost_factor,
                    help="PlannerConfig.selection_cost_factor: aware and infogain choose among the candidates "
                         "within this factor of the lowest task cost")
+    p.add_argument("--variance-directions", type=int, default=PlannerConfig().variance_directions,
+                   help="PlannerConfig.variance_directions: extra approach directions aimed at the belief's "
+                        "most uncertain surface (default 0)")
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--prior", choices=PRIORS, default="constant",
@@ -581,7 +586,8 @@ def main(argv=None):
     summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
                    refit_every=args.refit_every, prior=args.prior, width_prior_std=args.width_prior_std,
                    optimism=args.optimism, via_steps=args.via_steps,
-                   selection_cost_factor=args.selection_cost_factor, sources=sources)
+                   selection_cost_factor=args.selection_cost_factor,
+                   variance_directions=args.variance_directions, sources=sources)
     write_results(summary, runs, arr, args.out)
 
 

@@ -21,7 +21,8 @@ from gpjax_isp.robot.model import Robot
 from gpjax_isp.tasks.variance import surface_variance_values
 from gpjax_isp.optimisation.planning.config import PlannerConfig
 
-__all__ = ["approach_directions", "candidate_scores", "potential_centre", "select_candidate", "surface_point_along"]
+__all__ = ["approach_directions", "candidate_scores", "potential_centre", "select_candidate", "surface_point_along",
+           "uncertain_directions"]
 
 
 # ------------------------------------------------------------------ directions
@@ -85,6 +86,35 @@ def surface_point_along(potential, centre, direction, length: float, samples: in
 
     lo, hi = jax.lax.fori_loop(0, refine, bisect, (lo, hi))
     return centre + jnp.where(last >= 0, 0.5 * (lo + hi), 0.0) * direction
+
+
+def uncertain_directions(potential, centre, n: int, rays: int, length: float, min_elevation: float) -> jax.Array:
+    """The ``n`` of ``rays`` quasi-uniform cap directions (:func:`approach_directions`) whose
+    belief-surface point, the outermost zero crossing from ``centre``
+    (:func:`surface_point_along`), has the largest posterior variance: approaches aimed
+    where the belief knows least of its surface.
+
+    Args:
+      potential: the planning potential around a GPISP belief (its mean gives the
+        surface, the belief its variance).
+      centre: (3,) the rays' origin (the contacts' centre).
+      n, rays: directions kept and tried (n <= rays).
+      length: metres searched along each ray.
+      min_elevation: lowest elevation of the rays (radians).
+
+    Returns:
+      (n, 3) unit directions, the most uncertain first.
+
+    Raises:
+      TypeError: without a GPISP belief.
+    """
+    belief = unwrap(potential)
+    if not isinstance(belief, GPISP_TYPES):
+        raise TypeError(f"variance directions need a GPISP belief, got {type(belief).__name__}")
+    cap = approach_directions(rays, min_elevation=min_elevation).astype(centre.dtype)
+    surface = jax.vmap(lambda a: surface_point_along(potential, centre, a, length))(cap)
+    _, order = jax.lax.top_k(belief.variance(surface), n)
+    return cap[order]
 
 
 # ------------------------------------------------------------------ selection

@@ -153,6 +153,14 @@ class PlannerConfig:
         and 2 -> 0, 3 -> 1 of 80 on the true shapes; lift holds 72 -> 68 and 62 -> 65 of
         120 (beliefs), 63 -> 64 and 67 -> 68 of 80 (true shapes).
       via_precision: rho_v > 0 of the via point (per squared radian).
+      variance_directions: extra approach directions aimed at the belief's most
+        uncertain surface (:func:`~gpjax_isp.optimisation.planning.candidates.uncertain_directions`:
+        of ``information_points`` rays on the approach cap from the contacts' centre,
+        those whose belief-surface point has the largest posterior variance), after the
+        ``n_directions + n_random`` others; needs a GPISP belief. 0 (default): none. With
+        4 more for the aware explorer (32 pairs x 10 grasps, 2-core CPU,
+        ``benchmarks/results/explore_variance_directions_pilot_cpu/``), eps after 5 grasps
+        fell (paired median -0.024, p 0.04), but not after 10 (p 0.99).
     """
 
     n_directions: int = 16
@@ -189,6 +197,7 @@ class PlannerConfig:
     axis_precision: float = 0.0
     via_steps: int = 4
     via_precision: float = 100.0
+    variance_directions: int = 0
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -198,6 +207,10 @@ class PlannerConfig:
                 raise ValueError(f"{name} must be a positive int, got {v!r}")
         if self.n_random < 0:
             raise ValueError(f"n_random must be >= 0, got {self.n_random}")
+        if (isinstance(self.variance_directions, bool) or not isinstance(self.variance_directions, int)
+                or not 0 <= self.variance_directions <= self.information_points):
+            raise ValueError(f"variance_directions must be an int in [0, information_points], "
+                             f"got {self.variance_directions!r}")
         if self.mode not in tv.GRASP_MODES:
             raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
         if self.selection not in SELECTIONS:

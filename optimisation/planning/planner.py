@@ -73,7 +73,7 @@ from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
 from gpjax_isp.optimisation.planning.candidates import (approach_directions, candidate_scores, potential_centre,
-                                                        select_candidate, surface_point_along)
+                                                        select_candidate, surface_point_along, uncertain_directions)
 from gpjax_isp.optimisation.planning.config import (SELECTIONS, TRAJECTORY_SOLVES, VARIANCE_POINTS, GraspPlan,
                                                     PlannerConfig, PlanStatus, effective_config,
                                                     resolved_trajectory_solve)
@@ -112,6 +112,7 @@ __all__ = [
     "residual_costs",
     "select_candidate",
     "surface_point_along",
+    "uncertain_directions",
 ]
 
 PLANNER_COMPILE_S = 12.0  # s, K = 8, T = 16 on a 2-core CPU (trace 3 s, compile 8 s): the first estimate
@@ -449,8 +450,12 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
     def propose(potential, q0, key, variance_target=None) -> Candidates:
         potential = planning_potential(potential, config, q0.dtype)
         dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
-        pre_q, cand_q, cand_cost, cand_status = stages.candidates(potential, q0, dirs, variance_target)
         centre = potential_centre(potential).astype(q0.dtype)
+        if config.variance_directions:
+            dirs = jnp.concatenate([dirs, uncertain_directions(potential, centre, config.variance_directions,
+                                                               config.information_points, config.ray_length,
+                                                               config.min_elevation)])
+        pre_q, cand_q, cand_cost, cand_status = stages.candidates(potential, q0, dirs, variance_target)
         scores = candidate_scores(robot, config, potential, cand_q, cand_cost, centre)
         best = (jnp.argmin(cand_cost) if config.selection == "cost"
                 else select_candidate(cand_cost, scores, config.selection_cost_factor))

@@ -538,3 +538,33 @@ def test_stage_2_through_the_pregrasp(robot, sphere, planner_config, plan):
     assert float(jnp.max(jnp.abs(res.trajectory[-1] - goal))) < 0.1
     with pytest.raises(ValueError, match="q_via"):
         stages.trajectory(potential, q0, goal, None)
+
+
+def test_uncertain_directions_aim_at_the_unseen_side_and_need_a_belief(sphere):
+    """A ball seen only on its +x half: the directions of largest belief-surface variance
+    point to -x, most uncertain first, on the approach cap; under jit, with a scaled
+    belief; an analytic shape has no variance; the config bounds the count."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.potentials import ScaledPotential
+
+    centre = np.array([0.55, 0.0, 0.1])
+    rng = np.random.default_rng(2)
+    u = rng.normal(size=(30, 3))
+    u[:, 0] = np.abs(u[:, 0])
+    u /= np.linalg.norm(u, axis=1, keepdims=True)
+    belief = GPISP.fit(centre + 0.05 * u, u, width=0.03, bias=0.04, capacity=32)
+    seen_centre = jnp.asarray(centre + 0.05 * u.mean(0))
+    pick = jax.jit(lambda b, c: P.uncertain_directions(b, c, 4, 32, 0.3, 0.15))
+    dirs = np.asarray(pick(belief, seen_centre))
+    assert dirs.shape == (4, 3)
+    np.testing.assert_allclose(np.linalg.norm(dirs, axis=1), 1.0, rtol=1e-12)
+    assert np.all(dirs[:, 2] >= np.sin(0.15) - 1e-12) and np.all(dirs[:, 0] < 0), dirs
+    surface = jax.vmap(lambda a: P.surface_point_along(belief, seen_centre, a, 0.3))(jnp.asarray(dirs))
+    v = np.asarray(belief.variance(surface))
+    assert np.all(np.diff(v) <= 1e-15), v
+    scaled = np.asarray(pick(ScaledPotential(belief, jnp.asarray(10.0)), seen_centre))
+    np.testing.assert_allclose(scaled, dirs, atol=1e-9)
+    with pytest.raises(TypeError, match="GPISP"):
+        P.uncertain_directions(sphere, jnp.asarray(centre), 2, 8, 0.3, 0.15)
+    with pytest.raises(ValueError, match="variance_directions"):
+        P.PlannerConfig(variance_directions=65)

@@ -15,7 +15,11 @@ only and never reached the bar: the concavity is not captured).
 Writes ``results/valve_exploration.json``, ``valve_exploration.png`` (eps and omega
 against contacts), ``valve_beliefs.png`` and ``t_shape_belief.png``.
 
-    python -m benchmarks.valve_exploration [--seeds 4] [--contacts 20] [--quick]
+    python -m benchmarks.valve_exploration [--seeds 4] [--first-seed 0] [--contacts 20] [--quick]
+        [--no-relocate] [--out DIR]
+
+``--no-relocate`` runs the thesis' sequencer (``FingertipConfig.relocate = False``: a tip
+that keeps touching known surface is not moved to the most uncertain one).
 """
 
 from __future__ import annotations
@@ -88,12 +92,14 @@ def _plot_curves(runs, out):
     FigureCanvasAgg(fig)
     ax1, ax2 = fig.add_subplot(1, 2, 1), fig.add_subplot(1, 2, 2)
     colours = {"explore": "tab:blue", "exploit": "tab:red"}
+    labelled = set()
     for run in runs:
         recs = [r for r in run["records"] if r["kind"] in ("initial", "contact")]
         c = [r["contacts"] for r in recs]
         col = colours[run["mode"]]
         ax1.plot(c, [r["eps"] for r in recs], color=col, alpha=0.6,
-                 label=run["mode"] if run["seed"] == 0 else None)
+                 label=None if run["mode"] in labelled else run["mode"])
+        labelled.add(run["mode"])
         ax2.semilogy(c, [r["omega"] for r in recs], color=col, alpha=0.6)
     ax1.set_xlabel("surface observations (fictive contact included)")
     ax1.set_ylabel("eps = 1 - similarity")
@@ -127,11 +133,12 @@ def _summary(runs):
     return summary
 
 
-def _t_shape_run(robot, out):
+def _t_shape_run(robot, out, relocate: bool):
     """One T-shape run (fig. 7.5-like): the belief's mean at the concave corners."""
     env = fingertip_environment(t_shape_primitives(), (0.56, 0.02), 0.4, seed=3, robot=robot)
     cfg = FingertipConfig(belief=dataclasses.replace(FingertipConfig().belief, bias=0.04),
-                          controller=TipControllerConfig(tau_far=0.02), max_contacts=15, max_steps=2250)
+                          controller=TipControllerConfig(tau_far=0.02), max_contacts=15, max_steps=2250,
+                          relocate=relocate)
     res = run_fingertip_exploration(env, cfg, seed=0, robot=robot)
     corners = np.asarray(res.belief.mean(to_world(t_shape_corners(), env))).tolist()
     eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
@@ -150,7 +157,10 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=4)
     ap.add_argument("--contacts", type=int, default=20)
+    ap.add_argument("--first-seed", type=int, default=0, help="seeds first-seed .. first-seed + seeds - 1")
     ap.add_argument("--exploit-seeds", type=int, default=2)
+    ap.add_argument("--no-relocate", action="store_true",
+                    help="FingertipConfig.relocate = False (the thesis' sequencer)")
     ap.add_argument("--quick", action="store_true", help="2 seeds, 8 contacts, no T-shape")
     ap.add_argument("--refit-every", type=int, default=0,
                     help="re-estimate the belief's width by marginal likelihood every K contacts (default 0: off)")
@@ -166,8 +176,8 @@ def main(argv=None):
     t_all = time.perf_counter()
     for mode, n_seeds in (("explore", args.seeds), ("exploit", args.exploit_seeds)):
         cfg = FingertipConfig(controller=TipControllerConfig(mode=mode), max_contacts=args.contacts,
-                              max_steps=150 * args.contacts, belief=belief)
-        for seed in range(n_seeds):
+                              max_steps=150 * args.contacts, belief=belief, relocate=not args.no_relocate)
+        for seed in range(args.first_seed, args.first_seed + n_seeds):
             env = _environment(valve_primitives(), seed, robot)
             t0 = time.perf_counter()
             res = run_fingertip_exploration(env, cfg, seed=seed, robot=robot)
@@ -185,10 +195,10 @@ def main(argv=None):
             eps = [r.eps for r in res.records if r.kind in ("initial", "contact")]
             print(f"valve {mode} seed {seed}: eps {eps[0]:.3f} -> {eps[-1]:.3f} with "
                   f"{len(eps)} observations, {res.steps} steps, "
-                  f"{1e3 * res.step_seconds:.2f} ms/step, holes m = "
+                  f"{1e3 * res.step_seconds:.2f} ms/step, {res.events['relocate']} relocations, holes m = "
                   f"{np.round(hole_m, 4).tolist()}, capsule axes inside {covered:.2f}, "
                   f"wall {wall:.1f} s", flush=True)
-            if mode == "explore" and seed == 0:
+            if mode == "explore" and seed == args.first_seed:
                 paths = []
                 for k in PICTURE_CONTACTS:
                     b = res.beliefs.get(k)
@@ -198,11 +208,12 @@ def main(argv=None):
                       [f"after {k} contact{'s' if k > 1 else ''}" for k in PICTURE_CONTACTS])
 
     summary = _summary(runs)
-    t_run = None if args.quick else _t_shape_run(robot, out)
+    t_run = None if args.quick else _t_shape_run(robot, out, not args.no_relocate)
     _plot_curves(runs, out / "valve_exploration.png")
     T.write_json(out / "valve_exploration.json", {
         "benchmark": "valve_exploration", "environment": T.environment(),
-        "config": dataclasses.asdict(FingertipConfig()), "belief": dataclasses.asdict(belief),
+        "config": dataclasses.asdict(dataclasses.replace(FingertipConfig(), relocate=not args.no_relocate)),
+        "belief": dataclasses.asdict(belief), "seeds": list(range(args.first_seed, args.first_seed + args.seeds)),
         "contacts": args.contacts, "refit_every": args.refit_every, "summary": summary, "runs": runs, "t_shape": t_run,
         "wall_seconds": time.perf_counter() - t_all})
     print(summary)

@@ -18,7 +18,12 @@ same trajectory as checking every step. The touch decides the next round:
     CONTACT    a tip contact in EXPLORE or CLOSE, after the tip left the last one:
                the contact (point, outward normal) is added to the belief
                (:meth:`gpjax_isp.GPISP.add`, incremental) and the controller restarts
-               in BACK; the run stops after ``max_contacts`` contacts.
+               in BACK; the run stops after ``max_contacts`` contacts. A *repeat* (the
+               belief knew the surface there already) in explore mode instead moves
+               the tip, along a checked lift-over-lower transfer, beside the most
+               uncertain reachable point of the belief surface and restarts in EXPLORE
+               (``relocate``, an extension of the thesis: the local controller alone
+               kept touching the same spot, :mod:`.relocation`).
     COLLISION  in CLOSE, the table or another robot geom touches the object: BACK.
     TIMEOUT    the controller's CLOSE timed out without contact: BACK.
     NONE       nothing happened: the next segment goes on from the segment's state.
@@ -60,6 +65,8 @@ from gpjax_isp.optimisation.control.tip_controller import (Event, Mode, TipContr
                                                            tip_state)
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.exploration.grasp_sequences import belief_measures
+from gpjax_isp.optimisation.exploration.relocation import (is_repeat, reach_beside, transfer_is_clear,
+                                                             uncertain_surface_targets)
 
 __all__ = ["FingertipConfig", "Touch", "ContactRecord", "FingertipResult",
            "run_fingertip_exploration", "object_measures", "fingertip_environment"]
@@ -87,6 +94,16 @@ class FingertipConfig:
         measure_cell_size: cell size (m) of the eps grid.
         measure_margin: margin (m) of the eps grid around the object.
         surface_samples: true-surface points for omega.
+        relocate: after a *repeat* (a tip contact where the belief's variance, before
+            the contact, was below ``repeat_variance_ratio`` times the prior variance: the
+            surface was known there) the tip moves to a new start beside the
+            most uncertain reachable point of the belief surface
+            (:mod:`gpjax_isp.optimisation.exploration.relocation`) instead of backing
+            off where it is (explore mode only: an exploiting tip seeks known surface);
+            off: the thesis' sequencer.
+        repeat_variance_ratio: the repeat threshold, a fraction of the prior variance.
+        relocate_targets: surface points tried, most uncertain first, before the tip
+            stays where it is.
     """
     belief: BeliefConfig = BeliefConfig(width=0.02, bias=0.03)
     controller: TipControllerConfig = TipControllerConfig()
@@ -100,6 +117,9 @@ class FingertipConfig:
     measure_cell_size: float = 0.004
     measure_margin: float = 0.02
     surface_samples: int = 400
+    relocate: bool = True
+    repeat_variance_ratio: float = 0.2
+    relocate_targets: int = 8
 
     def __post_init__(self):
         for name, kind in (("belief", BeliefConfig), ("controller", TipControllerConfig)):
@@ -107,8 +127,11 @@ class FingertipConfig:
                 raise TypeError(f"{name} must be a {kind.__name__}, got "
                                 f"{type(getattr(self, name)).__name__}")
         for name, low in (("max_contacts", 1), ("max_free", 0), ("max_steps", 1), ("substeps", 1),
-                          ("refine", 0), ("surface_samples", 1)):
+                          ("refine", 0), ("surface_samples", 1), ("relocate_targets", 1)):
             check_number(name, getattr(self, name), low=low, integer=True)
+        if not isinstance(self.relocate, bool):
+            raise ValueError(f"relocate must be a bool, got {self.relocate!r}")
+        check_number("repeat_variance_ratio", self.repeat_variance_ratio, low=0.0)
         check_number("measure_cell_size", self.measure_cell_size, low=0.0, low_open=True)
         for name in ("start_standoff", "measure_margin"):
             check_number(name, getattr(self, name), low=0.0)
@@ -362,21 +385,13 @@ class FingertipResult(NamedTuple):
 
 def _start_posture(env: Environment, config: FingertipConfig, ctrl: TipController,
                    probe: _Probe, table_top: float) -> np.ndarray:
-    """The first reached posture that touches nothing: tip beside the fictive contact,
-    finger along -normal (within the cone), tried farther out along the normal, then
-    straight above the contact with the finger pointing down (contacts in concavities)."""
-    r, standoff = ctrl.tip_radius, config.start_standoff
-    down = np.array([0.0, 0.0, -1.0])
-    p0, n0 = env.contact_point, env.contact_normal
-    tries = [(p0 + (r + k * standoff) * n0, -n0) for k in (1.0, 2.0)]
-    tries += [(p0 + (r + k * standoff) * -down, down) for k in (1.5, 3.0)]
-    for target, axis in tries:
-        target[2] = max(target[2], table_top + r + config.controller.table_clearance)
-        q = np.asarray(ctrl.reach(jnp.asarray(ctrl.q_fixed), jnp.asarray(target), jnp.asarray(axis)))
-        if not any(probe.events(q)):
-            return q
-    raise ValueError("every start posture touches the object or the table; increase "
-                     "start_standoff")
+    """The start posture beside the fictive contact (:func:`.relocation.reach_beside`)."""
+    q = reach_beside(env.contact_point, env.contact_normal, ctrl, probe.events, standoff=config.start_standoff,
+                     floor=table_top + ctrl.tip_radius + config.controller.table_clearance)
+    if q is None:
+        raise ValueError("every start posture touches the object or the table; increase "
+                         "start_standoff")
+    return q
 
 
 def _restart(q, event: Event, steps: int, like: TipState) -> TipState:
@@ -402,6 +417,8 @@ class _Sequencer:
         self.contacts = self.free = self.steps = 0
         self.events = {e.label: 0 for e in Event if e is not Event.NONE}
         self.events["ignored_collision"] = 0
+        self.events["relocate"] = 0
+        self.table_top = table_top
         self.rows: list[tuple] = []
         self.segment_seconds, self.segment_steps, self.compile_seconds = 0.0, 0, None
 
@@ -444,7 +461,9 @@ class _Sequencer:
         obs = self.probe.tip_contact(touch.q)
         if obs is None:  # refinement landed on the free side: take the touching row
             obs = self.probe.tip_contact(np.asarray(seg.trajectory)[touch.cut])
+        repeat = False
         if obs is not None:
+            repeat = is_repeat(self.belief, obs[0], self.config.repeat_variance_ratio)
             self.belief = self.config.belief.add_contacts(self.belief, obs[0][None], obs[1][None])
             self.contacts += 1
             if self.config.belief.due(self.contacts):
@@ -452,7 +471,27 @@ class _Sequencer:
             self.events[Event.CONTACT.label] += 1
             self.beliefs[1 + self.contacts] = self.belief
             self.record("contact", touch.mode.label, obs[0], obs[1])
+        if repeat and self.config.relocate and self.config.controller.mode == "explore":
+            q = self.relocation(touch.q)
+            if q is not None:
+                self.events["relocate"] += 1
+                return tip_state(q, Mode.EXPLORE)._replace(steps=jnp.asarray(self.steps, jnp.int32))
         return _restart(touch.q, Event.CONTACT, self.steps, seg.state)
+
+    def relocation(self, q_from):
+        """A new start beside the most uncertain reachable belief-surface point whose
+        transfer from ``q_from`` touches nothing (:func:`.relocation.transfer_is_clear`), or None."""
+        c = self.config
+        targets = uncertain_surface_targets(self.belief, self.table_top, cell_size=c.measure_cell_size,
+                                            clearance=self.ctrl.tip_radius + c.controller.table_clearance,
+                                            min_normal_z=math.cos(c.controller.max_tilt))
+        for point, normal in zip(targets.points[:c.relocate_targets], targets.normals[:c.relocate_targets]):
+            q = reach_beside(point, normal, self.ctrl, self.probe.events, standoff=c.start_standoff,
+                             floor=self.table_top + self.ctrl.tip_radius + c.controller.table_clearance,
+                             q_from=q_from)
+            if q is not None and transfer_is_clear(q_from, q, self.ctrl, self.probe.events):
+                return q
+        return None
 
     def on_miss(self, seg: TipSegment, touch: Touch) -> TipState:
         """COLLISION or TIMEOUT of a close: free-space values at its ends, then BACK."""

@@ -9,8 +9,10 @@ holes are outside the belief. Pictures of the first explore run's belief, colour
 variance, after 1, 3, 7 and 15 contacts (fig. 7.9-like). A T-shape run records the
 belief's mean at the two concave corners between bar and stem (fig. 7.5-like); note
 that far from all data the mean is the bias, so a positive corner value only means
-something where contacts lie nearby (in the recorded run the tip explored the stem
-only and never reached the bar: the concavity is not captured).
+something where contacts lie nearby (in the run of 2026-12-13, without relocation, the
+tip explored the stem only and never reached the bar; in that of 2026-12-24, with
+relocation, its 15 contacts run along half the bar and into the stem's start, beside
+both corners, which stay outside).
 
 Writes ``results/valve_exploration.json``, ``valve_exploration.png`` (eps and omega
 against contacts), ``valve_beliefs.png`` and ``t_shape_belief.png``.

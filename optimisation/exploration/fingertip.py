@@ -383,11 +383,17 @@ class FingertipResult(NamedTuple):
     start: np.ndarray
 
 
+def _tip_floor(config: FingertipConfig, ctrl: TipController, table_top: float) -> float:
+    """The lowest tip-centre height (m) of a start: the table top plus the tip radius and
+    the controller's table clearance."""
+    return table_top + ctrl.tip_radius + config.controller.table_clearance
+
+
 def _start_posture(env: Environment, config: FingertipConfig, ctrl: TipController,
                    probe: _Probe, table_top: float) -> np.ndarray:
     """The start posture beside the fictive contact (:func:`.relocation.reach_beside`)."""
     q = reach_beside(env.contact_point, env.contact_normal, ctrl, probe.events, standoff=config.start_standoff,
-                     floor=table_top + ctrl.tip_radius + config.controller.table_clearance)
+                     floor=_tip_floor(config, ctrl, table_top))
     if q is None:
         raise ValueError("every start posture touches the object or the table; increase "
                          "start_standoff")
@@ -463,7 +469,8 @@ class _Sequencer:
             obs = self.probe.tip_contact(np.asarray(seg.trajectory)[touch.cut])
         repeat = False
         if obs is not None:
-            repeat = is_repeat(self.belief, obs[0], self.config.repeat_variance_ratio)
+            relocating = self.config.relocate and self.config.controller.mode == "explore"
+            repeat = relocating and is_repeat(self.belief, obs[0], self.config.repeat_variance_ratio)
             self.belief = self.config.belief.add_contacts(self.belief, obs[0][None], obs[1][None])
             self.contacts += 1
             if self.config.belief.due(self.contacts):
@@ -471,7 +478,7 @@ class _Sequencer:
             self.events[Event.CONTACT.label] += 1
             self.beliefs[1 + self.contacts] = self.belief
             self.record("contact", touch.mode.label, obs[0], obs[1])
-        if repeat and self.config.relocate and self.config.controller.mode == "explore":
+        if repeat:
             q = self.relocation(touch.q)
             if q is not None:
                 self.events["relocate"] += 1
@@ -482,13 +489,13 @@ class _Sequencer:
         """A new start beside the most uncertain reachable belief-surface point whose
         transfer from ``q_from`` touches nothing (:func:`.relocation.transfer_is_clear`), or None."""
         c = self.config
+        floor = _tip_floor(c, self.ctrl, self.table_top)
         targets = uncertain_surface_targets(self.belief, self.table_top, cell_size=c.measure_cell_size,
-                                            clearance=self.ctrl.tip_radius + c.controller.table_clearance,
+                                            clearance=floor - self.table_top,
                                             min_normal_z=math.cos(c.controller.max_tilt))
         for point, normal in zip(targets.points[:c.relocate_targets], targets.normals[:c.relocate_targets]):
             q = reach_beside(point, normal, self.ctrl, self.probe.events, standoff=c.start_standoff,
-                             floor=self.table_top + self.ctrl.tip_radius + c.controller.table_clearance,
-                             q_from=q_from)
+                             floor=floor, q_from=q_from)
             if q is not None and transfer_is_clear(q_from, q, self.ctrl, self.probe.events):
                 return q
         return None

@@ -33,15 +33,17 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 
+from gpjax_isp.geometry.decomposition import convex_parts
 from gpjax_isp.geometry.grid import infer_bounds
-from gpjax_isp.geometry.meshing import marching_cubes
+from gpjax_isp.geometry.meshing import NoSurfaceError, marching_cubes
 from gpjax_isp.potentials import OptimisticPotential
 from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot, quat_matrix
 
-__all__ = ["MeshShape", "Primitive", "Scene", "belief_scene", "build_scene", "OBJECT_PREFIX"]
+__all__ = ["BLOCK_SIZE", "MeshShape", "Primitive", "Scene", "belief_scene", "build_scene", "OBJECT_PREFIX"]
 
 OBJECT_PREFIX = "object"
 OBJECT_GROUP = 0  # shown by default renderers, like the table
+BLOCK_SIZE = 0.02  # m, the convex parts of a belief scene: a concavity wider than this stays open
 _TYPES = {
     "sphere": (mujoco.mjtGeom.mjGEOM_SPHERE, 1),
     "capsule": (mujoco.mjtGeom.mjGEOM_CAPSULE, 2),
@@ -152,8 +154,9 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
     ``table_tolerance``, and some point within ``robot.reach`` of the shoulder.
 
     Args:
-        shape: a Primitive, a sequence of them, a MeshShape, or anything with
-            ``vertices`` (V, 3) and ``faces`` (F, 3) (a trimesh.Trimesh).
+        shape: a Primitive, a sequence of them, a MeshShape or anything with
+            ``vertices`` (V, 3) and ``faces`` (F, 3) (a trimesh.Trimesh), or a sequence
+            of meshes (convex parts, each collided as its own hull).
         pos: (3,) object frame position in the world.
         quat: (4,) object frame orientation (w, x, y, z).
         robot: the robot; defaults to :func:`gpjax_isp.robot.model.load_robot`.
@@ -180,15 +183,19 @@ def build_scene(shape: Primitive | Sequence[Primitive] | MeshShape | object,
 
 def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
                  table_clearance: float = 1e-3, free_joint: bool = True, density: float = 500.0,
-                 level_std: float = 0.0) -> Scene:
-    """A scene whose object is a belief's zero surface above the table, to simulate
-    grasps on the belief (e.g. :mod:`gpjax_isp.optimisation.planning.verify`).
+                 level_std: float = 0.0, block_size: float | None = BLOCK_SIZE) -> Scene:
+    """A scene whose object is a belief's solid above the table, to simulate grasps on
+    the belief (e.g. :mod:`gpjax_isp.optimisation.planning.verify`).
 
-    The surface is meshed by marching cubes (:func:`~gpjax_isp.geometry.meshing.marching_cubes`)
-    over the box of the belief's observations padded by the grid's default (in widths),
-    cut ``table_clearance`` above the table top (z = 0): the part of a belief below the
-    table is no object. MuJoCo collides the mesh through its convex hull, so a belief of
-    a non-convex object (a cup's cavity, an L) simulates as its hull.
+    The grid is the box of the belief's observations padded by the grid's default (in
+    widths), cut ``table_clearance`` above the table top (z = 0): the part of a belief
+    below the table is no object. MuJoCo collides a mesh through its convex hull, so the
+    solid is cut into convex parts of ``block_size`` metres
+    (:func:`~gpjax_isp.geometry.decomposition.convex_parts`): a belief of a non-convex
+    object (an L, a cup's cavity, two separate bodies) keeps the concavities wider than a
+    block. ``block_size=None`` meshes the zero surface by marching cubes
+    (:func:`~gpjax_isp.geometry.meshing.marching_cubes`) into one mesh, which simulates
+    as its hull.
 
     Args:
         belief: a 3-D GPISP in world coordinates (anything ``marching_cubes`` meshes
@@ -201,12 +208,13 @@ def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
             (:class:`~gpjax_isp.potentials.OptimisticPotential` with beta = -c) instead
             of the mean's; c > 0 shrinks the object where the belief is unsure (a
             pessimistic belief), c < 0 grows it. 0 (default): the mean's surface.
+        block_size: the convex parts' edge (m, > 0), or None for one hull.
 
     Returns:
         The Scene (object pose at the world origin, the mesh in world coordinates).
 
     Raises:
-        ValueError: for a bad ``table_clearance``, or when the belief has no observations
+        ValueError: for a bad ``table_clearance`` or ``block_size``, or when the belief has no observations
             or no zero surface above the table
             (:class:`~gpjax_isp.geometry.meshing.NoSurfaceError`).
     """
@@ -221,9 +229,15 @@ def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
     if bounds[1, 2] <= bounds[0, 2]:
         raise ValueError("the belief's observations all lie below the table top")
     surface = belief if level_std == 0 else OptimisticPotential(belief, jnp.asarray(-level_std, belief.dtype))
-    mesh = marching_cubes(surface, bounds, resolution, with_variance=False)
-    return build_scene(MeshShape(mesh.vertices, mesh.faces), (0.0, 0.0, 0.0), robot=robot,
-                       free_joint=free_joint, density=density)
+    if block_size is None:
+        mesh = marching_cubes(surface, bounds, resolution, with_variance=False)
+        shape = MeshShape(mesh.vertices, mesh.faces)
+    else:
+        shape = [MeshShape(p.vertices, p.faces) for p in convex_parts(surface, bounds, resolution,
+                                                                        block_size=block_size)]
+        if not shape:
+            raise NoSurfaceError("grid")
+    return build_scene(shape, (0.0, 0.0, 0.0), robot=robot, free_joint=free_joint, density=density)
 
 
 def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -239,21 +253,35 @@ def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 def _object_parts(shape, rot: np.ndarray, pos: np.ndarray, shoulder: np.ndarray):
     """The object as a checked MeshShape or list of Primitives, with its lowest world z
     and a lower bound on its distance to the shoulder."""
-    if hasattr(shape, "vertices") and hasattr(shape, "faces"):
-        mesh = MeshShape(np.asarray(shape.vertices, float), np.asarray(shape.faces, int))
-        if mesh.vertices.ndim != 2 or mesh.vertices.shape[1] != 3 or len(mesh.vertices) < 4:
-            raise ValueError("mesh vertices must have shape (V >= 4, 3)")
-        if mesh.faces.ndim != 2 or mesh.faces.shape[1] != 3 or len(mesh.faces) < 4:
-            raise ValueError("mesh faces must have shape (F >= 4, 3)")
-        if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):
-            raise ValueError("mesh faces index vertices that do not exist")
-        world = mesh.vertices @ rot.T + pos
-        return mesh, float(world[:, 2].min()), float(np.linalg.norm(world - shoulder, axis=1).min())
-    primitives = [shape] if isinstance(shape, Primitive) else list(shape)
-    if not primitives:
-        raise ValueError("the object needs at least one primitive")
+    if _is_mesh(shape):
+        shape = [shape]
+    parts = [shape] if isinstance(shape, Primitive) else list(shape)
+    if not parts:
+        raise ValueError("the object needs at least one primitive or mesh")
+    if all(_is_mesh(p) for p in parts):
+        meshes = [_checked_mesh(p, k) for k, p in enumerate(parts)]
+        world = np.concatenate([m.vertices for m in meshes]) @ rot.T + pos
+        return meshes, float(world[:, 2].min()), float(np.linalg.norm(world - shoulder, axis=1).min())
+    if any(_is_mesh(p) for p in parts):
+        raise ValueError("an object is primitives or meshes, not both")
+    primitives = parts
     lows, nears = zip(*(_primitive_extent(p, rot, pos, shoulder) for p in primitives))
     return primitives, min(lows), min(nears)
+
+
+def _is_mesh(shape) -> bool:
+    return hasattr(shape, "vertices") and hasattr(shape, "faces")
+
+
+def _checked_mesh(shape, k: int) -> MeshShape:
+    mesh = MeshShape(np.asarray(shape.vertices, float), np.asarray(shape.faces, int))
+    if mesh.vertices.ndim != 2 or mesh.vertices.shape[1] != 3 or len(mesh.vertices) < 4:
+        raise ValueError(f"mesh {k}: vertices must have shape (V >= 4, 3)")
+    if mesh.faces.ndim != 2 or mesh.faces.shape[1] != 3 or len(mesh.faces) < 4:
+        raise ValueError(f"mesh {k}: faces must have shape (F >= 4, 3)")
+    if mesh.faces.min() < 0 or mesh.faces.max() >= len(mesh.vertices):
+        raise ValueError(f"mesh {k}: faces index vertices that do not exist")
+    return mesh
 
 
 def _check_workspace(robot: Robot, lowest: float, nearest: float, table_tolerance: float) -> None:
@@ -274,14 +302,12 @@ def _add_object(spec, parts, pos, quat, *, free_joint: bool, density: float, rgb
         body.add_freejoint(name=f"{OBJECT_PREFIX}_free")
     common = dict(density=density, rgba=list(rgba), group=OBJECT_GROUP,
                   contype=1, conaffinity=1)
-    if isinstance(parts, MeshShape):
-        spec.add_mesh(name=f"{OBJECT_PREFIX}_mesh",
-                      uservert=parts.vertices.ravel().tolist(),
-                      userface=parts.faces.ravel().tolist())
-        body.add_geom(name=f"{OBJECT_PREFIX}_0", type=mujoco.mjtGeom.mjGEOM_MESH,
-                      meshname=f"{OBJECT_PREFIX}_mesh", **common)
-        return
     for k, p in enumerate(parts):
+        if isinstance(p, MeshShape):
+            name = f"{OBJECT_PREFIX}_mesh" + (f"_{k}" if k else "")
+            spec.add_mesh(name=name, uservert=p.vertices.ravel().tolist(), userface=p.faces.ravel().tolist())
+            body.add_geom(name=f"{OBJECT_PREFIX}_{k}", type=mujoco.mjtGeom.mjGEOM_MESH, meshname=name, **common)
+            continue
         gtype, nsize = _TYPES[p.type]
         body.add_geom(name=f"{OBJECT_PREFIX}_{k}", type=gtype,
                       size=list(p.size) + [0.0] * (3 - nsize),

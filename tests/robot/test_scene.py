@@ -96,6 +96,26 @@ def test_mesh_placement(robot):
                                atol=1e-9)
 
 
+def test_convex_mesh_parts_are_one_geom_each(robot):
+    """A sequence of meshes is one object of several mesh geoms (each collided as its hull),
+    its mass the sum; primitives and meshes do not mix."""
+    left, right = box_mesh((0.02, 0.02, 0.03)), box_mesh((0.02, 0.02, 0.03))
+    parts = [trimesh.Trimesh(left.vertices + [-0.03, 0.0, 0.03], left.faces),
+             trimesh.Trimesh(right.vertices + [0.03, 0.0, 0.03], right.faces)]  # 2 cm apart
+    scene = build_scene(parts, (0.6, 0.0, 0.0), robot=robot, free_joint=True)
+    m = scene.model
+    assert len(scene.object_geom_ids) == 2 and np.all(m.geom_type[scene.object_geom_ids] == mujoco.mjtGeom.mjGEOM_MESH)
+    assert m.body_mass[scene.object_body_id] == pytest.approx(500.0 * 2 * 0.04 * 0.04 * 0.06, rel=1e-6)
+    d = mujoco.MjData(m)
+    mujoco.mj_kinematics(m, d)
+    gap = np.empty(6)
+    assert mujoco.mj_geomDistance(m, d, *scene.object_geom_ids[:2], 1.0, gap) == pytest.approx(0.02, abs=1e-6)
+    with pytest.raises(ValueError, match="not both"):
+        build_scene([parts[0], Primitive("sphere", (0.03,), (0.0, 0.0, 0.03))], (0.6, 0.0, 0.0), robot=robot)
+    with pytest.raises(ValueError, match="mesh 1"):
+        build_scene([parts[0], MeshShape(left.vertices[:3], left.faces[:1])], (0.6, 0.0, 0.0), robot=robot)
+
+
 def test_free_object_rests_on_table(robot):
     """Physics check: a free box dropped 1 cm settles on the table; the arm holds home."""
     scene = build_scene(Primitive("box", (0.03, 0.03, 0.03)), (0.7, -0.3, 0.04),

@@ -7,6 +7,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
+from scipy.spatial import ConvexHull
 
 from gpjax_isp import GPISP
 from gpjax_isp.robot.grasp_check import physics_check
@@ -136,8 +137,8 @@ def test_belief_scene_is_the_belief_above_the_table(robot):
     u /= np.linalg.norm(u, axis=1, keepdims=True)
     centre = np.array([0.55, 0.05, 0.04])
     belief = GPISP.fit(centre + 0.04 * u, u, width=0.03, bias=0.04)
-    scene = belief_scene(belief, robot=robot, resolution=32)
-    assert scene.object_qpos_adr >= 0
+    scene = belief_scene(belief, robot=robot, resolution=32, block_size=None)  # one mesh: its hull
+    assert scene.object_qpos_adr >= 0 and len(scene.object_geom_ids) == 1
     m = scene.model
     mesh_id = int(m.geom_dataid[scene.object_geom_ids[0]])
     v = m.mesh_vert[m.mesh_vertadr[mesh_id]:m.mesh_vertadr[mesh_id] + m.mesh_vertnum[mesh_id]]
@@ -149,12 +150,28 @@ def test_belief_scene_is_the_belief_above_the_table(robot):
     assert world[:, 2].min() >= 1e-3 - 1e-9                      # cut above the table top
     r = np.linalg.norm(world - centre, axis=1)
     assert np.median(r) == pytest.approx(0.04, abs=0.01)           # the 4 cm sphere the contacts show
+    # the default: convex parts of 2 cm (a convex belief: nearly its hull's volume and mass)
+    parts = belief_scene(belief, robot=robot, resolution=32)
+    pm = parts.model
+    assert len(parts.object_geom_ids) > 4 and np.all(pm.geom_type[parts.object_geom_ids] == mujoco.mjtGeom.mjGEOM_MESH)
+    hull = ConvexHull(world)
+    volume = pm.body_mass[parts.object_body_id] / 500.0
+    assert 0.8 * hull.volume < volume < 1.02 * hull.volume
+    d = mujoco.MjData(pm)
+    d.qpos[:] = parts.qpos(robot.q_home)
+    mujoco.mj_forward(pm, d)
+    lowest = [(pm.mesh_vert[pm.mesh_vertadr[i]:pm.mesh_vertadr[i] + pm.mesh_vertnum[i]]
+               @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g])[:, 2].min()
+              for g, i in zip(parts.object_geom_ids, pm.geom_dataid[parts.object_geom_ids])]
+    assert min(lowest) >= 1e-3 - 1e-9
+    with pytest.raises(ValueError, match="block_size"):
+        belief_scene(belief, robot=robot, block_size=0.0)
     with pytest.raises(ValueError, match="table_clearance"):
         belief_scene(belief, robot=robot, table_clearance=0.0)
     # level_std c: the zero set of m + c sigma, inside the mean's where the belief is unsure
     spans = []
     for c in (-1.0, 0.0, 1.0):
-        shifted = belief_scene(belief, robot=robot, resolution=32, level_std=c)
+        shifted = belief_scene(belief, robot=robot, resolution=32, level_std=c, block_size=None)
         mid = int(shifted.model.geom_dataid[shifted.object_geom_ids[0]])
         n0, n = shifted.model.mesh_vertadr[mid], shifted.model.mesh_vertnum[mid]
         spans.append(np.ptp(shifted.model.mesh_vert[n0:n0 + n], axis=0).max())

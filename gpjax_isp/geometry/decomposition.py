@@ -16,7 +16,9 @@ stays open, a narrower one is filled (by at most one block). Parts of less than
 ``MIN_PART_FRACTION`` of a block's volume (slivers of surface at a block's corner, which
 their neighbours already cover) are left out.
 
-Then touching parts are merged greedily, as V-HACD's last step does: the pair whose
+A solid whose hull is at most ``merge_fraction`` larger than its parts is nearly convex
+and is returned as that hull, one part. Otherwise touching parts are merged greedily, as
+V-HACD's last step does: the pair whose
 convex hull adds the least volume to theirs first, while that hull is at most
 ``merge_fraction`` larger than the two parts (a scale-free concavity). A convex solid
 ends as a few parts, an L as about one per arm, and a simulator has far fewer geoms to
@@ -107,6 +109,9 @@ def convex_parts(potential, bounds=None, resolution: int = 40, *, block_size: fl
         if part is not None and part.volume >= MIN_PART_FRACTION * block_volume:
             parts.append(part)
             where.append(block[lo])
+    whole = _hull(np.concatenate([p.vertices for p in parts])) if parts else None
+    if whole is not None and whole.volume - sum(p.volume for p in parts) <= merge_fraction * whole.volume:
+        return [whole]  # nearly convex: its hull
     return _merged(parts, np.asarray(where).reshape(-1, 3), merge_fraction)
 
 

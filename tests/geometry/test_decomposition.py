@@ -10,7 +10,7 @@ from scipy.spatial import ConvexHull, Delaunay
 
 from gpjax_isp.geometry.decomposition import convex_parts
 from gpjax_isp.geometry.meshing import NoSurfaceError
-from gpjax_isp.shapes import Box
+from gpjax_isp.shapes import Box, Sphere
 
 ARMS = (Box.create([0.0, -0.04, 0.025], [0.07, 0.02, 0.025], scale=1.0),   # 14 x 4 x 5 cm
         Box.create([0.05, 0.025, 0.025], [0.02, 0.045, 0.025], scale=1.0))  # 4 x 9 x 5 cm
@@ -64,6 +64,14 @@ def test_an_l_keeps_its_notch_and_the_parts_cover_it(merge):
         a, b, c = (p.vertices[p.faces[:, k]] for k in range(3))
         signed = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6  # outward faces: positive volume
         assert signed == pytest.approx(p.volume, rel=1e-9) and p.volume > 0
+
+
+def test_a_nearly_convex_solid_is_one_part_its_hull():
+    ball = Sphere.create([0.01, 0.0, 0.02], 0.04)
+    parts = convex_parts(ball, np.array([[-0.05, -0.05, -0.03], [0.07, 0.05, 0.07]]), 41)
+    assert len(parts) == 1 and parts[0].volume == pytest.approx(4 / 3 * np.pi * 0.04 ** 3, rel=0.03)
+    assert len(convex_parts(ball, np.array([[-0.05, -0.05, -0.03], [0.07, 0.05, 0.07]]), 41,
+                            merge_fraction=0.0)) > 1  # no slack: the blocks' parts stay apart
 
 
 def test_one_block_is_the_hull_of_the_solid_and_bad_arguments_are_named():

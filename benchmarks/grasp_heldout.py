@@ -22,9 +22,9 @@ Methods, each from the home posture:
 * ``planned_verified``, ``belief60_verified`` (with ``--verify``): the same plans with
   the K candidates simulated before one is chosen
   (:mod:`gpjax_isp.optimisation.planning.verify`): on the true object's scene for
-  ``planned`` (the planner knows that shape), on the belief's own zero surface above the
-  table (:func:`~gpjax_isp.robot.scene.belief_scene`) for a belief, never on the hidden
-  object.
+  ``planned`` (the planner knows that shape), on the belief's own solid above the table
+  (:func:`~gpjax_isp.robot.scene.belief_scene`, as convex parts of ``--block-size`` m,
+  0: one hull) for a belief, never on the hidden object.
 
 ``--funnel-slope`` sets ``PlannerConfig.funnel_slope`` of the belief plans (a far field
 that rises away from the contacts), ``--axis-precision`` their ``PlannerConfig.axis_precision``

@@ -188,7 +188,9 @@ SOLIDS = [
                  marks=pytest.mark.slow),  # the 2-D case of the same path as the 3-D box (12 s)
     pytest.param("square, 178 traced contacts", *traced_square(178), 0.045,
                  marks=pytest.mark.slow),  # the same path as 36; its own fitter compile (20 s)
-    ("box, 200 surface samples", *box_surface(200, np.array([0.05, 0.04, 0.03])), np.array([0.05, 0.04, 0.03])),
+    pytest.param("box, 200 surface samples", *box_surface(200, np.array([0.05, 0.04, 0.03])),
+                 np.array([0.05, 0.04, 0.03]), marks=pytest.mark.slow),  # the finding's 3-D reproduction (16 s);
+    # the default run keeps fit_prior on a 3-D box (test_hull_candidate_...) and a square (test_default_fit_...)
 ]
 
 

@@ -215,6 +215,7 @@ def study(n_objects, counts, seed=0):
     return {n: float(np.median(sims[:, n - 1])) for n in counts}
 
 
+@pytest.mark.slow  # a reproduction of the study's trend (5 s); test_similarity_curves_... checks its numbers
 def test_tiny_study_improves_with_observations():
     med = study(8, (1, 10, 30))
     assert med[1] < med[10] < med[30]

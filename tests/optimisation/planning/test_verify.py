@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 import pytest
-from scipy.spatial import ConvexHull
+from scipy.spatial import ConvexHull, Delaunay
 
 from gpjax_isp import GPISP
 from gpjax_isp.robot.grasp_check import physics_check
@@ -150,20 +150,27 @@ def test_belief_scene_is_the_belief_above_the_table(robot):
     assert world[:, 2].min() >= 1e-3 - 1e-9                      # cut above the table top
     r = np.linalg.norm(world - centre, axis=1)
     assert np.median(r) == pytest.approx(0.04, abs=0.01)           # the 4 cm sphere the contacts show
-    # the default: convex parts of 2 cm (a convex belief: nearly its hull's volume and mass)
-    parts = belief_scene(belief, robot=robot, resolution=32)
+    # the default, convex parts: this nearly convex belief is one part, the hull of its solid
+    one = belief_scene(belief, robot=robot, resolution=32)
+    volume = one.model.body_mass[one.object_body_id] / 500.0
+    assert len(one.object_geom_ids) == 1 and 0.9 * ConvexHull(world).volume < volume < 1.02 * ConvexHull(world).volume
+    # a ring's belief is several parts around its free centre, all above the table
+    ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    out = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    ring = GPISP.fit(np.concatenate([0.06 * out, 0.03 * out, 0.045 * out + [0, 0, 0.03]]) + [0.55, 0.0, 0.0],
+                     np.concatenate([out, -out, np.tile([0.0, 0.0, 1.0], (24, 1))]), width=0.02, bias=0.02)
+    parts = belief_scene(ring, robot=robot, resolution=32)
     pm = parts.model
-    assert len(parts.object_geom_ids) > 4 and np.all(pm.geom_type[parts.object_geom_ids] == mujoco.mjtGeom.mjGEOM_MESH)
-    hull = ConvexHull(world)
-    volume = pm.body_mass[parts.object_body_id] / 500.0
-    assert 0.8 * hull.volume < volume < 1.02 * hull.volume
+    assert len(parts.object_geom_ids) > 2 and np.all(pm.geom_type[parts.object_geom_ids] == mujoco.mjtGeom.mjGEOM_MESH)
     d = mujoco.MjData(pm)
     d.qpos[:] = parts.qpos(robot.q_home)
     mujoco.mj_forward(pm, d)
-    lowest = [(pm.mesh_vert[pm.mesh_vertadr[i]:pm.mesh_vertadr[i] + pm.mesh_vertnum[i]]
-               @ d.geom_xmat[g].reshape(3, 3).T + d.geom_xpos[g])[:, 2].min()
-              for g, i in zip(parts.object_geom_ids, pm.geom_dataid[parts.object_geom_ids])]
-    assert min(lowest) >= 1e-3 - 1e-9
+    verts = [pm.mesh_vert[pm.mesh_vertadr[i]:pm.mesh_vertadr[i] + pm.mesh_vertnum[i]] @ d.geom_xmat[g].reshape(3, 3).T
+             + d.geom_xpos[g] for g, i in zip(parts.object_geom_ids, pm.geom_dataid[parts.object_geom_ids])]
+    assert min(v[:, 2].min() for v in verts) >= 1e-3 - 1e-9
+    hole = np.array([0.55, 0.0, 0.015])
+    assert all(Delaunay(v).find_simplex(hole) < 0 for v in verts)        # the hole stays open
+    assert Delaunay(np.concatenate(verts)).find_simplex(hole) >= 0       # one hull would fill it
     with pytest.raises(ValueError, match="block_size"):
         belief_scene(belief, robot=robot, block_size=0.0)
     with pytest.raises(ValueError, match="table_clearance"):

@@ -202,7 +202,7 @@ def compile_profile(out_path, k: int = 8, horizon: int = 16) -> dict:
     robot, cfg, model, q0, stages, potential, dirs = stage_inputs(k, horizon)
     key = jax.random.PRNGKey(0)
     result = {"environment": T.environment(), "K": k, "horizon": horizon, "belief_contacts": 30}
-    parts = {"planner": (P.make_planner(robot, cfg), (model, q0, key, None)),
+    parts = {"planner": (P.make_planner(robot, cfg).__wrapped__, (model, q0, key, None)),
              "stage_1_candidates": (stages.candidates, (potential, q0, dirs, None)),
              "stage_2_trajectory": (stages.trajectory, (potential, q0, q0, None, q0))}
     for name, (fn, args) in parts.items():

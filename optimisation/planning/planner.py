@@ -274,9 +274,7 @@ def residual_costs(robot: Robot, r) -> dict:
 
 
 def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
-    """Builds a planner ``fn(potential, q0, key, variance_target) -> GraspPlan``: the two
-    jitted halves of :func:`make_planner_parts` in sequence (the pick stays on the device),
-    so a process that also verifies candidates compiles the planner once.
+    """Builds a jitted planner ``fn(potential, q0, key, variance_target) -> GraspPlan``.
 
     The robot and config are static (closed over); the potential (GPISP or analytic
     shape), q0 (n,), the key and an optional variance target (3,) are arguments, so
@@ -491,13 +489,13 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
 
 
 def _build_planner(robot: Robot, config: PlannerConfig):
-    propose, finish = make_planner_parts(robot, config)
+    propose, finish = _planner_parts(robot, config)
 
     def plan(potential, q0, key, variance_target=None):
         cands = propose(potential, q0, key, variance_target)
         return finish(potential, q0, cands, cands.index, variance_target)
 
-    return plan
+    return jax.jit(plan)
 
 
 def make_planner_parts(robot: Robot, config: PlannerConfig = PlannerConfig()):

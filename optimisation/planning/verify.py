@@ -214,7 +214,7 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
 
         def planned(k: int) -> GraspPlan:
             if k not in plans:
-                plans[k] = finish(potential, q0, candidates, np.int32(k), variance_target)  # the planner's signature
+                plans[k] = finish(potential, q0, candidates, k, variance_target)
             return plans[k]
 
         accept = (lambda k: int(planned(k).status) == PlanStatus.OK) if clear_path else None

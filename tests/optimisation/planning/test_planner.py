@@ -76,7 +76,7 @@ def test_a_float32_potential_plans_in_float32(robot, sphere, planner_config, kin
     config = dataclasses.replace(planner_config, funnel_slope=2.0) if kind == "belief" else planner_config
     planner = P.make_planner(robot, config)
     target = None if kind == "sphere" else jnp.float32(0.5)
-    out = jax.eval_shape(planner, cast_floats(potential, jnp.float32), jnp.asarray(robot.q_home, jnp.float32),
+    out = jax.eval_shape(planner.__wrapped__, cast_floats(potential, jnp.float32), jnp.asarray(robot.q_home, jnp.float32),
                          jax.random.PRNGKey(0), target)
     leaves = jax.tree_util.tree_leaves_with_path(out)
     floats = {jax.tree_util.keystr(k): v.dtype for k, v in leaves if jnp.issubdtype(v.dtype, jnp.floating)}

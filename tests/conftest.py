@@ -28,3 +28,27 @@ if os.environ.get("GPISP_TEST_JAX_CACHE", "1") != "0":
     os.environ["GPJAX_ISP_CACHE"] = str(TEST_CACHE)  # the CLI under test: this cache, never the user's
 else:
     os.environ["GPJAX_ISP_CACHE"] = ""
+
+
+# Files that share one compiled program through session fixtures run in one xdist worker,
+# as if they were one file: the verified planner's tests compare it with the planner of
+# tests/optimisation/planning/conftest.py, which then compiles and traces once (15 s).
+SHARED_WORKER = {"tests/optimisation/planning/test_verify.py": "tests/optimisation/planning/test_planner.py"}
+
+
+def pytest_xdist_make_scheduler(config, log):
+    """``--dist loadfile`` with the files of :data:`SHARED_WORKER` in one work unit; any
+    other mode, or an xdist without this scheduler, keeps its own."""
+    if config.getoption("dist", None) != "loadfile":
+        return None
+    try:
+        from xdist.scheduler import LoadFileScheduling
+    except ImportError:
+        return None
+
+    class SharedFileScheduling(LoadFileScheduling):
+        def _split_scope(self, nodeid: str) -> str:
+            scope = super()._split_scope(nodeid)
+            return SHARED_WORKER.get(scope, scope)
+
+    return SharedFileScheduling(config, log)

@@ -17,6 +17,8 @@ user's own cache.
 import os
 from pathlib import Path
 
+import pytest
+
 from gpjax_isp.runtime import configure, cpu_xla_flags, enable_compilation_cache
 
 os.environ.setdefault("XLA_FLAGS", cpu_xla_flags("--xla_backend_optimization_level=0"))
@@ -36,6 +38,7 @@ else:
 SHARED_WORKER = {"tests/optimisation/planning/test_verify.py": "tests/optimisation/planning/test_planner.py"}
 
 
+@pytest.hookimpl(optionalhook=True)  # an xdist hook: unknown, and skipped, without the plugin
 def pytest_xdist_make_scheduler(config, log):
     """``--dist loadfile`` with the files of :data:`SHARED_WORKER` in one work unit; any
     other mode, or an xdist without this scheduler, keeps its own."""

@@ -86,3 +86,25 @@ def test_one_block_is_the_hull_of_the_solid_and_bad_arguments_are_named():
     far = np.array([[0.3, 0.3, 0.3], [0.4, 0.4, 0.4]])
     with pytest.raises(NoSurfaceError):
         convex_parts(LBlock(), far, 9)
+
+
+def test_a_float32_belief_gives_the_same_solid():
+    """Tolerance: the grid values in float32 move the zero surface by float32 rounding, so
+    the unmerged parts' total volume agrees with float64's within 0.1 %; merging may then
+    take another order, each merge filling up to 5 % of its hull."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.validation import cast_floats
+
+    ang = np.linspace(0, 2 * np.pi, 24, endpoint=False)
+    out = np.stack([np.cos(ang), np.sin(ang), 0 * ang], 1)
+    ring = GPISP.fit(np.concatenate([0.06 * out, 0.03 * out, 0.045 * out + [0, 0, 0.03]]),
+                     np.concatenate([out, -out, np.tile([0.0, 0.0, 1.0], (24, 1))]), width=0.02, bias=0.02)
+    box = np.array([[-0.08, -0.08, 0.001], [0.08, 0.08, 0.05]])
+    models = (ring, cast_floats(ring, jnp.float32))
+    volumes = [sum(p.volume for p in convex_parts(m, box, 32, merge_fraction=0.0)) for m in models]
+    assert volumes[1] == pytest.approx(volumes[0], rel=1e-3)
+    merged = [sum(p.volume for p in convex_parts(m, box, 32)) for m in models]
+    assert merged[1] == pytest.approx(merged[0], rel=0.05)
+    parts = convex_parts(cast_floats(ring, jnp.float32), box, 32)
+    assert len(parts) > 2 and all(np.all(np.isfinite(p.vertices)) for p in parts)
+    assert not inside_any(parts, np.array([[0.0, 0.0, 0.015]]))[0]  # the ring's hole stays open

@@ -23,6 +23,10 @@ convex hull adds the least volume to theirs first, while that hull is at most
 ``merge_fraction`` larger than the two parts (a scale-free concavity). A convex solid
 ends as a few parts, an L as about one per arm, and a simulator has far fewer geoms to
 collide.
+
+A float32 potential gives float32 grid values; the unmerged parts' total volume then
+agrees with float64's within 0.1 %, and the merges may take another order (each filling
+at most ``merge_fraction`` of its hull).
 """
 
 from __future__ import annotations

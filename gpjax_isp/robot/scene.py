@@ -251,8 +251,8 @@ def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def _object_parts(shape, rot: np.ndarray, pos: np.ndarray, shoulder: np.ndarray):
-    """The object as a checked MeshShape or list of Primitives, with its lowest world z
-    and a lower bound on its distance to the shoulder."""
+    """The object as a list of checked MeshShapes or of Primitives, with its lowest world
+    z and a lower bound on its distance to the shoulder."""
     if _is_mesh(shape):
         shape = [shape]
     parts = [shape] if isinstance(shape, Primitive) else list(shape)

@@ -64,8 +64,8 @@ class ConvexPart(NamedTuple):
 
 def convex_parts(potential, bounds=None, resolution: int = 40, *, block_size: float = 0.02,
                  merge_fraction: float = MERGE_FRACTION) -> list[ConvexPart]:
-    """The solid m <= 0 of a 3-D potential as convex parts, one per grid block (module
-    docstring).
+    """The solid m <= 0 of a 3-D potential as convex parts: one per grid block, then
+    merged (module docstring).
 
     Args:
       potential: 3-D potential with ``mean`` (a GPISP, an analytic shape).
@@ -79,7 +79,8 @@ def convex_parts(potential, bounds=None, resolution: int = 40, *, block_size: fl
         unions).
 
     Returns:
-      The parts, in block order (C order of the block grid).
+      The parts: one (the hull) for a nearly convex solid, else the unmerged ones in
+      block order (C order of the block grid), then the merged ones in merge order.
 
     Raises:
       ValueError: for a bad ``block_size`` or ``resolution``, NaN values on the grid, or
@@ -131,7 +132,9 @@ def _merged(parts: list[ConvexPart], blocks: np.ndarray, fraction: float) -> lis
 
     def consider(i: int, j: int) -> None:
         both = _hull(np.concatenate([alive[i].vertices, alive[j].vertices]))
-        added = np.inf if both is None else both.volume - alive[i].volume - alive[j].volume
+        if both is None:  # Qhull failed on the union: keep the two apart
+            return
+        added = both.volume - alive[i].volume - alive[j].volume
         if added <= fraction * both.volume:
             heapq.heappush(heap, (added, i, j, both))
 

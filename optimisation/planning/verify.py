@@ -18,7 +18,7 @@ trajectory to it is clear of the object and the table (plan status OK), so the s
 goes on past one whose path collides;
 when every one that held collides, the one whose path penetrates least is taken, and
 when none held, the first with a clear path (else the least penetrating). The scene is
-what the robot believes: the known object, or a belief's zero surface
+what the robot believes: the known object, or a belief's solid as convex parts
 (:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
 
 The posture simulated is the stage 1b candidate; the trajectory ends near it (AICO's end

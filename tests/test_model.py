@@ -74,8 +74,9 @@ def dense_reference(pts, nrm, values, extra, extra_values, width, sp2, bias, pri
     return mean, var, n
 
 
-@pytest.mark.parametrize("d, prior_kind", [(d, p) for d in (1, 2, 3) for p in ("bias", "shape", "sphere")]
-                         + [(3, "cylinder")])
+@pytest.mark.parametrize("d, prior_kind", [  # the 1-D and 2-D twins of the 3-D closed forms: slow (2-3 s each)
+    pytest.param(d, p, marks=[pytest.mark.slow] if d < 3 and (d, p) != (1, "bias") else [])
+    for d in (1, 2, 3) for p in ("bias", "shape", "sphere")] + [(3, "cylinder")])
 def test_closed_forms_match_autodiff(d, prior_kind):
     model, x = random_model(d, prior_kind, seed=d)
     np.testing.assert_allclose(model.gradient(x), model.gradient(x, autodiff=True), rtol=1e-8, atol=1e-12)

@@ -146,8 +146,8 @@ def test_cross_covariance_rows(d):
     np.testing.assert_allclose(dk, jnp.swapaxes(auto, 1, 2), rtol=1e-10, atol=1e-14)
 
 
-@pytest.mark.parametrize("d", DIMS)
-def test_cross_covariance_times_is_the_matrix_product_and_its_gradient(d):
+@pytest.mark.parametrize("d", [pytest.param(d, marks=[pytest.mark.slow] if d < max(DIMS) else []) for d in DIMS])
+def test_cross_covariance_times_is_the_matrix_product_and_its_gradient(d):  # lower-d twins slow (2.5 s each)
     rng = np.random.default_rng(d + 11)
     pts = jnp.asarray(rng.normal(size=(6, d)))
     queries = jnp.asarray(rng.normal(size=(4, d)))

@@ -169,7 +169,8 @@ def test_close_fingers(robot, down):
         world.close_fingers(robot.q_home, steps=0)
 
 
-@pytest.mark.parametrize("kind", HELD_OUT_KINDS)
+@pytest.mark.parametrize("kind", [pytest.param(k, marks=pytest.mark.slow) if k == "cup" else k  # 17 primitives, 8 s
+                                  for k in HELD_OUT_KINDS])
 def test_held_out_objects_are_touched_on_their_true_surface(robot, down, kind):
     """The held-out primitive unions (cup, bottle, L-block, torus, blob): the palm moving
     down meets each at a contact on the union's true surface, and surface samples lie

@@ -62,7 +62,7 @@ def test_kinematic_residual_jvp_matches_finite_differences(robot, sphere, planne
     np.testing.assert_allclose(jac, fd, rtol=1e-5, atol=1e-5 * float(np.abs(fd).max()))
 
 
-@pytest.mark.parametrize("kind", ["sphere", "belief"])
+@pytest.mark.parametrize("kind", [pytest.param("sphere", marks=pytest.mark.slow), "belief"])  # belief: more paths
 def test_a_float32_potential_plans_in_float32(robot, sphere, planner_config, kind):
     """No robot or config constant promotes a float32 plan to float64 (traced only: no
     compile); the belief's path includes the funnel and the variance target."""

@@ -41,7 +41,7 @@ from jax.experimental import pallas as pl
 
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_DIAGONALS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
            "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
@@ -202,6 +202,7 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
+PANEL_DIAGONALS = True  # with panels, the diagonal blocks' inverses too go through panel_times (cuBLAS gives an (B, B) x (B, p) product few thread blocks)
 PANELS_ON_GPU = False  # opt-in: on one H200 at 8196 rows 0.61/0.57 ms per solve against XLA's 0.75/0.80 (an add 7 % faster), and JAX deprecates Pallas' Triton backend
 
 
@@ -212,7 +213,7 @@ def panels_on_this_backend() -> bool:
     return PANELS_ON_GPU and jax.default_backend() == "gpu"
 
 
-def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, steps, transpose):
+def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, steps, transpose, offset):
     """One program: ``tile`` outputs of its split's share of the reduction (module docstring)."""
     from jax.experimental.pallas import triton as plt
 
@@ -226,12 +227,14 @@ def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, ste
             mask = (red_index[:, None] < nr) & (out_index[None, :] < nc)
             a = plt.load(mat_ref.at[pl.ds(r0 + first + t * chunk, chunk), pl.ds(c0 + i * tile, tile)],
                          mask=mask, other=0.0).T
-            v = plt.load(vec_ref.at[pl.ds(r0 + first + t * chunk, chunk), :], mask=(red_index < nr)[:, None], other=0.0)
+            v = plt.load(vec_ref.at[pl.ds(r0 - offset + first + t * chunk, chunk), :], mask=(red_index < nr)[:, None],
+                         other=0.0)
         else:  # a (tile, chunk) tile; vec rows follow the matrix columns
             mask = (out_index[:, None] < nr) & (red_index[None, :] < nc)
             a = plt.load(mat_ref.at[pl.ds(r0 + i * tile, tile), pl.ds(c0 + first + t * chunk, chunk)], mask=mask,
                          other=0.0)
-            v = plt.load(vec_ref.at[pl.ds(c0 + first + t * chunk, chunk), :], mask=(red_index < nc)[:, None], other=0.0)
+            v = plt.load(vec_ref.at[pl.ds(c0 - offset + first + t * chunk, chunk), :], mask=(red_index < nc)[:, None],
+                         other=0.0)
         return acc + jnp.dot(a, v, precision=HIGHEST, preferred_element_type=acc.dtype)
 
     out_ref[...] = jax.lax.fori_loop(0, steps, step, jnp.zeros(out_ref.shape[1:], out_ref.dtype))[None]
@@ -245,13 +248,15 @@ def _check_tiling(tiling):
                          f">= the step, warps), got {tiling!r}")
 
 
-def panel_times(matrix, vec, rows, cols, *, transpose=False, tiling=PANEL_TILING, interpret=None):
+def panel_times(matrix, vec, rows, cols, *, transpose=False, offset=0, tiling=PANEL_TILING, interpret=None):
     """A panel of a matrix times a vector block, read where the panel lies.
 
     With ``rows = (r0, nr)``, ``cols = (c0, nc)`` (static ints) and A = matrix[r0:r0 + nr,
     c0:c0 + nc]: ``A @ vec[c0:c0 + nc]`` -> (nr, p), or with ``transpose``
     ``A.T @ vec[r0:r0 + nr]`` -> (nc, p). ``vec`` (R, p) is indexed like the matrix's
-    columns (rows with ``transpose``), so a solve passes its whole solution vector.
+    columns (rows with ``transpose``), so a solve passes its whole solution vector;
+    ``offset`` (a static int) is the matrix column (row) of vec's first row, so
+    ``vec[c0 - offset:]`` is read instead.
 
     One Pallas (Triton) kernel: program (i, k) forms ``tiling[0]`` outputs from the k-th
     split of the reduction (``tiling[2]`` entries, ``tiling[1]`` a step), and the splits
@@ -266,8 +271,11 @@ def panel_times(matrix, vec, rows, cols, *, transpose=False, tiling=PANEL_TILING
                 and span[0] >= 0 and span[1] >= 1 and span[0] + span[1] <= size):
             raise ValueError(f"{name} must be (start, count) ints inside the matrix's {size}, got {span!r}")
     (r0, nr), (c0, nc) = rows, cols
-    if vec.shape[0] < (r0 + nr if transpose else c0 + nc):
-        raise ValueError(f"vec has {vec.shape[0]} rows; the panel reads up to row {r0 + nr if transpose else c0 + nc}")
+    first, last = (r0, r0 + nr) if transpose else (c0, c0 + nc)
+    if not isinstance(offset, int) or isinstance(offset, bool) or not 0 <= offset <= first:
+        raise ValueError(f"offset must be an int in [0, {first}], got {offset!r}")
+    if vec.shape[0] < last - offset:
+        raise ValueError(f"vec has {vec.shape[0]} rows; the panel reads up to row {last - offset}")
     tile, chunk, split, num_warps = tiling
     out_n, red_n = (nc, nr) if transpose else (nr, nc)
     p = vec.shape[1]
@@ -278,7 +286,7 @@ def panel_times(matrix, vec, rows, cols, *, transpose=False, tiling=PANEL_TILING
     if interpret is None:
         interpret = jax.default_backend() != "gpu"
     kernel = partial(_panel_kernel, r0=r0, c0=c0, nr=nr, nc=nc, tile=tile, chunk=chunk, steps=steps,
-                     transpose=transpose)
+                     transpose=transpose, offset=offset)
     out = pl.pallas_call(
         kernel, out_shape=jax.ShapeDtypeStruct((splits, tiles * tile, p_pad), vec.dtype), grid=(tiles, splits),
         in_specs=[pl.BlockSpec(matrix.shape, lambda i, k: (0, 0)), pl.BlockSpec(vec.shape, lambda i, k: (0, 0))],
@@ -302,6 +310,7 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels
     x = jnp.zeros_like(b)
+    stacked = inverses.reshape(-1, block)
     for j, s in enumerate(block_starts(rows, block)):
         if s == 0:
             r = b[:block]
@@ -309,7 +318,11 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
             r = b[s:s + block] - panel_times(cholesky, x, (s, block), (0, s), tiling=tiling, interpret=interpret)
         else:
             r = b[s:s + block] - jnp.matmul(cholesky[s:s + block, :s], x[:s], precision=HIGHEST)
-        x = x.at[s:s + block].set(jnp.matmul(inverses[j], r, precision=HIGHEST))
+        if panels and PANEL_DIAGONALS:
+            xj = panel_times(stacked, r, (j * block, block), (0, block), tiling=tiling, interpret=interpret)
+        else:
+            xj = jnp.matmul(inverses[j], r, precision=HIGHEST)
+        x = x.at[s:s + block].set(xj)
     return x[:, 0] if vector else x
 
 
@@ -321,6 +334,7 @@ def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Ar
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels
     y = jnp.zeros_like(c)
+    stacked = inverses.reshape(-1, block)
     for j, s in reversed(list(enumerate(block_starts(rows, block)))):
         e = s + block
         if e == rows:
@@ -330,5 +344,10 @@ def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Ar
                                      interpret=interpret)
         else:
             r = c[s:e] - jnp.matmul(y[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
-        y = y.at[s:e].set(jnp.matmul(r.T, inverses[j], precision=HIGHEST).T)
+        if panels and PANEL_DIAGONALS:
+            yj = panel_times(stacked, r, (j * block, block), (0, block), transpose=True, offset=j * block,
+                             tiling=tiling, interpret=interpret)
+        else:
+            yj = jnp.matmul(r.T, inverses[j], precision=HIGHEST).T
+        y = y.at[s:e].set(yj)
     return y[:, 0] if vector else y

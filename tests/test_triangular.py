@@ -211,11 +211,22 @@ def test_panel_times_equals_the_sliced_product(rows, cols, p):
             T.panel_times(mat, vec, bad_rows, bad_cols, interpret=True)
     with pytest.raises(ValueError, match="vec"):
         T.panel_times(mat, vec[:10], (0, 20), (0, 20), interpret=True)
+    # vec shifted: its row 0 is the panel's first reduced column (row with transpose)
+    got = T.panel_times(mat, vec[c0:], rows, cols, offset=c0, tiling=tiling, interpret=True)
+    np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc] @ vec[c0:c0 + nc], rtol=1e-13, atol=1e-13)
+    got = T.panel_times(mat, vec[r0:], rows, cols, transpose=True, offset=r0, tiling=tiling, interpret=True)
+    np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc].T @ vec[r0:r0 + nr], rtol=1e-13, atol=1e-13)
+    for bad in (-1, c0 + 1, 1.0, True):  # past the panel's first reduced column, or no int
+        with pytest.raises(ValueError, match="offset"):
+            T.panel_times(mat, vec, rows, cols, offset=bad, interpret=True)
 
 
-def test_solves_through_the_panel_kernel_equal_the_library_solve():
+@pytest.mark.parametrize("diagonals", [True, False])
+def test_solves_through_the_panel_kernel_equal_the_library_solve(diagonals, monkeypatch):
     """The GPUs' panel products, interpreted on the CPU: the overlapping last block, vectors,
-    float32 and vmap; the kernel lowers to Triton IR (its CUDA compile needs a GPU)."""
+    float32 and vmap, the diagonal blocks' products through the kernel or XLA; the kernel
+    lowers to Triton IR (its CUDA compile needs a GPU)."""
+    monkeypatch.setattr(T, "PANEL_DIAGONALS", diagonals)
     chol = lower_factor(300, seed=9)
     inverses = T.diagonal_inverses(chol, 64)  # five blocks, the last one overlapping
     rhs = jnp.asarray(np.random.default_rng(3).normal(size=(300, 4)))

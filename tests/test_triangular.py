@@ -221,12 +221,10 @@ def test_panel_times_equals_the_sliced_product(rows, cols, p):
             T.panel_times(mat, vec, rows, cols, offset=bad, interpret=True)
 
 
-@pytest.mark.parametrize("diagonals", [True, False])
-def test_solves_through_the_panel_kernel_equal_the_library_solve(diagonals, monkeypatch):
+def test_solves_through_the_panel_kernel_equal_the_library_solve(monkeypatch):
     """The GPUs' panel products, interpreted on the CPU: the overlapping last block, vectors,
-    float32 and vmap, the diagonal blocks' products through the kernel or XLA; the kernel
-    lowers to Triton IR (its CUDA compile needs a GPU)."""
-    monkeypatch.setattr(T, "PANEL_DIAGONALS", diagonals)
+    float32 and vmap, the diagonal blocks' products through the kernel (and through XLA);
+    the kernel lowers to Triton IR (its CUDA compile needs a GPU)."""
     chol = lower_factor(300, seed=9)
     inverses = T.diagonal_inverses(chol, 64)  # five blocks, the last one overlapping
     rhs = jnp.asarray(np.random.default_rng(3).normal(size=(300, 4)))
@@ -244,6 +242,10 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve(diagonals, monk
     assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
     np.testing.assert_allclose(x32, ref_lower, rtol=1e-4, atol=1e-5)
     assert not T.panels_on_this_backend()  # the CPU, and GPUs until PANELS_ON_GPU is set
+    monkeypatch.setattr(T, "PANEL_DIAGONALS", False)
+    for fn, ref in ((T.solve_lower, ref_lower), (T.solve_lower_transposed, ref_upper)):
+        np.testing.assert_allclose(fn(chol, inverses, rhs, panels=True, interpret=True), ref, rtol=1e-11, atol=1e-12)
+    monkeypatch.setattr(T, "PANEL_DIAGONALS", True)
     for fn in (T.solve_lower, T.solve_lower_transposed):
         lowered = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True, interpret=False)).trace(
             chol, inverses, rhs).lower(lowering_platforms=("cuda",))

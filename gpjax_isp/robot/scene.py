@@ -27,6 +27,7 @@ Example:
 
 from __future__ import annotations
 
+import copy
 from typing import NamedTuple, Sequence
 
 import jax.numpy as jnp
@@ -39,7 +40,8 @@ from gpjax_isp.geometry.meshing import NoSurfaceError, marching_cubes
 from gpjax_isp.potentials import OptimisticPotential
 from gpjax_isp.robot.model import GROUPS, TABLE_GEOM, Robot, load_robot, quat_matrix
 
-__all__ = ["BLOCK_SIZE", "MeshShape", "Primitive", "Scene", "belief_scene", "build_scene", "OBJECT_PREFIX"]
+__all__ = ["BLOCK_SIZE", "MeshShape", "Primitive", "Scene", "belief_scene", "build_scene", "OBJECT_PREFIX",
+           "with_friction"]
 
 OBJECT_PREFIX = "object"
 OBJECT_GROUP = 0  # shown by default renderers, like the table
@@ -238,6 +240,27 @@ def belief_scene(belief, *, robot: Robot | None = None, resolution: int = 40,
         if not shape:
             raise NoSurfaceError("grid")
     return build_scene(shape, (0.0, 0.0, 0.0), robot=robot, free_joint=free_joint, density=density)
+
+
+def with_friction(scene: Scene, factor: float) -> Scene:
+    """The scene with every geom's sliding friction times ``factor`` (> 0), on a copy
+    of its model (``scene`` is unchanged). MuJoCo takes the larger of two geoms'
+    coefficients at a contact, so scaling all of them scales every contact's. A grasp
+    that still holds at, e.g., 0.6 times the friction does not depend on the exact
+    coefficient, which neither a belief nor a robot knows.
+
+    Raises:
+        TypeError: if ``scene`` is not a Scene.
+        ValueError: if ``factor`` is not a finite number > 0.
+    """
+    if not isinstance(scene, Scene):
+        raise TypeError(f"scene must be a Scene, got {type(scene).__name__}")
+    if isinstance(factor, bool) or not isinstance(factor, (int, float, np.floating)) or not (
+            np.isfinite(factor) and factor > 0):
+        raise ValueError(f"factor must be a finite number > 0, got {factor!r}")
+    model = copy.copy(scene.model)
+    model.geom_friction[:, 0] *= float(factor)
+    return scene._replace(model=model)
 
 
 def _object_pose(pos, quat) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -21,9 +21,15 @@ when none held, the first with a clear path (else the least penetrating). The sc
 what the robot believes: the known object, or a belief's solid as convex parts
 (:func:`~gpjax_isp.robot.scene.belief_scene`), never the hidden truth of a benchmark.
 
-The posture simulated is the stage 1b candidate; the trajectory ends near it (AICO's end
-bias), within 0.04 rad in ``benchmarks/grasp_heldout.py``. Host-side (MuJoCo C): one check
-took 0.1-1.5 s on a CPU core there.
+The posture simulated is the one the robot would execute: the end of the trajectory
+planned to the candidate (``posture="end"``, the default). That trajectory's last step
+re-optimises the grasp under an end bias towards the stage 1b posture, and ended up to
+0.064 rad away from it on 60 belief plans of ``benchmarks/grasp_heldout.py``'s tuning
+placements. There, 4 stage 1b postures held in the belief's scene where their
+trajectory's end did not (never the other way round), and none of those 4 ends held the
+real object. ``posture="candidate"``
+simulates the stage 1b posture (no trajectory planned before a check). Host-side (MuJoCo
+C): one check took 0.1-1.5 s on a CPU core there.
 """
 
 from __future__ import annotations
@@ -40,9 +46,10 @@ from gpjax_isp.robot.scene import Scene
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
 
-__all__ = ["CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
+__all__ = ["POSTURES", "CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
            "verification_order", "verify_candidates"]
 
+POSTURES = ("end", "candidate")  # what a verified planner simulates: the trajectory's end, or the stage 1b posture
 # the keywords a verification passes on to physics_check (checked on the host, before any plan)
 PHYSICS_KEYWORDS = frozenset(inspect.signature(physics_check).parameters) - {"robot", "q", "scene"}
 
@@ -104,7 +111,8 @@ def verification_order(candidates: Candidates) -> np.ndarray:
 
 def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max_checks: int | None = None,
                       accept: Callable[[int], bool] | None = None, robust_scenes: Sequence[Scene] = (),
-                      fallback_rank: Callable[[int], float] | None = None, **physics) -> CandidateChecks:
+                      fallback_rank: Callable[[int], float] | None = None,
+                      posture: Callable[[int], np.ndarray] | None = None, **physics) -> CandidateChecks:
     """Simulates the candidates (in :func:`verification_order`) in ``scene`` until one
     holds and is accepted (and, with ``robust_scenes``, holds in each of them too).
 
@@ -123,6 +131,8 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
         None: the first that held. When nothing held, the first candidate in the order
         that ``accept`` takes is planned to, else the one of lowest rank (without
         ``accept``: the planner's own pick).
+      posture: ``k -> (n,)`` the posture simulated for candidate k (e.g. the end of the
+        trajectory to it); None: its stage 1b posture ``candidates.postures[k]``.
       **physics: keyword arguments of :func:`~gpjax_isp.robot.grasp_check.physics_check`.
 
     Returns:
@@ -143,15 +153,17 @@ def verify_candidates(robot: Robot, candidates: Candidates, scene: Scene, *, max
     checked, holds, rejected = np.zeros(k_total, bool), np.zeros(k_total, bool), np.zeros(k_total, bool)
     robust = np.zeros(k_total, bool)
     rise = np.full(k_total, np.nan)
-    postures = np.asarray(candidates.postures)
+    stage_1b = np.asarray(candidates.postures)
+    posture = posture if posture is not None else stage_1b.__getitem__
     budget = len(order) if max_checks is None else min(max_checks, len(order))
     first_accepted = None
     for k in order[:budget]:
-        result = physics_check(robot, postures[k], scene, **physics)
+        q = np.asarray(posture(int(k)))
+        result = physics_check(robot, q, scene, **physics)
         checked[k], holds[k], rise[k] = True, result.holds, result.object_rise
         if result.holds:
             if accept is None or accept(int(k)):
-                robust[k] = all(physics_check(robot, postures[k], extra, **physics).holds for extra in robust_scenes)
+                robust[k] = all(physics_check(robot, q, extra, **physics).holds for extra in robust_scenes)
                 if robust[k]:
                     return CandidateChecks(order, checked, holds, rise, rejected, int(k), True, True, robust)
                 first_accepted = int(k) if first_accepted is None else first_accepted
@@ -188,9 +200,11 @@ def check_verification_args(scene, max_checks, physics: dict | None = None) -> N
 
 def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
-    clear_path=True, robust_scenes=(), **physics) -> VerifiedPlan`` that simulates the
-    candidates in ``scene`` (and ``robust_scenes``, :func:`verify_candidates`) before
-    planning the trajectory (module docstring).
+    clear_path=True, robust_scenes=(), posture="end", **physics) -> VerifiedPlan`` that
+    simulates the candidates in ``scene`` (and ``robust_scenes``,
+    :func:`verify_candidates`) before choosing the one to plan to (module docstring);
+    ``posture`` (:data:`POSTURES`): simulate the end of each candidate's trajectory, or
+    its stage 1b posture.
 
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
@@ -205,8 +219,10 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     propose, finish = make_planner_parts(robot, config)
 
     def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, clear_path: bool = True,
-             robust_scenes: Sequence[Scene] = (), **physics) -> VerifiedPlan:
+             robust_scenes: Sequence[Scene] = (), posture: str = "end", **physics) -> VerifiedPlan:
         check_verification_args(scene, max_checks, physics)
+        if posture not in POSTURES:
+            raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         for extra in robust_scenes:
             check_verification_args(extra, None)
         candidates = jax.block_until_ready(propose(potential, q0, key, variance_target))
@@ -219,8 +235,9 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
 
         accept = (lambda k: int(planned(k).status) == PlanStatus.OK) if clear_path else None
         rank = (lambda k: float(planned(k).clearance.penetration)) if clear_path else None
+        end = (lambda k: np.asarray(planned(k).trajectory[-1])) if posture == "end" else None
         checks = verify_candidates(robot, candidates, scene, max_checks=max_checks, accept=accept,
-                                   robust_scenes=robust_scenes, fallback_rank=rank, **physics)
+                                   robust_scenes=robust_scenes, fallback_rank=rank, posture=end, **physics)
         return VerifiedPlan(planned(checks.index), candidates, checks)
 
     return plan

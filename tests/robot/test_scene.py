@@ -6,7 +6,7 @@ import pytest
 import trimesh
 
 from gpjax_isp.robot.model import load_robot
-from gpjax_isp.robot.scene import MeshShape, Primitive, Scene, build_scene
+from gpjax_isp.robot.scene import MeshShape, Primitive, Scene, build_scene, with_friction
 
 FAR = (0.75, -0.45, 0.0)  # table corner, away from the hand at home
 
@@ -129,6 +129,38 @@ def test_free_object_rests_on_table(robot):
     assert abs(z - (robot.table.top + 0.03)) < 2e-3
     np.testing.assert_allclose(d.qpos[scene.robot_qpos_adr],
                                robot.coupling @ robot.q_home, atol=1e-3)
+
+
+def test_with_friction_scales_every_contact_on_a_copy(robot):
+    """A box pushed sideways by 0.8 times the friction force that holds it: it stays at
+    the full coefficient and slides at half of it; the original scene keeps its friction."""
+    scene = build_scene(Primitive("box", (0.03, 0.03, 0.03)), (0.7, -0.3, 0.03), robot=robot, free_joint=True)
+    slippery = with_friction(scene, 0.5)
+    np.testing.assert_allclose(slippery.model.geom_friction[:, 0], 0.5 * scene.model.geom_friction[:, 0])
+    assert slippery.model is not scene.model and slippery.object_body_id == scene.object_body_id
+
+    def slide(sc):
+        m, d = sc.model, mujoco.MjData(sc.model)
+        d.qpos[:] = sc.qpos(robot.q_home)
+        d.ctrl[:] = robot.coupling @ robot.q_home
+        mu = max(m.geom_friction[sc.object_geom_ids[0], 0], m.geom_friction[sc.table_geom_id, 0])
+        weight = m.body_mass[sc.object_body_id] * -m.opt.gravity[2]
+        for _ in range(100):  # settle
+            mujoco.mj_step(m, d)
+        start = d.xpos[sc.object_body_id].copy()
+        d.xfrc_applied[sc.object_body_id, 0] = 0.8 * float(scene.model.geom_friction[0, 0]) * weight
+        for _ in range(250):
+            mujoco.mj_step(m, d)
+        return float(d.xpos[sc.object_body_id, 0] - start[0]), mu
+
+    (held, mu), (slid, mu_half) = slide(scene), slide(slippery)
+    assert mu_half == pytest.approx(0.5 * mu)
+    assert abs(held) < 0.01 and slid > 0.1  # soft contacts creep a few mm; sliding goes 0.36 m
+    for bad in (0.0, -1.0, float("nan"), True):
+        with pytest.raises(ValueError, match="factor"):
+            with_friction(scene, bad)
+    with pytest.raises(TypeError, match="scene"):
+        with_friction(scene.model, 0.5)
 
 
 @pytest.mark.parametrize("shape, pos, match", [

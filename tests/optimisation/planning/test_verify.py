@@ -60,7 +60,7 @@ def test_verified_plan_is_the_planner_plan_to_the_first_candidate_that_holds(rob
         assert checks.index == [k for k in order if checks.holds[k]][0] and len(tried) == len(order)
     else:
         assert checks.index == int(cands.index) and len(tried) == len(order)
-    again = physics_check(robot, np.asarray(cands.postures[tried[-1]]), sphere_scene)
+    again = physics_check(robot, np.asarray(verified.plan.trajectory[-1]), sphere_scene)  # what runs is checked
     assert again.holds == checks.holds[tried[-1]] and again.object_rise == pytest.approx(checks.object_rise[tried[-1]])
     assert np.all(np.isnan(checks.object_rise[~checks.checked]))
     # the two jitted halves are the planner: its own pick gives its plan
@@ -109,11 +109,15 @@ def test_verify_candidates_stops_at_max_checks(robot, sphere_scene, verified):
     fragile = V.verify_candidates(robot, cands, sphere_scene, robust_scenes=(empty,))  # holds nothing there
     assert fragile.index == 1 and fragile.accepted and not fragile.robust.any()  # the first that held and was accepted
     assert list(both.robust) == [False, True]  # no robustness scenes: held and accepted
+    # the posture simulated for each candidate is the caller's (the verified planner: its trajectory's end)
+    simulated = []
+    moved = V.verify_candidates(robot, cands, sphere_scene, posture=lambda k: simulated.append(k) or q[1])
+    assert simulated == [0] and moved.holds[0] and moved.index == 0  # home's candidate slot, the holding posture
     with pytest.raises(TypeError, match="scene"):
         V.verify_candidates(robot, cands, sphere_scene, robust_scenes=("sphere",))
 
 
-def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_scene):
+def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_scene, planner_config):
     fixed = build_scene(Primitive("sphere", (0.045,), (0.0, 0.0, 0.045)), (0.55, 0.0, 0.0), robot=robot)
     cands = fake_candidates([0.1], [P.PlanStatus.OK], 0, robot.q_home[None])
     with pytest.raises(ValueError, match="free joint"):
@@ -128,6 +132,9 @@ def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_sc
     batched = fake_candidates([0.1], [P.PlanStatus.OK], 0, robot.q_home[None])._replace(costs=np.zeros((2, 1)))
     with pytest.raises(ValueError, match="one plan"):
         V.verify_candidates(robot, batched, sphere_scene)
+    with pytest.raises(ValueError, match="posture"):  # before anything is planned
+        V.make_verified_planner(robot, planner_config)(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0),
+                                                       sphere_scene, posture="stage_1b")
 
 
 def test_belief_scene_is_the_belief_above_the_table(robot):

@@ -65,12 +65,12 @@ from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
 from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
-from gpjax_isp.optimisation.planning.verify import POSTURES, make_verified_planner
+from gpjax_isp.optimisation.planning.verify import FRICTION_FACTOR, POSTURES, make_verified_planner
 from gpjax_isp.robot.environment import make_environment, sample_object_surface
 from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.objects import held_out_primitives
-from gpjax_isp.robot.scene import BLOCK_SIZE, Primitive, belief_scene, build_scene, with_friction
+from gpjax_isp.robot.scene import BLOCK_SIZE, Primitive, belief_scene, build_scene
 
 LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z -> world x
 OBJECTS = {
@@ -205,14 +205,13 @@ def planner_configs(args) -> dict:
 
 
 def verified_plan(robot, cfg, potential, q0, scene, rec: dict, robust_std: float = 0.0,
-                  block_size: float | None = BLOCK_SIZE, robust_friction: float = 0.0, posture: str = "end"):
+                  block_size: float | None = BLOCK_SIZE, robust_friction: float = FRICTION_FACTOR, posture: str = "end"):
     """The verified planner's plan on ``potential``, its candidates simulated in ``scene``
     (the known object's scene), or, for None, in the belief's own scene
     (:func:`~gpjax_isp.robot.scene.belief_scene`; with ``robust_std`` > 0 a candidate
     must also hold on the belief's surface m + robust_std sigma = 0 to end the search;
-    ``block_size`` its convex parts, None one hull; with ``robust_friction`` in (0, 1)
-    a candidate must also hold in the verification scene at that fraction of the friction,
-    :func:`~gpjax_isp.robot.scene.with_friction`); ``posture``: what is simulated
+    ``block_size`` its convex parts, None one hull; ``robust_friction`` the planner's
+    ``friction_factor``, 0 for none); ``posture``: what is simulated
     (:data:`~gpjax_isp.optimisation.planning.verify.POSTURES`); the checks go into ``rec``. A belief with no surface above the table gets the
     unverified plan."""
     robust = ()
@@ -230,13 +229,11 @@ def verified_plan(robot, cfg, potential, q0, scene, rec: dict, robust_std: float
                 robust = (belief_scene(potential, robot=robot, level_std=robust_std, block_size=block_size),)
             except ValueError:  # nothing of the pessimistic surface above the table
                 pass
-    if robust_friction > 0:
-        robust += (with_friction(scene, robust_friction),)
     out = make_verified_planner(robot, cfg)(potential, q0, jax.random.PRNGKey(0), scene, robust_scenes=robust,
-                                            posture=posture)
+                                            posture=posture, friction_factor=robust_friction or None)
     rec.update(verified=out.checks.verified, accepted=out.checks.accepted, checks=int(out.checks.checked.sum()),
                rejected=int(out.checks.rejected.sum()), planner_index=int(out.candidates.index))
-    if robust:
+    if robust or robust_friction:
         rec["robust"] = bool(out.checks.robust[out.checks.index])
     return out.plan
 
@@ -355,7 +352,7 @@ def main(argv=None):
                    help="beliefN_verified: the belief scene's convex parts in metres (belief_scene block_size; 0: one hull)")
     p.add_argument("--verify-posture", choices=POSTURES, default="end",
                    help="verified plans: simulate each candidate's trajectory end, or its stage 1b posture")
-    p.add_argument("--robust-friction", type=float, default=0.0,
+    p.add_argument("--robust-friction", type=float, default=FRICTION_FACTOR,
                    help="verified plans: a candidate must also hold at this fraction of the friction (0: off)")
     p.add_argument("--robust-std", type=float, default=0.0,
                    help="beliefN_verified: a candidate must also hold on the belief's surface m + c sigma = 0 (c > 0)")
@@ -373,6 +370,8 @@ def main(argv=None):
     for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
+    if args.robust_friction > 1:
+        p.error("--robust-friction must be at most 1 (a fraction of the friction)")
     if args.directions < 1:
         p.error("--directions must be >= 1")
     try:

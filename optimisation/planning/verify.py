@@ -42,13 +42,14 @@ import numpy as np
 
 from gpjax_isp.robot.grasp_check import physics_check
 from gpjax_isp.robot.model import Robot
-from gpjax_isp.robot.scene import Scene
+from gpjax_isp.robot.scene import Scene, with_friction
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
 
-__all__ = ["POSTURES", "CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
+__all__ = ["FRICTION_FACTOR", "POSTURES", "CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
            "verification_order", "verify_candidates"]
 
+FRICTION_FACTOR = 0.6  # robustness scene at 0.6 x the friction: tuning lift holds 70 -> 75 of 120, 0 lost (benchmarks/results/grasp_heldout_funnel/robust_friction/)
 POSTURES = ("end", "candidate")  # what a verified planner simulates: the trajectory's end, or the stage 1b posture
 # the keywords a verification passes on to physics_check (checked on the host, before any plan)
 PHYSICS_KEYWORDS = frozenset(inspect.signature(physics_check).parameters) - {"robot", "q", "scene"}
@@ -200,11 +201,15 @@ def check_verification_args(scene, max_checks, physics: dict | None = None) -> N
 
 def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
-    clear_path=True, robust_scenes=(), posture="end", **physics) -> VerifiedPlan`` that
-    simulates the candidates in ``scene`` (and ``robust_scenes``,
-    :func:`verify_candidates`) before choosing the one to plan to (module docstring);
-    ``posture`` (:data:`POSTURES`): simulate the end of each candidate's trajectory, or
-    its stage 1b posture.
+    clear_path=True, robust_scenes=(), posture="end", friction_factor=FRICTION_FACTOR,
+    **physics) -> VerifiedPlan`` that simulates the candidates in ``scene`` (and
+    ``robust_scenes``, :func:`verify_candidates`) before choosing the one to plan to
+    (module docstring); ``posture`` (:data:`POSTURES`): simulate the end of each
+    candidate's trajectory, or its stage 1b posture. With ``friction_factor`` (None: off)
+    the scene at that fraction of its friction
+    (:func:`~gpjax_isp.robot.scene.with_friction`) is one more robustness scene: a grasp
+    that holds only at the full coefficient, which the robot does not know, is taken only
+    when no other holds at the lower one.
 
     With ``clear_path`` a candidate that holds is accepted only when the trajectory to it
     has status OK (not COLLISION: the planner's path check); otherwise the search goes on,
@@ -219,12 +224,18 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     propose, finish = make_planner_parts(robot, config)
 
     def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, clear_path: bool = True,
-             robust_scenes: Sequence[Scene] = (), posture: str = "end", **physics) -> VerifiedPlan:
+             robust_scenes: Sequence[Scene] = (), posture: str = "end", friction_factor: float | None = FRICTION_FACTOR,
+             **physics) -> VerifiedPlan:
         check_verification_args(scene, max_checks, physics)
         if posture not in POSTURES:
             raise ValueError(f"posture must be one of {POSTURES}, got {posture!r}")
         for extra in robust_scenes:
             check_verification_args(extra, None)
+        if friction_factor is not None:
+            if isinstance(friction_factor, bool) or not isinstance(friction_factor, (int, float, np.floating)) or not (
+                    0 < friction_factor <= 1):
+                raise ValueError(f"friction_factor must be None or a number in (0, 1], got {friction_factor!r}")
+            robust_scenes = (*robust_scenes, with_friction(scene, friction_factor))
         candidates = jax.block_until_ready(propose(potential, q0, key, variance_target))
         plans = {}
 

@@ -11,7 +11,7 @@ from scipy.spatial import ConvexHull, Delaunay
 
 from gpjax_isp import GPISP
 from gpjax_isp.robot.grasp_check import physics_check
-from gpjax_isp.robot.scene import Primitive, belief_scene, build_scene
+from gpjax_isp.robot.scene import Primitive, belief_scene, build_scene, with_friction
 from gpjax_isp.optimisation.planning import planner as P
 from gpjax_isp.optimisation.planning import verify as V
 
@@ -50,18 +50,20 @@ def test_verified_plan_is_the_planner_plan_to_the_first_candidate_that_holds(rob
     order = list(checks.order)
     tried = [k for k in order if checks.checked[k]]
     assert tried == order[:len(tried)] and len(tried) >= 1             # checked in order, stopped early
-    before = np.asarray(tried[:-1], int)
-    assert not np.any(checks.holds[before] & ~checks.rejected[before])  # dropped, or held on a colliding path
-    assert np.all(checks.holds[checks.rejected])
-    if checks.accepted:
-        assert checks.index == tried[-1] and checks.holds[checks.index] and checks.verified
-        assert int(verified.plan.status) == P.PlanStatus.OK             # the path to it is clear
-    elif checks.verified:
-        assert checks.index == [k for k in order if checks.holds[k]][0] and len(tried) == len(order)
-    else:
-        assert checks.index == int(cands.index) and len(tried) == len(order)
+    taken = [k for k in tried if checks.holds[k] and not checks.rejected[k]]  # held on a clear path
+    assert not np.any(checks.robust[tried[:-1]])                       # the search ends at the first robust one
+    assert np.all(checks.holds[checks.rejected]) and set(np.flatnonzero(checks.robust)) <= set(taken)
+    robust = [k for k in taken if checks.robust[k]]                    # and held at FRICTION_FACTOR's friction
+    assert checks.index == (robust[0] if robust else taken[0]) and checks.holds[checks.index] and checks.verified
+    assert int(verified.plan.status) == P.PlanStatus.OK                 # the path to it is clear
+    if not robust:
+        assert len(tried) == len(order)
     again = physics_check(robot, np.asarray(verified.plan.trajectory[-1]), sphere_scene)  # what runs is checked
-    assert again.holds == checks.holds[tried[-1]] and again.object_rise == pytest.approx(checks.object_rise[tried[-1]])
+    index = checks.index
+    assert again.holds and again.object_rise == pytest.approx(checks.object_rise[index])
+    slippery = with_friction(sphere_scene, V.FRICTION_FACTOR)
+    assert physics_check(robot, np.asarray(verified.plan.trajectory[-1]), slippery).holds == bool(checks.robust[index])
+    assert slippery.holds == bool(checks.robust[index])
     assert np.all(np.isnan(checks.object_rise[~checks.checked]))
     # the two jitted halves are the planner: its own pick gives its plan
     plain = planner(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), None)
@@ -132,9 +134,11 @@ def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_sc
     batched = fake_candidates([0.1], [P.PlanStatus.OK], 0, robot.q_home[None])._replace(costs=np.zeros((2, 1)))
     with pytest.raises(ValueError, match="one plan"):
         V.verify_candidates(robot, batched, sphere_scene)
-    with pytest.raises(ValueError, match="posture"):  # before anything is planned
-        V.make_verified_planner(robot, planner_config)(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0),
-                                                       sphere_scene, posture="stage_1b")
+    verified_plan = V.make_verified_planner(robot, planner_config)
+    for bad in (dict(posture="stage_1b"), dict(friction_factor=0.0), dict(friction_factor=1.5),
+                dict(friction_factor=True)):
+        with pytest.raises(ValueError, match=next(iter(bad))):  # before anything is planned
+            verified_plan(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), sphere_scene, **bad)
 
 
 def test_belief_scene_is_the_belief_above_the_table(robot):

@@ -10,6 +10,7 @@ from __future__ import annotations
 import os
 import platform
 import statistics
+import sys
 import time
 from pathlib import Path
 
@@ -24,17 +25,17 @@ RESULTS = Path(__file__).resolve().parent / "results"
 
 
 def block(x):
-    """Blocks until every array leaf of x (JAX or torch) is computed."""
-    for leaf in jax.tree_util.tree_leaves(x):
-        if hasattr(leaf, "block_until_ready"):
-            leaf.block_until_ready()
-    try:  # torch on the GPU
-        import torch
+    """Blocks until every array leaf of x (JAX or torch) is computed.
 
-        if torch.cuda.is_available():
-            torch.cuda.synchronize()
-    except ImportError:
-        pass
+    One ``jax.block_until_ready`` for all JAX leaves, and a CUDA synchronisation only once
+    a benchmark has imported torch (GPyTorch's outputs). Before, each call blocked leaf by
+    leaf and imported torch: a 16-contact add and a refit on the 2-core CPU, which has no
+    torch, measured 0.96 and 0.69 ms that way against 0.64 and 0.37 ms, the difference
+    being that failed import."""
+    jax.block_until_ready([leaf for leaf in jax.tree_util.tree_leaves(x) if isinstance(leaf, jax.Array)])
+    torch = sys.modules.get("torch")
+    if torch is not None and torch.cuda.is_available():
+        torch.cuda.synchronize()
     return x
 
 

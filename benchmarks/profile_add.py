@@ -35,7 +35,7 @@ from gpjax_isp.observations import pack_observations
 
 def main(argv=None, n: int = 2048):
     pts, nrm = contacts(n + 1)
-    model = GPISP.fit(pts[:n], nrm[:n], width=0.03, bias=0.03, capacity=n + 1)
+    model = GPISP.fit(pts[:n], nrm[:n], width=0.03, bias=0.03, capacity=n + 1, solver="dense")
     chol = model.cholesky
     rows = chol.shape[0]
     rhs = jnp.asarray(np.random.default_rng(0).normal(size=(rows, 4)))
@@ -90,6 +90,9 @@ def device_events(fn, argsets):
         if plane.name.startswith("/device:"):
             for line in plane.lines:
                 lines[line.name] += [(e.name, e.start_ns, e.duration_ns) for e in line.events]
+        elif plane.name == "/host:CPU":  # the host's spans, under one line name per plane
+            for line in plane.lines:
+                lines["host " + line.name] += [(e.name, e.start_ns, e.duration_ns) for e in line.events]
     return walls, lines
 
 
@@ -98,6 +101,11 @@ def report(label, fn, argsets, top=12):
     host's wall time, and the ``top`` kernels by summed time."""
     walls, lines = device_events(fn, argsets)
     calls = len(walls)
+    host = collections.defaultdict(lambda: [0, 0.0])
+    for name in [k for k in lines if k.startswith("host ")]:
+        for event, _, duration in lines.pop(name):
+            host[event][0] += 1
+            host[event][1] += duration / 1e6
     modules = lines.pop("XLA Modules", [])
     kernels = [e for name, evs in lines.items() if name.startswith("Stream") or "Memcpy" in name for e in evs]
     if not kernels:  # another naming: every line but the derived ones
@@ -113,6 +121,9 @@ def report(label, fn, argsets, top=12):
         by_name[name][1] += duration / 1e6
     for name, (count, ms) in sorted(by_name.items(), key=lambda kv: -kv[1][1])[:top]:
         print(f"    {ms / calls:8.4f} ms  x{count / calls:4.1f}  {name[:110]}", flush=True)
+    print("  host spans a call (nested spans overlap):", flush=True)
+    for name, (count, ms) in sorted(host.items(), key=lambda kv: -kv[1][1])[:top]:
+        print(f"    {ms / calls:8.4f} ms  x{count / calls:5.1f}  {name[:110]}", flush=True)
 
 
 def trace(sizes, calls: int = 10):
@@ -120,7 +131,7 @@ def trace(sizes, calls: int = 10):
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         pts, nrm = contacts(n + 1)
-        kw = dict(width=0.03, bias=0.03, capacity=n + 1)
+        kw = dict(width=0.03, bias=0.03, capacity=n + 1, solver="dense")
         model = GPISP.fit(pts[:n], nrm[:n], **kw)
         obs = pack_observations(jnp.asarray(pts[n:]), jnp.asarray(nrm[n:]), None, None, None,
                                 model.default_point_noise, model.default_normal_noise, model.dtype)
@@ -128,12 +139,13 @@ def trace(sizes, calls: int = 10):
         fresh = lambda: T.block(jax.tree.map(jnp.copy, model))  # noqa: E731  (each donated call its own)
         variants = (("XLA panels", {}), ("panel_times", dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=False)),
                     ("panel_times + diagonals", dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=True)))
+        variants = variants[:1] if "--first" in sys.argv else variants
         for label, values in variants:
             with settings(**values):
                 report(f"n {n} rows {model.cholesky.shape[0]} blocks {model.block_inverses.shape[0]}, add in place, "
                        f"{label}", append_rows_in_place, [(fresh(), *args) for _ in range(calls + 1)])
         rows = model.cholesky.shape[0]
-        for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS else ():
+        for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS and "--first" not in sys.argv else ():
             block = 8 * -(-rows // (8 * nb))
             other = dataclasses.replace(model, block_inverses=triangular.diagonal_inverses(model.cholesky, block))
             again = lambda other=other: T.block(jax.tree.map(jnp.copy, other))  # noqa: E731
@@ -146,6 +158,6 @@ def trace(sizes, calls: int = 10):
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--trace"]:
-        trace([int(a) for a in sys.argv[2:]] or [16, 2048])
+        trace([int(a) for a in sys.argv[2:] if a != "--first"] or [16, 2048])
     else:
         main()

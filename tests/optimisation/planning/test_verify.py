@@ -63,7 +63,6 @@ def test_verified_plan_is_the_planner_plan_to_the_first_candidate_that_holds(rob
     assert again.holds and again.object_rise == pytest.approx(checks.object_rise[index])
     slippery = with_friction(sphere_scene, V.FRICTION_FACTOR)
     assert physics_check(robot, np.asarray(verified.plan.trajectory[-1]), slippery).holds == bool(checks.robust[index])
-    assert slippery.holds == bool(checks.robust[index])
     assert np.all(np.isnan(checks.object_rise[~checks.checked]))
     # the two jitted halves are the planner: its own pick gives its plan
     plain = planner(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), None)

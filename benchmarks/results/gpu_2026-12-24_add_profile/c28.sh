@@ -6,5 +6,5 @@ ln -sfn "$PWD/kernels" gpjax_isp/kernels; ln -sfn "$PWD/optimisation" gpjax_isp/
 export PYTHONPATH=/tmp/site:$PWD XLA_PYTHON_CLIENT_PREALLOCATE=false
 mkdir -p benchmarks/results
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader | tee $OUT/env.txt
-timeout 150 python3 -m benchmarks.add_ab 16 2048 2>&1 | grep -v Warn | tee $OUT/add_ab.txt | grep -v "^  with" | tail -30
-timeout 120 python3 -m benchmarks.profile_add --trace 2048 --first 2>&1 | grep -v Warn | tee $OUT/trace_2048_host.txt | tail -40
+timeout 150 python3 -m benchmarks.add_ab 2048 2>&1 | grep -v Warn | tee $OUT/add_ab.txt | grep -v "^  with" | tail -30
+timeout 90 python3 -m benchmarks.profile_add --trace 2048 --first 2>&1 | grep -v Warn | tee $OUT/trace_2048_host.txt | tail -40

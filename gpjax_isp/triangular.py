@@ -203,7 +203,10 @@ def blocked_on_this_backend() -> bool:
 
 
 PANEL_DIAGONALS = True  # with panels, the diagonal blocks' inverses too go through panel_times (cuBLAS gives an (B, B) x (B, p) product few thread blocks)
-PANELS_ON_GPU = False  # opt-in: on one H200 at 8196 rows 0.61/0.57 ms per solve against XLA's 0.75/0.80 (an add 7 % faster), and JAX deprecates Pallas' Triton backend
+# opt-in: the donated add at 2048 contacts took 1.18 against 1.49 ms with XLA's panels (one H200, same process,
+# benchmarks/results/gpu_2026-12-24_add_profile/), but the whole add with the kernel has not run against a fresh fit
+# on a GPU, and JAX deprecates Pallas' Triton backend
+PANELS_ON_GPU = False
 
 
 def panels_on_this_backend() -> bool:

@@ -3,10 +3,10 @@ copy, Cholesky), used to explain the add-vs-refit ratio on the GPU.
 
 Run: ``python -m benchmarks.profile_add`` (prints medians in ms; writes nothing).
 ``python -m benchmarks.profile_add --trace N ...`` instead runs the donated add (and a
-refit) of N contacts under ``jax.profiler`` and prints, per call, the device's kernels:
-how many, their summed time, the program's span on the device against the host's wall
-time, and the kernels that take longest, for the XLA panels and for
-:func:`gpjax_isp.triangular.panel_times` (with and without the diagonal blocks).
+refit) of N contacts under ``jax.profiler`` and prints, per call, the host's wall time,
+the device's kernels (how many, their summed time, the longest) and the host's longest
+spans, for the XLA panels and for :func:`gpjax_isp.triangular.panel_times` (with and
+without the diagonal blocks); ``--first`` only the XLA panels.
 """
 
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
@@ -74,8 +74,8 @@ def main(argv=None, n: int = 2048):
 
 def device_events(fn, argsets):
     """Calls ``fn(*args)`` for each of ``argsets`` under ``jax.profiler`` (after one call
-    outside it) and returns (host wall seconds per call, {line name: [(name, start_ns,
-    duration_ns)]} of the device planes)."""
+    outside it) and returns (host wall seconds per call, device events, host events), the
+    events as (name, duration ns)."""
     T.block(fn(*argsets[0]))
     walls = []
     with tempfile.TemporaryDirectory() as folder:
@@ -85,49 +85,44 @@ def device_events(fn, argsets):
                 T.block(fn(*args))
                 walls.append(time.perf_counter() - t0)
         data = jax.profiler.ProfileData.from_file(glob.glob(f"{folder}/**/*.xplane.pb", recursive=True)[0])
-    lines = collections.defaultdict(list)
+    device, host = [], []
     for plane in data.planes:
-        if plane.name.startswith("/device:"):
-            for line in plane.lines:
-                lines[line.name] += [(e.name, e.start_ns, e.duration_ns) for e in line.events]
-        elif plane.name == "/host:CPU":  # the host's spans, under one line name per plane
-            for line in plane.lines:
-                lines["host " + line.name] += [(e.name, e.start_ns, e.duration_ns) for e in line.events]
-    return walls, lines
+        if plane.name.startswith("/device:"):  # the streams' kernels and copies, not XLA's derived lines
+            device += [(e.name, e.duration_ns) for line in plane.lines if not line.name.startswith("XLA")
+                       for e in line.events]
+        elif plane.name == "/host:CPU":
+            host += [(e.name, e.duration_ns) for line in plane.lines for e in line.events]
+    return walls, device, host
+
+
+def per_call(events, calls: int, top: int) -> list[tuple[str, float, float]]:
+    """The ``top`` event names by summed duration: (name, ms a call, count a call)."""
+    summed = collections.defaultdict(lambda: [0, 0.0])
+    for name, duration in events:
+        summed[name][0] += 1
+        summed[name][1] += duration / 1e6
+    ranked = sorted(summed.items(), key=lambda kv: -kv[1][1])[:top]
+    return [(name, ms / calls, count / calls) for name, (count, ms) in ranked]
 
 
 def report(label, fn, argsets, top=12):
-    """Prints per call: kernels, their summed device time, the modules' device span, the
-    host's wall time, and the ``top`` kernels by summed time."""
-    walls, lines = device_events(fn, argsets)
+    """Prints per call: the host's wall time, the device's kernels and their summed time,
+    and the ``top`` kernels and host spans by summed time."""
+    walls, device, host = device_events(fn, argsets)
     calls = len(walls)
-    host = collections.defaultdict(lambda: [0, 0.0])
-    for name in [k for k in lines if k.startswith("host ")]:
-        for event, _, duration in lines.pop(name):
-            host[event][0] += 1
-            host[event][1] += duration / 1e6
-    modules = lines.pop("XLA Modules", [])
-    kernels = [e for name, evs in lines.items() if name.startswith("Stream") or "Memcpy" in name for e in evs]
-    if not kernels:  # another naming: every line but the derived ones
-        kernels = [e for name, evs in lines.items() if not name.startswith("XLA") for e in evs]
-    span = statistics.median(e[2] for e in modules) / 1e6 if modules else float("nan")
-    total = sum(e[2] for e in kernels) / 1e6 / calls
-    print(f"{label}: wall {1e3 * statistics.median(walls):.3f} ms, device span {span:.3f} ms, "
-          f"{len(kernels) / calls:.0f} kernels summing to {total:.3f} ms a call (lines: "
-          f"{', '.join(f'{k} {len(v)}' for k, v in lines.items())})", flush=True)
-    by_name = collections.defaultdict(lambda: [0, 0.0])
-    for name, _, duration in kernels:
-        by_name[name][0] += 1
-        by_name[name][1] += duration / 1e6
-    for name, (count, ms) in sorted(by_name.items(), key=lambda kv: -kv[1][1])[:top]:
-        print(f"    {ms / calls:8.4f} ms  x{count / calls:4.1f}  {name[:110]}", flush=True)
+    print(f"{label}: wall {1e3 * statistics.median(walls):.3f} ms, {len(device) / calls:.0f} kernels summing to "
+          f"{sum(d for _, d in device) / 1e6 / calls:.3f} ms a call", flush=True)
+    for name, ms, count in per_call(device, calls, top):
+        print(f"    {ms:8.4f} ms  x{count:4.1f}  {name[:110]}", flush=True)
     print("  host spans a call (nested spans overlap):", flush=True)
-    for name, (count, ms) in sorted(host.items(), key=lambda kv: -kv[1][1])[:top]:
-        print(f"    {ms / calls:8.4f} ms  x{count / calls:5.1f}  {name[:110]}", flush=True)
+    for name, ms, count in per_call(host, calls, top):
+        print(f"    {ms:8.4f} ms  x{count:5.1f}  {name[:110]}", flush=True)
 
 
-def trace(sizes, calls: int = 10):
-    """The donated add and a refit of each size, under the panels' variants."""
+def trace(sizes, calls: int = 10, first_only: bool = False):
+    """The donated add and a refit of each size: the add with XLA's panels, and unless
+    ``first_only`` with :func:`~gpjax_isp.triangular.panel_times`, without and with the
+    diagonal blocks, and the latter at 4 and 16 blocks."""
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         pts, nrm = contacts(n + 1)
@@ -135,29 +130,29 @@ def trace(sizes, calls: int = 10):
         model = GPISP.fit(pts[:n], nrm[:n], **kw)
         obs = pack_observations(jnp.asarray(pts[n:]), jnp.asarray(nrm[n:]), None, None, None,
                                 model.default_point_noise, model.default_normal_noise, model.dtype)
-        args = (obs.points, obs.mask, obs.targets, obs.noise)
-        fresh = lambda: T.block(jax.tree.map(jnp.copy, model))  # noqa: E731  (each donated call its own)
-        variants = (("XLA panels", {}), ("panel_times", dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=False)),
-                    ("panel_times + diagonals", dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=True)))
-        variants = variants[:1] if "--first" in sys.argv else variants
-        for label, values in variants:
-            with settings(**values):
-                report(f"n {n} rows {model.cholesky.shape[0]} blocks {model.block_inverses.shape[0]}, add in place, "
-                       f"{label}", append_rows_in_place, [(fresh(), *args) for _ in range(calls + 1)])
         rows = model.cholesky.shape[0]
-        for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS and "--first" not in sys.argv else ():
-            block = 8 * -(-rows // (8 * nb))
-            other = dataclasses.replace(model, block_inverses=triangular.diagonal_inverses(model.cholesky, block))
-            again = lambda other=other: T.block(jax.tree.map(jnp.copy, other))  # noqa: E731
-            with settings(PANELS_ON_GPU=True, PANEL_DIAGONALS=True):
-                report(f"n {n} rows {rows} blocks {other.block_inverses.shape[0]} of {block}, add in place, "
-                       "panel_times + diagonals", append_rows_in_place, [(again(), *args) for _ in range(calls + 1)])
+        panels = dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=True)
+        variants = [("XLA panels", model, {})]
+        if not first_only:
+            variants += [("panel_times", model, dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=False)),
+                         ("panel_times + diagonals", model, panels)]
+            for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS else ():
+                block = 8 * -(-rows // (8 * nb))
+                other = dataclasses.replace(model, block_inverses=triangular.diagonal_inverses(model.cholesky, block))
+                variants.append((f"panel_times + diagonals, blocks of {block}", other, panels))
+        for label, m, values in variants:
+            argsets = [(T.block(jax.tree.map(jnp.copy, m)), obs.points, obs.mask, obs.targets, obs.noise)
+                       for _ in range(calls + 1)]  # each donated call its own copy
+            with settings(**values):
+                report(f"n {n} rows {rows} blocks {m.block_inverses.shape[0]}, add in place, {label}",
+                       append_rows_in_place, argsets)
         full = GPISP.fit(pts, nrm, **kw)
         report(f"n {n + 1} refit", GPISP.refit, [(full,)] * (calls + 1))
 
 
 if __name__ == "__main__":
     if sys.argv[1:2] == ["--trace"]:
-        trace([int(a) for a in sys.argv[2:] if a != "--first"] or [16, 2048])
+        sizes = [int(a) for a in sys.argv[2:] if a != "--first"]
+        trace(sizes or [16, 2048], first_only="--first" in sys.argv)
     else:
         main()

@@ -202,7 +202,10 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
-PANEL_DIAGONALS = True  # with panels, the diagonal blocks' inverses too go through panel_times (cuBLAS gives an (B, B) x (B, p) product few thread blocks)
+# with panels and several blocks, the diagonal blocks' inverse products too go through panel_times (cuBLAS gives a
+# (B, B) x (B, p) product few thread blocks); one block (the whole inverse) keeps XLA's product: at 16 contacts on one
+# H200 the add took 1.17 against 0.84 ms through the kernel (benchmarks/results/gpu_2026-12-24_add_profile/)
+PANEL_DIAGONALS = True
 # opt-in: the donated add at 2048 contacts took 1.18 against 1.49 ms with XLA's panels (one H200, same process,
 # benchmarks/results/gpu_2026-12-24_add_profile/), but the whole add with the kernel has not run against a fresh fit
 # on a GPU, and JAX deprecates Pallas' Triton backend
@@ -313,7 +316,7 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels
     x = jnp.zeros_like(b)
-    stacked = inverses.reshape(-1, block)
+    stacked, diagonals = inverses.reshape(-1, block), panels and PANEL_DIAGONALS and inverses.shape[0] > 1
     for j, s in enumerate(block_starts(rows, block)):
         if s == 0:
             r = b[:block]
@@ -321,7 +324,7 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
             r = b[s:s + block] - panel_times(cholesky, x, (s, block), (0, s), tiling=tiling, interpret=interpret)
         else:
             r = b[s:s + block] - jnp.matmul(cholesky[s:s + block, :s], x[:s], precision=HIGHEST)
-        if panels and PANEL_DIAGONALS:
+        if diagonals:
             xj = panel_times(stacked, r, (j * block, block), (0, block), tiling=tiling, interpret=interpret)
         else:
             xj = jnp.matmul(inverses[j], r, precision=HIGHEST)
@@ -337,7 +340,7 @@ def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Ar
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels
     y = jnp.zeros_like(c)
-    stacked = inverses.reshape(-1, block)
+    stacked, diagonals = inverses.reshape(-1, block), panels and PANEL_DIAGONALS and inverses.shape[0] > 1
     for j, s in reversed(list(enumerate(block_starts(rows, block)))):
         e = s + block
         if e == rows:
@@ -347,7 +350,7 @@ def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Ar
                                      interpret=interpret)
         else:
             r = c[s:e] - jnp.matmul(y[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
-        if panels and PANEL_DIAGONALS:
+        if diagonals:
             yj = panel_times(stacked, r, (j * block, block), (0, block), transpose=True, offset=j * block,
                              tiling=tiling, interpret=interpret)
         else:

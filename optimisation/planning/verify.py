@@ -27,9 +27,9 @@ re-optimises the grasp under an end bias towards the stage 1b posture, and ended
 0.064 rad away from it on 60 belief plans of ``benchmarks/grasp_heldout.py``'s tuning
 placements. There, 4 stage 1b postures held in the belief's scene where their
 trajectory's end did not (never the other way round), and none of those 4 ends held the
-real object. ``posture="candidate"``
-simulates the stage 1b posture (no trajectory planned before a check). Host-side (MuJoCo
-C): one check took 0.1-1.5 s on a CPU core there.
+real object. ``posture="candidate"`` simulates the stage 1b posture (no trajectory is
+planned before a check). Host-side (MuJoCo C): one check took 0.1-1.5 s on a CPU core
+there.
 """
 
 from __future__ import annotations

@@ -8,7 +8,8 @@ standing (r 3, h 12 cm), lying (r 3, l 12 cm) and tall (r 2, h 20 cm), boxes sta
 l 12 cm), and the held-out kinds cup, bottle and L-block (primitive unions). Each stands
 at ``--placements`` positions (x 0.40-0.80 m, y +-0.25 m, any yaw) of two seed sets:
 ``tuning`` (seeds 20000+, for anyone tuning the controllers) and ``held_out`` (seeds
-30000+, to report; nothing is tuned on them).
+30000+, to report; nothing is tuned on them). A third set, ``fresh`` (seeds 50000+, not
+run by default), was first drawn after many decisions had looked at ``held_out``.
 
 Methods, each from the home posture:
 
@@ -42,7 +43,9 @@ object follow? ``holds`` with its default squeeze along the contact normals,
 (robot-object penetration before the final approach step, 4 sub-steps per step).
 
 Run: ``python -m benchmarks.grasp_heldout [--placements 10] [--out DIR] [--verify]
-[--directions K] [--selection S] [--funnel-slope KAPPA] [--methods ...] [--sets ...]``. Records are
+[--directions K] [--verified-directions K] [--selection S] [--funnel-slope KAPPA] [--methods ...]
+[--sets ...]``; the verified plans take ``--verified-directions`` (default the verified planner's
+32, :data:`~gpjax_isp.optimisation.planning.verify.VERIFIED_DIRECTIONS`). Records are
 appended to ``grasp_heldout.jsonl`` one grasp at a time (a rerun skips what is there);
 the summary ``grasp_heldout.json`` (per object, method and seed set; confusion matrices
 of each predictor against the lift test) and ``grasp_heldout.png`` are rewritten at the end.
@@ -65,7 +68,7 @@ from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
 from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
-from gpjax_isp.optimisation.planning.verify import FRICTION_FACTOR, POSTURES, make_verified_planner
+from gpjax_isp.optimisation.planning.verify import FRICTION_FACTOR, POSTURES, VERIFIED_DIRECTIONS, make_verified_planner
 from gpjax_isp.robot.environment import make_environment, sample_object_surface
 from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
 from gpjax_isp.robot.model import load_robot
@@ -87,7 +90,8 @@ OBJECTS = {
     "bottle": held_out_primitives("bottle"),
     "l_block": held_out_primitives("l_block"),
 }
-SEED_SETS = {"tuning": 20000, "held_out": 30000}
+SEED_SETS = {"tuning": 20000, "held_out": 30000, "fresh": 50000}  # fresh: first run on 2026-12-24 (K = 16 against 32)
+DEFAULT_SETS = ("tuning", "held_out")
 SCALE = 10.0  # 1/m, the scale the grasp precisions are tuned for
 HORIZON = 16  # trajectory steps of every plan
 BELIEF_CAPACITY = 128
@@ -162,7 +166,7 @@ def run(args) -> None:
                         rec.update(feedback_status=int(res.status))
                     else:
                         base = method.removesuffix("_verified")
-                        cfg = cfgs["planned" if base == "planned" else "belief"]
+                        cfg = cfgs[("planned" if base == "planned" else "belief") + ("_verified" if method != base else "")]
                         if base == "planned":
                             potential = shape
                         else:
@@ -199,9 +203,11 @@ def planner_configs(args) -> dict:
     """The planner settings of the true-shape plans ('planned') and of the belief plans
     ('belief') from the command line (raises ValueError as ``PlannerConfig`` does)."""
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=HORIZON, via_steps=args.via_steps)
-    return dict(planned=true_cfg, belief=dataclasses.replace(true_cfg, selection=args.selection,
-                                                             funnel_slope=args.funnel_slope,
-                                                             axis_precision=args.axis_precision))
+    belief_cfg = dataclasses.replace(true_cfg, selection=args.selection, funnel_slope=args.funnel_slope,
+                                     axis_precision=args.axis_precision)
+    verified = dict(n_directions=args.verified_directions)
+    return dict(planned=true_cfg, belief=belief_cfg, planned_verified=dataclasses.replace(true_cfg, **verified),
+                belief_verified=dataclasses.replace(belief_cfg, **verified))
 
 
 def verified_plan(robot, cfg, potential, q0, scene, rec: dict, robust_std: float = 0.0,
@@ -340,6 +346,8 @@ def main(argv=None):
     p.add_argument("--methods", nargs="+", help="only these methods (default: feedback, planned, beliefN and, "
                    "with --verify, their verified twins)")
     p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
+    p.add_argument("--verified-directions", type=int, default=VERIFIED_DIRECTIONS,
+                   help="K of the verified plans (default: the verified planner's own, VERIFIED_DIRECTIONS)")
     p.add_argument("--selection", choices=P.SELECTIONS, default="cost",
                    help="stage 1c of the belief plans (PlannerConfig.selection; the true shape always takes 'cost')")
     p.add_argument("--funnel-slope", type=float, default=P.PlannerConfig().funnel_slope,
@@ -356,7 +364,8 @@ def main(argv=None):
                    help="verified plans: a candidate must also hold at this fraction of the friction (0: off)")
     p.add_argument("--robust-std", type=float, default=0.0,
                    help="beliefN_verified: a candidate must also hold on the belief's surface m + c sigma = 0 (c > 0)")
-    p.add_argument("--sets", nargs="+", default=list(SEED_SETS), choices=list(SEED_SETS), help="seed sets, in order")
+    p.add_argument("--sets", nargs="+", default=list(DEFAULT_SETS), choices=list(SEED_SETS),
+                   help="seed sets, in order (default: tuning and held_out)")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     p.add_argument("--fit-width", action="store_true",
                    help="the beliefs' width by marginal likelihood (BeliefConfig.refit) instead of the explorer's 3 cm")
@@ -372,8 +381,8 @@ def main(argv=None):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.robust_friction > 1:
         p.error("--robust-friction must be at most 1 (a fraction of the friction)")
-    if args.directions < 1:
-        p.error("--directions must be >= 1")
+    if args.directions < 1 or args.verified_directions < 1:
+        p.error("--directions and --verified-directions must be >= 1")
     try:
         planner_configs(args)  # the planner's own checks, before any folder is made
     except ValueError as err:
@@ -389,11 +398,10 @@ def main(argv=None):
         run(args)
         run_info = dict(environment=T.environment(), run_wall_s=time.perf_counter() - t0)
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
-    summary.update(run_info, planner=dict(n_directions=args.directions, horizon=HORIZON,
-                                                                    selection=args.selection,
-                                                                    funnel_slope=args.funnel_slope,
-                                                                    axis_precision=args.axis_precision,
-                                                                    via_steps=args.via_steps), feedback="FeedbackConfig()",
+    summary.update(run_info, planner=dict(n_directions=args.directions, verified_directions=args.verified_directions,
+                                          horizon=HORIZON, selection=args.selection, funnel_slope=args.funnel_slope,
+                                          axis_precision=args.axis_precision, via_steps=args.via_steps),
+                   feedback="FeedbackConfig()",
                    belief_scene_block_size=args.block_size or None, robust_friction=args.robust_friction,
                    verify_posture=args.verify_posture,
                    belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",

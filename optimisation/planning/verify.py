@@ -46,9 +46,14 @@ from gpjax_isp.robot.scene import Scene, with_friction
 from gpjax_isp.optimisation.planning.planner import (Candidates, GraspPlan, PlannerConfig, PlanStatus,
                                                      make_planner_parts)
 
-__all__ = ["FRICTION_FACTOR", "POSTURES", "CandidateChecks", "VerifiedPlan", "check_verification_args", "make_verified_planner",
-           "verification_order", "verify_candidates"]
+__all__ = ["FRICTION_FACTOR", "POSTURES", "VERIFIED_DIRECTIONS", "CandidateChecks", "VerifiedPlan",
+           "check_verification_args", "make_verified_planner", "verification_order", "verified_config",
+           "verify_candidates"]
 
+# K of the verified planner's default config: with the physics checks choosing, more candidates find more grasps that hold
+# at 0.6 x friction; 60-contact beliefs, lift holds of 120, K = 16 -> 32: tuning 77 -> 84, held out 69 -> 82 (McNemar p 0.03),
+# median plan with its checks 5.0 -> 5.5 s on two CPU cores (benchmarks/results/grasp_heldout_funnel/directions32/)
+VERIFIED_DIRECTIONS = 32
 FRICTION_FACTOR = 0.6  # robustness scene at 0.6 x the friction: tuning lift holds 70 -> 75 of 120, 0 lost (benchmarks/results/grasp_heldout_funnel/robust_friction/)
 POSTURES = ("end", "candidate")  # what a verified planner simulates: the trajectory's end, or the stage 1b posture
 # the keywords a verification passes on to physics_check (checked on the host, before any plan)
@@ -199,7 +204,17 @@ def check_verification_args(scene, max_checks, physics: dict | None = None) -> N
         raise ValueError(f"max_checks must be None or an integer >= 1, got {max_checks!r}")
 
 
-def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
+def verified_config(config: PlannerConfig | None = None) -> PlannerConfig:
+    """The settings a verified planner plans with: ``config``, or for None
+    ``PlannerConfig(n_directions=VERIFIED_DIRECTIONS)``; ``TypeError`` for anything else."""
+    if config is None:
+        return PlannerConfig(n_directions=VERIFIED_DIRECTIONS)
+    if not isinstance(config, PlannerConfig):
+        raise TypeError(f"config must be a PlannerConfig or None, got {type(config).__name__}")
+    return config
+
+
+def make_verified_planner(robot: Robot, config: PlannerConfig | None = None):
     """A planner ``fn(potential, q0, key, scene, variance_target=None, *, max_checks=None,
     clear_path=True, robust_scenes=(), posture="end", friction_factor=FRICTION_FACTOR,
     **physics) -> VerifiedPlan`` that simulates the candidates in ``scene`` (and
@@ -220,8 +235,12 @@ def make_verified_planner(robot: Robot, config: PlannerConfig = PlannerConfig())
     jitted halves are the planner's own (:func:`make_planner_parts`), compiled once per
     robot and config; the checks run on the host between them. One plan at a time (no
     ``vmap``: the checks are MuJoCo C).
+
+    ``config`` None: :func:`verified_config`, K = :data:`VERIFIED_DIRECTIONS` directions
+    (the plain planner's default is 16), since here the checks rather than the task cost
+    choose among the candidates.
     """
-    propose, finish = make_planner_parts(robot, config)
+    propose, finish = make_planner_parts(robot, verified_config(config))
 
     def plan(potential, q0, key, scene, variance_target=None, *, max_checks=None, clear_path: bool = True,
              robust_scenes: Sequence[Scene] = (), posture: str = "end", friction_factor: float | None = FRICTION_FACTOR,

@@ -27,9 +27,12 @@ def test_objects_and_placements(bench):
     a = bench.placements("cylinder_lying", bench.SEED_SETS["tuning"], 3, robot)
     b = bench.placements("cylinder_lying", bench.SEED_SETS["tuning"], 3, robot)
     c = bench.placements("cylinder_lying", bench.SEED_SETS["held_out"], 3, robot)
+    d = bench.placements("cylinder_lying", bench.SEED_SETS["fresh"], 3, robot)
     assert [e.position.tolist() for e in a] == [e.position.tolist() for e in b]        # seeded
-    assert not {tuple(e.position) for e in a} & {tuple(e.position) for e in c}         # disjoint sets
-    for env in a + c:
+    sets = [{tuple(e.position) for e in envs} for envs in (a, c, d)]
+    assert not sets[0] & sets[1] and not sets[0] & sets[2] and not sets[1] & sets[2]   # disjoint sets
+    assert set(bench.DEFAULT_SETS) == {"tuning", "held_out"}                            # fresh only on request
+    for env in a + c + d:
         assert 0.40 <= env.position[0] <= 0.80 and abs(env.position[1]) <= 0.25
     shape = bench.true_potential(a[0])
     assert float(shape.scale) == bench.SCALE
@@ -67,4 +70,19 @@ def test_a_via_point_past_the_horizon_is_refused_before_any_file(bench, tmp_path
     out = tmp_path / "never"
     with pytest.raises(SystemExit):
         bench.main(["--via-steps", "16", "--placements", "1", "--out", str(out)])
+    assert not out.exists()
+
+
+def test_verified_plans_take_their_own_directions(bench, tmp_path):
+    from gpjax_isp.optimisation.planning.verify import VERIFIED_DIRECTIONS
+
+    args = bench.argparse.Namespace(directions=8, verified_directions=VERIFIED_DIRECTIONS, via_steps=4,
+                                    selection="cost", funnel_slope=2.0, axis_precision=0.0)
+    cfgs = bench.planner_configs(args)
+    assert cfgs["planned"].n_directions == cfgs["belief"].n_directions == 8
+    assert cfgs["planned_verified"].n_directions == cfgs["belief_verified"].n_directions == VERIFIED_DIRECTIONS
+    assert cfgs["belief_verified"].funnel_slope == cfgs["belief"].funnel_slope == 2.0
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit):
+        bench.main(["--verified-directions", "0", "--placements", "1", "--out", str(out)])
     assert not out.exists()

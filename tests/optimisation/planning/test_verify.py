@@ -138,6 +138,10 @@ def test_verification_arguments_are_checked_on_the_host(robot, sphere, sphere_sc
                 dict(friction_factor=True)):
         with pytest.raises(ValueError, match=next(iter(bad))):  # before anything is planned
             verified_plan(sphere, jnp.asarray(robot.q_home), jax.random.PRNGKey(0), sphere_scene, **bad)
+    with pytest.raises(TypeError, match="config"):
+        V.make_verified_planner(robot, dict(n_directions=8))
+    assert V.verified_config().n_directions == V.VERIFIED_DIRECTIONS
+    assert V.verified_config(planner_config) is planner_config
 
 
 def test_belief_scene_is_the_belief_above_the_table(robot):

@@ -407,7 +407,7 @@ def main(argv=None):
                    belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
-    plot(summary, args.out / "grasp_heldout.png")
+    plot(summary, args.out / "grasp_heldout.png", set_name=args.sets[-1])  # the last set run (default held_out)
 
 
 if __name__ == "__main__":

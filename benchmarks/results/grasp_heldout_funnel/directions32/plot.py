@@ -1,5 +1,5 @@
 """Lift holds per object of the verified belief plans at K = 16 and K = 32 (and the H100
-pilot's K = 16 / 64 on the tuning seeds), per seed set (run from this folder: python plot.py;
+pilot's K = 16 / 64 on the tuning seeds, the H200's 20 fresh placements), per seed set (run from this folder: python plot.py;
 writes directions32.png; a set whose records are missing is left out)."""
 import json
 from pathlib import Path
@@ -12,10 +12,10 @@ import numpy as np  # noqa: E402
 RUNS = {"tuning": {"K = 16 (CPU)": "../robust_friction/tuning/friction_end", "K = 32 (CPU, adopted)": "tuning",
                    "K = 16 (H100)": "tuning_h100/k16", "K = 64 (H100)": "tuning_h100/k64"},
         "held_out": {"K = 16": "../robust_friction/held_out", "K = 32 (adopted)": "held_out"},
-        "fresh": {"K = 16": "fresh/k16", "K = 32 (adopted)": "fresh/k32"}}
+        "fresh": {"K = 16 (H200)": "fresh_h200/k16", "K = 32 (H200, adopted)": "fresh_h200/k32"}}
 RUNS = {s: runs for s, runs in RUNS.items() if all(Path(f, "grasp_heldout.jsonl").exists() for f in runs.values())}
 
-fig, axes = plt.subplots(1, len(RUNS), figsize=(6.5 * len(RUNS), 4.4), sharey=True, squeeze=False)
+fig, axes = plt.subplots(1, len(RUNS), figsize=(6.5 * len(RUNS), 4.4), squeeze=False)
 for ax, (s, runs) in zip(axes[0], RUNS.items()):
     holds = {}
     for v, folder in runs.items():

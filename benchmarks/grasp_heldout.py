@@ -204,7 +204,7 @@ def planner_configs(args) -> dict:
     ('belief') from the command line (raises ValueError as ``PlannerConfig`` does)."""
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=HORIZON, via_steps=args.via_steps)
     belief_cfg = dataclasses.replace(true_cfg, selection=args.selection, funnel_slope=args.funnel_slope,
-                                     axis_precision=args.axis_precision)
+                                     axis_precision=args.axis_precision, interior_centre=args.interior_centre)
     verified = dict(n_directions=args.verified_directions)
     return dict(planned=true_cfg, belief=belief_cfg, planned_verified=dataclasses.replace(true_cfg, **verified),
                 belief_verified=dataclasses.replace(belief_cfg, **verified))
@@ -346,6 +346,8 @@ def main(argv=None):
     p.add_argument("--methods", nargs="+", help="only these methods (default: feedback, planned, beliefN and, "
                    "with --verify, their verified twins)")
     p.add_argument("--directions", type=int, default=8, help="K, approach directions of the planner")
+    p.add_argument("--interior-centre", action="store_true",
+                   help="PlannerConfig.interior_centre of the belief plans (rays from inside the belief)")
     p.add_argument("--verified-directions", type=int, default=VERIFIED_DIRECTIONS,
                    help="K of the verified plans (default: the verified planner's own, VERIFIED_DIRECTIONS)")
     p.add_argument("--selection", choices=P.SELECTIONS, default="cost",
@@ -400,7 +402,8 @@ def main(argv=None):
     summary = summarise(read_jsonl(args.out / "grasp_heldout.jsonl"))
     summary.update(run_info, planner=dict(n_directions=args.directions, verified_directions=args.verified_directions,
                                           horizon=HORIZON, selection=args.selection, funnel_slope=args.funnel_slope,
-                                          axis_precision=args.axis_precision, via_steps=args.via_steps),
+                                          axis_precision=args.axis_precision, via_steps=args.via_steps,
+                                          interior_centre=args.interior_centre),
                    feedback="FeedbackConfig()",
                    belief_scene_block_size=args.block_size or None, robust_friction=args.robust_friction,
                    verify_posture=args.verify_posture,

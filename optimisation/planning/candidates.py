@@ -54,12 +54,33 @@ def approach_directions(n: int, key=None, n_random: int = 0, min_elevation: floa
     return dirs
 
 
-def potential_centre(potential) -> jax.Array:
-    """A point inside the object: a shape's centre or the mean of a GPISP's observed points."""
+def potential_centre(potential, interior: bool = False, samples: int = 16) -> jax.Array:
+    """The rays' origin: a shape's centre, or the mean c of a GPISP's observed points.
+
+    The mean of the contacts lies outside a belief that does not hold it, e.g. in the
+    notch of an L or the cavity of a cup. With ``interior`` (static) and f(c) > 0 there,
+    it is replaced by the deepest point (lowest mean) on the inward normal
+    -grad f / |grad f| of the contact nearest c, over ``samples`` points up to two
+    kernel widths in; otherwise c is returned as it is.
+
+    Returns:
+      (3,) the centre.
+    """
     potential = unwrap(potential)
     if hasattr(potential, "center"):
         return jnp.asarray(potential.center)
-    return weighted_mean(potential.mask[:, 0].astype(potential.points.dtype), potential.points)
+    held = potential.mask[:, 0].astype(potential.points.dtype)
+    centre = weighted_mean(held, potential.points)
+    if not interior:
+        return centre
+    distance = jnp.where(held > 0, jnp.sum((potential.points - centre) ** 2, -1), jnp.inf)
+    nearest = potential.points[jnp.argmin(distance)]
+    normal = potential.gradient(nearest[None])[0]
+    normal = normal / jnp.maximum(jnp.linalg.norm(normal), jnp.finfo(normal.dtype).tiny)
+    depth = jnp.linspace(0.0, 2.0 * potential.width, samples, dtype=centre.dtype)
+    ray = nearest[None] - depth[:, None] * normal[None]
+    deepest = ray[jnp.argmin(potential.mean(ray))]
+    return jnp.where(potential.mean(centre[None])[0] > 0, deepest, centre)
 
 
 def surface_point_along(potential, centre, direction, length: float, samples: int = 48, refine: int = 20):

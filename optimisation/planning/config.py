@@ -161,6 +161,10 @@ class PlannerConfig:
         4 more for the aware explorer (32 pairs x 10 grasps, 2-core CPU,
         ``benchmarks/results/explore_variance_directions_pilot_cpu/``), eps after 5 grasps
         fell (paired median -0.024, p 0.04), but not after 10 (p 0.99).
+      interior_centre: the rays of stage 1a start inside a GPISP belief even where the
+        contacts' mean lies outside it
+        (:func:`~gpjax_isp.optimisation.planning.candidates.potential_centre` with
+        ``interior``); False (default): from the mean.
     """
 
     n_directions: int = 16
@@ -198,6 +202,7 @@ class PlannerConfig:
     via_steps: int = 4
     via_precision: float = 100.0
     variance_directions: int = 0
+    interior_centre: bool = False
 
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
@@ -211,6 +216,8 @@ class PlannerConfig:
                 or not 0 <= self.variance_directions <= self.information_points):
             raise ValueError(f"variance_directions must be an int in [0, information_points], "
                              f"got {self.variance_directions!r}")
+        if not isinstance(self.interior_centre, bool):
+            raise ValueError(f"interior_centre must be a bool, got {self.interior_centre!r}")
         if self.mode not in tv.GRASP_MODES:
             raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
         if self.selection not in SELECTIONS:

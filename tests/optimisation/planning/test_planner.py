@@ -568,3 +568,44 @@ def test_uncertain_directions_aim_at_the_unseen_side_and_need_a_belief(sphere):
         P.uncertain_directions(sphere, jnp.asarray(centre), 2, 8, 0.3, 0.15)
     with pytest.raises(ValueError, match="variance_directions"):
         P.PlannerConfig(variance_directions=65)
+
+
+def test_interior_centre_moves_only_a_centre_outside_the_belief(sphere):
+    """An L of contacts (two 4 cm arms of a 5 cm slab): their mean lies in the notch,
+    where the belief says outside; with ``interior`` the centre moves into the nearest
+    arm (f < 0 there). A belief of a sphere keeps its mean exactly, the same under jit;
+    an analytic shape keeps its centre; the config flag is checked."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.optimisation.planning.candidates import potential_centre
+    from gpjax_isp.shapes import Box
+
+    arms = [Box.create([-0.01, -0.04, 0.025], [0.07, 0.02, 0.025], scale=1.0),
+            Box.create([0.04, 0.025, 0.025], [0.02, 0.055, 0.025], scale=1.0)]
+    rng = np.random.default_rng(0)
+    pts = []
+    for box in arms:
+        c, h = np.asarray(box.center), np.asarray(box.half_extents)
+        for _ in range(40):
+            x = c + h * rng.uniform(-1, 1, 3)
+            axis = rng.integers(3)
+            x[axis] = c[axis] + h[axis] * rng.choice([-1.0, 1.0])
+            pts.append(x)
+    pts = np.asarray(pts)
+    inside = lambda x: min(float(b.mean(jnp.asarray(x)[None])[0]) for b in arms)  # noqa: E731
+    pts = pts[[inside(p) > -1e-9 for p in pts]]               # on the union's surface, not inside the other arm
+    normals = np.asarray([np.asarray(min(arms, key=lambda b: abs(float(b.mean(jnp.asarray(p)[None])[0])))
+                                     .gradient(jnp.asarray(p)[None])[0]) for p in pts])
+    belief = GPISP.fit(pts, normals, width=0.03, bias=0.04, capacity=96)
+    mean = potential_centre(belief)
+    assert float(belief.mean(mean[None])[0]) > 0 and inside(mean) > 0           # the notch: outside
+    moved = potential_centre(belief, interior=True)
+    assert float(belief.mean(moved[None])[0]) < 0 and inside(moved) < 0         # inside an arm
+    assert float(jnp.linalg.norm(moved - mean)) < 2 * 0.03 + 0.05
+    round_pts = np.asarray(sphere.center) + 0.04 * normals[:20] / np.linalg.norm(normals[:20], axis=1, keepdims=True)
+    ball = GPISP.fit(round_pts, normals[:20] / np.linalg.norm(normals[:20], axis=1, keepdims=True), width=0.03,
+                     bias=0.04, capacity=96)
+    np.testing.assert_array_equal(potential_centre(ball, interior=True), potential_centre(ball))
+    np.testing.assert_array_equal(jax.jit(potential_centre, static_argnums=1)(belief, True), moved)
+    np.testing.assert_array_equal(potential_centre(sphere, interior=True), sphere.center)
+    with pytest.raises(ValueError, match="interior_centre"):
+        P.PlannerConfig(interior_centre=1)

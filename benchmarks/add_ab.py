@@ -10,14 +10,15 @@ after ``block_until_ready``, compile excluded.
 On accelerators further lines per N say how far 64 successive adds drift from a fresh
 fit, repeat the A/B with the small (d + 1)-row Cholesky and solves unrolled
 (``UNROLL_ROWS_ON_GPU = 8``; the library calls by default there), time the donated add
-with the whole inverse as its one block,
+with 1, 2 and 4 diagonal blocks (1: the whole inverse; ``--blocks``: only these after the
+A/B line),
 and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
 run from the tree of an earlier commit in the same call.
 
-Run: ``python -m benchmarks.add_ab [N ...] [--tilings]`` (default 1024 2048); prints
+Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks]`` (default 1024 2048); prints
 lines per N. ``benchmarks/results/add/`` holds its output.
 """
 
@@ -26,6 +27,7 @@ from benchmarks import common as T  # noqa: I001  (configures JAX first)
 import collections
 import contextlib
 import dataclasses
+import math
 import re
 import sys
 
@@ -71,12 +73,15 @@ TILINGS = ((32, 64, 1024, 4), (16, 64, 1024, 4), (64, 64, 1024, 8), (32, 128, 40
 
 def main(argv=None):
     args = list(sys.argv[1:] if argv is None else argv)
-    tilings = "--tilings" in args
-    sizes = [int(a) for a in args if a != "--tilings"] or (1024, 2048)
+    tilings, blocks_only = "--tilings" in args, "--blocks" in args
+    sizes = [int(a) for a in args if a not in ("--tilings", "--blocks")] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         model, obs = one(n)
         if jax.default_backend() == "cpu":
+            continue
+        if blocks_only:
+            whole(model, obs)
             continue
         drift(n)
         with settings(UNROLL_ROWS_ON_GPU=8):
@@ -85,15 +90,22 @@ def main(argv=None):
         panels(model, obs, tilings)
 
 
-def whole(model, obs):
-    """Prints the donated add with the whole inverse as its one block (B = R) instead of
-    :func:`gpjax_isp.triangular.block_rows`' blocks, and the inverse's cost in a fit."""
+def whole(model, obs, counts=(1, 2, 4)):
+    """Prints the donated add with fewer, larger diagonal blocks than
+    :func:`gpjax_isp.triangular.block_rows`' (``counts`` blocks; 1: the whole inverse,
+    B = R), with XLA's panels and with ``panel_times``, and the inverses' cost in a fit."""
     rows = model.cholesky.shape[0]
-    invert = jax.jit(lambda c: triangular.diagonal_inverses(c, rows))
-    one_block = dataclasses.replace(model, block_inverses=invert(model.cholesky))
-    in_place = 1e3 * in_place_add_seconds(one_block, obs, 9)
-    print(f"  the whole inverse as one block: add in place {in_place:.3f} ms; computing it {med(invert, model.cholesky):.3f} "
-          f"ms, the blocks {med(triangular.diagonal_inverses, model.cholesky):.3f} ms", flush=True)
+    print(f"  the blocks of block_rows: computing them {med(triangular.diagonal_inverses, model.cholesky):.3f} ms",
+          flush=True)
+    for count in counts:
+        block = 8 * math.ceil(rows / count / 8) if count > 1 else rows
+        invert = jax.jit(lambda c, b=block: triangular.diagonal_inverses(c, b))
+        fewer = dataclasses.replace(model, block_inverses=invert(model.cholesky))
+        xla = 1e3 * in_place_add_seconds(fewer, obs, 9)
+        with settings(PANELS_ON_GPU=True):
+            kernel = 1e3 * in_place_add_seconds(fewer, obs, 9)
+        print(f"  {fewer.block_inverses.shape[0]} blocks of {block} rows: add in place {xla:.3f} ms (XLA panels), "
+              f"{kernel:.3f} ms (panel_times); computing them {med(invert, model.cholesky):.3f} ms", flush=True)
 
 
 @contextlib.contextmanager

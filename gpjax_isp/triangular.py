@@ -50,7 +50,7 @@ MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 UNROLL_ROWS = 8  # small_cholesky / small_solve on the CPU: unrolled scalar steps up to here (0: the library calls)
 UNROLL_ROWS_ON_GPU = 0  # accelerators: the library calls (one H100, add in place unrolled 1.15 vs 0.79 ms at 16 contacts)
-_MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 2048, 8
+_MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 4096, 4
 PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
 
 
@@ -60,14 +60,17 @@ def block_rows(rows: int) -> int:
     Up to :data:`SINGLE_BLOCK_ROWS` rows, B = rows: the inverse of the whole factor
     (at most 8 MB), so a solve is one product and compiles as one; unrolled blocks cost
     compile time inside every jitted program that adds (the exploration tests took 155 ->
-    211 s on two CPU cores with 64-row blocks at 500 rows). Above, about rows / 8, a
-    multiple of 8 within [64, 2048] (so the inverses hold rows * B entries, an eighth of
+    211 s on two CPU cores with 64-row blocks at 500 rows). Above, about rows / 4, a
+    multiple of 8 within [64, 4096] (so the inverses hold rows * B entries, a quarter of
     the factor's or less), and large enough that there are at most :data:`MAX_BLOCKS`
-    blocks. On one H200 at 8196 rows the two solves took 1.68 ms with 16 blocks, 1.57 ms
-    with 8 and 1.50 ms with 4. The whole inverse there (one block) made the donated add
-    slower, 1.65 against 1.48 ms, since each of its two products reads all of an (R, R)
-    inverse where a blocked solve reads the factor's lower half, and the fit 2.6x slower
-    (31.3 against 12.2 ms: the inverse is a triangular solve with R right-hand sides)."""
+    blocks. An add is bound by its kernel launches on a GPU, so fewer blocks are faster:
+    at 8196 rows on one H200 the two solves took 1.68 ms with 16 blocks, 1.57 ms with 8
+    and 1.50 ms with 4, and on one H100 the donated add took 1.37 ms with 8 blocks and
+    1.22 ms with 4 (``benchmarks/results/gpu_2026-12-24_add_blocks/``). The whole inverse
+    there (one block) made the donated add slower (1.92 ms on the H100), since each of
+    its two products reads all of an (R, R) inverse where a blocked solve reads the
+    factor's lower half, and the fit 2.6x slower (31.3 against 12.2 ms on the H200: the
+    inverse is a triangular solve with R right-hand sides)."""
     rows = int(rows)
     if rows < 1:
         raise ValueError(f"rows must be positive, got {rows}")

@@ -39,7 +39,7 @@ def test_block_rows_bounds_and_named_error():
         assert len(T.block_starts(rows, block)) <= T.MAX_BLOCKS
         starts = T.block_starts(rows, block)
         assert starts[0] == 0 and starts[-1] + block == rows
-    assert T.block_rows(8196) == 1032
+    assert T.block_rows(8196) == 2056 and len(T.block_starts(8196, 2056)) == 4
     with pytest.raises(ValueError, match="rows"):
         T.block_rows(0)
 
@@ -103,7 +103,7 @@ def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
     pts = 0.05 * nrm
     full = GPISP.fit(pts, nrm, width=0.03, bias=0.03, capacity=270)
     model = GPISP.fit(pts[:200], nrm[:200], width=0.03, bias=0.03, capacity=270)
-    assert model.block_inverses.shape == (8, 136, 136)  # 1080 rows: the last block overlaps
+    assert model.block_inverses.shape == (4, 272, 272)  # 1080 rows: the last block overlaps (starts 0, 272, 544, 808)
     for i in range(200, 270, 3):  # slabs of 12 rows, across block boundaries and into the overlap
         model = model.add(pts[i:i + 3], nrm[i:i + 3])
     scale = float(jnp.max(jnp.abs(full.block_inverses)))

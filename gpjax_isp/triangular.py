@@ -46,7 +46,7 @@ __all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_DIAGONALS", "PANEL_TILING",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
 
-MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 2048 rows only beyond this)
+MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 4096 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 UNROLL_ROWS = 8  # small_cholesky / small_solve on the CPU: unrolled scalar steps up to here (0: the library calls)
 UNROLL_ROWS_ON_GPU = 0  # accelerators: the library calls (one H100, add in place unrolled 1.15 vs 0.79 ms at 16 contacts)

@@ -11,14 +11,15 @@ On accelerators further lines per N say how far 64 successive adds drift from a 
 fit, repeat the A/B with the small (d + 1)-row Cholesky and solves unrolled
 (``UNROLL_ROWS_ON_GPU = 8``; the library calls by default there), time the donated add
 with 1, 2 and 4 diagonal blocks (1: the whole inverse; ``--blocks``: only these after the
-A/B line),
+A/B line; ``--panel-drift``: only the drift and the donated add, with XLA's panels and
+with ``panel_times``; ``--blocks-ab``: 8 against 4 blocks, interleaved),
 and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
 run from the tree of an earlier commit in the same call.
 
-Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks]`` (default 1024 2048); prints
+Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks] [--panel-drift] [--blocks-ab]`` (default 1024 2048); prints
 lines per N. ``benchmarks/results/add/`` holds its output.
 """
 
@@ -73,15 +74,25 @@ TILINGS = ((32, 64, 1024, 4), (16, 64, 1024, 4), (64, 64, 1024, 8), (32, 128, 40
 
 def main(argv=None):
     args = list(sys.argv[1:] if argv is None else argv)
-    tilings, blocks_only = "--tilings" in args, "--blocks" in args
-    sizes = [int(a) for a in args if a not in ("--tilings", "--blocks")] or (1024, 2048)
+    flags = ("--tilings", "--blocks", "--panel-drift", "--blocks-ab")
+    tilings, blocks_only, panel_drift, blocks_ab = (f in args for f in flags)
+    sizes = [int(a) for a in args if a not in flags] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         model, obs = one(n)
         if jax.default_backend() == "cpu":
             continue
+        if blocks_ab:
+            interleaved(model, obs)
+            continue
         if blocks_only:
             whole(model, obs)
+            continue
+        if panel_drift:
+            drift(n)
+            with settings(PANELS_ON_GPU=True):
+                drift(n)
+                print(f"  add in place with panel_times: {1e3 * in_place_add_seconds(model, obs, 9):.3f} ms", flush=True)
             continue
         drift(n)
         with settings(UNROLL_ROWS_ON_GPU=8):
@@ -106,6 +117,24 @@ def whole(model, obs, counts=(1, 2, 4)):
             kernel = 1e3 * in_place_add_seconds(fewer, obs, 9)
         print(f"  {fewer.block_inverses.shape[0]} blocks of {block} rows: add in place {xla:.3f} ms (XLA panels), "
               f"{kernel:.3f} ms (panel_times); computing them {med(invert, model.cholesky):.3f} ms", flush=True)
+
+
+def interleaved(model, obs, counts=(8, 4), rounds=3):
+    """Prints the donated add's median over ``rounds`` interleaved rounds for each count
+    of diagonal blocks, with XLA's panels and with ``panel_times`` (every variant measured
+    in every round, so a drift of the card's clocks over the process reaches all alike)."""
+    rows = model.cholesky.shape[0]
+    variants = {count: dataclasses.replace(model, block_inverses=triangular.diagonal_inverses(
+        model.cholesky, 8 * math.ceil(rows / count / 8))) for count in counts}
+    times = collections.defaultdict(list)
+    for _ in range(rounds):
+        for count, m in variants.items():
+            times[count, "XLA panels"].append(in_place_add_seconds(m, obs, 9))
+            with settings(PANELS_ON_GPU=True):
+                times[count, "panel_times"].append(in_place_add_seconds(m, obs, 9))
+    for (count, panels), t in times.items():
+        print(f"  {count} blocks, {panels}: donated add {1e3 * np.median(t):.3f} ms "
+              f"(rounds {', '.join(f'{1e3 * x:.3f}' for x in t)})", flush=True)
 
 
 @contextlib.contextmanager

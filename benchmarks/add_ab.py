@@ -101,31 +101,38 @@ def main(argv=None):
         panels(model, obs, tilings)
 
 
+def block_inverses_of(count: int):
+    """A jitted ``cholesky -> (count, B, B)`` diagonal-block inverses, B = rows / count
+    rounded up to a multiple of 8 (at most the rows: one block is the whole inverse)."""
+    return jax.jit(lambda c: triangular.diagonal_inverses(c, 8 * math.ceil(c.shape[-1] / count / 8)))
+
+
+def with_blocks(model, count: int):
+    """``model`` with ``count`` diagonal blocks instead of :func:`~gpjax_isp.triangular.block_rows`' own."""
+    return dataclasses.replace(model, block_inverses=block_inverses_of(count)(model.cholesky))
+
+
 def whole(model, obs, counts=(1, 2, 4)):
     """Prints the donated add with fewer, larger diagonal blocks than
     :func:`gpjax_isp.triangular.block_rows`' (``counts`` blocks; 1: the whole inverse,
     B = R), with XLA's panels and with ``panel_times``, and the inverses' cost in a fit."""
-    rows = model.cholesky.shape[0]
     print(f"  the blocks of block_rows: computing them {med(triangular.diagonal_inverses, model.cholesky):.3f} ms",
           flush=True)
     for count in counts:
-        block = 8 * math.ceil(rows / count / 8) if count > 1 else rows
-        invert = jax.jit(lambda c, b=block: triangular.diagonal_inverses(c, b))
-        fewer = dataclasses.replace(model, block_inverses=invert(model.cholesky))
+        fewer = with_blocks(model, count)
         xla = 1e3 * in_place_add_seconds(fewer, obs, 9)
         with settings(PANELS_ON_GPU=True):
             kernel = 1e3 * in_place_add_seconds(fewer, obs, 9)
-        print(f"  {fewer.block_inverses.shape[0]} blocks of {block} rows: add in place {xla:.3f} ms (XLA panels), "
-              f"{kernel:.3f} ms (panel_times); computing them {med(invert, model.cholesky):.3f} ms", flush=True)
+        print(f"  {fewer.block_inverses.shape[0]} blocks of {fewer.block_inverses.shape[-1]} rows: add in place "
+              f"{xla:.3f} ms (XLA panels), {kernel:.3f} ms (panel_times); computing them "
+              f"{med(block_inverses_of(count), model.cholesky):.3f} ms", flush=True)
 
 
 def interleaved(model, obs, counts=(8, 4), rounds=3):
     """Prints the donated add's median over ``rounds`` interleaved rounds for each count
     of diagonal blocks, with XLA's panels and with ``panel_times`` (every variant measured
     in every round, so a drift of the card's clocks over the process reaches all alike)."""
-    rows = model.cholesky.shape[0]
-    variants = {count: dataclasses.replace(model, block_inverses=triangular.diagonal_inverses(
-        model.cholesky, 8 * math.ceil(rows / count / 8))) for count in counts}
+    variants = {count: with_blocks(model, count) for count in counts}
     times = collections.defaultdict(list)
     for _ in range(rounds):
         for count, m in variants.items():

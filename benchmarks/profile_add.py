@@ -12,7 +12,6 @@ without the diagonal blocks); ``--first`` only the XLA panels.
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
 
 import collections
-import dataclasses
 import functools
 import glob
 import statistics
@@ -25,7 +24,7 @@ import jax.numpy as jnp
 import jax.scipy.linalg as jsl
 import numpy as np
 
-from benchmarks.add_ab import settings
+from benchmarks.add_ab import settings, with_blocks
 from benchmarks.gp_throughput import contacts
 from gpjax_isp import GPISP, triangular
 from gpjax_isp.kernels import gram
@@ -137,9 +136,8 @@ def trace(sizes, calls: int = 10, first_only: bool = False):
             variants += [("panel_times", model, dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=False)),
                          ("panel_times + diagonals", model, panels)]
             for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS else ():
-                block = 8 * -(-rows // (8 * nb))
-                other = dataclasses.replace(model, block_inverses=triangular.diagonal_inverses(model.cholesky, block))
-                variants.append((f"panel_times + diagonals, blocks of {block}", other, panels))
+                other = with_blocks(model, nb)
+                variants.append((f"panel_times + diagonals, blocks of {other.block_inverses.shape[-1]}", other, panels))
         for label, m, values in variants:
             argsets = [(T.block(jax.tree.map(jnp.copy, m)), obs.points, obs.mask, obs.targets, obs.noise)
                        for _ in range(calls + 1)]  # each donated call its own copy

@@ -166,7 +166,7 @@ def run(args) -> None:
                         rec.update(feedback_status=int(res.status))
                     else:
                         base = method.removesuffix("_verified")
-                        cfg = cfgs[("planned" if base == "planned" else "belief") + ("_verified" if method != base else "")]
+                        cfg = cfgs[("planned" if base == "planned" else "belief") + method[len(base):]]  # "_verified" or ""
                         if base == "planned":
                             potential = shape
                         else:

@@ -79,8 +79,8 @@ def potential_centre(potential, interior: bool = False, samples: int = 16) -> ja
     normal = normal / jnp.maximum(jnp.linalg.norm(normal), jnp.finfo(normal.dtype).tiny)
     depth = jnp.linspace(0.0, 2.0 * potential.width, samples, dtype=centre.dtype)
     ray = nearest[None] - depth[:, None] * normal[None]
-    deepest = ray[jnp.argmin(potential.mean(ray))]
-    return jnp.where(potential.mean(centre[None])[0] > 0, deepest, centre)
+    values = potential.mean(jnp.concatenate([centre[None], ray]))  # one evaluation: f(c), then the ray
+    return jnp.where(values[0] > 0, ray[jnp.argmin(values[1:])], centre)
 
 
 def surface_point_along(potential, centre, direction, length: float, samples: int = 48, refine: int = 20):

@@ -12,14 +12,15 @@ fit, repeat the A/B with the small (d + 1)-row Cholesky and solves unrolled
 (``UNROLL_ROWS_ON_GPU = 8``; the library calls by default there), time the donated add
 with 1, 2 and 4 diagonal blocks (1: the whole inverse; ``--blocks``: only these after the
 A/B line; ``--panel-drift``: only the drift and the donated add, with XLA's panels and
-with ``panel_times``; ``--blocks-ab``: 8 against 4 blocks, interleaved),
+with ``panel_times``; ``--blocks-ab``: 8 against 4 blocks, interleaved; ``--unrolled-ab``:
+the small pieces as library calls against unrolled, with either panels, interleaved),
 and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
 :func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
 run from the tree of an earlier commit in the same call.
 
-Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks] [--panel-drift] [--blocks-ab]`` (default 1024 2048); prints
+Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks] [--panel-drift] [--blocks-ab] [--unrolled-ab]`` (default 1024 2048); prints
 lines per N. ``benchmarks/results/add/`` holds its output.
 """
 
@@ -74,8 +75,8 @@ TILINGS = ((32, 64, 1024, 4), (16, 64, 1024, 4), (64, 64, 1024, 8), (32, 128, 40
 
 def main(argv=None):
     args = list(sys.argv[1:] if argv is None else argv)
-    flags = ("--tilings", "--blocks", "--panel-drift", "--blocks-ab")
-    tilings, blocks_only, panel_drift, blocks_ab = (f in args for f in flags)
+    flags = ("--tilings", "--blocks", "--panel-drift", "--blocks-ab", "--unrolled-ab")
+    tilings, blocks_only, panel_drift, blocks_ab, unrolled_ab = (f in args for f in flags)
     sizes = [int(a) for a in args if a not in flags] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
@@ -84,6 +85,9 @@ def main(argv=None):
             continue
         if blocks_ab:
             interleaved(model, obs)
+            continue
+        if unrolled_ab:
+            interleaved_settings(model, obs, UNROLLED_AB)
             continue
         if blocks_only:
             whole(model, obs)
@@ -142,6 +146,30 @@ def interleaved(model, obs, counts=(8, 4), rounds=3):
     for (count, panels), t in times.items():
         print(f"  {count} blocks, {panels}: donated add {1e3 * np.median(t):.3f} ms "
               f"(rounds {', '.join(f'{1e3 * x:.3f}' for x in t)})", flush=True)
+
+
+UNROLLED_AB = {  # the add's small (d + 1)-row Cholesky and solves: library calls (the GPU default) or unrolled
+    "library calls, XLA panels": {},
+    "unrolled, XLA panels": {"UNROLL_ROWS_ON_GPU": 8},
+    "library calls, panel_times": {"PANELS_ON_GPU": True},
+    "unrolled, panel_times": {"UNROLL_ROWS_ON_GPU": 8, "PANELS_ON_GPU": True},
+}
+
+
+def interleaved_settings(model, obs, variants: dict, rounds=3):
+    """Prints the donated add's median over ``rounds`` interleaved rounds of every
+    variant (a name -> :func:`settings` values), and each variant's compiled
+    instructions (:func:`kernel_counts`): library calls split XLA's command buffers."""
+    times = collections.defaultdict(list)
+    for r in range(rounds):
+        for name, values in variants.items():
+            with settings(**values):
+                times[name].append(in_place_add_seconds(model, obs, 9))
+                if r == 0:
+                    print(f"  {name}: {kernel_counts(model, obs)}", flush=True)
+    for name, t in times.items():
+        print(f"  {name}: donated add {1e3 * np.median(t):.3f} ms (rounds {', '.join(f'{1e3 * x:.3f}' for x in t)})",
+              flush=True)
 
 
 @contextlib.contextmanager

@@ -21,8 +21,13 @@ cup's cavity, an L-block's notch); contacts there pull the mean back up near the
     d(x) = s tau log sum_j a_j exp((n_j . x - b_j) / tau),
 
 the log-sum-exp of the face distances: the largest face distance (the exact signed
-distance inside, a lower bound outside), rounded within about tau of the hull's
-edges. Its derivatives with the softmax weights w_j (zero on padding) and
+distance inside, a lower bound outside), smoothed. The log-sum-exp exceeds the largest
+face distance by between 0 and tau log k, k the number of faces within a few tau of
+the largest. So the prior's zero surface lies inside the hull, by up to tau log k.
+Where many faces are about equally near, as inside a hull thinner than a few tau, the
+prior can be positive throughout. At tau = 1.5 cm, a 60-point hull of a 12 x 8 x 3 cm
+box has 41 faces, and the prior is +0.67 A at its core
+(``benchmarks/results/belief_priors/sharp_hull/``). Its derivatives with the softmax weights w_j (zero on padding) and
 ``g = sum_j w_j n_j``: ``grad d = s g``, ``Hess d = (s / tau) (sum_j w_j n_j n_j^T - g g^T)``.
 With ``s = 1 / max(r_in, r_min)`` (r_in the hull's inradius, the Chebyshev radius of
 its faces, r_min = A) the distance is -1 or above everywhere, so there is no spurious

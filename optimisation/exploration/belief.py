@@ -55,7 +55,7 @@ __all__ = ["BeliefConfig", "PRIORS", "WIDTH_FIT"]
 
 PRIORS = ("constant", "ellipsoid", "hull", "support")
 
-HULL_EDGE_FRACTION = 0.5  # the hull prior's edge radius, a fraction of the width
+HULL_EDGE_FRACTION = 0.5  # the hull prior's edge radius, a fraction of the width (0.1: belief_priors/sharp_hull)
 
 WIDTH_FIT = FitConfig(fixed=("prior_variance", "bias", "point_noise", "normal_noise"), follow_width=())
 
@@ -98,7 +98,11 @@ class BeliefConfig:
             update, amplitude the bias, edge radius half the width): negative only
             inside the hull, which lies inside a convex object, so it fills a touched
             solid without growing beyond the contacts; the constant bias until the
-            contacts span a hull. Not the default either: on visible-surface contacts
+            contacts span a hull. At this edge radius the smoothing leaves a hull
+            thinner than a few centimetres, or one of many faces, without negative
+            prior (:mod:`gpjax_isp.hull_prior`); a sharper one (a tenth of the width)
+            was worse on visible-surface contacts on 7 of 8 kinds
+            (``benchmarks/results/belief_priors/sharp_hull``). Not the default either: on visible-surface contacts
             (``benchmarks/results/belief_priors``) it lowers eps of the big box (0.70
             -> 0.42 at 24 contacts, held-out seeds) and leaves the other kinds within
             0.03, but in an 8-pair x 10-grasp pilot of the explorer

@@ -102,8 +102,8 @@ class BeliefConfig:
             thinner than a few centimetres, or one of many faces, without negative
             prior (:mod:`gpjax_isp.hull_prior`); a sharper one (a tenth of the width)
             was worse on visible-surface contacts on 7 of 8 kinds
-            (``benchmarks/results/belief_priors/sharp_hull``). Not the default either: on visible-surface contacts
-            (``benchmarks/results/belief_priors``) it lowers eps of the big box (0.70
+            (``benchmarks/results/belief_priors/sharp_hull``). Not the default either:
+            on visible-surface contacts (``benchmarks/results/belief_priors``) it lowers eps of the big box (0.70
             -> 0.42 at 24 contacts, held-out seeds) and leaves the other kinds within
             0.03, but in an 8-pair x 10-grasp pilot of the explorer
             (``benchmarks/results/explore_prior_pilot_cpu``) the grasps' few, clustered

@@ -1,4 +1,4 @@
-from benchmarks import common as T  # noqa
+from benchmarks import common as T  # noqa: F401  (configures JAX first)
 import numpy as np, jax.numpy as jnp
 from benchmarks.grasp_heldout import placements, SEED_SETS, BELIEF_CAPACITY
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig

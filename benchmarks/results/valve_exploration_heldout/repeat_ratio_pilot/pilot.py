@@ -1,5 +1,7 @@
-import sys, dataclasses, json
-from benchmarks import common as T  # noqa
+"""Valve explorer pilot: python pilot.py [FIELD=VALUE ...] [b_FIELD=VALUE ...] [seeds=0,1,2,3] from the repository root
+(PYTHONPATH=.): FingertipConfig fields, b_ for its BeliefConfig; prints eps, holes and per-capsule coverage."""
+import sys, dataclasses
+from benchmarks import common as T  # noqa: F401  (configures JAX first)
 import numpy as np
 from benchmarks.valve_exploration import _environment, _holes
 from gpjax_isp.robot.objects import valve_primitives, axis_points
@@ -22,5 +24,5 @@ for seed in seeds:
     out.append(eps[-1])
     print(f"seed {seed}: eps {eps[-1]:.3f} contacts {len(eps)-1} reloc {res.events['relocate']} holes_out {bool(np.all(hole > 0))}", flush=True)
     ax = np.asarray(res.belief.mean(axis_points(env.primitives, env))).reshape(9, -1)  # (n, C)
-    print("   per capsule inside:", np.round((ax < 0).mean(0), 2), "contacts xy (obj frame):")
+    print("   per capsule inside:", np.round((ax < 0).mean(0), 2))
 print(sys.argv[1:], "median", np.median(out), "max", max(out))

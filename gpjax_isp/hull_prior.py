@@ -28,7 +28,8 @@ Where many faces are about equally near, as inside a hull thinner than a few tau
 prior can be positive throughout. At tau = 1.5 cm, a 60-point hull of a 12 x 8 x 3 cm
 box has 41 faces, and the prior is +0.67 A at its core
 (``benchmarks/results/belief_priors/sharp_hull/``). Its derivatives with the softmax
-weights w_j (zero on padding) and ``g = sum_j w_j n_j``: ``grad d = s g``, ``Hess d = (s / tau) (sum_j w_j n_j n_j^T - g g^T)``.
+weights w_j (zero on padding) and ``g = sum_j w_j n_j``: ``grad d = s g``,
+``Hess d = (s / tau) (sum_j w_j n_j n_j^T - g g^T)``.
 With ``s = 1 / max(r_in, r_min)`` (r_in the hull's inradius, the Chebyshev radius of
 its faces, r_min = A) the distance is -1 or above everywhere, so there is no spurious
 zero inside (phi's minimum is at d = -1) and the prior's slope at the hull's faces,

@@ -124,7 +124,12 @@ class TipControllerConfig:
         mode: 'explore' (variance up) or 'exploit' (variance down, robust grasping).
         finger: the exploring finger, 1, 2 or 3 (3 is the thumb).
         tau_near: EXPLORE -> CLOSE when m(p) falls below it.
-        tau_far: BACK -> EXPLORE when m(p) rises above it (below the belief's bias).
+        tau_far: BACK -> EXPLORE when m(p) rises above it (below the belief's bias), and
+            the hover height over known surface. 2.5 cm (1.5 cm before 2026-12-25): the
+            tip then touches down only where the variance is higher, so fewer contacts
+            land on known surface. On the valve, eps after 20 contacts fell from a
+            median 0.633 to 0.577 on 32 new seeds, better in 25 (Wilcoxon p 0.002;
+            ``benchmarks/results/valve_exploration_heldout/tau_far/``).
         tau_path: CLOSE time out, path length of the tip (m).
         step: s, the largest tip displacement per step.
         close_step: s_c, the tip displacement per CLOSE step.
@@ -147,7 +152,7 @@ class TipControllerConfig:
     mode: str = "explore"
     finger: int = 3
     tau_near: float = 0.003
-    tau_far: float = 0.015
+    tau_far: float = 0.025
     tau_path: float = 0.05
     step: float = 0.004
     close_step: float = 0.003

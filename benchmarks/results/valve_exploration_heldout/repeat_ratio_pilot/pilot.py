@@ -1,5 +1,6 @@
-"""Valve explorer pilot: python pilot.py [FIELD=VALUE ...] [b_FIELD=VALUE ...] [seeds=0,1,2,3] from the repository root
-(PYTHONPATH=.): FingertipConfig fields, b_ for its BeliefConfig; prints eps, holes and per-capsule coverage."""
+"""Valve explorer pilot: python pilot.py [FIELD=VALUE ...] [b_FIELD=VALUE ...] [c_FIELD=VALUE ...] [seeds=0,1,2,3]
+from the repository root (PYTHONPATH=.): FingertipConfig fields, b_ for its BeliefConfig, c_ for its
+TipControllerConfig (explore mode); prints eps, holes and per-capsule coverage."""
 import sys, dataclasses
 from benchmarks import common as T  # noqa: F401  (configures JAX first)
 import numpy as np
@@ -12,9 +13,10 @@ kw = dict(a.split("=") for a in sys.argv[1:] if "=" in a)
 seeds = [int(s) for s in kw.pop("seeds", "0,1,2,3").split(",")]
 bel = FingertipConfig().belief
 bel = dataclasses.replace(bel, **{k[2:]: float(v) for k, v in kw.items() if k.startswith("b_")})
-cfgkw = {k: (float(v) if "." in v else int(v)) for k, v in kw.items() if not k.startswith("b_")}
+ctrl = TipControllerConfig(mode="explore", **{k[2:]: float(v) for k, v in kw.items() if k.startswith("c_")})
+cfgkw = {k: (float(v) if "." in v else int(v)) for k, v in kw.items() if not k.startswith(("b_", "c_"))}
 robot = load_robot()
-cfg = FingertipConfig(controller=TipControllerConfig(mode="explore"), max_contacts=20, max_steps=3000, belief=bel, **cfgkw)
+cfg = FingertipConfig(controller=ctrl, max_contacts=20, max_steps=3000, belief=bel, **cfgkw)
 out = []
 for seed in seeds:
     env = _environment(valve_primitives(), seed, robot)

@@ -65,8 +65,8 @@ from gpjax_isp.optimisation.control.tip_controller import (Event, Mode, TipContr
                                                            tip_state)
 from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.exploration.grasp_sequences import belief_measures
-from gpjax_isp.optimisation.exploration.relocation import (is_repeat, reach_beside, transfer_is_clear,
-                                                             uncertain_surface_targets)
+from gpjax_isp.optimisation.exploration.relocation import (MIN_NORMAL_Z, is_repeat, reach_beside,
+                                                             transfer_is_clear, uncertain_surface_targets)
 
 __all__ = ["FingertipConfig", "Touch", "ContactRecord", "FingertipResult",
            "run_fingertip_exploration", "object_measures", "fingertip_environment"]
@@ -393,7 +393,7 @@ def _start_posture(env: Environment, config: FingertipConfig, ctrl: TipControlle
                    probe: _Probe, table_top: float) -> np.ndarray:
     """The start posture beside the fictive contact (:func:`.relocation.reach_beside`)."""
     q = reach_beside(env.contact_point, env.contact_normal, ctrl, probe.events, standoff=config.start_standoff,
-                     floor=_tip_floor(config, ctrl, table_top))
+                     floor=_tip_floor(config, ctrl, table_top), max_tilt=config.controller.max_tilt)
     if q is None:
         raise ValueError("every start posture touches the object or the table; increase "
                          "start_standoff")
@@ -486,16 +486,16 @@ class _Sequencer:
         return _restart(touch.q, Event.CONTACT, self.steps, seg.state)
 
     def relocation(self, q_from):
-        """A new start beside the most uncertain reachable belief-surface point whose
-        transfer from ``q_from`` touches nothing (:func:`.relocation.transfer_is_clear`), or None."""
+        """A new start beside the most uncertain reachable belief-surface point (upper
+        surface or side, :data:`.relocation.MIN_NORMAL_Z`) whose transfer from ``q_from``
+        touches nothing (:func:`.relocation.transfer_is_clear`), or None."""
         c = self.config
         floor = _tip_floor(c, self.ctrl, self.table_top)
         targets = uncertain_surface_targets(self.belief, self.table_top, cell_size=c.measure_cell_size,
-                                            clearance=floor - self.table_top,
-                                            min_normal_z=math.cos(c.controller.max_tilt))
+                                            clearance=floor - self.table_top, min_normal_z=MIN_NORMAL_Z)
         for point, normal in zip(targets.points[:c.relocate_targets], targets.normals[:c.relocate_targets]):
             q = reach_beside(point, normal, self.ctrl, self.probe.events, standoff=c.start_standoff,
-                             floor=floor, q_from=q_from)
+                             floor=floor, q_from=q_from, max_tilt=c.controller.max_tilt)
             if q is not None and transfer_is_clear(q_from, q, self.ctrl, self.probe.events):
                 return q
         return None

@@ -19,8 +19,11 @@ box padded by :data:`PADDING_WIDTHS` widths, cut at the table
 (:func:`gpjax_isp.geometry.measures.surface_points`: marching cubes, element centroids
 moved onto m = 0 by Newton steps); each element's normal is ``dm / |dm|``. Kept are the
 elements above the table by ``clearance`` whose normal has a z component of at least
-``min_normal_z`` (a finger that points down within its cone can touch them), sorted by
-posterior variance, largest first.
+``min_normal_z``, sorted by posterior variance, largest first. The sequencer keeps the
+sides too (:data:`MIN_NORMAL_Z`): the most uncertain surface of a belief lies where it
+ends, at the sides of its touched parts, and a tip that points down within its cone
+reaches a side from above, beside it on its outer side (:func:`reach_beside`). So the
+tip lands where an untouched part of the object would continue.
 """
 
 from __future__ import annotations
@@ -36,8 +39,14 @@ from gpjax_isp.geometry.evaluate import evaluate
 from gpjax_isp.geometry.grid import infer_bounds
 from gpjax_isp.model import GPISP
 
-__all__ = ["PADDING_WIDTHS", "TRANSFER_CHECKS", "TRANSFER_LIFT", "SurfaceTargets", "is_repeat", "reach_beside",
-           "transfer_is_clear", "uncertain_surface_targets"]
+__all__ = ["MIN_NORMAL_Z", "PADDING_WIDTHS", "TRANSFER_CHECKS", "TRANSFER_LIFT", "SurfaceTargets", "is_repeat",
+           "reach_beside", "transfer_is_clear", "uncertain_surface_targets"]
+
+# Lowest normal z of the sequencer's targets: upper surface and sides, no undersides. With the
+# upper surface alone (the finger cone's cos 50 deg) the targets on a valve were known surface
+# (variance below 0.2 of the prior); with the sides, eps after 20 contacts fell from 0.572 to
+# 0.556 (median, 64 new seeds, p 0.005; benchmarks/results/valve_exploration_heldout/sides/).
+MIN_NORMAL_Z = 0.0
 
 PADDING_WIDTHS = 2.0  # the candidate grid reaches this many widths beyond the observations
 TRANSFER_LIFT = 0.05  # m: a relocating tip rises this far above the higher end before it moves over
@@ -112,11 +121,16 @@ def is_repeat(belief: GPISP, point, variance_ratio: float) -> bool:
     return v < variance_ratio * float(belief.kernel.prior_variance)
 
 
-def reach_beside(point, normal, ctrl, events, *, standoff: float, floor: float, q_from=None):
+def reach_beside(point, normal, ctrl, events, *, standoff: float, floor: float, q_from=None,
+                 max_tilt: float | None = None):
     """The first reached posture that touches nothing with the tip beside a surface point:
     the finger along -normal (the controller keeps it within its cone) at ``r + standoff``
     and ``r + 2 standoff`` out along the normal (r the tip radius), then straight above
-    the point with the finger pointing down (concavities), at 1.5 and 3 standoffs.
+    the point with the finger pointing down (concavities), at 1.5 and 3 standoffs. With
+    ``max_tilt``, a point whose normal lies outside the finger's cone (n_z < cos max_tilt,
+    a side) is reached only from above and beside it: the finger pointing down over the
+    point moved ``r + standoff`` out along the normal's horizontal part, at 1.5 and 3
+    standoffs above it.
 
     Args:
       point, normal: (3,) the surface point and its outward unit normal.
@@ -126,6 +140,7 @@ def reach_beside(point, normal, ctrl, events, *, standoff: float, floor: float, 
       standoff: metres beyond the tip radius.
       floor: lowest tip-centre height of a target (m; the table top plus clearance).
       q_from: (n,) the posture the reach starts from (default ``ctrl.q_fixed``).
+      max_tilt: the finger cone's half-angle (rad), or None: every normal as within it.
 
     Returns:
       (n,) the posture, or None if every try touches something.
@@ -133,8 +148,13 @@ def reach_beside(point, normal, ctrl, events, *, standoff: float, floor: float, 
     r = ctrl.tip_radius
     down = np.array([0.0, 0.0, -1.0])
     p0, n0 = np.asarray(point, float), np.asarray(normal, float)
-    tries = [(p0 + (r + k * standoff) * n0, -n0) for k in (1.0, 2.0)]
-    tries += [(p0 + (r + k * standoff) * -down, down) for k in (1.5, 3.0)]
+    outward = np.array([n0[0], n0[1], 0.0])
+    if max_tilt is not None and n0[2] < math.cos(max_tilt) and np.linalg.norm(outward) > 0:
+        beside = p0 + (r + standoff) * outward / np.linalg.norm(outward)
+        tries = [(beside + (r + k * standoff) * -down, down) for k in (1.5, 3.0)]
+    else:
+        tries = [(p0 + (r + k * standoff) * n0, -n0) for k in (1.0, 2.0)]
+        tries += [(p0 + (r + k * standoff) * -down, down) for k in (1.5, 3.0)]
     start = jnp.asarray(ctrl.q_fixed if q_from is None else q_from)
     for target, axis in tries:
         target[2] = max(target[2], floor)

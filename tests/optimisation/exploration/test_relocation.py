@@ -152,3 +152,20 @@ def test_reach_beside_returns_the_first_try_that_touches_nothing():
     assert q is None
     q = reach_beside(point, np.array([0.0, 0.0, -1.0]), ctrl, lambda q: (False, False), standoff=0.02, floor=0.04)
     assert q[2] == pytest.approx(0.04)  # never below the floor
+
+
+def test_reach_beside_takes_a_side_from_above_on_its_outer_side():
+    """With the finger's cone, a side (normal outside it) is reached only from above, beside
+    it on its outer side; a normal within the cone keeps the tries along -normal first."""
+    ctrl = _PointTip()
+    point, side = np.array([0.0, 0.0, 0.05]), np.array([0.6, 0.8, 0.0])
+    q = reach_beside(point, side, ctrl, lambda q: (False, False), standoff=0.02, floor=0.0, max_tilt=np.radians(50))
+    np.testing.assert_allclose(q, point + 0.03 * side + [0.0, 0.0, 0.04])  # r + s out, r + 1.5 s up
+    low = lambda q: (bool(q[2] < 0.10), False)  # noqa: E731 (the first height touches)
+    q = reach_beside(point, side, ctrl, low, standoff=0.02, floor=0.0, max_tilt=np.radians(50))
+    np.testing.assert_allclose(q, point + 0.03 * side + [0.0, 0.0, 0.07])  # then r + 3 s up
+    assert reach_beside(point, side, ctrl, lambda q: (True, False), standoff=0.02, floor=0.0,
+                        max_tilt=np.radians(50)) is None
+    steep = np.array([0.0, np.sin(np.radians(30)), np.cos(np.radians(30))])  # within the cone
+    q = reach_beside(point, steep, ctrl, lambda q: (False, False), standoff=0.02, floor=0.0, max_tilt=np.radians(50))
+    np.testing.assert_allclose(q, point + 0.03 * steep)

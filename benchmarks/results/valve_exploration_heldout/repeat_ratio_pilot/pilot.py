@@ -12,9 +12,10 @@ from gpjax_isp.optimisation.exploration.fingertip import FingertipConfig, run_fi
 kw = dict(a.split("=") for a in sys.argv[1:] if "=" in a)
 seeds = [int(s) for s in kw.pop("seeds", "0,1,2,3").split(",")]
 bel = FingertipConfig().belief
-bel = dataclasses.replace(bel, **{k[2:]: float(v) for k, v in kw.items() if k.startswith("b_")})
-ctrl = TipControllerConfig(mode="explore", **{k[2:]: float(v) for k, v in kw.items() if k.startswith("c_")})
-cfgkw = {k: (float(v) if "." in v else int(v)) for k, v in kw.items() if not k.startswith(("b_", "c_"))}
+number = lambda v: float(v) if "." in v or "e" in v else int(v)  # noqa: E731
+bel = dataclasses.replace(bel, **{k[2:]: number(v) for k, v in kw.items() if k.startswith("b_")})
+ctrl = TipControllerConfig(mode="explore", **{k[2:]: number(v) for k, v in kw.items() if k.startswith("c_")})
+cfgkw = {k: number(v) for k, v in kw.items() if not k.startswith(("b_", "c_"))}
 robot = load_robot()
 cfg = FingertipConfig(controller=ctrl, max_contacts=20, max_steps=3000, belief=bel, **cfgkw)
 out = []

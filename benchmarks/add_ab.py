@@ -83,11 +83,8 @@ def main(argv=None):
         model, obs = one(n)
         if jax.default_backend() == "cpu":
             continue
-        if blocks_ab:
-            interleaved(model, obs)
-            continue
-        if unrolled_ab:
-            interleaved_settings(model, obs, UNROLLED_AB)
+        if blocks_ab or unrolled_ab:
+            interleaved(block_variants(model) if blocks_ab else unrolled_variants(model), obs)
             continue
         if blocks_only:
             whole(model, obs)
@@ -132,37 +129,32 @@ def whole(model, obs, counts=(1, 2, 4)):
               f"{med(block_inverses_of(count), model.cholesky):.3f} ms", flush=True)
 
 
-def interleaved(model, obs, counts=(8, 4), rounds=3):
-    """Prints the donated add's median over ``rounds`` interleaved rounds for each count
-    of diagonal blocks, with XLA's panels and with ``panel_times`` (every variant measured
-    in every round, so a drift of the card's clocks over the process reaches all alike)."""
-    variants = {count: with_blocks(model, count) for count in counts}
-    times = collections.defaultdict(list)
-    for _ in range(rounds):
-        for count, m in variants.items():
-            times[count, "XLA panels"].append(in_place_add_seconds(m, obs, 9))
-            with settings(PANELS_ON_GPU=True):
-                times[count, "panel_times"].append(in_place_add_seconds(m, obs, 9))
-    for (count, panels), t in times.items():
-        print(f"  {count} blocks, {panels}: donated add {1e3 * np.median(t):.3f} ms "
-              f"(rounds {', '.join(f'{1e3 * x:.3f}' for x in t)})", flush=True)
+def block_variants(model, counts=(8, 4)) -> dict:
+    """:func:`interleaved` variants: ``count`` diagonal blocks, with XLA's panels and with ``panel_times``."""
+    out = {}
+    for count in counts:
+        m = with_blocks(model, count)
+        out[f"{count} blocks, XLA panels"] = (m, {})
+        out[f"{count} blocks, panel_times"] = (m, {"PANELS_ON_GPU": True})
+    return out
 
 
-UNROLLED_AB = {  # the add's small (d + 1)-row Cholesky and solves: library calls (the GPU default) or unrolled
-    "library calls, XLA panels": {},
-    "unrolled, XLA panels": {"UNROLL_ROWS_ON_GPU": 8},
-    "library calls, panel_times": {"PANELS_ON_GPU": True},
-    "unrolled, panel_times": {"UNROLL_ROWS_ON_GPU": 8, "PANELS_ON_GPU": True},
-}
+def unrolled_variants(model) -> dict:
+    """:func:`interleaved` variants: the add's small (d + 1)-row Cholesky and solves as
+    library calls (the GPU default) or unrolled, with either panels."""
+    return {f"{small}, {panels}": (model, {**unroll, **kernel})
+            for small, unroll in (("library calls", {}), ("unrolled", {"UNROLL_ROWS_ON_GPU": 8}))
+            for panels, kernel in (("XLA panels", {}), ("panel_times", {"PANELS_ON_GPU": True}))}
 
 
-def interleaved_settings(model, obs, variants: dict, rounds=3):
-    """Prints the donated add's median over ``rounds`` interleaved rounds of every
-    variant (a name -> :func:`settings` values), and each variant's compiled
-    instructions (:func:`kernel_counts`): library calls split XLA's command buffers."""
+def interleaved(variants: dict, obs, rounds=3):
+    """Prints the donated add's median over ``rounds`` interleaved rounds of every variant
+    (a name -> (model, :func:`settings` values)), every variant measured in every round so
+    a drift of the card's clocks over the process reaches all alike, and each variant's
+    compiled instructions (:func:`kernel_counts`: library calls split XLA's command buffers)."""
     times = collections.defaultdict(list)
     for r in range(rounds):
-        for name, values in variants.items():
+        for name, (model, values) in variants.items():
             with settings(**values):
                 times[name].append(in_place_add_seconds(model, obs, 9))
                 if r == 0:

@@ -180,8 +180,12 @@ class Environment(NamedTuple):
         g = g / np.linalg.norm(g, axis=1, keepdims=True)
         return g[0] if x.ndim == 1 else g
 
-    def bounds(self, margin: float = 0.0) -> np.ndarray:
-        """(2, 3) axis-aligned box around the object in the world, grown by margin."""
+    def bounds(self, margin: float = 0.0, table_top: float | None = None) -> np.ndarray:
+        """(2, 3) axis-aligned box around the object in the world, grown by margin.
+
+        ``table_top`` (world z, m): the box's floor is raised to it. The robot knows its
+        table, so no belief below the table top is object; the explorers measure eps,
+        omega' and the surfaces on this box (the hidden part of the truth, too, is cut)."""
         rot = quat_matrix(self.quat)
         lo, hi = np.full(3, np.inf), np.full(3, -np.inf)
         for p in self.primitives:
@@ -196,7 +200,14 @@ class Environment(NamedTuple):
                 disc = s[0] * np.sqrt(np.maximum(0.0, 1.0 - z * z))
                 half = np.abs(z) * s[1] + (disc if p.type == "cylinder" else s[0])
             lo, hi = np.minimum(lo, c - half), np.maximum(hi, c + half)
-        return np.stack([lo - margin, hi + margin])
+        box = np.stack([lo - margin, hi + margin])
+        if table_top is not None:
+            top = float(table_top)
+            if not np.isfinite(top) or top >= box[1, 2]:
+                raise ValueError(f"table_top must be a finite height below the box's top {box[1, 2]:.3f} m, "
+                                 f"got {table_top!r}")
+            box[0, 2] = max(box[0, 2], top)
+        return box
 
 
 def _sample_primitive(p: Primitive, rng: np.random.Generator, n: int):

@@ -104,7 +104,7 @@ class BeliefConfig:
             was worse on visible-surface contacts on 7 of 8 kinds
             (``benchmarks/results/belief_priors/sharp_hull``). Not the default either:
             on visible-surface contacts (``benchmarks/results/belief_priors``) it lowers eps of the big box (0.70
-            -> 0.42 at 24 contacts, held-out seeds) and leaves the other kinds within
+            -> 0.40 at 24 contacts, held-out seeds, belief above the table) and leaves the other kinds within
             0.03, but in an 8-pair x 10-grasp pilot of the explorer
             (``benchmarks/results/explore_prior_pilot_cpu``) the grasps' few, clustered
             contacts span thin hulls and eps did not change (paired p 0.84 naive).

@@ -272,8 +272,7 @@ def _first_touch(probe: _Probe, seg: TipSegment, config: FingertipConfig, separa
 
 
 def _measure_grid(env: Environment, config: FingertipConfig, table_top: float):
-    b = env.bounds(margin=config.measure_margin)
-    b[0, 2] = max(b[0, 2], table_top)  # the table is known: no belief below it counts
+    b = env.bounds(margin=config.measure_margin, table_top=table_top)
     cells = tuple(int(max(2, math.ceil((b[1, e] - b[0, e]) / config.measure_cell_size)))
                   for e in range(3))
     return Grid(b, cells)

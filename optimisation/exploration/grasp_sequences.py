@@ -218,8 +218,9 @@ def belief_measures(model: GPISP, env: Environment, grid: Grid, truth_points):
 
 
 def measure_grid(env: Environment, config: ExploreConfig) -> Grid:
-    """The voxel grid of a sequence's measures: the object's box grown by 6 cm."""
-    return Grid(env.bounds(margin=0.06), config.measure_cells)
+    """The voxel grid of a sequence's measures: the object's box grown by 6 cm, above the
+    table top (``env.position``'s z): a belief reaching into the table is not object."""
+    return Grid(env.bounds(margin=0.06, table_top=float(env.position[2])), config.measure_cells)
 
 
 def _surface_variance(model, x, w, newton_steps: int):

@@ -64,3 +64,16 @@ def test_bad_input(robot):
         make_environment("huge", (0.5, 0.0), robot=robot)
     with pytest.raises(ValueError, match="position"):
         make_environment("small", (0.5,), robot=robot)
+
+
+def test_bounds_above_the_table(robot):
+    env = sample_environment(3, "small", robot=robot)
+    top = float(env.position[2])
+    grown, cut = env.bounds(0.06), env.bounds(0.06, table_top=top)
+    assert grown[0, 2] == pytest.approx(top - 0.06)
+    assert cut[0, 2] == pytest.approx(top)                                # nothing below the table counts
+    np.testing.assert_array_equal(np.delete(cut.ravel(), 2), np.delete(grown.ravel(), 2))
+    np.testing.assert_array_equal(env.bounds(0.06, table_top=top - 1.0), grown)  # a floor below the box: no cut
+    for bad in (float("nan"), grown[1, 2]):
+        with pytest.raises(ValueError, match="table_top"):
+            env.bounds(0.06, table_top=bad)

@@ -1,5 +1,5 @@
-from benchmarks import common as T  # noqa
-import json, jax, numpy as np
+from benchmarks import common as T  # noqa: F401  (configures JAX first)
+import jax, numpy as np
 from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.geometry.evaluate import evaluate
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment, sample_object_surface

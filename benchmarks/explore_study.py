@@ -52,7 +52,7 @@ from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environmen
 from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, ExploreConfig,  # noqa: E402
                                                                  ResumeState, explore_sequences)
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
-from gpjax_isp.optimisation.exploration.belief import PRIORS  # noqa: E402
+from gpjax_isp.optimisation.exploration.belief import PRIORS, REFIT_NAMES  # noqa: E402
 
 STUDY_KINDS = KINDS + HELD_OUT_KINDS
 METRICS = ("eps", "omega", "chamfer", "f_score", "contacts", "fingers")
@@ -119,7 +119,7 @@ def run_study(args) -> dict:
     done = load_records(study_files(args.out))
     planner = planner_config(args)
     belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior,
-                                 width_prior_std=args.width_prior_std)
+                                 width_prior_std=args.width_prior_std, refit_free=tuple(args.refit_free))
     timings, start_time = {}, time.perf_counter()
     first, last = args.runs if args.runs else (0, args.pairs)
     for controller in args.controllers:
@@ -171,7 +171,8 @@ def run_parallel(args) -> dict:
             "--directions", str(args.directions), "--horizon", str(args.horizon), "--seed0", str(args.seed0),
             "--random-directions", str(args.random_directions),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior,
-            "--width-prior-std", str(args.width_prior_std), "--optimism", str(args.optimism),
+            "--width-prior-std", str(args.width_prior_std), "--refit-free", *args.refit_free,
+            "--optimism", str(args.optimism),
             "--via-steps", str(args.via_steps), "--selection-cost-factor", str(args.selection_cost_factor),
             "--variance-directions", str(args.variance_directions)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
@@ -530,6 +531,8 @@ def main(argv=None):
                         "most uncertain surface (default 0)")
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
+    p.add_argument("--refit-free", nargs="+", choices=REFIT_NAMES, default=["width"],
+                   help="what each refit estimates (BeliefConfig.refit_free; default the width)")
     p.add_argument("--prior", choices=PRIORS, default="constant",
                    help="the beliefs' prior mean (BeliefConfig.prior; default constant)")
     p.add_argument("--width-prior-std", type=float, default=0.0,
@@ -584,7 +587,8 @@ def main(argv=None):
         sources = [json.loads(Path(f).read_text()) for f in args.summarise]
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
     summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
-                   refit_every=args.refit_every, prior=args.prior, width_prior_std=args.width_prior_std,
+                   refit_every=args.refit_every, refit_free=list(args.refit_free), prior=args.prior,
+                   width_prior_std=args.width_prior_std,
                    optimism=args.optimism, via_steps=args.via_steps,
                    selection_cost_factor=args.selection_cost_factor,
                    variance_directions=args.variance_directions, sources=sources)

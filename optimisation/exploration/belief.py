@@ -43,7 +43,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
-from gpjax_isp.hyperparameters import FitConfig, FitStatus, fit_hyperparameters
+from gpjax_isp.hyperparameters import NAMES, FitConfig, FitStatus, fit_hyperparameters
 from gpjax_isp.model import GPISP, ML_MIN_POINTS
 from gpjax_isp.priors import contact_prior, contact_weights, model_hull
 from gpjax_isp.robot.model import Robot
@@ -51,10 +51,11 @@ from gpjax_isp.robot.environment import Environment
 from gpjax_isp.robot.tactile_world import TactileWorld
 from gpjax_isp.optimisation.checks import check_number
 
-__all__ = ["BeliefConfig", "PRIORS", "WIDTH_FIT"]
+__all__ = ["BeliefConfig", "PRIORS", "REFIT_NAMES", "WIDTH_FIT"]
 
 PRIORS = ("constant", "ellipsoid", "hull", "support")
 
+REFIT_NAMES = ("width", "prior_variance", "bias")  # what a belief's refit may estimate (BeliefConfig.refit_free)
 HULL_EDGE_FRACTION = 0.5  # the hull prior's edge radius, a fraction of the width (0.1: belief_priors/sharp_hull)
 
 WIDTH_FIT = FitConfig(fixed=("prior_variance", "bias", "point_noise", "normal_noise"), follow_width=())
@@ -81,6 +82,10 @@ class BeliefConfig:
         refit_every: re-estimate the width by marginal likelihood every this many
             updates (module docstring); 0 (default) keeps ``width`` fixed, the thesis'
             setting.
+        refit_free: the hyperparameters each refit estimates, among :data:`REFIT_NAMES`:
+            the width (default), the prior variance sp2 and the bias (with a shape prior
+            its amplitude); the others keep their values. The noises are never refitted:
+            they are the sensor's, not the belief's.
         width_prior_std: s of a log-normal prior on the refitted width around ``width``
             (``log w ~ N(log width, s^2)``, :attr:`gpjax_isp.hyperparameters.FitConfig.width_prior`):
             the refit is then a posterior mode, held near the hand's detail size while
@@ -135,6 +140,7 @@ class BeliefConfig:
     sensor_point_noise_std: float = 0.0
     sensor_normal_noise_std: float = 0.0
     refit_every: int = 0
+    refit_free: tuple[str, ...] = ("width",)
     prior: str = "constant"
     width_prior_std: float = 0.0
     table_top: float = 0.0
@@ -150,6 +156,12 @@ class BeliefConfig:
             raise ValueError(f"free_space must be a bool, got {self.free_space!r}")
         check_number("refit_every", self.refit_every, low=0, integer=True)
         check_number("width_prior_std", self.width_prior_std, low=0.0)
+        if (not isinstance(self.refit_free, tuple) or not self.refit_free
+                or any(n not in REFIT_NAMES for n in self.refit_free) or len(set(self.refit_free)) < len(self.refit_free)):
+            raise ValueError(f"refit_free must be a non-empty tuple of distinct names among {REFIT_NAMES}, "
+                             f"got {self.refit_free!r}")
+        if self.width_prior_std > 0 and "width" not in self.refit_free:
+            raise ValueError("width_prior_std needs 'width' in refit_free")
         check_number("table_top", self.table_top)
         check_number("hull_faces", self.hull_faces, low=1, integer=True)
         if self.prior not in PRIORS:
@@ -165,10 +177,21 @@ class BeliefConfig:
         :data:`gpjax_isp.model.ML_MIN_POINTS` observations, or when the fit is not finite."""
         if int(belief.count) < ML_MIN_POINTS:
             return belief
-        config = WIDTH_FIT if self.width_prior_std == 0 else dataclasses.replace(
-            WIDTH_FIT, width_prior=(float(self.width), float(self.width_prior_std)))
+        config = self.fit_config()
         fitted, report = fit_hyperparameters(belief, config)
         return belief if int(report.status) == FitStatus.NON_FINITE else fitted
+
+    def fit_config(self) -> FitConfig:
+        """The :class:`~gpjax_isp.hyperparameters.FitConfig` of :meth:`refit`: the names not
+        in ``refit_free`` fixed, nothing scaled with the width, restarts only over a free
+        width, and the width prior of ``width_prior_std``."""
+        if self.refit_free == ("width",) and self.width_prior_std == 0:
+            return WIDTH_FIT
+        fixed = tuple(n for n in NAMES if n not in self.refit_free)
+        config = dataclasses.replace(WIDTH_FIT, fixed=fixed, restarts=WIDTH_FIT.restarts if "width" in self.refit_free else 1)
+        if self.width_prior_std > 0:
+            config = dataclasses.replace(config, width_prior=(float(self.width), float(self.width_prior_std)))
+        return config
 
     def fit(self, points, normals, capacity: int) -> GPISP:
         """The belief from contacts: points (N, 3), outward normals (N, 3), room for C,

@@ -49,6 +49,11 @@ def test_sensor_gets_the_standard_deviations():
     ({"refit_every": -1}, "refit_every"),
     ({"refit_every": 1.5}, "refit_every"),
     ({"width_prior_std": -0.5}, "width_prior_std"),
+    ({"refit_free": ("normal_noise",)}, "refit_free"),
+    ({"refit_free": ()}, "refit_free"),
+    ({"refit_free": ["width"]}, "refit_free"),
+    ({"refit_free": ("bias", "bias")}, "refit_free"),
+    ({"refit_free": ("bias",), "width_prior_std": 0.4}, "refit_free"),
 ])
 def test_bad_values_name_the_field(kwargs, name):
     with pytest.raises(ValueError, match=name):
@@ -87,6 +92,26 @@ def test_refit_fits_the_width_alone_at_a_fixed_capacity_and_never_retraces(monke
     assert len(traces) == traced  # a new belief of the same capacity reuses the compiled fitter
     few = cfg.fit(POINTS[:1], NORMALS[:1], capacity=6)
     assert cfg.refit(few) is few
+
+
+@pytest.mark.parametrize("free", [("prior_variance", "bias"), ("width", "prior_variance", "bias")])
+def test_refit_free_estimates_the_named_hyperparameters_and_keeps_the_rest(free):
+    """With a shape prior the bias is its amplitude; the noises stay the sensor's."""
+    from gpjax_isp.likelihood import log_marginal_likelihood
+
+    cfg = BeliefConfig(width=0.03, bias=0.04, refit_every=1, prior="ellipsoid", refit_free=free)
+    rng = np.random.default_rng(2)  # 24 contacts on the faces of a 5 cm cube: no ellipsoid fits them exactly
+    nrm = np.eye(3)[rng.integers(0, 3, 24)] * rng.choice([-1.0, 1.0], (24, 1))
+    pts = 0.5 + 0.025 * np.where(nrm != 0, nrm, rng.uniform(-1, 1, (24, 3)))
+    belief = cfg.add_contacts(cfg.fit(pts[:1], nrm[:1], capacity=30), pts[1:], nrm[1:])
+    refit = cfg.refit(belief)
+    assert refit.capacity == 30 and int(refit.count) == 24 and type(refit.prior) is type(belief.prior)
+    for name, before, after in (("width", belief.width, refit.width),
+                                ("prior_variance", belief.prior_variance, refit.prior_variance),
+                                ("bias", belief.prior.amplitude, refit.prior.amplitude)):
+        assert (float(after) != pytest.approx(float(before))) == (name in free), name
+    np.testing.assert_array_equal(refit.noise, belief.noise)
+    assert float(log_marginal_likelihood(refit)) >= float(log_marginal_likelihood(belief))
 
 
 def test_width_prior_keeps_a_refit_of_few_contacts_near_the_configured_width():

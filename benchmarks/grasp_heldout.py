@@ -64,10 +64,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from gpjax_isp.hyperparameters import FitConfig
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
 from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
+from gpjax_isp.priors import DEFAULT_CANDIDATES, fit_prior
 from gpjax_isp.optimisation.planning.verify import FRICTION_FACTOR, POSTURES, VERIFIED_DIRECTIONS, make_verified_planner
 from gpjax_isp.robot.environment import make_environment, sample_object_surface
 from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
@@ -176,6 +178,9 @@ def run(args) -> None:
                                 beliefs[n] = belief_cfg.fit(pts, nrm, BELIEF_CAPACITY)
                                 if args.fit_width:
                                     beliefs[n] = belief_cfg.refit(beliefs[n])
+                                elif args.fit_prior:
+                                    beliefs[n], choice = fit_prior(beliefs[n], FitConfig(), DEFAULT_CANDIDATES)
+                                    rec["prior"] = choice.name
                             potential = beliefs[n]
                             rec["width"] = float(potential.width)
                         if method == base:
@@ -371,6 +376,9 @@ def main(argv=None):
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
     p.add_argument("--fit-width", action="store_true",
                    help="the beliefs' width by marginal likelihood (BeliefConfig.refit) instead of the explorer's 3 cm")
+    p.add_argument("--fit-prior", action="store_true",
+                   help="the beliefs' prior mean chosen by marginal likelihood among the constant bias and the "
+                        "ellipsoid, each with width, sp2 and bias fitted (gpjax_isp.priors.fit_prior)")
     args = p.parse_args(argv)
     methods = ["feedback", "planned"] + [f"belief{n}" for n in args.contacts]
     if args.verify:
@@ -378,6 +386,8 @@ def main(argv=None):
     if args.methods is not None and not set(args.methods) <= set(methods):
         p.error(f"--methods must be among {methods}")
     args.methods = args.methods or methods
+    if args.fit_prior and (args.fit_width or args.prior != "constant"):
+        p.error("--fit-prior chooses the prior and fits its width itself: leave out --fit-width and --prior")
     for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
@@ -407,7 +417,8 @@ def main(argv=None):
                    feedback="FeedbackConfig()",
                    belief_scene_block_size=args.block_size or None, robust_friction=args.robust_friction,
                    verify_posture=args.verify_posture,
-                   belief_prior=args.prior, belief_width="marginal likelihood" if args.fit_width else "3 cm",
+                   belief_prior=f"marginal likelihood over {DEFAULT_CANDIDATES}" if args.fit_prior else args.prior,
+                   belief_width="marginal likelihood" if args.fit_width or args.fit_prior else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
     plot(summary, args.out / "grasp_heldout.png", set_name=args.sets[-1])  # the last set run (default held_out)

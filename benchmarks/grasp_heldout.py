@@ -209,7 +209,8 @@ def planner_configs(args) -> dict:
     ('belief') from the command line (raises ValueError as ``PlannerConfig`` does)."""
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=HORIZON, via_steps=args.via_steps)
     belief_cfg = dataclasses.replace(true_cfg, selection=args.selection, funnel_slope=args.funnel_slope,
-                                     axis_precision=args.axis_precision, interior_centre=args.interior_centre)
+                                     axis_precision=args.axis_precision, interior_centre=args.interior_centre,
+                                     path_std=args.path_std)
     verified = dict(n_directions=args.verified_directions)
     return dict(planned=true_cfg, belief=belief_cfg, planned_verified=dataclasses.replace(true_cfg, **verified),
                 belief_verified=dataclasses.replace(belief_cfg, **verified))
@@ -361,6 +362,8 @@ def main(argv=None):
                    help="PlannerConfig.funnel_slope of the belief plans (0: no funnel)")
     p.add_argument("--via-steps", type=int, default=P.PlannerConfig().via_steps,
                    help=f"PlannerConfig.via_steps of every plan (0: no via point; below the horizon, {HORIZON})")
+    p.add_argument("--path-std", type=float, default=P.PlannerConfig().path_std,
+                   help="the belief plans' path check on m - c sigma = 0 (PlannerConfig.path_std; default 0)")
     p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
                    help="PlannerConfig.axis_precision of the belief plans (0: the hand's roll is free)")
     p.add_argument("--block-size", type=float, default=BLOCK_SIZE,
@@ -413,7 +416,7 @@ def main(argv=None):
     summary.update(run_info, planner=dict(n_directions=args.directions, verified_directions=args.verified_directions,
                                           horizon=HORIZON, selection=args.selection, funnel_slope=args.funnel_slope,
                                           axis_precision=args.axis_precision, via_steps=args.via_steps,
-                                          interior_centre=args.interior_centre),
+                                          interior_centre=args.interior_centre, path_std=args.path_std),
                    feedback="FeedbackConfig()",
                    belief_scene_block_size=args.block_size or None, robust_friction=args.robust_friction,
                    verify_posture=args.verify_posture,

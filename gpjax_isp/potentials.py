@@ -15,7 +15,7 @@ from typing import Any
 import jax
 import jax.numpy as jnp
 
-__all__ = ["FunnelPotential", "OptimisticPotential", "ScaledPotential", "unwrap", "without_optimism"]
+__all__ = ["FunnelPotential", "OptimisticPotential", "ScaledPotential", "unwrap", "with_optimism", "without_optimism"]
 
 RADIAL_FLOOR = 1e-6  # m: r = sqrt(|x - c|^2 + floor^2) in FunnelPotential, finite at the centre
 STD_FLOOR = 1e-12  # variance floor, a fraction of the prior variance: sigma's gradient stays finite at the data
@@ -204,6 +204,23 @@ def without_optimism(potential):
     if isinstance(potential, OptimisticPotential):
         return without_optimism(potential.potential)
     return potential
+
+
+def with_optimism(potential, beta):
+    """``potential`` with its innermost belief b replaced by ``OptimisticPotential(b, beta)``
+    (its scaling and funnel kept): the zero set m - beta sigma = 0, grown where the
+    belief is unsure, e.g. for a path check that keeps clear of where the object may be.
+    Layers of optimism already there are removed first; a potential without a variance
+    (an analytic shape) comes back unchanged."""
+    if isinstance(potential, ScaledPotential):
+        return ScaledPotential(with_optimism(potential.potential, beta), potential.factor)
+    if isinstance(potential, FunnelPotential):
+        return dataclasses.replace(potential, potential=with_optimism(potential.potential, beta))
+    if isinstance(potential, OptimisticPotential):
+        return with_optimism(potential.potential, beta)
+    if not hasattr(potential, "variance"):
+        return potential
+    return OptimisticPotential(potential, jnp.asarray(beta, potential.dtype))
 
 
 def unwrap(potential):

@@ -171,3 +171,20 @@ def test_funnel_keeps_the_surface_and_makes_a_flat_face_rise_outwards():
     np.testing.assert_allclose(np.asarray(f.mean(pts)), np.asarray(inner.mean(pts)), atol=1e-4)
     inside = np.asarray(inner.mean(pts - 0.01 * nrm) < 0)
     assert np.all(np.asarray(f.mean(pts - 0.01 * nrm))[inside] < 0)
+
+
+def test_with_optimism_lowers_the_innermost_belief_and_keeps_its_wrappers():
+    from gpjax_isp.potentials import with_optimism
+
+    inner = belief()
+    scaled = ScaledPotential(funnel(inner), jnp.asarray(10.0))
+    lowered = with_optimism(scaled, 0.5)
+    assert isinstance(lowered.potential, FunnelPotential)
+    assert isinstance(lowered.potential.potential, OptimisticPotential) and lowered.potential.potential.potential is inner
+    x = jnp.asarray(np.random.default_rng(3).normal(size=(8, 3)) * 0.06)
+    sigma = jnp.sqrt(inner.variance(x))
+    np.testing.assert_allclose(lowered.mean(x), scaled.mean(x) - 10.0 * 0.5 * sigma, rtol=1e-10, atol=1e-12)
+    again = with_optimism(ScaledPotential(OptimisticPotential(inner, jnp.asarray(0.3)), jnp.asarray(10.0)), 0.5)
+    assert float(again.potential.beta) == 0.5 and again.potential.potential is inner  # replaced, not stacked
+    shape = Sphere.create(np.zeros(3), 0.05)
+    assert with_optimism(shape, 0.5) is shape                                       # no variance: unchanged

@@ -114,6 +114,12 @@ class PlannerConfig:
         variance (a solve with the factor per point) to the grasp centre and the tips;
         0 (default): the mean's surface. Below 1, so the far space stays outside (b (1 - beta) > 0 for a
         constant prior mean b of prior variance b^2).
+      path_std: c in [0, 1), standard deviations: the path check (the COLLISION status)
+        measures penetration into a GPISP belief's grown surface m(x) - c sigma(x) = 0
+        (:func:`~gpjax_isp.potentials.with_optimism`) instead of the mean's, so a path must
+        keep clear of where the object may be, not only of where the belief puts it; the
+        collision terms of the trajectory stay on the mean. Below 1, so the far space
+        stays outside. 0 (default): the mean's surface. No effect on analytic shapes.
       reach_precision: rho_r >= 0 of a reach term in stage 1b,
         ``sqrt(rho_r) b(f_c) (x_c - p_a)``: the grasp centre x_c is pulled towards the
         surface point p_a of its approach ray while the blend b(f_c) of the potential at
@@ -195,6 +201,7 @@ class PlannerConfig:
     path_tolerance: float = 0.005
     potential_scale: float = 10.0
     optimism: float = 0.0
+    path_std: float = 0.0
     reach_precision: float = 0.0
     funnel_slope: float = 0.0
     funnel_margin: float = 0.01
@@ -247,8 +254,10 @@ class PlannerConfig:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if self.funnel_slope > 0 and not self.funnel_margin > 0:
             raise ValueError(f"funnel_margin must be positive with a funnel, got {self.funnel_margin!r}")
-        if not (isinstance(self.optimism, (int, float)) and 0 <= self.optimism < 1):
-            raise ValueError(f"optimism must be a number in [0, 1), got {self.optimism!r}")
+        for name in ("optimism", "path_std"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not (isinstance(value, (int, float)) and 0 <= value < 1):
+                raise ValueError(f"{name} must be a number in [0, 1), got {value!r}")
 
 
 class GraspPlan(NamedTuple):

@@ -59,7 +59,7 @@ import numpy as np
 
 from gpjax_isp.geometry.evaluate import dtype_of
 from gpjax_isp.iterative import GPISP_TYPES
-from gpjax_isp.potentials import FunnelPotential, OptimisticPotential, ScaledPotential, unwrap, without_optimism
+from gpjax_isp.potentials import FunnelPotential, OptimisticPotential, ScaledPotential, unwrap, with_optimism, without_optimism
 from gpjax_isp.priors import contact_weights, weighted_mean
 from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
@@ -471,7 +471,8 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
         task_cost, costs = jnp.dot(r_end, r_end), residual_costs(robot, r_end)
         finite = jnp.all(jnp.isfinite(traj)) & jnp.isfinite(task_cost) & jnp.isfinite(cands.costs[best])
         traj = jnp.where(finite, traj, jnp.broadcast_to(q0, traj.shape))
-        clear = path_clearance(robot, traj, without_optimism(potential), substeps=config.path_substeps,
+        checked = without_optimism(potential) if config.path_std == 0 else with_optimism(potential, config.path_std)
+        clear = path_clearance(robot, traj, checked, substeps=config.path_substeps,
                                approach_steps=config.approach_steps, eps=config.weights.gradient_eps)
         collides = clear.penetration > config.path_tolerance
         status = plan_status(~finite, task_cost, config.max_task_cost, collides)

@@ -147,3 +147,29 @@ def test_path_clearance_finds_a_pass_through_and_agrees_with_mujoco(robot):
         col.path_clearance(robot, through[:1], big)
     with pytest.raises(ValueError, match="approach_steps"):
         col.path_clearance(robot, through, big, approach_steps=4)
+
+
+def test_path_clearance_on_a_grown_belief_keeps_farther_from_it(robot):
+    """PlannerConfig.path_std: the path check on m - c sigma = 0 (with_optimism) sees the
+    hand nearer to a belief of few contacts than the check on its mean does."""
+    from gpjax_isp import GPISP
+    from gpjax_isp.potentials import ScaledPotential, with_optimism
+
+    import mujoco
+
+    q = robot.q_home.copy()
+    d = mujoco.MjData(robot.mj_model)
+    d.qpos[:] = robot.coupling @ q
+    mujoco.mj_kinematics(robot.mj_model, d)
+    centre = d.site_xpos[robot.site_ids[list(robot.tip_index)]].mean(axis=0) - np.array([0.0, 0.0, 0.12])
+    nrm = np.random.default_rng(0).normal(size=(6, 3))
+    nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)
+    belief = GPISP.fit(centre + 0.04 * nrm, nrm, width=0.03, bias=0.04)
+    plain = ScaledPotential(belief, jnp.asarray(10.0))
+    away = q.copy()
+    away[1] -= 0.3
+    traj = jnp.asarray(np.stack([away, q, q]))
+    mean_check = col.path_clearance(robot, traj, plain, substeps=2)
+    grown_check = col.path_clearance(robot, traj, with_optimism(plain, 0.5), substeps=2)
+    assert np.all(np.asarray(grown_check.target) <= np.asarray(mean_check.target) + 1e-12)
+    assert float(jnp.min(grown_check.target)) < float(jnp.min(mean_check.target)) - 1e-3

@@ -405,6 +405,9 @@ def test_optimism_plans_a_belief_on_its_optimistic_surface():
     for bad in (1.0, -0.1, "0.5"):
         with pytest.raises(ValueError, match="optimism"):
             P.PlannerConfig(optimism=bad)
+    for bad in (1.0, -0.1, True):
+        with pytest.raises(ValueError, match="path_std"):
+            P.PlannerConfig(path_std=bad)
 
 
 def test_funnel_surrounds_the_contacts_only():

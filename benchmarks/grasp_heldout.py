@@ -188,7 +188,7 @@ def run(args) -> None:
                         else:
                             plan = verified_plan(robot, cfg, potential, q0, scene if base == "planned" else None, rec,
                                                  args.robust_std, args.block_size or None, args.robust_friction,
-                                                 args.verify_posture)
+                                                 args.verify_posture, args.verify_std)
                         plan = jax.block_until_ready(plan)
                         q, traj = np.asarray(plan.trajectory[-1]), np.asarray(plan.trajectory)
                         rec.update(plan_status=int(plan.status), converged=bool(plan.converged),
@@ -217,19 +217,21 @@ def planner_configs(args) -> dict:
 
 
 def verified_plan(robot, cfg, potential, q0, scene, rec: dict, robust_std: float = 0.0,
-                  block_size: float | None = BLOCK_SIZE, robust_friction: float = FRICTION_FACTOR, posture: str = "end"):
+                  block_size: float | None = BLOCK_SIZE, robust_friction: float = FRICTION_FACTOR, posture: str = "end",
+                  verify_std: float = 0.0):
     """The verified planner's plan on ``potential``, its candidates simulated in ``scene``
     (the known object's scene), or, for None, in the belief's own scene
     (:func:`~gpjax_isp.robot.scene.belief_scene`; with ``robust_std`` > 0 a candidate
     must also hold on the belief's surface m + robust_std sigma = 0 to end the search;
     ``block_size`` its convex parts, None one hull; ``robust_friction`` the planner's
     ``friction_factor``, 0 for none); ``posture``: what is simulated
-    (:data:`~gpjax_isp.optimisation.planning.verify.POSTURES`); the checks go into ``rec``. A belief with no surface above the table gets the
-    unverified plan."""
+    (:data:`~gpjax_isp.optimisation.planning.verify.POSTURES`); ``verify_std`` c: the belief's scene is the
+    solid of m + c sigma = 0 (c > 0 drops what the belief is unsure of); the checks go into ``rec``. A belief
+    with no surface above the table gets the unverified plan."""
     robust = ()
     if scene is None:
         try:
-            scene = belief_scene(potential, robot=robot, block_size=block_size)
+            scene = belief_scene(potential, robot=robot, block_size=block_size, level_std=verify_std)
             rec["belief_scene_parts"] = len(scene.object_geom_ids)
         except ValueError:
             rec.update(verified=False, accepted=False, checks=0, rejected=0)
@@ -372,6 +374,8 @@ def main(argv=None):
                    help="verified plans: simulate each candidate's trajectory end, or its stage 1b posture")
     p.add_argument("--robust-friction", type=float, default=FRICTION_FACTOR,
                    help="verified plans: a candidate must also hold at this fraction of the friction (0: off)")
+    p.add_argument("--verify-std", type=float, default=0.0,
+                   help="c: verify belief plans in the scene of the belief's m + c sigma = 0 (default 0, the mean's)")
     p.add_argument("--robust-std", type=float, default=0.0,
                    help="beliefN_verified: a candidate must also hold on the belief's surface m + c sigma = 0 (c > 0)")
     p.add_argument("--sets", nargs="+", default=list(DEFAULT_SETS), choices=list(SEED_SETS),
@@ -391,7 +395,7 @@ def main(argv=None):
     args.methods = args.methods or methods
     if args.fit_prior and (args.fit_width or args.prior != "constant"):
         p.error("--fit-prior chooses the prior and fits its width itself: leave out --fit-width and --prior")
-    for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction"):
+    for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction", "verify_std"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.robust_friction > 1:
@@ -419,7 +423,7 @@ def main(argv=None):
                                           interior_centre=args.interior_centre, path_std=args.path_std),
                    feedback="FeedbackConfig()",
                    belief_scene_block_size=args.block_size or None, robust_friction=args.robust_friction,
-                   verify_posture=args.verify_posture,
+                   verify_posture=args.verify_posture, verify_std=args.verify_std,
                    belief_prior=f"marginal likelihood over {DEFAULT_CANDIDATES}" if args.fit_prior else args.prior,
                    belief_width="marginal likelihood" if args.fit_width or args.fit_prior else "3 cm",
                    seed_sets=SEED_SETS, placements=args.placements)

@@ -6,9 +6,9 @@ N contacts drawn area-uniformly from the surface the table leaves visible
 (:func:`gpjax_isp.robot.environment.sample_object_surface`), each prior of
 :data:`gpjax_isp.optimisation.exploration.belief.PRIORS` builds the belief exactly as
 the grasp explorer does (``BeliefConfig(prior=...)``: width 3 cm, bias 4 cm), and eps =
-1 - (vc - vo) / vt is measured as the explorers measure it: on the object's box + 6 cm cut
-at the table top (the robot knows its table, so a belief reaching into it is not object),
-40 cells per axis. Two seed sets: ``tuning`` (0, 1, looked at while choosing the hull prior's edge
+1 - (vc - vo) / vt is measured on the grasp explorer's grid
+(:func:`~gpjax_isp.optimisation.exploration.grasp_sequences.measure_grid`: the object's box +
+6 cm, cut at the table top, since the robot knows its table), at 40 cells per axis. Two seed sets: ``tuning`` (0, 1, looked at while choosing the hull prior's edge
 radius) and ``held_out`` (2-4, not), reported apart.
 
 Rows go to ``belief_priors.jsonl`` as they finish (a rerun skips done rows), then the
@@ -27,11 +27,11 @@ import jax
 import numpy as np
 
 from gpjax_isp.geometry import measures
-from gpjax_isp.geometry.grid import Grid
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure, write_json, write_text
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment, sample_object_surface
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
+from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, measure_grid
 
 COUNTS = (6, 12, 24, 48)
 SEEDS = {"tuning": (0, 1), "held_out": (2, 3, 4)}
@@ -42,7 +42,7 @@ CELLS = 40
 def rows_for(kind: str, seed: int, priors, robot) -> list:
     """eps of every prior and contact count on one placement (same contacts for all priors)."""
     env = sample_environment(jax.random.PRNGKey(seed), kind, robot=robot)
-    grid = Grid(env.bounds(margin=0.06, table_top=float(env.position[2])), CELLS)
+    grid = measure_grid(env, ExploreConfig(measure_cells=CELLS))
     rng = np.random.default_rng(seed)
     points, normals = sample_object_surface(env, 400, rng, robot=robot)
     out = []

@@ -66,10 +66,10 @@ import numpy as np
 
 from gpjax_isp.hyperparameters import FitConfig
 from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure
+from gpjax_isp.priors import DEFAULT_CANDIDATES, fit_prior
 from gpjax_isp.optimisation.control.feedback import FeedbackConfig, run_feedback
 from gpjax_isp.optimisation.exploration.belief import PRIORS, BeliefConfig
 from gpjax_isp.optimisation.planning import planner as P
-from gpjax_isp.priors import DEFAULT_CANDIDATES, fit_prior
 from gpjax_isp.optimisation.planning.verify import FRICTION_FACTOR, POSTURES, VERIFIED_DIRECTIONS, make_verified_planner
 from gpjax_isp.robot.environment import make_environment, sample_object_surface
 from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check

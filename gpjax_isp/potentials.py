@@ -193,17 +193,23 @@ class FunnelPotential(_Wrapper):
         return self.potential.hessian(x) + self.slope * radial
 
 
+def _rewrapped(potential, innermost):
+    """``potential`` with its :class:`OptimisticPotential` layers removed, its scaling and
+    funnel kept, and ``innermost(p)`` in place of the potential they wrapped."""
+    if isinstance(potential, ScaledPotential):
+        return ScaledPotential(_rewrapped(potential.potential, innermost), potential.factor)
+    if isinstance(potential, FunnelPotential):
+        return dataclasses.replace(potential, potential=_rewrapped(potential.potential, innermost))
+    if isinstance(potential, OptimisticPotential):
+        return _rewrapped(potential.potential, innermost)
+    return innermost(potential)
+
+
 def without_optimism(potential):
     """The potential with its :class:`OptimisticPotential` layers removed and its scaling
     kept: the mean's surface, which collision terms keep the robot out of while the
     grasp reaches for the optimistic one."""
-    if isinstance(potential, ScaledPotential):
-        return ScaledPotential(without_optimism(potential.potential), potential.factor)
-    if isinstance(potential, FunnelPotential):
-        return dataclasses.replace(potential, potential=without_optimism(potential.potential))
-    if isinstance(potential, OptimisticPotential):
-        return without_optimism(potential.potential)
-    return potential
+    return _rewrapped(potential, lambda p: p)
 
 
 def with_optimism(potential, beta):
@@ -212,15 +218,8 @@ def with_optimism(potential, beta):
     belief is unsure, e.g. for a path check that keeps clear of where the object may be.
     Layers of optimism already there are removed first; a potential without a variance
     (an analytic shape) comes back unchanged."""
-    if isinstance(potential, ScaledPotential):
-        return ScaledPotential(with_optimism(potential.potential, beta), potential.factor)
-    if isinstance(potential, FunnelPotential):
-        return dataclasses.replace(potential, potential=with_optimism(potential.potential, beta))
-    if isinstance(potential, OptimisticPotential):
-        return with_optimism(potential.potential, beta)
-    if not hasattr(potential, "variance"):
-        return potential
-    return OptimisticPotential(potential, jnp.asarray(beta, potential.dtype))
+    return _rewrapped(potential, lambda p: OptimisticPotential(p, jnp.asarray(beta, p.dtype))
+                      if hasattr(p, "variance") else p)
 
 
 def unwrap(potential):

@@ -185,8 +185,6 @@ class BeliefConfig:
         """The :class:`~gpjax_isp.hyperparameters.FitConfig` of :meth:`refit`: the names not
         in ``refit_free`` fixed, nothing scaled with the width, restarts only over a free
         width, and the width prior of ``width_prior_std``."""
-        if self.refit_free == ("width",) and self.width_prior_std == 0:
-            return WIDTH_FIT
         fixed = tuple(n for n in NAMES if n not in self.refit_free)
         config = dataclasses.replace(WIDTH_FIT, fixed=fixed, restarts=WIDTH_FIT.restarts if "width" in self.refit_free else 1)
         if self.width_prior_std > 0:

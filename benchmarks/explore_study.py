@@ -50,7 +50,8 @@ from gpjax_isp.model_files import load_model, save_model  # noqa: E402
 from gpjax_isp.sharding import process_share  # noqa: E402
 from gpjax_isp.robot.environment import HELD_OUT_KINDS, KINDS, sample_environment  # noqa: E402
 from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, ExploreConfig,  # noqa: E402
-                                                                 ResumeState, explore_sequences)
+                                                                 ResumeState, excluded_from_records,
+                                                                 explore_sequences)
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
 from gpjax_isp.optimisation.exploration.belief import PRIORS, REFIT_NAMES  # noqa: E402
 
@@ -84,9 +85,10 @@ def state_path(out: Path, controller: str, run: int, grasp: int) -> Path:
     return folder / f"{controller}_{run}_{grasp}.npz"
 
 
-def resume_point(out: Path, controller: str, run: int, records: dict):
+def resume_point(out: Path, controller: str, run: int, records: dict, candidates: int):
     """(k, ResumeState) of a sequence whose grasps 0..k are recorded and whose belief after
-    grasp k is saved, else (-1, None): it starts again."""
+    grasp k is saved, else (-1, None): it starts again. ``candidates``: the planner's K, for
+    the candidates the next plan may not pick (:func:`excluded_from_records`)."""
     k = -1
     while k + 1 in records:
         k += 1
@@ -97,7 +99,8 @@ def resume_point(out: Path, controller: str, run: int, records: dict):
         model = load_model(path)
     except ValueError:
         return -1, None
-    return k, ResumeState(k, model, int(records[k]["total_contacts"]))
+    excluded = excluded_from_records([records[g] for g in range(1, k + 1)], candidates)
+    return k, ResumeState(k, model, int(records[k]["total_contacts"]), excluded)
 
 
 def planner_config(args) -> PlannerConfig:
@@ -126,7 +129,8 @@ def run_study(args) -> dict:
         cfg = ExploreConfig(grasps=args.grasps, controller=controller, planner=planner, belief=belief,
                             all_fingers=not args.first_contact_only)
         todo = [r for r in range(first, last) if len(done.get((r, controller), {})) < args.grasps + 1]
-        starts = {r: resume_point(args.out, controller, r, done.get((r, controller), {})) for r in todo}
+        starts = {r: resume_point(args.out, controller, r, done.get((r, controller), {}),
+                                  cfg.planner_config().n_candidates) for r in todo}
         t0, longest = time.perf_counter(), 0.0
         with tqdm(total=sum(args.grasps - max(k, 0) for k, _ in starts.values()), desc=controller) as bar:
             groups = {}

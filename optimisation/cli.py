@@ -326,7 +326,7 @@ def read_records(csv_path: Path) -> list:
     return records
 
 
-def resume_state(out: Path, settings: dict):
+def resume_state(out: Path, settings: dict, candidates: int):
     """(records, [ResumeState]) of the run in ``out``; rewrites its metrics.csv without a
     torn last row; ([], None) when no grasp was finished (the run starts again).
 
@@ -337,7 +337,7 @@ def resume_state(out: Path, settings: dict):
     import json
 
     from gpjax_isp.model_files import load_model
-    from gpjax_isp.optimisation.exploration.grasp_sequences import GraspRecord, ResumeState
+    from gpjax_isp.optimisation.exploration.grasp_sequences import GraspRecord, ResumeState, excluded_from_records
 
     run_path, csv_path = out / "run.json", out / "metrics.csv"
     if not run_path.exists() or not csv_path.exists():
@@ -355,7 +355,8 @@ def resume_state(out: Path, settings: dict):
     csv.writer(buffer).writerows(rows)
     write_text(csv_path, buffer.getvalue())
     model = load_model(out / f"belief_{last.grasp:02d}.npz")
-    return records, [ResumeState(last.grasp, model, last.total_contacts)]
+    excluded = excluded_from_records([r._asdict() for r in records[1:]], candidates)
+    return records, [ResumeState(last.grasp, model, last.total_contacts, excluded)]
 
 
 def cmd_explore(args) -> int:
@@ -384,7 +385,7 @@ def cmd_explore(args) -> int:
     settings = {k: getattr(args, k) for k in RUN_SETTINGS}
     records, resume = [], None
     if args.resume:
-        records, resume = resume_state(out, settings)
+        records, resume = resume_state(out, settings, config.planner_config().n_candidates)
     elif csv_path.exists():
         raise ValueError(f"--out {str(out)!r} already holds a run (metrics.csv); pass --resume to continue it "
                          "or choose another --out")

@@ -33,7 +33,15 @@ Per grasp and environment:
    wherever the belief says otherwise (m(x) < r) the value m(x) = r is observed.
    Without it a grasp planned on a wrong part of the belief touches nothing, the
    belief stays as it was and the next plan repeats the same grasp;
-4. retract along the executed path (the next plan starts from the start posture).
+4. retract along the executed path (the next plan starts from the start posture);
+5. a grasp that added nothing to the belief (no contact and no free-space value, e.g.
+   stopped by a self-collision of the hand where the belief already says free space)
+   leaves the next plan the same belief, and a deterministic planner would repeat it
+   to the last grasp: the next plan may not pick that candidate again
+   (:func:`excluded_after`; ``PlannerConfig.n_candidates`` K candidates, all allowed
+   again once the belief changes or all K failed). In the 200-pair study of
+   2026-12-25, 100 of 600 sequences ended in such a loop, repeating one self-colliding
+   grasp for a median of 7 grasps.
 
 After each grasp: eps = 1 - similarity against the true object on a voxel grid,
 omega = mean variance on the true surface, omega' = mean variance on the belief's
@@ -66,7 +74,8 @@ from gpjax_isp.io.compile_times import noted_call
 from gpjax_isp.runtime import abstract_signature
 
 __all__ = ["ExploreConfig", "GraspRecord", "ExploreResult", "ResumeState", "initial_belief", "explore_sequences",
-           "belief_measures", "measure_grid", "free_space_points", "select_contacts", "CONTROLLERS", "CONTACT_MERGE_DISTANCE"]
+           "belief_measures", "measure_grid", "free_space_points", "select_contacts", "excluded_after",
+           "excluded_from_records", "CONTROLLERS", "CONTACT_MERGE_DISTANCE"]
 
 CONTROLLERS = ("naive", "aware", "infogain")
 AWARE_OBJECTIVES = ("constraint", "weighted")
@@ -171,6 +180,7 @@ class GraspRecord(NamedTuple):
     width: float = float("nan")  # the belief's width after the grasp (m); refit every k grasps
     chamfer: float = float("nan")  # Chamfer distance of the visible belief surface to the object (m)
     f_score: float = float("nan")  # F-score at F_SCORE_THRESHOLD
+    candidate_index: int = -1  # the candidate stage 1c picked (-1: the initial belief)
 
 
 class ExploreResult(NamedTuple):
@@ -189,6 +199,7 @@ class ResumeState(NamedTuple):
     grasp: int
     model: GPISP
     total_contacts: int
+    excluded: frozenset = frozenset()  # candidates the next plan may not pick (excluded_from_records)
 
 
 def initial_belief(env: Environment, config: ExploreConfig) -> GPISP:
@@ -382,12 +393,36 @@ def _chosen_candidates(plans, selection: str) -> list:
     return out
 
 
+def excluded_after(excluded: frozenset, index: int, informative: bool, k: int) -> frozenset:
+    """The candidates the next plan of a sequence may not pick (step 5 of the module
+    docstring): none after a grasp that added observations (``informative``); after one
+    that did not, ``excluded`` and its own candidate ``index``; none again once that
+    makes all ``k``."""
+    if informative:
+        return frozenset()
+    out = frozenset(excluded) | {int(index)}
+    return frozenset() if len(out) >= k else out
+
+
+def excluded_from_records(records: Sequence[dict], k: int) -> frozenset:
+    """:func:`excluded_after` replayed over one sequence's records (dicts of
+    :class:`GraspRecord` fields, grasps 1, 2, ... in order): the mask the uninterrupted
+    run holds after the last of them. Records without ``candidate_index`` (written before
+    it existed) count as informative."""
+    excluded = frozenset()
+    for r in records:
+        index = int(r.get("candidate_index", -1))
+        informative = index < 0 or r["contacts"] > 0 or r.get("free_points", 0) > 0
+        excluded = excluded_after(excluded, index, informative, k)
+    return excluded
+
+
 def _stack(models):
     return jax.tree_util.tree_map(lambda *xs: jnp.stack(xs), *models)
 
 
 def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool, mesh: BatchMesh | None = None):
-    """``plan(beliefs, q0, key, variance_targets) -> GraspPlan`` with a leading (B,) axis:
+    """``plan(beliefs, q0, key, variance_targets, excluded (B, K)) -> GraspPlan`` with a leading (B,) axis:
     one ``vmap`` call split over the devices of ``mesh`` (default: the local ones), or
     (``batched=False``) B calls of the same compiled planner."""
     single = make_planner(robot, config.planner_config())
@@ -395,19 +430,20 @@ def _batch_planner(robot: Robot, config: ExploreConfig, b: int, batched: bool, m
     # one batched planner per robot, config and mesh: a new explore_sequences call (the
     # study runs one per batch) reuses its trace and compile instead of a new jit wrapper
     vmapped = robot.cached(("explore_batched_planner", config.planner_config(), aware, mesh),
-                           lambda: sharded_vmap(single, (0, None, None, 0 if aware else None), mesh))
+                           lambda: sharded_vmap(single, (0, None, None, 0 if aware else None, 0), mesh))
 
-    def run(batch, q0, key, vt):
+    def run(batch, q0, key, vt, excluded):
         if batched:
-            return vmapped(batch, q0, key, vt)
+            return vmapped(batch, q0, key, vt, excluded)
         plans = [single(jax.tree_util.tree_map(lambda a: a[i], batch), q0, key,
-                        None if vt is None else vt[i]) for i in range(b)]
+                        None if vt is None else vt[i], excluded[i]) for i in range(b)]
         return _stack(plans)
 
-    def plan(batch, q0, key, vt):
-        signature = ("explore_planner_call", config.planner_config(), batched, abstract_signature(batch, q0, key, vt))
+    def plan(batch, q0, key, vt, excluded):
+        signature = ("explore_planner_call", config.planner_config(), batched,
+                     abstract_signature(batch, q0, key, vt, excluded))
         name = planner_name(config.planner_config(), b if batched else None)
-        return noted_call(robot.compiled, signature, name, PLANNER_COMPILE_S, run, batch, q0, key, vt)
+        return noted_call(robot.compiled, signature, name, PLANNER_COMPILE_S, run, batch, q0, key, vt, excluded)
 
     return plan
 
@@ -517,6 +553,8 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
             on_grasp(rec, models[i], i)
 
     totals = [1] * b if resume is None else [int(r.total_contacts) for r in resume]
+    k = config.planner_config().n_candidates
+    excluded = [frozenset()] * b if resume is None else [frozenset(r.excluded) for r in resume]
     if resume is None:
         metrics = measure(_stack(models))
         for i in range(b):
@@ -530,7 +568,11 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
         vt = (jnp.broadcast_to(batch.kernel.prior_variance[:, None], (b, len(robot.tip_index)))
               if config.weighted_variance else None)
         t0 = time.perf_counter()
-        plans = planner(batch, q0, jax.random.fold_in(key, g), vt)  # fresh random directions per grasp
+        mask = np.zeros((b, k), bool)
+        for i, e in enumerate(excluded):
+            mask[i, list(e)] = True
+        plans = planner(batch, q0, jax.random.fold_in(key, g), vt, jnp.asarray(mask))  # fresh random directions per grasp
+        picked = np.asarray(plans.candidate_index)
         dt = (time.perf_counter() - t0) / b
         trajs = np.asarray(plans.trajectory)
         task_cost, status = np.asarray(plans.task_cost), np.asarray(plans.status)
@@ -544,9 +586,11 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
             if on_paths:
                 on_paths(i, g, trajs[i], p.path)
             totals[i] += p.contacts
+            excluded[i] = excluded_after(excluded[i], picked[i], p.contacts + p.free_points > 0, k)
             eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
             emit(i, g, eps, omega, omega_p, p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
-                 int(status[i]), p.free_points, p.fingers, *chosen[i], float(models[i].width), chamfer, f_score)
+                 int(status[i]), p.free_points, p.fingers, *chosen[i], float(models[i].width), chamfer, f_score,
+                 int(picked[i]))
         if progress is not None:
             progress.update(b)
     return ExploreResult(records, models)

@@ -158,6 +158,31 @@ def select_candidate(costs, scores, cost_factor: float) -> jax.Array:
     return jnp.where(jnp.any(ok), pick, low)
 
 
+def choose_candidate(costs, scores, selection: str, cost_factor: float, excluded=None) -> jax.Array:
+    """Stage 1c: the index of the lowest cost ('cost') or :func:`select_candidate`'s
+    pick, among the candidates not ``excluded``.
+
+    Args:
+      costs: (K,) task costs (inf where failed).
+      scores: (K,) selection scores.
+      selection: the planner's ``selection``.
+      cost_factor: >= 1, for the score selections.
+      excluded: optional (K,) bool, candidates not to pick (e.g. an explorer's candidate
+        whose grasp taught its unchanged belief nothing). Ignored where it would leave
+        no candidate of finite cost.
+
+    Returns:
+      () int32 index.
+    """
+    if excluded is not None:
+        excluded = jnp.asarray(excluded, bool)
+        excluded = excluded & jnp.any(~excluded & jnp.isfinite(costs))
+        costs = jnp.where(excluded, jnp.inf, costs)
+        scores = jnp.where(excluded, -jnp.inf, scores)
+    best = jnp.argmin(costs) if selection == "cost" else select_candidate(costs, scores, cost_factor)
+    return best.astype(jnp.int32)
+
+
 def candidate_scores(robot: Robot, config: PlannerConfig, potential, postures, costs, centre) -> jax.Array:
     """(K,) selection scores of the candidate postures (K, n): -cost ('cost'), the mean
     surface variance under the tips over Vmax ('variance', minus it for 'confidence') or

@@ -211,6 +211,11 @@ class PlannerConfig:
     variance_directions: int = 0
     interior_centre: bool = False
 
+    @property
+    def n_candidates(self) -> int:
+        """K, the candidates of stage 1: ``n_directions + n_random + variance_directions``."""
+        return self.n_directions + self.n_random + self.variance_directions
+
     def __post_init__(self):
         for name in ("n_directions", "horizon", "pregrasp_iterations", "grasp_iterations", "aico_sweeps",
                      "path_substeps"):

@@ -72,8 +72,9 @@ from gpjax_isp.tasks.variance import surface_variance_values, variance_values
 from gpjax_isp.optimisation.aico import AICOConfig, aico_solve
 from gpjax_isp.optimisation.checks import SolverStatus, tree_where
 from gpjax_isp.optimisation.gauss_newton import GaussNewtonConfig, gauss_newton
-from gpjax_isp.optimisation.planning.candidates import (approach_directions, candidate_scores, potential_centre,
-                                                        select_candidate, surface_point_along, uncertain_directions)
+from gpjax_isp.optimisation.planning.candidates import (approach_directions, candidate_scores, choose_candidate,
+                                                        potential_centre, select_candidate, surface_point_along,
+                                                        uncertain_directions)
 from gpjax_isp.optimisation.planning.config import (SELECTIONS, TRAJECTORY_SOLVES, VARIANCE_POINTS, GraspPlan,
                                                     PlannerConfig, PlanStatus, effective_config,
                                                     resolved_trajectory_solve)
@@ -91,6 +92,7 @@ __all__ = [
     "TRAJECTORY_SOLVES",
     "approach_directions",
     "candidate_scores",
+    "choose_candidate",
     "contact_funnel",
     "effective_config",
     "grasp_collision_scale",
@@ -274,11 +276,13 @@ def residual_costs(robot: Robot, r) -> dict:
 
 
 def make_planner(robot: Robot, config: PlannerConfig = PlannerConfig()):
-    """Builds a jitted planner ``fn(potential, q0, key, variance_target) -> GraspPlan``.
+    """Builds a jitted planner ``fn(potential, q0, key, variance_target, excluded) -> GraspPlan``.
 
     The robot and config are static (closed over); the potential (GPISP or analytic
-    shape), q0 (n,), the key and an optional variance target (3,) are arguments, so
-    ``jax.vmap`` over potentials, start postures or keys works. Built once per robot and
+    shape), q0 (n,), the key, an optional variance target (3,) and an optional (K,) bool
+    mask of candidates stage 1c may not pick (:func:`~gpjax_isp.optimisation.planning.candidates.choose_candidate`,
+    K = ``config.n_candidates``) are arguments, so ``jax.vmap`` over potentials, start
+    postures or keys works. Built once per robot and
     config (``robot.cached``): equal configs share one compiled planner.
 
     Raises:
@@ -447,7 +451,7 @@ class Candidates(NamedTuple):
 def _planner_parts(robot: Robot, config: PlannerConfig):
     stages = planner_stages(robot, config)
 
-    def propose(potential, q0, key, variance_target=None) -> Candidates:
+    def propose(potential, q0, key, variance_target=None, excluded=None) -> Candidates:
         potential = planning_potential(potential, config, q0.dtype)
         dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
         centre = potential_centre(potential, config.interior_centre).astype(q0.dtype)
@@ -457,9 +461,8 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
                                                                config.min_elevation)])
         pre_q, cand_q, cand_cost, cand_status = stages.candidates(potential, q0, dirs, variance_target)
         scores = candidate_scores(robot, config, potential, cand_q, cand_cost, centre)
-        best = (jnp.argmin(cand_cost) if config.selection == "cost"
-                else select_candidate(cand_cost, scores, config.selection_cost_factor))
-        return Candidates(dirs, pre_q, cand_q, cand_cost, cand_status, scores, best.astype(jnp.int32))
+        best = choose_candidate(cand_cost, scores, config.selection, config.selection_cost_factor, excluded)
+        return Candidates(dirs, pre_q, cand_q, cand_cost, cand_status, scores, best)
 
     def finish(potential, q0, cands: Candidates, best, variance_target=None) -> GraspPlan:
         potential = planning_potential(potential, config, q0.dtype)
@@ -492,8 +495,8 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
 def _build_planner(robot: Robot, config: PlannerConfig):
     propose, finish = _planner_parts(robot, config)
 
-    def plan(potential, q0, key, variance_target=None):
-        cands = propose(potential, q0, key, variance_target)
+    def plan(potential, q0, key, variance_target=None, excluded=None):
+        cands = propose(potential, q0, key, variance_target, excluded)
         return finish(potential, q0, cands, cands.index, variance_target)
 
     return jax.jit(plan)

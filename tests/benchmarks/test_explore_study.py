@@ -90,13 +90,17 @@ def test_resume_point_needs_contiguous_records_and_the_saved_belief(study, tmp_p
 
     model = GPISP.fit(np.eye(3) * 0.05, np.eye(3), width=0.03, bias=0.04, capacity=8)
     recs = {g: {"grasp": g, "total_contacts": 1 + 2 * g} for g in range(3)}
-    assert study.resume_point(tmp_path, "aware", 4, recs) == (-1, None)          # no state saved
+    assert study.resume_point(tmp_path, "aware", 4, recs, 8) == (-1, None)          # no state saved
     save_model(study.state_path(tmp_path, "aware", 4, 2), model)
-    k, state = study.resume_point(tmp_path, "aware", 4, recs)
+    k, state = study.resume_point(tmp_path, "aware", 4, recs, 8)
     assert k == 2 and state.grasp == 2 and state.total_contacts == 5 and int(state.model.count) == 3
-    assert study.resume_point(tmp_path, "aware", 4, {0: recs[0], 2: recs[2]}) == (-1, None)  # a gap
+    assert state.excluded == frozenset()
+    # grasps that taught nothing: the next plan may not repeat their candidates
+    stuck = {g: r | {"contacts": 0, "free_points": 0, "candidate_index": g + 3} for g, r in recs.items()}
+    assert study.resume_point(tmp_path, "aware", 4, stuck, 8)[1].excluded == {4, 5}
+    assert study.resume_point(tmp_path, "aware", 4, {0: recs[0], 2: recs[2]}, 8) == (-1, None)  # a gap
     (tmp_path / "state" / "aware_4_2.npz").write_bytes(b"torn")
-    assert study.resume_point(tmp_path, "aware", 4, recs) == (-1, None)          # unreadable: start again
+    assert study.resume_point(tmp_path, "aware", 4, recs, 8) == (-1, None)          # unreadable: start again
 
 
 @pytest.mark.slow

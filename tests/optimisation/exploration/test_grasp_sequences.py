@@ -243,3 +243,43 @@ def test_select_contacts_keeps_one_of_coincident_contacts_and_spreads_over_geoms
     empty = SimpleNamespace(points=np.zeros((0, 3)), normals=np.zeros((0, 3)), geoms=np.zeros(0, int))
     p, n = select_contacts(empty, 3)
     assert p.shape == (0, 3) and n.shape == (0, 3)
+
+
+def test_a_grasp_that_taught_nothing_is_not_repeated_on_the_same_belief():
+    """An uninformative grasp (no contact, no free-space value) leaves the belief as it
+    was; its candidate is excluded from the next plan, and all are allowed again once
+    every one was tried or the belief changed. A resumed run rebuilds the same mask from
+    the records."""
+    from gpjax_isp.optimisation.exploration.grasp_sequences import excluded_after, excluded_from_records
+
+    assert excluded_after(frozenset(), 3, False, 8) == {3}
+    assert excluded_after(frozenset({3}), 5, False, 8) == {3, 5}
+    assert excluded_after(frozenset({3, 5}), 1, True, 8) == frozenset()
+    assert excluded_after(frozenset({0}), 1, False, 2) == frozenset()          # all K tried
+    records = [{"contacts": 0, "free_points": 0, "candidate_index": 2},
+               {"contacts": 0, "free_points": 0, "candidate_index": 4},
+               {"contacts": 1, "free_points": 0, "candidate_index": 1},
+               {"contacts": 0, "free_points": 0, "candidate_index": 6}]
+    assert excluded_from_records(records[:2], 8) == {2, 4}
+    assert excluded_from_records(records, 8) == {6}
+    assert excluded_from_records([{"contacts": 0, "free_points": 0}], 8) == frozenset()  # older records
+
+
+def test_the_explorer_plans_another_candidate_after_a_grasp_that_taught_nothing(monkeypatch):
+    """The planner of the short ``gpisp explore`` run (K = 2), with every grasp played as
+    stopped by a self-collision before any contact: grasp 2 takes the other candidate."""
+    from gpjax_isp.optimisation.exploration import grasp_sequences as G
+    from gpjax_isp.optimisation.planning.planner import PlannerConfig
+    from gpjax_isp.robot.environment import sample_environment
+
+    def stopped(robot, world, model, trajectory, config):
+        return G._Played(model, 0, 0, 0, "self", np.asarray(trajectory)[:1])
+
+    monkeypatch.setattr(G, "_play_grasp", stopped)
+    cfg = G.ExploreConfig(grasps=2, planner=PlannerConfig(n_directions=2, horizon=8), measure_cells=16)
+    res = G.explore_sequences([sample_environment(3, "small")], cfg)
+    picked = [r.candidate_index for r in res.records]
+    assert picked[0] == -1 and {picked[1], picked[2]} == {0, 1}, picked
+    assert [r.reason for r in res.records[1:]] == ["self", "self"]
+    rows = [r._asdict() for r in res.records[1:]]
+    assert G.excluded_from_records(rows[:1], 2) == {picked[1]}

@@ -315,6 +315,30 @@ def test_select_candidate_is_a_constraint_not_a_weighted_sum():
         P.PlannerConfig(trajectory_solve="lu")
 
 
+def test_choose_candidate_skips_the_excluded_unless_none_would_be_left():
+    costs = jnp.asarray([0.10, 0.15, 0.30, jnp.inf, 0.19])
+    scores = jnp.asarray([0.0, 0.2, 5.0, 9.0, 0.5])
+    none = jnp.zeros(5, bool)
+    assert int(P.choose_candidate(costs, scores, "cost", 2.0)) == 0
+    assert int(P.choose_candidate(costs, scores, "cost", 2.0, none)) == 0
+    assert int(P.choose_candidate(costs, scores, "variance", 2.0, none)) == 4
+    first = none.at[0].set(True)
+    assert int(P.choose_candidate(costs, scores, "cost", 2.0, first)) == 1
+    # the cost constraint is relative to the lowest candidate left (0.15): 0.30 is within 2x
+    assert int(P.choose_candidate(costs, scores, "variance", 2.0, first)) == 2
+    assert int(P.choose_candidate(costs, scores, "cost", 2.0, none.at[jnp.asarray([0, 1, 4])].set(True))) == 2
+    # every finite candidate excluded: the mask is ignored
+    all_finite = jnp.isfinite(costs)
+    assert int(P.choose_candidate(costs, scores, "cost", 2.0, all_finite)) == 0
+    assert int(P.choose_candidate(costs, scores, "variance", 2.0, jnp.ones(5, bool))) == 4
+    masks = jnp.stack([none, first, all_finite])
+    batch = jax.jit(jax.vmap(lambda m: P.choose_candidate(costs, scores, "cost", 2.0, m)))(masks)
+    np.testing.assert_array_equal(batch, [0, 1, 0])
+    assert batch.dtype == jnp.int32
+    assert P.PlannerConfig(n_directions=8).n_candidates == 8
+    assert P.PlannerConfig(n_directions=8, n_random=2, variance_directions=3).n_candidates == 13
+
+
 def test_auto_trajectory_solve_is_messages_on_the_cpu_and_dense_elsewhere(monkeypatch):
     assert P.PlannerConfig().trajectory_solve == "auto"
     monkeypatch.setattr(P.jax, "default_backend", lambda: "cpu")

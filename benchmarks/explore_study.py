@@ -537,8 +537,8 @@ def main(argv=None):
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--refit-free", nargs="+", choices=REFIT_NAMES, default=["width"],
                    help="what each refit estimates (BeliefConfig.refit_free; default the width)")
-    p.add_argument("--prior", choices=PRIORS, default="constant",
-                   help="the beliefs' prior mean (BeliefConfig.prior; default constant)")
+    p.add_argument("--prior", choices=PRIORS, default=ExploreConfig().belief.prior,
+                   help=f"the beliefs' prior mean (BeliefConfig.prior; default {ExploreConfig().belief.prior})")
     p.add_argument("--width-prior-std", type=float, default=0.0,
                    help="refits: log-std of the width prior around the configured width "
                         "(BeliefConfig.width_prior_std; default 0, maximum likelihood)")

@@ -116,13 +116,17 @@ class BeliefConfig:
             Or 'support': the hull of the contacts and of their shadows on the table
             (:func:`gpjax_isp.priors.model_hull` with ``support_height=table_top``):
             an object rests on the table, so the space between a touched top and the
-            table is taken as filled until contacts say otherwise. Not the default:
-            in a 16-pair x 10-grasp CPU pilot (``benchmarks/results/explore_support_pilot_cpu``)
-            it lowered eps on the thesis kinds (naive paired median -0.09, p 0.03;
-            big box 0.90 -> 0.71), not on the held-out ones (the cup's cavity fills:
-            1.3 -> 2.3); a 32-pair x 20-grasp confirmation on fresh seeds found no
-            significant change (aware, thesis kinds 0.588 -> 0.558, p 0.27). With the
-            64-face budget a plan takes about 1.5x that of the constant prior.
+            table is taken as filled until contacts say otherwise. The grasp
+            explorer's default (``ExploreConfig.belief``) since 2026-12-25, once a grasp
+            that taught nothing was no longer repeated: on 100 fresh pairs it lowered
+            eps on the thesis kinds (aware at grasp 20 0.464 -> 0.337, p 3e-6) and left
+            the held-out ones as they were (``benchmarks/results/explore_support_h200``).
+            Earlier pilots, with repeated grasps (``explore_support_pilot_cpu``,
+            ``explore_support_via_pilot_h200``), had found no significant change. Not
+            the class default: the grasp benchmark's beliefs of 60 contacts held fewer
+            grasps with it (``benchmarks/results/grasp_heldout_belief_variants/support``)
+            and the fingertip explorer's valve has holes. With the 64-face budget a
+            plan takes about 1.1-1.5x that of the constant prior.
         table_top: height of the table the object stands on (m, world z; the robot's
             world has it at 0), for the 'support' prior.
         hull_faces: face capacity of the 'hull' and 'support' priors

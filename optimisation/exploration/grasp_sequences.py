@@ -100,7 +100,13 @@ class ExploreConfig:
       belief: GP belief and sensor noise. Width 3 cm (at a fixed 4 cm, wider than the
         3 cm radius of the small object, beliefs of small objects grew with contacts:
         mean eps 0.82 -> 1.30 over 20 grasps, 100-pair study; at a fixed 3 cm every
-        kind's mean eps fell, ``benchmarks/results/explore_study_cpu_w03``); with
+        kind's mean eps fell, ``benchmarks/results/explore_study_cpu_w03``). Prior mean
+        'support' (:class:`~gpjax_isp.optimisation.exploration.belief.BeliefConfig`: the
+        hull of the contacts and of their shadows on the table), since 2026-12-25: on 100
+        fresh pairs (``benchmarks/results/explore_support_h200``, one H200) it lowered
+        eps at grasp 20 on the thesis kinds from 0.464 to 0.337 (aware, paired median
+        -0.077, Wilcoxon p 3e-6; the big box 0.84 -> 0.55) and left the held-out kinds
+        as they were (0.559 -> 0.586, p 0.83; the cup's cavity fills, 1.30 -> 1.46); with
         ``belief.refit_every = k > 0`` re-estimated by marginal likelihood every k
         grasps (:meth:`BeliefConfig.refit`; off by default, see its module).
         With ``belief.free_space`` a grasp without object contact adds free-space value
@@ -116,7 +122,7 @@ class ExploreConfig:
     controller: str = "aware"
     aware_objective: str = "constraint"
     all_fingers: bool = True
-    belief: BeliefConfig = BeliefConfig(width=0.03, bias=0.04)
+    belief: BeliefConfig = BeliefConfig(width=0.03, bias=0.04, prior="support")
     max_contacts: int = 6
     measure_cells: int = 32
     surface_samples: int = 400

@@ -39,8 +39,9 @@ CAPACITY = 160
 CELLS = 40
 
 
-def rows_for(kind: str, seed: int, priors, robot) -> list:
-    """eps of every prior and contact count on one placement (same contacts for all priors)."""
+def rows_for(kind: str, seed: int, priors, robot, normal_noise: float | None = None) -> list:
+    """eps of every prior and contact count on one placement (same contacts for all priors);
+    ``normal_noise``: the beliefs' normal noise variance (None: BeliefConfig's)."""
     env = sample_environment(jax.random.PRNGKey(seed), kind, robot=robot)
     grid = measure_grid(env, ExploreConfig(measure_cells=CELLS))
     rng = np.random.default_rng(seed)
@@ -49,7 +50,10 @@ def rows_for(kind: str, seed: int, priors, robot) -> list:
     for n in COUNTS:
         idx = rng.choice(len(points), n, replace=False)
         for prior in priors:
-            belief = dataclasses.replace(BeliefConfig(), prior=prior).fit(points[idx], normals[idx], CAPACITY)
+            cfg = dataclasses.replace(BeliefConfig(), prior=prior)
+            if normal_noise is not None:
+                cfg = dataclasses.replace(cfg, normal_noise_variance=normal_noise)
+            belief = cfg.fit(points[idx], normals[idx], CAPACITY)
             sim = measures.similarity(belief, env.inside, grid)
             out.append({"kind": kind, "seed": seed, "contacts": n, "prior": prior, "eps": sim.error,
                         "vc_over_vt": sim.vc / sim.vt, "vo_over_vt": sim.vo / sim.vt})
@@ -108,7 +112,11 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=T.RESULTS / "belief_priors")
     p.add_argument("--priors", nargs="+", default=["constant", "hull", "support"], choices=PRIORS)
+    p.add_argument("--normal-noise", type=float, default=None,
+                   help="the beliefs' normal noise variance (default BeliefConfig's)")
     args = p.parse_args(argv)
+    if args.normal_noise is not None and not (np.isfinite(args.normal_noise) and args.normal_noise > 0):
+        p.error("--normal-noise must be a finite number > 0")
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "belief_priors.jsonl"
     rows = read_jsonl(path) if path.exists() else []
@@ -119,15 +127,17 @@ def main(argv=None):
             todo = [q for q in args.priors if (kind, seed, q) not in done]
             if not todo:
                 continue
-            new = rows_for(kind, seed, todo, robot)
+            new = rows_for(kind, seed, todo, robot, args.normal_noise)
             for r in new:
                 append_jsonl(path, r)
             rows += new
             print(kind, seed, " ".join(f"{r['prior']}@{r['contacts']}={r['eps']:.3f}" for r in new), flush=True)
     text = table(rows, args.priors)
+    noise = BeliefConfig().normal_noise_variance if args.normal_noise is None else args.normal_noise
     write_text(args.out / "belief_priors.md", "Visible-surface contacts, belief as the grasp explorer builds it "
-               "(width 3 cm, bias 4 cm); eps on the explorer's grid.\n" + text)
+               f"(width 3 cm, bias 4 cm, normal noise variance {noise:g}); eps on the explorer's grid.\n" + text)
     write_json(args.out / "belief_priors.json", {"environment": T.environment(), "counts": COUNTS, "seeds": SEEDS,
+                                                  "normal_noise_variance": noise,
                                                   "capacity": CAPACITY, "cells": CELLS, "rows": rows})
     plot(rows, args.priors, args.out / "belief_priors.png")
     print(text)

@@ -53,7 +53,7 @@ from gpjax_isp.optimisation.exploration.grasp_sequences import (CONTROLLERS, Exp
                                                                  ResumeState, excluded_from_records,
                                                                  explore_sequences)
 from gpjax_isp.optimisation.planning.planner import PlannerConfig  # noqa: E402
-from gpjax_isp.optimisation.exploration.belief import PRIORS, REFIT_NAMES  # noqa: E402
+from gpjax_isp.optimisation.exploration.belief import PRIORS, REFIT_NAMES, BeliefConfig  # noqa: E402
 
 STUDY_KINDS = KINDS + HELD_OUT_KINDS
 METRICS = ("eps", "omega", "chamfer", "f_score", "contacts", "fingers")
@@ -122,7 +122,8 @@ def run_study(args) -> dict:
     done = load_records(study_files(args.out))
     planner = planner_config(args)
     belief = dataclasses.replace(ExploreConfig().belief, refit_every=args.refit_every, prior=args.prior,
-                                 width_prior_std=args.width_prior_std, refit_free=tuple(args.refit_free))
+                                 width_prior_std=args.width_prior_std, refit_free=tuple(args.refit_free),
+                                 normal_noise_variance=args.normal_noise)
     timings, start_time = {}, time.perf_counter()
     first, last = args.runs if args.runs else (0, args.pairs)
     for controller in args.controllers:
@@ -176,6 +177,7 @@ def run_parallel(args) -> dict:
             "--random-directions", str(args.random_directions),
             "--out", str(args.out), "--refit-every", str(args.refit_every), "--prior", args.prior,
             "--width-prior-std", str(args.width_prior_std), "--refit-free", *args.refit_free,
+            "--normal-noise", str(args.normal_noise),
             "--optimism", str(args.optimism),
             "--via-steps", str(args.via_steps), "--selection-cost-factor", str(args.selection_cost_factor),
             "--variance-directions", str(args.variance_directions)]
@@ -539,6 +541,8 @@ def main(argv=None):
                    help="what each refit estimates (BeliefConfig.refit_free; default the width)")
     p.add_argument("--prior", choices=PRIORS, default=ExploreConfig().belief.prior,
                    help=f"the beliefs' prior mean (BeliefConfig.prior; default {ExploreConfig().belief.prior})")
+    p.add_argument("--normal-noise", type=float, default=ExploreConfig().belief.normal_noise_variance,
+                   help="the beliefs' normal noise variance (BeliefConfig.normal_noise_variance)")
     p.add_argument("--width-prior-std", type=float, default=0.0,
                    help="refits: log-std of the width prior around the configured width "
                         "(BeliefConfig.width_prior_std; default 0, maximum likelihood)")
@@ -568,7 +572,8 @@ def main(argv=None):
     if args.distributed and (args.processes or args.summarise is not None):
         p.error("--distributed runs one process per host: leave out --processes and --summarise")
     try:
-        planner_config(args)  # the planner's own checks, before any folder is made
+        planner_config(args)  # the planner's and the belief's own checks, before any folder is made
+        BeliefConfig(normal_noise_variance=args.normal_noise)
     except ValueError as err:
         p.error(str(err))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -592,7 +597,7 @@ def main(argv=None):
     summary, runs, arr = summarise(load_records(study_files(args.out)), args.grasps, args.seed0)
     summary.update(directions=args.directions, random_directions=args.random_directions, horizon=args.horizon, all_fingers=not args.first_contact_only,
                    refit_every=args.refit_every, refit_free=list(args.refit_free), prior=args.prior,
-                   width_prior_std=args.width_prior_std,
+                   width_prior_std=args.width_prior_std, normal_noise_variance=args.normal_noise,
                    optimism=args.optimism, via_steps=args.via_steps,
                    selection_cost_factor=args.selection_cost_factor,
                    variance_directions=args.variance_directions, sources=sources)

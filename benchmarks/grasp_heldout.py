@@ -144,7 +144,7 @@ def run(args) -> None:
     robot = load_robot()
     q0 = jnp.asarray(robot.q_home)
     cfgs = planner_configs(args)
-    belief_cfg = BeliefConfig(prior=args.prior)
+    belief_cfg = BeliefConfig(prior=args.prior, normal_noise_variance=args.normal_noise)
     jsonl = args.out / "grasp_heldout.jsonl"
     done = {(r["object"], r["set"], r["placement"], r["method"]) for r in read_jsonl(jsonl)}
     for set_name in args.sets:
@@ -381,6 +381,8 @@ def main(argv=None):
     p.add_argument("--sets", nargs="+", default=list(DEFAULT_SETS), choices=list(SEED_SETS),
                    help="seed sets, in order (default: tuning and held_out)")
     p.add_argument("--prior", choices=PRIORS, default="constant", help="the beliefs' prior mean (BeliefConfig.prior)")
+    p.add_argument("--normal-noise", type=float, default=BeliefConfig().normal_noise_variance,
+                   help="the beliefs' normal noise variance (BeliefConfig.normal_noise_variance)")
     p.add_argument("--fit-width", action="store_true",
                    help="the beliefs' width by marginal likelihood (BeliefConfig.refit) instead of the explorer's 3 cm")
     p.add_argument("--fit-prior", action="store_true",
@@ -395,6 +397,8 @@ def main(argv=None):
     args.methods = args.methods or methods
     if args.fit_prior and (args.fit_width or args.prior != "constant"):
         p.error("--fit-prior chooses the prior and fits its width itself: leave out --fit-width and --prior")
+    if not (np.isfinite(args.normal_noise) and args.normal_noise > 0):
+        p.error("--normal-noise must be a finite number > 0")
     for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction", "verify_std"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
@@ -426,6 +430,7 @@ def main(argv=None):
                    verify_posture=args.verify_posture, verify_std=args.verify_std,
                    belief_prior=f"marginal likelihood over {DEFAULT_CANDIDATES}" if args.fit_prior else args.prior,
                    belief_width="marginal likelihood" if args.fit_width or args.fit_prior else "3 cm",
+                   belief_normal_noise_variance=args.normal_noise,
                    seed_sets=SEED_SETS, placements=args.placements)
     T.write_json(args.out / "grasp_heldout.json", summary)
     plot(summary, args.out / "grasp_heldout.png", set_name=args.sets[-1])  # the last set run (default held_out)

@@ -166,6 +166,13 @@ def test_a_via_point_past_the_horizon_is_refused_before_any_file(study, tmp_path
     assert not out.exists()
 
 
+def test_a_normal_noise_that_is_not_positive_is_refused_before_any_file(study, tmp_path):
+    out = tmp_path / "never"
+    with pytest.raises(SystemExit):
+        study.main(["--normal-noise", "0", "--pairs", "1", "--grasps", "1", "--out", str(out)])
+    assert not out.exists()
+
+
 def test_a_selection_cost_factor_below_one_is_refused_before_any_file(study, tmp_path):
     out = tmp_path / "never"
     with pytest.raises(SystemExit):

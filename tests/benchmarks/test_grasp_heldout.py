@@ -73,6 +73,14 @@ def test_a_via_point_past_the_horizon_is_refused_before_any_file(bench, tmp_path
     assert not out.exists()
 
 
+def test_a_normal_noise_that_is_not_positive_is_refused_before_any_file(bench, tmp_path):
+    out = tmp_path / "never"
+    for bad in ("0", "-0.05", "nan"):
+        with pytest.raises(SystemExit):
+            bench.main(["--normal-noise", bad, "--placements", "1", "--out", str(out)])
+    assert not out.exists()
+
+
 def test_verified_plans_take_their_own_directions(bench, tmp_path):
     from gpjax_isp.optimisation.planning.verify import VERIFIED_DIRECTIONS
 

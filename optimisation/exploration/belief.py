@@ -72,7 +72,15 @@ class BeliefConfig:
         width: w, covariance width of the GPISP (m).
         bias: prior mean far from data (m); the prior variance is bias^2.
         point_noise_variance: value noise variance of a contact point (m^2).
-        normal_noise_variance: noise variance of a contact normal's components.
+        normal_noise_variance: noise variance of a contact normal's components. Besides
+            the sensor it must absorb what the smooth kernel cannot follow: at 0.01, two
+            contacts on either side of an edge make the mean overshoot and bulge beyond it
+            (a bottle's neck grew a phantom of its whole volume); 0.05 rounds the edge
+            instead and lowers eps on visible-surface contacts of every edged kind
+            (``benchmarks/results/belief_priors/normal_noise_0.05``). Not changed yet:
+            it did not raise the grasp benchmark's holds on its tuning seeds, blurred the
+            valve's tubes, and a closed-loop pilot of the explorer was too short to decide
+            (``benchmarks/results/explore_normal_noise_pilot_h200``).
         free_space: add free-space value observations after a motion that touched
             nothing (an extension of the thesis's algorithms).
         free_noise_variance: value noise variance of a free-space observation (m^2).

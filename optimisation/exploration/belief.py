@@ -79,8 +79,9 @@ class BeliefConfig:
             instead and lowers eps on visible-surface contacts of every edged kind
             (``benchmarks/results/belief_priors/normal_noise_0.05``). Not changed yet:
             it did not raise the grasp benchmark's holds on its tuning seeds, blurred the
-            valve's tubes, and a closed-loop pilot of the explorer was too short to decide
-            (``benchmarks/results/explore_normal_noise_pilot_h200``).
+            valve's tubes, and in a 42-pair closed-loop pilot of the explorer it helped the
+            held-out objects (aware -0.077, p 0.015) but not the thesis kinds (+0.021, p 0.26;
+            ``benchmarks/results/explore_normal_noise_pilot_h200``).
         free_space: add free-space value observations after a motion that touched
             nothing (an extension of the thesis's algorithms).
         free_noise_variance: value noise variance of a free-space observation (m^2).

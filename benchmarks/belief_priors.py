@@ -39,9 +39,9 @@ CAPACITY = 160
 CELLS = 40
 
 
-def rows_for(kind: str, seed: int, priors, robot, normal_noise: float | None = None) -> list:
-    """eps of every prior and contact count on one placement (same contacts for all priors);
-    ``normal_noise``: the beliefs' normal noise variance (None: BeliefConfig's)."""
+def rows_for(kind: str, seed: int, priors, robot, belief: BeliefConfig = BeliefConfig()) -> list:
+    """eps of every prior and contact count on one placement (same contacts for all priors),
+    the beliefs built as ``belief`` with each prior."""
     env = sample_environment(jax.random.PRNGKey(seed), kind, robot=robot)
     grid = measure_grid(env, ExploreConfig(measure_cells=CELLS))
     rng = np.random.default_rng(seed)
@@ -50,11 +50,8 @@ def rows_for(kind: str, seed: int, priors, robot, normal_noise: float | None = N
     for n in COUNTS:
         idx = rng.choice(len(points), n, replace=False)
         for prior in priors:
-            cfg = dataclasses.replace(BeliefConfig(), prior=prior)
-            if normal_noise is not None:
-                cfg = dataclasses.replace(cfg, normal_noise_variance=normal_noise)
-            belief = cfg.fit(points[idx], normals[idx], CAPACITY)
-            sim = measures.similarity(belief, env.inside, grid)
+            model = dataclasses.replace(belief, prior=prior).fit(points[idx], normals[idx], CAPACITY)
+            sim = measures.similarity(model, env.inside, grid)
             out.append({"kind": kind, "seed": seed, "contacts": n, "prior": prior, "eps": sim.error,
                         "vc_over_vt": sim.vc / sim.vt, "vo_over_vt": sim.vo / sim.vt})
     return out
@@ -112,11 +109,13 @@ def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=T.RESULTS / "belief_priors")
     p.add_argument("--priors", nargs="+", default=["constant", "hull", "support"], choices=PRIORS)
-    p.add_argument("--normal-noise", type=float, default=None,
-                   help="the beliefs' normal noise variance (default BeliefConfig's)")
+    p.add_argument("--normal-noise", type=float, default=BeliefConfig().normal_noise_variance,
+                   help="the beliefs' normal noise variance (BeliefConfig.normal_noise_variance)")
     args = p.parse_args(argv)
-    if args.normal_noise is not None and not (np.isfinite(args.normal_noise) and args.normal_noise > 0):
-        p.error("--normal-noise must be a finite number > 0")
+    try:
+        belief = BeliefConfig(normal_noise_variance=args.normal_noise)
+    except ValueError as err:
+        p.error(str(err))
     args.out.mkdir(parents=True, exist_ok=True)
     path = args.out / "belief_priors.jsonl"
     rows = read_jsonl(path) if path.exists() else []
@@ -127,13 +126,13 @@ def main(argv=None):
             todo = [q for q in args.priors if (kind, seed, q) not in done]
             if not todo:
                 continue
-            new = rows_for(kind, seed, todo, robot, args.normal_noise)
+            new = rows_for(kind, seed, todo, robot, belief)
             for r in new:
                 append_jsonl(path, r)
             rows += new
             print(kind, seed, " ".join(f"{r['prior']}@{r['contacts']}={r['eps']:.3f}" for r in new), flush=True)
     text = table(rows, args.priors)
-    noise = BeliefConfig().normal_noise_variance if args.normal_noise is None else args.normal_noise
+    noise = belief.normal_noise_variance
     write_text(args.out / "belief_priors.md", "Visible-surface contacts, belief as the grasp explorer builds it "
                f"(width 3 cm, bias 4 cm, normal noise variance {noise:g}); eps on the explorer's grid.\n" + text)
     write_json(args.out / "belief_priors.json", {"environment": T.environment(), "counts": COUNTS, "seeds": SEEDS,

@@ -397,8 +397,6 @@ def main(argv=None):
     args.methods = args.methods or methods
     if args.fit_prior and (args.fit_width or args.prior != "constant"):
         p.error("--fit-prior chooses the prior and fits its width itself: leave out --fit-width and --prior")
-    if not (np.isfinite(args.normal_noise) and args.normal_noise > 0):
-        p.error("--normal-noise must be a finite number > 0")
     for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction", "verify_std"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
@@ -407,7 +405,8 @@ def main(argv=None):
     if args.directions < 1 or args.verified_directions < 1:
         p.error("--directions and --verified-directions must be >= 1")
     try:
-        planner_configs(args)  # the planner's own checks, before any folder is made
+        planner_configs(args)  # the planner's and the belief's own checks, before any folder is made
+        BeliefConfig(prior=args.prior, normal_noise_variance=args.normal_noise)
     except ValueError as err:
         p.error(str(err))
     if args.placements < 1 or any(n < 1 or n > BELIEF_CAPACITY for n in args.contacts):

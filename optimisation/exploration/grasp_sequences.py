@@ -399,12 +399,13 @@ def _chosen_candidates(plans, selection: str) -> list:
     return out
 
 
-def excluded_after(excluded: frozenset, index: int, informative: bool, k: int) -> frozenset:
+def excluded_after(excluded: frozenset, index: int, added: int, k: int) -> frozenset:
     """The candidates the next plan of a sequence may not pick (step 5 of the module
-    docstring): none after a grasp that added observations (``informative``); after one
-    that did not, ``excluded`` and its own candidate ``index``; none again once that
-    makes all ``k``."""
-    if informative:
+    docstring), after a grasp of candidate ``index`` that added ``added`` observations
+    (contacts and free-space values): none if it added any (the belief changed) or if
+    ``index`` < 0 (no planned candidate is known); else ``excluded`` and ``index``, and
+    none again once that makes all ``k``."""
+    if added > 0 or index < 0:
         return frozenset()
     out = frozenset(excluded) | {int(index)}
     return frozenset() if len(out) >= k else out
@@ -413,13 +414,12 @@ def excluded_after(excluded: frozenset, index: int, informative: bool, k: int) -
 def excluded_from_records(records: Sequence[dict], k: int) -> frozenset:
     """:func:`excluded_after` replayed over one sequence's records (dicts of
     :class:`GraspRecord` fields, grasps 1, 2, ... in order): the mask the uninterrupted
-    run holds after the last of them. Records without ``candidate_index`` (written before
-    it existed) count as informative."""
+    run holds after the last of them (records written before ``candidate_index`` existed
+    reset it)."""
     excluded = frozenset()
     for r in records:
-        index = int(r.get("candidate_index", -1))
-        informative = index < 0 or r["contacts"] > 0 or r.get("free_points", 0) > 0
-        excluded = excluded_after(excluded, index, informative, k)
+        excluded = excluded_after(excluded, int(r.get("candidate_index", -1)),
+                                  r.get("contacts", 0) + r.get("free_points", 0), k)
     return excluded
 
 
@@ -592,7 +592,7 @@ def explore_sequences(envs: Sequence[Environment], config: ExploreConfig, *, rob
             if on_paths:
                 on_paths(i, g, trajs[i], p.path)
             totals[i] += p.contacts
-            excluded[i] = excluded_after(excluded[i], picked[i], p.contacts + p.free_points > 0, k)
+            excluded[i] = excluded_after(excluded[i], picked[i], p.contacts + p.free_points, k)
             eps, omega, omega_p, chamfer, f_score = map(float, metrics[i])
             emit(i, g, eps, omega, omega_p, p.contacts, totals[i], p.reason, dt, float(task_cost[i]),
                  int(status[i]), p.free_points, p.fingers, *chosen[i], float(models[i].width), chamfer, f_score,

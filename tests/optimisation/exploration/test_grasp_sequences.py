@@ -252,10 +252,11 @@ def test_a_grasp_that_taught_nothing_is_not_repeated_on_the_same_belief():
     the records."""
     from gpjax_isp.optimisation.exploration.grasp_sequences import excluded_after, excluded_from_records
 
-    assert excluded_after(frozenset(), 3, False, 8) == {3}
-    assert excluded_after(frozenset({3}), 5, False, 8) == {3, 5}
-    assert excluded_after(frozenset({3, 5}), 1, True, 8) == frozenset()
-    assert excluded_after(frozenset({0}), 1, False, 2) == frozenset()          # all K tried
+    assert excluded_after(frozenset(), 3, 0, 8) == {3}
+    assert excluded_after(frozenset({3}), 5, 0, 8) == {3, 5}
+    assert excluded_after(frozenset({3, 5}), 1, 2, 8) == frozenset()          # the belief changed
+    assert excluded_after(frozenset({0}), 1, 0, 2) == frozenset()             # all K tried
+    assert excluded_after(frozenset({3}), -1, 0, 8) == frozenset()            # no known candidate
     records = [{"contacts": 0, "free_points": 0, "candidate_index": 2},
                {"contacts": 0, "free_points": 0, "candidate_index": 4},
                {"contacts": 1, "free_points": 0, "candidate_index": 1},

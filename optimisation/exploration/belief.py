@@ -77,11 +77,12 @@ class BeliefConfig:
             contacts on either side of an edge make the mean overshoot and bulge beyond it
             (a bottle's neck grew a phantom of its whole volume); 0.05 rounds the edge
             instead and lowers eps on visible-surface contacts of every edged kind
-            (``benchmarks/results/belief_priors/normal_noise_0.05``). Not changed yet:
-            it did not raise the grasp benchmark's holds on its tuning seeds, blurred the
-            valve's tubes, and in a 42-pair closed-loop pilot of the explorer it helped the
-            held-out objects (aware -0.077, p 0.015) but not the thesis kinds (+0.021, p 0.26;
-            ``benchmarks/results/explore_normal_noise_pilot_h200``).
+            (``benchmarks/results/belief_priors/normal_noise_0.05``). The grasp
+            explorer's belief (``ExploreConfig.belief``) takes 0.05: on 200 fresh pairs it
+            lowered the aware eps at grasp 20 (paired median -0.023, p 0.005;
+            ``benchmarks/results/explore_normal_noise_h200``). The class default stays 0.01:
+            0.05 did not raise the grasp benchmark's holds on its tuning seeds, and it
+            blurred the valve's tubes (the fingertip explorer).
         free_space: add free-space value observations after a motion that touched
             nothing (an extension of the thesis's algorithms).
         free_noise_variance: value noise variance of a free-space observation (m^2).

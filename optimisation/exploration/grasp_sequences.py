@@ -106,7 +106,13 @@ class ExploreConfig:
         fresh pairs (``benchmarks/results/explore_support_h200``, one H200) it lowered
         eps at grasp 20 on the thesis kinds from 0.464 to 0.337 (aware, paired median
         -0.077, Wilcoxon p 3e-6; the big box 0.84 -> 0.55) and left the held-out kinds
-        as they were (0.559 -> 0.586, p 0.83; the cup's cavity fills, 1.30 -> 1.46); with
+        as they were (0.559 -> 0.586, p 0.83; the cup's cavity fills, 1.30 -> 1.46).
+        Normal noise variance 0.05 (the class default is 0.01), since 2026-12-25: on 200
+        fresh pairs (``benchmarks/results/explore_normal_noise_h200``, one H200, the rule
+        fixed before the run) it lowered the aware eps at grasp 20 over all kinds from
+        0.488 to 0.459 (paired median -0.023, Wilcoxon p 0.005; thesis kinds 0.333 ->
+        0.314, p 0.17; held out 0.581 -> 0.546, p 0.014): the looser normals round the
+        edges that the 3 cm width cannot follow instead of bulging beyond them. With
         ``belief.refit_every = k > 0`` re-estimated by marginal likelihood every k
         grasps (:meth:`BeliefConfig.refit`; off by default, see its module).
         With ``belief.free_space`` a grasp without object contact adds free-space value
@@ -122,7 +128,7 @@ class ExploreConfig:
     controller: str = "aware"
     aware_objective: str = "constraint"
     all_fingers: bool = True
-    belief: BeliefConfig = BeliefConfig(width=0.03, bias=0.04, prior="support")
+    belief: BeliefConfig = BeliefConfig(width=0.03, bias=0.04, prior="support", normal_noise_variance=0.05)
     max_contacts: int = 6
     measure_cells: int = 32
     surface_samples: int = 400

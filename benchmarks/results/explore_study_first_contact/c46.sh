@@ -1,5 +1,5 @@
 #!/bin/bash
-# Issue 14: the thesis-protocol (first contact only) 200-pair study rerun at this tree (eps above the table top), 4 processes per
+# Issue 14: the thesis-protocol study (first contact only) with the current defaults, 200 pairs x 3 controllers, 4 processes per
 # controller, batches of 25 (a process stopped by the time limit keeps its finished batch).
 cd "$(dirname "$0")/.." || exit 1
 python3 -m pip install -q --no-index --no-deps --no-compile --no-cache-dir --target /tmp/site .whl/*.whl 2>/dev/null || exit 1
@@ -9,10 +9,10 @@ mkdir -p benchmarks/results /tmp/e
 [ -f .gpu/study_resume.tar.gz ] && tar xzf .gpu/study_resume.tar.gz -C /tmp/e
 (nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv,noheader; nproc; git log -1 --format=%H; python3 -c "import jax, mujoco; print(jax.__version__, mujoco.__version__, jax.devices())") 2>&1 | grep -v Warn | tee -a $OUT/env.txt
 start=$(date +%s)
-timeout 560 python3 -m benchmarks.explore_study --pairs 200 --grasps 20 --batch 25 --processes 4 --seed0 300000 --first-contact-only \
-    --time-limit ${LIMIT:-520} --out /tmp/e/study > /tmp/e_study.log 2>&1
+timeout 400 python3 -m benchmarks.explore_study --pairs 200 --grasps 20 --batch 25 --processes 4 --seed0 300000 --first-contact-only \
+    --time-limit ${LIMIT:-350} --out /tmp/e/first > /tmp/e_first.log 2>&1
 echo "rc $? wall $(( $(date +%s) - start )) s" | tee -a $OUT/env.txt
-tail -8 /tmp/e_study.log | tee -a $OUT/env.txt
-cp /tmp/e_study.log $OUT/study_log.txt
-(cd /tmp/e && tar czf $OUT/study.tar.gz --exclude="*.npz" study)
+tail -8 /tmp/e_first.log | tee -a $OUT/env.txt
+cp /tmp/e_first.log $OUT/study_log.txt
+(cd /tmp/e && tar czf $OUT/study.tar.gz --exclude="*.npz" first)
 ls -la $OUT

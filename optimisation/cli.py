@@ -300,6 +300,14 @@ def cmd_demo(args) -> int:
 # --------------------------------------------------------------------- explore
 RUN_SETTINGS = ("object", "controller", "grasps", "seed", "directions", "horizon", "sensor_noise", "refit_every",
                 "resolution", "first_contact_only")  # a resumed run must have them all equal
+# and the belief's, which come from the library's defaults: a run begun under other defaults is not resumed
+BELIEF_SETTINGS = ("width", "bias", "prior", "point_noise_variance", "normal_noise_variance")
+
+
+def run_settings(args, belief) -> dict:
+    """What a resumed run must share with the saved one (run.json): the flags of
+    :data:`RUN_SETTINGS` and the belief's :data:`BELIEF_SETTINGS` (as ``belief_<name>``)."""
+    return {k: getattr(args, k) for k in RUN_SETTINGS} | {f"belief_{k}": getattr(belief, k) for k in BELIEF_SETTINGS}
 
 
 def read_records(csv_path: Path) -> list:
@@ -382,7 +390,7 @@ def cmd_explore(args) -> int:
                            measure_cells=args.resolution, all_fingers=not args.first_contact_only)
     out = check_out(args.out)
     csv_path, run_path = out / "metrics.csv", out / "run.json"
-    settings = {k: getattr(args, k) for k in RUN_SETTINGS}
+    settings = run_settings(args, config.belief)
     records, resume = [], None
     if args.resume:
         records, resume = resume_state(out, settings, config.planner_config().n_candidates)

@@ -221,3 +221,24 @@ def test_fit_with_the_iterative_solver_records_the_solve(tmp_path, capsys):
     from gpjax_isp.iterative import IterativeGPISP
 
     assert type(IterativeGPISP.load(out / summary["model"])) is IterativeGPISP  # saved with its solver
+
+
+def test_explore_resume_refuses_a_run_begun_under_other_belief_defaults(tmp_path):
+    import dataclasses
+
+    from gpjax_isp.optimisation.exploration.grasp_sequences import ExploreConfig, GraspRecord
+
+    out = tmp_path / "run"
+    out.mkdir()
+    args = cli.build_parser().parse_args(["explore", "--out", str(out)])
+    belief = ExploreConfig().belief
+    settings = cli.run_settings(args, belief)
+    assert settings["belief_normal_noise_variance"] == belief.normal_noise_variance
+    assert settings["belief_prior"] == belief.prior and settings["seed"] == args.seed
+    older = dataclasses.replace(belief, normal_noise_variance=0.01)  # the default before 2026-12-25
+    (out / "run.json").write_text(json.dumps(cli.run_settings(args, older)))
+    (out / "metrics.csv").write_text(",".join(GraspRecord._fields) + "\n")  # a run killed before its first grasp
+    with pytest.raises(ValueError, match="belief_normal_noise_variance"):
+        cli.resume_state(out, settings, 8)
+    (out / "run.json").write_text(json.dumps(settings))  # the same settings: nothing kept yet, start again
+    assert cli.resume_state(out, settings, 8) == ([], None)

@@ -12,9 +12,12 @@ every grasp is appended to a JSONL file as it ends, with the belief after it sav
 last recorded grasp (as if never stopped), a last line cut mid-write is skipped. Each batch
 is split over the process's local devices (:mod:`gpjax_isp.sharding`); ``--distributed``
 spreads the runs over the hosts of a ``jax.distributed`` job, one process per host.
-GPU reductions are made deterministic (:func:`gpjax_isp.runtime.deterministic_gpu_ops`)
-unless ``--nondeterministic``, so a rerun on the same card repeats every record: without
-it the information-gain controller's near-tied candidates flipped between two H200 runs.
+The flags that shape the records (:data:`STUDY_SETTINGS`) are kept in the folder's
+``study_settings.json``; a run or a summary into a folder whose file holds other ones is
+refused before anything is written, so two studies' records never mix. GPU reductions
+are made deterministic (:func:`gpjax_isp.runtime.deterministic_gpu_ops`) unless
+``--nondeterministic``, so a rerun on the same card repeats every record: without it the
+information-gain controller's near-tied candidates flipped between two H200 runs.
 
 Usage:
   python -m benchmarks.explore_study [--pairs 200] [--grasps 20] [--batch 100] [--out DIR]
@@ -101,6 +104,32 @@ def resume_point(out: Path, controller: str, run: int, records: dict, candidates
         return -1, None
     excluded = excluded_from_records([records[g] for g in range(1, k + 1)], candidates)
     return k, ResumeState(k, model, int(records[k]["total_contacts"]), excluded)
+
+
+# the flags that shape a study's records: a study resumed in its folder must have them all equal
+STUDY_SETTINGS = ("grasps", "seed0", "directions", "horizon", "random_directions", "first_contact_only",
+                  "refit_every", "refit_free", "prior", "width_prior_std", "normal_noise", "optimism", "via_steps",
+                  "selection_cost_factor", "variance_directions")
+SETTINGS_FILE = "study_settings.json"
+
+
+def study_settings(args) -> dict:
+    """The :data:`STUDY_SETTINGS` of the command line, as JSON values."""
+    return {k: list(v) if isinstance(v := getattr(args, k), tuple) else v for k in STUDY_SETTINGS}
+
+
+def check_settings(out: Path, settings: dict) -> None:
+    """Raises ValueError when ``out`` holds a study made with other settings (its
+    ``study_settings.json``): resuming it would mix two studies' records. A folder
+    without the file (new, or older than the file) passes."""
+    path = out / SETTINGS_FILE
+    if not path.exists():
+        return
+    saved = json.loads(path.read_text())
+    differ = {k: (saved.get(k), v) for k, v in settings.items() if saved.get(k) != v}
+    if differ:
+        raise ValueError(f"--out {str(out)!r} holds a study of other settings (saved, given): {differ}; "
+                         "choose another --out or pass the saved flags")
 
 
 def planner_config(args) -> PlannerConfig:
@@ -508,7 +537,8 @@ def write_results(summary, runs, arr, out: Path):
     print(json.dumps({"targets": summary["targets"], "grasps": summary["grasps_summary"]}, indent=1, default=str))
 
 
-def main(argv=None):
+def build_parser() -> argparse.ArgumentParser:
+    """The study's command line."""
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--pairs", type=int, default=200)
     p.add_argument("--runs", type=int, nargs=2, default=None, metavar=("FIRST", "END"),
@@ -566,6 +596,11 @@ def main(argv=None):
     p.add_argument("--host-index", type=int, default=None, help="with --distributed: this process's index")
     p.add_argument("--wait", type=float, default=3600.0,
                    help="with --distributed: how long host 0 waits for the other hosts' run files (s)")
+    return p
+
+
+def main(argv=None):
+    p = build_parser()
     args = p.parse_args(argv)
     if not args.nondeterministic:
         runtime.deterministic_gpu_ops()  # before the first array; subprocesses inherit it
@@ -574,9 +609,13 @@ def main(argv=None):
     try:
         planner_config(args)  # the planner's and the belief's own checks, before any folder is made
         BeliefConfig(normal_noise_variance=args.normal_noise)
+        if args.compare is None:
+            check_settings(args.out, study_settings(args))
     except ValueError as err:
         p.error(str(err))
     args.out.mkdir(parents=True, exist_ok=True)
+    if args.compare is None and args.summarise is None and not (args.out / SETTINGS_FILE).exists():
+        T.write_json(args.out / SETTINGS_FILE, study_settings(args))
     if args.compare is not None:
         text = compare(load_records(study_files(args.compare)), load_records(study_files(args.out)), args.grasps)
         (args.out / "comparison.md").write_text(f"A = {args.compare}, B = {args.out}\n\n" + text)

@@ -178,3 +178,19 @@ def test_a_selection_cost_factor_below_one_is_refused_before_any_file(study, tmp
     with pytest.raises(SystemExit):
         study.main(["--selection-cost-factor", "0.5", "--pairs", "1", "--out", str(out)])
     assert not out.exists()
+
+
+def test_a_folder_of_a_study_with_other_settings_is_refused_before_any_record(study, tmp_path):
+    out = tmp_path / "first_contact"
+    out.mkdir()
+    saved = study.study_settings(study.build_parser().parse_args(["--first-contact-only", "--out", str(out)]))
+    (out / study.SETTINGS_FILE).write_text(json.dumps(saved))
+    with pytest.raises(SystemExit):  # the every-finger study into the thesis protocol's folder
+        study.main(["--pairs", "1", "--grasps", "1", "--out", str(out)])
+    with pytest.raises(SystemExit):  # a summary would label its records with the wrong flags
+        study.main(["--summarise", "--out", str(out)])
+    assert sorted(p.name for p in out.iterdir()) == [study.SETTINGS_FILE]
+    with pytest.raises(ValueError, match="first_contact_only"):
+        study.check_settings(out, study.study_settings(study.build_parser().parse_args(["--out", str(out)])))
+    study.check_settings(out, saved)  # the same flags pass
+    study.check_settings(tmp_path / "new", saved)  # so does a folder without the file

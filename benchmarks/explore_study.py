@@ -109,7 +109,7 @@ def resume_point(out: Path, controller: str, run: int, records: dict, candidates
 # the flags that shape a study's records: a study resumed in its folder must have them all equal
 STUDY_SETTINGS = ("grasps", "seed0", "directions", "horizon", "random_directions", "first_contact_only",
                   "refit_every", "refit_free", "prior", "width_prior_std", "normal_noise", "optimism", "via_steps",
-                  "selection_cost_factor", "variance_directions")
+                  "selection_cost_factor", "variance_directions", "prior_centre")
 SETTINGS_FILE = "study_settings.json"
 
 
@@ -138,7 +138,7 @@ def planner_config(args) -> PlannerConfig:
     return PlannerConfig(n_directions=args.directions, horizon=args.horizon, n_random=args.random_directions,
                          optimism=args.optimism, via_steps=args.via_steps,
                          selection_cost_factor=args.selection_cost_factor,
-                         variance_directions=args.variance_directions)
+                         variance_directions=args.variance_directions, prior_centre=args.prior_centre)
 
 
 def run_study(args) -> dict:
@@ -211,6 +211,7 @@ def run_parallel(args) -> dict:
             "--via-steps", str(args.via_steps), "--selection-cost-factor", str(args.selection_cost_factor),
             "--variance-directions", str(args.variance_directions)]
     keep += ["--first-contact-only"] if args.first_contact_only else []
+    keep += ["--prior-centre"] if args.prior_centre else []
     keep += ["--nondeterministic"] if args.nondeterministic else []
     keep += ["--time-limit", str(args.time_limit)] if args.time_limit is not None else []
     env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
@@ -565,6 +566,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--variance-directions", type=int, default=PlannerConfig().variance_directions,
                    help="PlannerConfig.variance_directions: extra approach directions aimed at the belief's "
                         "most uncertain surface (default 0)")
+    p.add_argument("--prior-centre", action="store_true",
+                   help="PlannerConfig.prior_centre: the candidates' rays start at the centre of the belief's "
+                        "prior shape (the contact hull) instead of the contacts' mean")
     p.add_argument("--first-contact-only", action="store_true", help="the thesis protocol (no all-finger close)")
     p.add_argument("--refit-every", type=int, default=0, help="belief width refits every K grasps (default off)")
     p.add_argument("--refit-free", nargs="+", choices=REFIT_NAMES, default=["width"],
@@ -639,7 +643,8 @@ def main(argv=None):
                    width_prior_std=args.width_prior_std, normal_noise_variance=args.normal_noise,
                    optimism=args.optimism, via_steps=args.via_steps,
                    selection_cost_factor=args.selection_cost_factor,
-                   variance_directions=args.variance_directions, sources=sources)
+                   variance_directions=args.variance_directions, prior_centre=args.prior_centre,
+                   sources=sources)
     write_results(summary, runs, arr, args.out)
 
 

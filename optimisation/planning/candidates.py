@@ -54,8 +54,14 @@ def approach_directions(n: int, key=None, n_random: int = 0, min_elevation: floa
     return dirs
 
 
-def potential_centre(potential, interior: bool = False, samples: int = 16) -> jax.Array:
+def potential_centre(potential, interior: bool = False, samples: int = 16, prior: bool = False) -> jax.Array:
     """The rays' origin: a shape's centre, or the mean c of a GPISP's observed points.
+
+    With ``prior`` (static) and a GPISP whose prior mean is a shape with a centre (the
+    contact hull of :mod:`gpjax_isp.hull_prior`, an ellipsoid), that centre instead, as
+    for a known shape: the contacts of a large object touched mostly on its top have
+    their mean just under the top, so every ray from it leaves through the same patch of
+    the top, while the hull's Chebyshev centre lies deep in the body the belief holds.
 
     The mean of the contacts lies outside a belief that does not hold it, e.g. in the
     notch of an L or the cavity of a cup. With ``interior`` (static) and f(c) > 0 there,
@@ -69,6 +75,8 @@ def potential_centre(potential, interior: bool = False, samples: int = 16) -> ja
     potential = unwrap(potential)
     if hasattr(potential, "center"):
         return jnp.asarray(potential.center)
+    if prior and hasattr(potential.prior, "center"):
+        return jnp.asarray(potential.prior.center, potential.points.dtype)
     held = potential.mask[:, 0].astype(potential.points.dtype)
     centre = weighted_mean(held, potential.points)
     if not interior:

@@ -171,6 +171,11 @@ class PlannerConfig:
         contacts' mean lies outside it
         (:func:`~gpjax_isp.optimisation.planning.candidates.potential_centre` with
         ``interior``); False (default): from the mean.
+      prior_centre: the rays of stage 1a start at the centre of a GPISP belief's prior
+        shape where it has one (the contact hull's Chebyshev centre;
+        :func:`~gpjax_isp.optimisation.planning.candidates.potential_centre` with
+        ``prior``), as they start at a known shape's centre; False (default): from the
+        contacts' mean.
     """
 
     n_directions: int = 16
@@ -210,6 +215,7 @@ class PlannerConfig:
     via_precision: float = 100.0
     variance_directions: int = 0
     interior_centre: bool = False
+    prior_centre: bool = False
 
     @property
     def n_candidates(self) -> int:
@@ -228,8 +234,9 @@ class PlannerConfig:
                 or not 0 <= self.variance_directions <= self.information_points):
             raise ValueError(f"variance_directions must be an int in [0, information_points], "
                              f"got {self.variance_directions!r}")
-        if not isinstance(self.interior_centre, bool):
-            raise ValueError(f"interior_centre must be a bool, got {self.interior_centre!r}")
+        for name in ("interior_centre", "prior_centre"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.mode not in tv.GRASP_MODES:
             raise ValueError(f"mode must be one of {sorted(tv.GRASP_MODES)}, got {self.mode!r}")
         if self.selection not in SELECTIONS:

@@ -378,7 +378,7 @@ def planner_stages(robot: Robot, config: PlannerConfig) -> PlannerStages:
     traj_r = kinematic_residual(robot, traj_fn)
 
     def candidates(potential, q0, dirs, variance_target):
-        centre = potential_centre(potential, config.interior_centre).astype(q0.dtype)
+        centre = potential_centre(potential, config.interior_centre, prior=config.prior_centre).astype(q0.dtype)
         axis = long_axis(potential, q0.dtype)
 
         def candidate(a):
@@ -454,7 +454,7 @@ def _planner_parts(robot: Robot, config: PlannerConfig):
     def propose(potential, q0, key, variance_target=None, excluded=None) -> Candidates:
         potential = planning_potential(potential, config, q0.dtype)
         dirs = approach_directions(config.n_directions, key, config.n_random, config.min_elevation).astype(q0.dtype)
-        centre = potential_centre(potential, config.interior_centre).astype(q0.dtype)
+        centre = potential_centre(potential, config.interior_centre, prior=config.prior_centre).astype(q0.dtype)
         if config.variance_directions:
             dirs = jnp.concatenate([dirs, uncertain_directions(potential, centre, config.variance_directions,
                                                                config.information_points, config.ray_length,

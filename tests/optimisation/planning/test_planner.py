@@ -636,3 +636,32 @@ def test_interior_centre_moves_only_a_centre_outside_the_belief(sphere):
     np.testing.assert_array_equal(potential_centre(sphere, interior=True), sphere.center)
     with pytest.raises(ValueError, match="interior_centre"):
         P.PlannerConfig(interior_centre=1)
+
+
+def test_prior_centre_starts_the_rays_deep_in_a_hull_belief():
+    """Contacts on the top and one side of a 18 x 15 x 14 cm box (most on the top, as an
+    explorer's grasps leave them): their mean sits just under the top, while the support
+    hull's Chebyshev centre lies lower, inside the belief; with ``prior`` the rays start
+    there. A constant-prior belief keeps the contacts' mean either way; under jit the same;
+    the config flag is checked."""
+    from gpjax_isp.optimisation.exploration.belief import BeliefConfig
+    from gpjax_isp.optimisation.planning.candidates import potential_centre
+
+    rng = np.random.default_rng(1)
+    h = np.array([0.09, 0.075, 0.07])
+    top = np.c_[rng.uniform(-0.08, 0.08, 16), rng.uniform(-0.03, 0.07, 16), np.full(16, h[2])]
+    side = np.c_[rng.uniform(-0.08, 0.08, 6), np.full(6, h[1]), rng.uniform(-0.05, 0.06, 6)]
+    pts = np.r_[top, side] + np.array([0.6, 0.0, h[2]])
+    normals = np.r_[np.tile([0.0, 0.0, 1.0], (16, 1)), np.tile([0.0, 1.0, 0.0], (6, 1))]
+    support = BeliefConfig(width=0.03, bias=0.04, prior="support").fit(pts, normals, 40)
+    constant = BeliefConfig(width=0.03, bias=0.04).fit(pts, normals, 40)
+    mean = potential_centre(support)
+    np.testing.assert_allclose(mean, pts.mean(0), atol=1e-12)
+    deep = potential_centre(support, prior=True)
+    np.testing.assert_array_equal(deep, support.prior.center)
+    assert float(deep[2]) < float(mean[2]) - 0.03                      # lower in the body than the mean
+    assert float(support.mean(deep[None])[0]) < float(support.mean(mean[None])[0]) < 0
+    np.testing.assert_array_equal(potential_centre(constant, prior=True), potential_centre(constant))
+    np.testing.assert_array_equal(jax.jit(potential_centre, static_argnums=(1, 2, 3))(support, False, 16, True), deep)
+    with pytest.raises(ValueError, match="prior_centre"):
+        P.PlannerConfig(prior_centre=1)

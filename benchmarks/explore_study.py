@@ -47,7 +47,7 @@ from benchmarks import common as T  # noqa: E402  (configures JAX first)
 import numpy as np  # noqa: E402
 
 from gpjax_isp import runtime  # noqa: E402
-from gpjax_isp.io.files import append_jsonl, read_jsonl, save_figure  # noqa: E402
+from gpjax_isp.io.files import append_jsonl, changed_settings, read_jsonl, save_figure  # noqa: E402
 from gpjax_isp.model_files import load_model, save_model  # noqa: E402
 
 from gpjax_isp.sharding import process_share  # noqa: E402
@@ -114,8 +114,8 @@ SETTINGS_FILE = "study_settings.json"
 
 
 def study_settings(args) -> dict:
-    """The :data:`STUDY_SETTINGS` of the command line, as JSON values."""
-    return {k: list(v) if isinstance(v := getattr(args, k), tuple) else v for k in STUDY_SETTINGS}
+    """The :data:`STUDY_SETTINGS` of the command line."""
+    return {k: getattr(args, k) for k in STUDY_SETTINGS}
 
 
 def check_settings(out: Path, settings: dict) -> None:
@@ -123,10 +123,7 @@ def check_settings(out: Path, settings: dict) -> None:
     ``study_settings.json``): resuming it would mix two studies' records. A folder
     without the file (new, or older than the file) passes."""
     path = out / SETTINGS_FILE
-    if not path.exists():
-        return
-    saved = json.loads(path.read_text())
-    differ = {k: (saved.get(k), v) for k, v in settings.items() if saved.get(k) != v}
+    differ = changed_settings(path, settings) if path.exists() else {}
     if differ:
         raise ValueError(f"--out {str(out)!r} holds a study of other settings (saved, given): {differ}; "
                          "choose another --out or pass the saved flags")

@@ -38,7 +38,7 @@ import time
 from typing import NamedTuple
 from pathlib import Path
 
-from gpjax_isp.io.files import atomic_path, write_json, write_text
+from gpjax_isp.io.files import atomic_path, changed_settings, write_json, write_text
 from gpjax_isp.runtime import configure, package_version
 
 __all__ = ["build_parser", "check_out", "cmd_demo", "cmd_explore", "cmd_fit", "cmd_view", "main", "output_folder",
@@ -342,16 +342,13 @@ def resume_state(out: Path, settings: dict, candidates: int):
         ValueError: if ``out`` holds no run, one of other settings, or no belief file for
             its last grasp.
     """
-    import json
-
     from gpjax_isp.model_files import load_model
     from gpjax_isp.optimisation.exploration.grasp_sequences import GraspRecord, ResumeState, excluded_from_records
 
     run_path, csv_path = out / "run.json", out / "metrics.csv"
     if not run_path.exists() or not csv_path.exists():
         raise ValueError(f"--resume: {str(out)!r} holds no run (run.json and metrics.csv)")
-    saved = json.loads(run_path.read_text())
-    differ = {k: (saved.get(k), v) for k, v in settings.items() if saved.get(k) != v}
+    differ = changed_settings(run_path, settings)
     if differ:
         raise ValueError(f"--resume: the run in {str(out)!r} has other settings (saved, given): {differ}")
     records = read_records(csv_path)

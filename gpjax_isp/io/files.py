@@ -15,7 +15,7 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["append_jsonl", "atomic_path", "read_jsonl", "save_animation", "save_figure", "save_image", "write_bytes",
+__all__ = ["append_jsonl", "atomic_path", "changed_settings", "read_jsonl", "save_animation", "save_figure", "save_image", "write_bytes",
            "write_json", "write_text"]
 
 
@@ -57,6 +57,14 @@ def write_text(path, text: str) -> Path:
 def write_json(path, data, *, indent: int = 2) -> Path:
     """Writes ``data`` as JSON atomically (NumPy scalars become floats); returns the path."""
     return write_text(path, json.dumps(data, indent=indent, default=float) + "\n")
+
+
+def changed_settings(path, settings: dict) -> dict:
+    """{name: (saved, given)} for each of ``settings`` that differs from the JSON object
+    saved at ``path`` (a run's settings; a name missing there counts as None): empty when a
+    run saved there may be resumed with ``settings``."""
+    saved = json.loads(Path(path).read_text())
+    return {k: (saved.get(k), v) for k, v in settings.items() if saved.get(k) != v}
 
 
 def append_jsonl(path, record: dict) -> None:

@@ -63,3 +63,12 @@ def test_images_and_animations_round_trip_and_bad_frames_write_nothing(tmp_path)
     with pytest.raises(ValueError, match="N >= 1"):
         save_animation(tmp_path / "b.gif", frames[:0])
     assert sorted(p.name for p in tmp_path.iterdir()) == ["a.gif", "a.png"]
+
+
+def test_changed_settings_names_what_differs_from_the_saved_run(tmp_path):
+    from gpjax_isp.io.files import changed_settings, write_json
+
+    path = write_json(tmp_path / "run.json", {"seed": 3, "prior": "support", "refit_free": ["width"]})
+    assert changed_settings(path, {"seed": 3, "prior": "support", "refit_free": ["width"]}) == {}
+    assert changed_settings(path, {"seed": 4, "prior": "support", "noise": 0.05}) == {"seed": (3, 4),
+                                                                                        "noise": (None, 0.05)}

@@ -20,7 +20,11 @@ from XLA (each panel copied out of the factor, then a matrix-vector product) aga
 and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
 run from the tree of an earlier commit in the same call.
 
-Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks] [--panel-drift] [--blocks-ab] [--unrolled-ab]`` (default 1024 2048); prints
+``--kernels-ab``: XLA's panels against the kernel solves (:mod:`gpjax_isp.panel_kernels`),
+interleaved, with the compiled add's instructions by operation.
+
+Run: ``python -m benchmarks.add_ab [N ...] [--tilings] [--blocks] [--panel-drift] [--blocks-ab] [--unrolled-ab]
+[--kernels-ab]`` (default 1024 2048); prints
 lines per N. ``benchmarks/results/add/`` holds its output.
 """
 
@@ -75,13 +79,16 @@ TILINGS = ((32, 64, 1024, 4), (16, 64, 1024, 4), (64, 64, 1024, 8), (32, 128, 40
 
 def main(argv=None):
     args = list(sys.argv[1:] if argv is None else argv)
-    flags = ("--tilings", "--blocks", "--panel-drift", "--blocks-ab", "--unrolled-ab")
-    tilings, blocks_only, panel_drift, blocks_ab, unrolled_ab = (f in args for f in flags)
+    flags = ("--tilings", "--blocks", "--panel-drift", "--blocks-ab", "--unrolled-ab", "--kernels-ab")
+    tilings, blocks_only, panel_drift, blocks_ab, unrolled_ab, kernels_ab = (f in args for f in flags)
     sizes = [int(a) for a in args if a not in flags] or (1024, 2048)
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         model, obs = one(n)
         if jax.default_backend() == "cpu":
+            continue
+        if kernels_ab:
+            kernels_against_xla(n, model, obs)
             continue
         if blocks_ab or unrolled_ab:
             interleaved(block_variants(model) if blocks_ab else unrolled_variants(model), obs)
@@ -195,6 +202,37 @@ def kernel_counts(model, obs) -> str:
             target = re.search(r'custom_call_target="([^"]+)"', line)
             kinds[found.group(1) + (f" {target.group(1)}" if target else "")] += 1
     return ", ".join(f"{k} {v}" for k, v in kinds.most_common())
+
+
+def kernels_against_xla(n, model, obs, rounds=5):
+    """``--kernels-ab``: the donated add with XLA's panels against the kernel solves of
+    :mod:`gpjax_isp.panel_kernels` (two kernels a block), interleaved over ``rounds``, each
+    one's drift from a fresh fit and its compiled instructions by operation (the A/B
+    line before it has the refit of the same process)."""
+    variants = {"XLA panels": (model, {}), "kernel solves": (model, {"PANELS_ON_GPU": True})}
+    for name, (_, values) in variants.items():
+        with settings(**values):
+            drift(n)
+            print(f"  {name}, compiled add by operation:\n{thunk_sources(model, obs)}", flush=True)
+    interleaved(variants, obs, rounds)
+
+
+def thunk_sources(model, obs) -> str:
+    """The compiled donated add's top-level instructions (each at least one launch),
+    counted by kind and by the operation that made them (its JAX name path)."""
+    donated = jax.jit(lambda m, *a: append_rows(m, *a), donate_argnums=0)
+    text = donated.lower(model, obs.points, obs.mask, obs.targets, obs.noise).compile().as_text()
+    entry = text[text.index("\nENTRY"):]
+    entry = entry[:entry.index("\n}")]
+    found = collections.Counter()
+    for line in entry.splitlines()[1:]:
+        kind = re.search(r" = .*?\s([a-z][a-z0-9-]*)\(", line)
+        if not kind or kind.group(1) in ("parameter", "constant", "tuple", "get-tuple-element", "bitcast"):
+            continue
+        where = re.search(r'op_name="([^"]*)"', line)  # the compiled text keeps op names, not source lines
+        place = "/".join(where.group(1).split("/")[2:]) if where else "?"
+        found[kind.group(1), place] += 1
+    return "\n".join(f"    {v:3d} {k} {p}" for (k, p), v in sorted(found.items(), key=lambda kv: -kv[1]))
 
 
 def drift(n, adds=64):

@@ -5,8 +5,8 @@ Run: ``python -m benchmarks.profile_add`` (prints medians in ms; writes nothing)
 ``python -m benchmarks.profile_add --trace N ...`` instead runs the donated add (and a
 refit) of N contacts under ``jax.profiler`` and prints, per call, the host's wall time,
 the device's kernels (how many, their summed time, the longest) and the host's longest
-spans, for the XLA panels and for :func:`gpjax_isp.triangular.panel_times` (with and
-without the diagonal blocks); ``--first`` only the XLA panels.
+spans, for the XLA panels and for the kernel solves of :mod:`gpjax_isp.panel_kernels`;
+``--first`` only the XLA panels.
 """
 
 from benchmarks import common as T  # noqa: I001  (configures JAX first)
@@ -120,8 +120,8 @@ def report(label, fn, argsets, top=12):
 
 def trace(sizes, calls: int = 10, first_only: bool = False):
     """The donated add and a refit of each size: the add with XLA's panels, and unless
-    ``first_only`` with :func:`~gpjax_isp.triangular.panel_times`, without and with the
-    diagonal blocks, and the latter at 4 and 16 blocks."""
+    ``first_only`` with the kernel solves of :mod:`gpjax_isp.panel_kernels` (two kernels
+    a block), also at 4 and 16 blocks."""
     print(jax.devices()[0].device_kind, jax.__version__, flush=True)
     for n in sizes:
         pts, nrm = contacts(n + 1)
@@ -130,14 +130,13 @@ def trace(sizes, calls: int = 10, first_only: bool = False):
         obs = pack_observations(jnp.asarray(pts[n:]), jnp.asarray(nrm[n:]), None, None, None,
                                 model.default_point_noise, model.default_normal_noise, model.dtype)
         rows = model.cholesky.shape[0]
-        panels = dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=True)
+        panels = dict(PANELS_ON_GPU=True)
         variants = [("XLA panels", model, {})]
         if not first_only:
-            variants += [("panel_times", model, dict(PANELS_ON_GPU=True, PANEL_DIAGONALS=False)),
-                         ("panel_times + diagonals", model, panels)]
+            variants.append(("kernel solves", model, panels))
             for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS else ():
                 other = with_blocks(model, nb)
-                variants.append((f"panel_times + diagonals, blocks of {other.block_inverses.shape[-1]}", other, panels))
+                variants.append((f"kernel solves, blocks of {other.block_inverses.shape[-1]}", other, panels))
         for label, m, values in variants:
             argsets = [(T.block(jax.tree.map(jnp.copy, m)), obs.points, obs.mask, obs.targets, obs.noise)
                        for _ in range(calls + 1)]  # each donated call its own copy

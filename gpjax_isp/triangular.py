@@ -22,28 +22,27 @@ The stored inverses follow an appended slab of k rows through :func:`refresh_inv
 which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
 follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
 
-On GPUs the panel products ``L_{j,<j} x_{<j}`` and ``L_{>j,j}^T y_{>j}`` can run as one
-Pallas (Triton) kernel each (:func:`panel_times`, ``panels=True`` or
-:data:`PANELS_ON_GPU`), which reads the panel where it lies in the factor. Through XLA
-each panel is first copied out of the factor and then read by a matrix-vector product:
-one solve at 8196 rows took 0.75-0.85 ms on one H200, where reading the factor's lower
-half once takes about 0.06 ms at the card's bandwidth.
+On GPUs each step can run as two Pallas (Triton) kernels (``panels=True`` or
+:data:`PANELS_ON_GPU`; :mod:`gpjax_isp.panel_kernels`): the panel product, read where the
+panel lies in the factor, and the product with the diagonal block's inverse, which writes
+the step's rows of the solution in place. Through XLA each panel is first copied out of
+the factor and then read by a matrix-vector product, and the subtraction and the write
+are programs of their own: one solve at 8196 rows took 0.75-0.85 ms on one H200, where
+reading the factor's lower half once takes about 0.06 ms at the card's bandwidth.
 """
 
 from __future__ import annotations
 
 import math
-from functools import partial
 
 import jax
 import jax.numpy as jnp
-from jax.experimental import pallas as pl
+from gpjax_isp.kernels.fused import HIGHEST, triton_columns
+from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
-from gpjax_isp.kernels.fused import HIGHEST, triton_columns, triton_params
-
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANEL_DIAGONALS", "PANEL_TILING", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
            "block_rows", "block_starts",
-           "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panel_times", "panels_on_this_backend",
+           "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 4096 rows only beyond this)
@@ -51,7 +50,6 @@ SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve 
 UNROLL_ROWS = 8  # small_cholesky / small_solve on the CPU: unrolled scalar steps up to here (0: the library calls)
 UNROLL_ROWS_ON_GPU = 0  # accelerators: the library calls (one H100, add in place unrolled 1.15 vs 0.79 ms at 16 contacts)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 4096, 4
-PANEL_TILING = (32, 64, 1024, 4)  # panel_times: output rows a program, reduced rows a step, a split, warps
 
 
 def block_rows(rows: int) -> int:
@@ -112,9 +110,10 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
 
         (L_{jj}^{-1})_S = D^{-1} \left(E_S - C (L_{jj}^{-1})_P\right),
 
-    with E_S the identity rows of S: O(k B^2) per block, no pass over the factor and no
-    re-inversion; only k rows of each touched block are written. Other blocks are
-    returned as they were.
+    with E_S the identity rows of S: no pass over the factor and no re-inversion; only k
+    rows of each touched block are written. The products of all touched blocks are one
+    matrix product with the stacked inverses (nb B, B), read where they lie (O(k R B)),
+    so that no block is copied out. Other blocks are returned as they were.
 
     ``product``: for a single block (nb = 1) the caller may pass C L^-1 (k, R), which it
     may hold already (an add's V^T L^-1 = (L^-T V)^T, with V = L^-1 G12 the slab's
@@ -135,23 +134,30 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
     touched = [jnp.minimum(first_row // block + t, nb - 1) for t in range(math.ceil(count / block) + 1)]
     touched.append(jnp.where(last_row >= rows - block, jnp.int32(nb - 1), touched[0]))
     written = min(count, block)  # rows of a block the slab can cover
-    for j in touched[:1] if nb == 1 else touched:
-        start = jnp.minimum(j * block, rows - block)
-        old = inverses[j]
-        slab_local = first_row + jnp.arange(count, dtype=jnp.int32) - start  # block row of each slab row
-        in_block = (slab_local >= 0) & (slab_local < block)
-        d = jnp.where(in_block[:, None] & in_block[None, :], own, jnp.eye(count, dtype=slab.dtype))
-        before = local < first_row - start  # P: block rows before the slab
-        c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
-        e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
-        times_old = jnp.matmul(c, old, precision=HIGHEST) if product is None else product
-        x = small_solve(d, e - times_old)  # (k, B): the new rows
-        at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
-        offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
-        inside = apply & (offset >= 0) & (offset < count)
-        kept = jax.lax.dynamic_slice(old, (at, zero), (written, block))
-        new = jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], kept)
-        inverses = jax.lax.dynamic_update_slice(inverses, new[None], (j, at, zero))
+    js = jnp.stack(touched[:1] if nb == 1 else touched)  # (T,), all computed from the inverses given
+    starts = jnp.minimum(js * block, rows - block)
+    slab_local = first_row + jnp.arange(count, dtype=jnp.int32)[None, :] - starts[:, None]  # (T, k) block rows
+    in_block = (slab_local >= 0) & (slab_local < block)
+    d = jnp.where(in_block[:, :, None] & in_block[:, None, :], own, jnp.eye(count, dtype=slab.dtype))
+    before = local[None, :] < (first_row - starts)[:, None]  # P: block rows before the slab
+    columns = jax.vmap(lambda s: jax.lax.dynamic_slice(slab, (zero, s), (count, block)))(starts)
+    c = jnp.where(in_block[:, :, None] & before[:, None, :], columns, 0)  # (T, k, B)
+    e = (in_block[:, :, None] & (local[None, None, :] == slab_local[:, :, None])).astype(slab.dtype)
+    if product is not None:
+        times_old = product[None]
+    else:  # one product for all touched blocks, the inverses read where they lie (no block copied out)
+        at_block = (js[:, None] == jnp.arange(nb, dtype=jnp.int32)[None, :]).astype(slab.dtype)  # (T, nb)
+        wide = (c[:, :, None, :] * at_block[:, None, :, None]).reshape(-1, nb * block)
+        times_old = jnp.matmul(wide, inverses.reshape(nb * block, block), precision=HIGHEST).reshape(c.shape)
+    x = jax.vmap(small_solve)(d, e - times_old)  # (T, k, B): the new rows
+    at = jnp.clip(first_row - starts, 0, block - written)  # the block rows [at, at + written) written
+    offset = at[:, None] + jnp.arange(written, dtype=jnp.int32)[None, :] - (first_row - starts)[:, None]
+    inside = apply & (offset >= 0) & (offset < count)  # (T, written): the block rows that are slab rows
+    new = jnp.where(inside[:, :, None], jnp.take_along_axis(x, jnp.clip(offset, 0, count - 1)[:, :, None], 1),
+                    jax.vmap(lambda j, a: jax.lax.dynamic_slice(inverses, (j, a, zero), (1, written, block))[0])(js, at))
+    # a block touched twice (clamped indices) gets the same rows twice: its rows P, which both read, are not written
+    for t in range(js.shape[0]):
+        inverses = jax.lax.dynamic_update_slice(inverses, new[t][None], (js[t], at[t], zero))
     return inverses
 
 
@@ -205,10 +211,6 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
-# with panels and several blocks, the diagonal blocks' inverse products too go through panel_times (cuBLAS gives a
-# (B, B) x (B, p) product few thread blocks); one block (the whole inverse) keeps XLA's product: at 16 contacts on one
-# H200 the add took 1.17 against 0.84 ms through the kernel (benchmarks/results/gpu_2026-12-24_add_profile/)
-PANEL_DIAGONALS = True
 # opt-in: the donated add at 2048 contacts took 1.18 against 1.49 ms with XLA's panels (one H200, same process,
 # benchmarks/results/gpu_2026-12-24_add_profile/), but the whole add with the kernel has not run against a fresh fit
 # on a GPU, and JAX deprecates Pallas' Triton backend
@@ -216,93 +218,13 @@ PANELS_ON_GPU = False
 
 
 def panels_on_this_backend() -> bool:
-    """Whether the blocked solves take their panel products from :func:`panel_times`'s
-    Pallas kernel by default: on GPUs once :data:`PANELS_ON_GPU` is set (off until the
-    compiled kernel has been checked and timed on a card), else from XLA."""
+    """Whether the blocked solves with several blocks run as the Pallas kernels of
+    :mod:`gpjax_isp.panel_kernels` by default: on GPUs once :data:`PANELS_ON_GPU` is set
+    (off until the compiled kernels have been checked and timed on a card), else through
+    XLA. One block (the whole inverse) is one XLA product either way: at 16 contacts on one
+    H200 the add took 1.17 against 0.84 ms through a kernel
+    (``benchmarks/results/gpu_2026-12-24_add_profile/``)."""
     return PANELS_ON_GPU and jax.default_backend() == "gpu"
-
-
-def _panel_kernel(mat_ref, vec_ref, out_ref, *, r0, c0, nr, nc, tile, chunk, steps, transpose, offset):
-    """One program: ``tile`` outputs of its split's share of the reduction (module docstring)."""
-    from jax.experimental.pallas import triton as plt
-
-    i, k = pl.program_id(0), pl.program_id(1)
-    out_index = i * tile + jnp.arange(tile)
-    first = k * steps * chunk
-
-    def step(t, acc):
-        red_index = first + t * chunk + jnp.arange(chunk)
-        if transpose:  # a (chunk, tile) tile of mat[r0:, c0:]; vec rows follow the matrix rows
-            mask = (red_index[:, None] < nr) & (out_index[None, :] < nc)
-            a = plt.load(mat_ref.at[pl.ds(r0 + first + t * chunk, chunk), pl.ds(c0 + i * tile, tile)],
-                         mask=mask, other=0.0).T
-            v = plt.load(vec_ref.at[pl.ds(r0 - offset + first + t * chunk, chunk), :], mask=(red_index < nr)[:, None],
-                         other=0.0)
-        else:  # a (tile, chunk) tile; vec rows follow the matrix columns
-            mask = (out_index[:, None] < nr) & (red_index[None, :] < nc)
-            a = plt.load(mat_ref.at[pl.ds(r0 + i * tile, tile), pl.ds(c0 + first + t * chunk, chunk)], mask=mask,
-                         other=0.0)
-            v = plt.load(vec_ref.at[pl.ds(c0 - offset + first + t * chunk, chunk), :], mask=(red_index < nc)[:, None],
-                         other=0.0)
-        return acc + jnp.dot(a, v, precision=HIGHEST, preferred_element_type=acc.dtype)
-
-    out_ref[...] = jax.lax.fori_loop(0, steps, step, jnp.zeros(out_ref.shape[1:], out_ref.dtype))[None]
-
-
-def _check_tiling(tiling):
-    ok = isinstance(tiling, tuple) and len(tiling) == 4 and all(
-        isinstance(t, int) and not isinstance(t, bool) and t > 0 and not t & (t - 1) for t in tiling)
-    if not ok or min(tiling[:2]) < 16 or tiling[2] < tiling[1]:
-        raise ValueError("tiling must be four powers of two (rows a program >= 16, rows a step >= 16, rows a split "
-                         f">= the step, warps), got {tiling!r}")
-
-
-def panel_times(matrix, vec, rows, cols, *, transpose=False, offset=0, tiling=PANEL_TILING, interpret=None):
-    """A panel of a matrix times a vector block, read where the panel lies.
-
-    With ``rows = (r0, nr)``, ``cols = (c0, nc)`` (static ints) and A = matrix[r0:r0 + nr,
-    c0:c0 + nc]: ``A @ vec[c0:c0 + nc]`` -> (nr, p), or with ``transpose``
-    ``A.T @ vec[r0:r0 + nr]`` -> (nc, p). ``vec`` (R, p) is indexed like the matrix's
-    columns (rows with ``transpose``), so a solve passes its whole solution vector;
-    ``offset`` (a static int) is the matrix column (row) of vec's first row, so
-    ``vec[c0 - offset:]`` is read instead.
-
-    One Pallas (Triton) kernel: program (i, k) forms ``tiling[0]`` outputs from the k-th
-    split of the reduction (``tiling[2]`` entries, ``tiling[1]`` a step), and the splits
-    are summed after; edges are masked loads, so the matrix is never copied or padded.
-    ``interpret``: run in Pallas' interpreter (None: where the backend is not a GPU).
-    """
-    _check_tiling(tiling)
-    if matrix.ndim != 2 or vec.ndim != 2:
-        raise ValueError(f"matrix and vec must be 2-D, got shapes {matrix.shape} and {vec.shape}")
-    for name, span, size in (("rows", rows, matrix.shape[0]), ("cols", cols, matrix.shape[1])):
-        if not (isinstance(span, tuple) and len(span) == 2 and all(isinstance(v, int) for v in span)
-                and span[0] >= 0 and span[1] >= 1 and span[0] + span[1] <= size):
-            raise ValueError(f"{name} must be (start, count) ints inside the matrix's {size}, got {span!r}")
-    (r0, nr), (c0, nc) = rows, cols
-    first, last = (r0, r0 + nr) if transpose else (c0, c0 + nc)
-    if not isinstance(offset, int) or isinstance(offset, bool) or not 0 <= offset <= first:
-        raise ValueError(f"offset must be an int in [0, {first}], got {offset!r}")
-    if vec.shape[0] < last - offset:
-        raise ValueError(f"vec has {vec.shape[0]} rows; the panel reads up to row {last - offset}")
-    tile, chunk, split, num_warps = tiling
-    out_n, red_n = (nc, nr) if transpose else (nr, nc)
-    p = vec.shape[1]
-    p_pad = triton_columns(p)
-    vec = jnp.pad(vec, ((0, 0), (0, p_pad - p))) if p_pad > p else vec
-    steps = max(1, min(-(-red_n // chunk), split // chunk))
-    splits, tiles = -(-red_n // (steps * chunk)), -(-out_n // tile)
-    if interpret is None:
-        interpret = jax.default_backend() != "gpu"
-    kernel = partial(_panel_kernel, r0=r0, c0=c0, nr=nr, nc=nc, tile=tile, chunk=chunk, steps=steps,
-                     transpose=transpose, offset=offset)
-    out = pl.pallas_call(
-        kernel, out_shape=jax.ShapeDtypeStruct((splits, tiles * tile, p_pad), vec.dtype), grid=(tiles, splits),
-        in_specs=[pl.BlockSpec(matrix.shape, lambda i, k: (0, 0)), pl.BlockSpec(vec.shape, lambda i, k: (0, 0))],
-        out_specs=pl.BlockSpec((1, tile, p_pad), lambda i, k: (k, i, 0)), interpret=interpret,
-        **triton_params(interpret, num_warps, 3),
-    )(matrix, vec)
-    return jnp.sum(out, 0)[:out_n, :p]
 
 
 def _as_matrix(rhs):
@@ -312,26 +234,19 @@ def _as_matrix(rhs):
 def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, panels: bool | None = None,
                 tiling=PANEL_TILING, interpret: bool | None = None) -> jax.Array:
     """x = L^-1 rhs for the lower factor L (R, R), its :func:`diagonal_inverses`
-    (nb, B, B) and rhs (R,) or (R, m). ``panels``: the panel products through
-    :func:`panel_times` (None: :func:`panels_on_this_backend`); ``tiling`` and
-    ``interpret`` as there."""
+    (nb, B, B) and rhs (R,) or (R, m). ``panels``: with several blocks, each step as the
+    two Pallas kernels of :mod:`gpjax_isp.panel_kernels` (None:
+    :func:`panels_on_this_backend`); ``tiling`` and ``interpret`` as there."""
     b, vector = _as_matrix(rhs)
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels
+    if panels and inverses.shape[0] > 1:
+        x = _kernel_solve(cholesky, inverses, b, False, tiling, interpret)
+        return x[:, 0] if vector else x
     x = jnp.zeros_like(b)
-    stacked, diagonals = inverses.reshape(-1, block), panels and PANEL_DIAGONALS and inverses.shape[0] > 1
     for j, s in enumerate(block_starts(rows, block)):
-        if s == 0:
-            r = b[:block]
-        elif panels:
-            r = b[s:s + block] - panel_times(cholesky, x, (s, block), (0, s), tiling=tiling, interpret=interpret)
-        else:
-            r = b[s:s + block] - jnp.matmul(cholesky[s:s + block, :s], x[:s], precision=HIGHEST)
-        if diagonals:
-            xj = panel_times(stacked, r, (j * block, block), (0, block), tiling=tiling, interpret=interpret)
-        else:
-            xj = jnp.matmul(inverses[j], r, precision=HIGHEST)
-        x = x.at[s:s + block].set(xj)
+        r = b[:block] if s == 0 else b[s:s + block] - jnp.matmul(cholesky[s:s + block, :s], x[:s], precision=HIGHEST)
+        x = x.at[s:s + block].set(jnp.matmul(inverses[j], r, precision=HIGHEST))
     return x[:, 0] if vector else x
 
 
@@ -342,21 +257,36 @@ def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Ar
     c, vector = _as_matrix(rhs)
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels
+    if panels and inverses.shape[0] > 1:
+        y = _kernel_solve(cholesky, inverses, c, True, tiling, interpret)
+        return y[:, 0] if vector else y
     y = jnp.zeros_like(c)
-    stacked, diagonals = inverses.reshape(-1, block), panels and PANEL_DIAGONALS and inverses.shape[0] > 1
     for j, s in reversed(list(enumerate(block_starts(rows, block)))):
         e = s + block
-        if e == rows:
-            r = c[s:e]
-        elif panels:
-            r = c[s:e] - panel_times(cholesky, y, (e, rows - e), (s, block), transpose=True, tiling=tiling,
-                                     interpret=interpret)
-        else:
-            r = c[s:e] - jnp.matmul(y[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
-        if diagonals:
-            yj = panel_times(stacked, r, (j * block, block), (0, block), transpose=True, offset=j * block,
-                             tiling=tiling, interpret=interpret)
-        else:
-            yj = jnp.matmul(r.T, inverses[j], precision=HIGHEST).T
-        y = y.at[s:e].set(yj)
+        r = c[s:e] if e == rows else c[s:e] - jnp.matmul(y[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
+        y = y.at[s:e].set(jnp.matmul(r.T, inverses[j], precision=HIGHEST).T)
     return y[:, 0] if vector else y
+
+
+def _kernel_solve(cholesky, inverses, rhs, transpose, tiling, interpret):
+    """L^-1 rhs (or L^-T rhs), rhs (R, p): per block one :func:`panel_partials` (none for
+    the first block of the solve) and one :func:`diagonal_times`, which writes the block's
+    rows of the solution in place; 2 nb - 1 kernels, besides the padding of rhs to
+    Triton's columns and the slice back."""
+    rows, block = cholesky.shape[-1], inverses.shape[-1]
+    p = rhs.shape[1]
+    q = triton_columns(p)
+    rhs = jnp.pad(rhs, ((0, 0), (0, q - p))) if q > p else rhs
+    x = jnp.zeros_like(rhs)
+    steps = list(enumerate(block_starts(rows, block)))
+    for j, s in reversed(steps) if transpose else steps:
+        if transpose:
+            e = s + block
+            partials = None if e == rows else panel_partials(cholesky, x, (e, rows - e), (s, block), transpose=True,
+                                                             tiling=tiling, interpret=interpret)
+        else:
+            partials = None if s == 0 else panel_partials(cholesky, x, (s, block), (0, s), tiling=tiling,
+                                                          interpret=interpret)
+        x = diagonal_times(inverses, rhs, partials, x, block_index=j, start=s, transpose=transpose, tiling=tiling,
+                           interpret=interpret)
+    return x[:, :p]

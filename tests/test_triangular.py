@@ -9,7 +9,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from gpjax_isp import GPISP, triangular as T
+from gpjax_isp import GPISP, panel_kernels as K, triangular as T
 from gpjax_isp.model import append_rows
 from gpjax_isp.model_files import load_model, save_model
 
@@ -154,12 +154,16 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
     monkeypatch.setattr(T, "solve_lower", lambda *a: calls.append(1) or solve(*a))
     append_rows.clear_cache()  # the add is traced again, now with the blocked solves
     blocked = start.add(0.05 * nrm[250:], nrm[250:])
-    append_rows.clear_cache()
     assert calls, "the blocked path was not traced"
-    np.testing.assert_allclose(blocked.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * float(jnp.max(jnp.abs(lapack.alpha))))
-    np.testing.assert_allclose(blocked.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
-    np.testing.assert_allclose(blocked.block_inverses, lapack.block_inverses,
-                               atol=1e-9 * float(jnp.max(jnp.abs(lapack.block_inverses))))
+    monkeypatch.setattr(T, "panels_on_this_backend", lambda: True)  # the GPUs' kernels, interpreted
+    append_rows.clear_cache()
+    kernels = start.add(0.05 * nrm[250:], nrm[250:])
+    append_rows.clear_cache()
+    for got in (blocked, kernels):
+        np.testing.assert_allclose(got.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * float(jnp.max(jnp.abs(lapack.alpha))))
+        np.testing.assert_allclose(got.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
+        np.testing.assert_allclose(got.block_inverses, lapack.block_inverses,
+                                   atol=1e-9 * float(jnp.max(jnp.abs(lapack.block_inverses))))
 
 
 def test_add_with_the_whole_inverse_takes_its_rows_from_the_weights_product(monkeypatch):
@@ -199,32 +203,31 @@ def test_panel_times_equals_the_sliced_product(rows, cols, p):
     mat = lower_factor(180, seed=nr)
     vec = jnp.asarray(np.random.default_rng(nc).normal(size=(180, p)))
     tiling = (16, 16, 32, 4)  # several splits and steps on small panels
-    got = T.panel_times(mat, vec, rows, cols, tiling=tiling, interpret=True)
+    got = K.panel_times(mat, vec, rows, cols, tiling=tiling, interpret=True)
     np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc] @ vec[c0:c0 + nc], rtol=1e-13, atol=1e-13)
-    got = T.panel_times(mat, vec, rows, cols, transpose=True, tiling=tiling, interpret=True)
+    got = K.panel_times(mat, vec, rows, cols, transpose=True, tiling=tiling, interpret=True)
     np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc].T @ vec[r0:r0 + nr], rtol=1e-13, atol=1e-13)
     for bad in ((16, 16, 8, 4), (24, 16, 32, 4), (16, 16, 32), [16, 16, 32, 4]):
         with pytest.raises(ValueError, match="tiling"):
-            T.panel_times(mat, vec, rows, cols, tiling=bad, interpret=True)
+            K.panel_times(mat, vec, rows, cols, tiling=bad, interpret=True)
     for bad_rows, bad_cols in (((170, 20), cols), (rows, (-1, 5)), ([0, 5], cols), (rows, (0, 0))):
         with pytest.raises(ValueError, match="rows|cols"):
-            T.panel_times(mat, vec, bad_rows, bad_cols, interpret=True)
+            K.panel_times(mat, vec, bad_rows, bad_cols, interpret=True)
     with pytest.raises(ValueError, match="vec"):
-        T.panel_times(mat, vec[:10], (0, 20), (0, 20), interpret=True)
+        K.panel_times(mat, vec[:10], (0, 20), (0, 20), interpret=True)
     # vec shifted: its row 0 is the panel's first reduced column (row with transpose)
-    got = T.panel_times(mat, vec[c0:], rows, cols, offset=c0, tiling=tiling, interpret=True)
+    got = K.panel_times(mat, vec[c0:], rows, cols, offset=c0, tiling=tiling, interpret=True)
     np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc] @ vec[c0:c0 + nc], rtol=1e-13, atol=1e-13)
-    got = T.panel_times(mat, vec[r0:], rows, cols, transpose=True, offset=r0, tiling=tiling, interpret=True)
+    got = K.panel_times(mat, vec[r0:], rows, cols, transpose=True, offset=r0, tiling=tiling, interpret=True)
     np.testing.assert_allclose(got, mat[r0:r0 + nr, c0:c0 + nc].T @ vec[r0:r0 + nr], rtol=1e-13, atol=1e-13)
     for bad in (-1, c0 + 1, 1.0, True):  # past the panel's first reduced column, or no int
         with pytest.raises(ValueError, match="offset"):
-            T.panel_times(mat, vec, rows, cols, offset=bad, interpret=True)
+            K.panel_times(mat, vec, rows, cols, offset=bad, interpret=True)
 
 
-def test_solves_through_the_panel_kernel_equal_the_library_solve(monkeypatch):
-    """The GPUs' panel products, interpreted on the CPU: the overlapping last block, vectors,
-    float32 and vmap, the diagonal blocks' products through the kernel (and through XLA);
-    the kernel lowers to Triton IR (its CUDA compile needs a GPU)."""
+def test_solves_through_the_panel_kernel_equal_the_library_solve():
+    """The GPUs' kernel solves, interpreted on the CPU: the overlapping last block, vectors,
+    float32 and vmap; they lower to 2 nb - 1 Triton kernels (their CUDA compile needs a GPU)."""
     chol = lower_factor(300, seed=9)
     inverses = T.diagonal_inverses(chol, 64)  # five blocks, the last one overlapping
     rhs = jnp.asarray(np.random.default_rng(3).normal(size=(300, 4)))
@@ -242,14 +245,38 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve(monkeypatch):
     assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
     np.testing.assert_allclose(x32, ref_lower, rtol=1e-4, atol=1e-5)
     assert not T.panels_on_this_backend()  # the CPU, and GPUs until PANELS_ON_GPU is set
-    monkeypatch.setattr(T, "PANEL_DIAGONALS", False)
-    for fn, ref in ((T.solve_lower, ref_lower), (T.solve_lower_transposed, ref_upper)):
-        np.testing.assert_allclose(fn(chol, inverses, rhs, panels=True, interpret=True), ref, rtol=1e-11, atol=1e-12)
-    monkeypatch.setattr(T, "PANEL_DIAGONALS", True)
-    for fn in (T.solve_lower, T.solve_lower_transposed):
+    for fn in (T.solve_lower, T.solve_lower_transposed):  # 2 nb - 1 kernels, nothing else between them
         lowered = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True, interpret=False)).trace(
             chol, inverses, rhs).lower(lowering_platforms=("cuda",))
-        assert "xla.gpu.triton" in lowered.as_text()
+        assert lowered.as_text().count("xla.gpu.triton") == 2 * inverses.shape[0] - 1
+
+
+def test_diagonal_times_writes_its_block_only():
+    """One step of the kernel solve: rows [s, s + B) of out become L_jj^-1 (rhs_j - sum of
+    partials) (or L_jj^-T), every other row keeps its value; bad arguments are refused."""
+    chol = lower_factor(150, seed=5)
+    inverses = T.diagonal_inverses(chol, 48)  # starts 0, 48, 96, 102 (the last overlaps)
+    rng = np.random.default_rng(6)
+    rhs, out = (jnp.asarray(rng.normal(size=(150, 8))) for _ in range(2))
+    partials = jnp.asarray(rng.normal(size=(3, 64, 8)))
+    tiling = (16, 16, 32, 4)
+    for j, s in ((1, 48), (3, 102)):
+        r = rhs[s:s + 48] - jnp.sum(partials, 0)[:48]
+        for transpose, want in ((False, inverses[j] @ r), (True, inverses[j].T @ r)):
+            got = K.diagonal_times(inverses, rhs, partials, out, block_index=j, start=s, transpose=transpose,
+                                   tiling=tiling, interpret=True)
+            np.testing.assert_allclose(got[s:s + 48], want, rtol=1e-12, atol=1e-12)
+            np.testing.assert_array_equal(np.delete(np.asarray(got), np.s_[s:s + 48], 0),
+                                          np.delete(np.asarray(out), np.s_[s:s + 48], 0))
+    got = K.diagonal_times(inverses, rhs, None, out, block_index=0, start=0, tiling=tiling, interpret=True)
+    np.testing.assert_allclose(got[:48], inverses[0] @ rhs[:48], rtol=1e-12, atol=1e-12)
+    bad = [dict(block_index=4), dict(start=103), dict(start=1.0), dict(partials=partials[:, :40]),
+           dict(rhs=rhs[:, :4]), dict(out=out[:100])]
+    for change in bad:
+        kw = dict(inverses=inverses, rhs=rhs, partials=partials, out=out, block_index=1, start=48) | change
+        with pytest.raises(ValueError, match="block_index|start|partials|rhs"):
+            K.diagonal_times(kw.pop("inverses"), kw.pop("rhs"), kw.pop("partials"), kw.pop("out"), tiling=tiling,
+                             interpret=True, **kw)
 
 
 @pytest.mark.skipif(jax.default_backend() != "gpu", reason="the compiled panel kernel needs a GPU")

@@ -206,11 +206,12 @@ def kernel_counts(model, obs) -> str:
 
 def kernels_against_xla(n, model, obs, rounds=5):
     """``--kernels-ab``: the donated add with XLA's panels against the kernel solves of
-    :mod:`gpjax_isp.panel_kernels` (two kernels a block), interleaved over ``rounds``, each
-    one's drift from a fresh fit and its compiled instructions by operation (the A/B
+    :mod:`gpjax_isp.panel_kernels` (two kernels a block), and the latter with the (d + 1)-row
+    Cholesky and solves unrolled, interleaved over ``rounds``; the first two's drift from a fresh fit and its compiled instructions by operation (the A/B
     line before it has the refit of the same process)."""
-    variants = {"XLA panels": (model, {}), "kernel solves": (model, {"PANELS_ON_GPU": True})}
-    for name, (_, values) in variants.items():
+    variants = {"XLA panels": (model, {}), "kernel solves": (model, {"PANELS_ON_GPU": True}),
+                "kernel solves, small pieces unrolled": (model, {"PANELS_ON_GPU": True, "UNROLL_ROWS_ON_GPU": 8})}
+    for name, (_, values) in list(variants.items())[:2]:
         with settings(**values):
             drift(n)
             print(f"  {name}, compiled add by operation:\n{thunk_sources(model, obs)}", flush=True)

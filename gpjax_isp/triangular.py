@@ -40,7 +40,7 @@ import jax.numpy as jnp
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns
 from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
+__all__ = ["DIAGONAL_TILING", "MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
            "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
@@ -215,6 +215,7 @@ def blocked_on_this_backend() -> bool:
 # benchmarks/results/gpu_2026-12-24_add_profile/), but the whole add with the kernel has not run against a fresh fit
 # on a GPU, and JAX deprecates Pallas' Triton backend
 PANELS_ON_GPU = False
+DIAGONAL_TILING = PANEL_TILING  # the kernel solves' diagonal_times (rows a program, rows a step, -, warps)
 
 
 def panels_on_this_backend() -> bool:
@@ -287,6 +288,6 @@ def _kernel_solve(cholesky, inverses, rhs, transpose, tiling, interpret):
         else:
             partials = None if s == 0 else panel_partials(cholesky, x, (s, block), (0, s), tiling=tiling,
                                                           interpret=interpret)
-        x = diagonal_times(inverses, rhs, partials, x, block_index=j, start=s, transpose=transpose, tiling=tiling,
-                           interpret=interpret)
+        x = diagonal_times(inverses, rhs, partials, x, block_index=j, start=s, transpose=transpose,
+                           tiling=DIAGONAL_TILING if tiling == PANEL_TILING else tiling, interpret=interpret)
     return x[:, :p]

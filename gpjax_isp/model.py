@@ -129,8 +129,10 @@ def _fit_arrays(kernel, bias, prior, points, mask, targets, noise, jitter):
     return chol, triangular.diagonal_inverses(chol), alpha, ok
 
 
-def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise):
-    """Extends the factor and the weights by b new rows; O(R^2 b), never refactorises.
+def _appended(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> dict:
+    """The fields of ``model`` that an add of b rows changes (:data:`APPENDED`), by name.
+
+    Extends the factor and the weights by b new rows; O(R^2 b), never refactorises.
     Past the capacity (under jit, where it cannot raise) the observations stay as they
     were and only ``ok`` turns False.
 
@@ -176,18 +178,21 @@ def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise)
     slab = jnp.where(fits, slab, jax.lax.dynamic_slice(model.cholesky, (row, zero), slab.shape))
     inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits, product=product)
     chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (row, zero))
-    points = jax.lax.dynamic_update_slice(model.points, new_points, (start, zero))
-    mask = jax.lax.dynamic_update_slice(model.mask, new_mask, (start, zero))
-    targets = jax.lax.dynamic_update_slice(model.targets, new_targets, (start, zero))
-    noise = jax.lax.dynamic_update_slice(model.noise, new_noise, (start, zero))
+    rows = jnp.minimum(start, c - b)  # past capacity: the last b rows, written back unchanged
+
+    def written(old, new):  # only the b rows are written: no select over a whole array
+        kept = jax.lax.dynamic_slice(old, (rows, zero), new.shape)
+        return jax.lax.dynamic_update_slice(old, jnp.where(fits, new, kept), (rows, zero))
+
     ok = model.ok & fits & jnp.all(jnp.isfinite(l22)) & jnp.all(jnp.isfinite(alpha))
-    keep = lambda new, old: jnp.where(fits, new, old)  # noqa: E731  (past capacity: unchanged)
-    return dataclasses.replace(
-        model, points=keep(points, model.points), mask=keep(mask, model.mask),
-        targets=keep(targets, model.targets), noise=keep(noise, model.noise),
-        cholesky=chol, block_inverses=inverses, alpha=keep(alpha, model.alpha),
-        count=keep(start + b, start), ok=ok,
-    )
+    return {"points": written(model.points, new_points), "mask": written(model.mask, new_mask),
+            "targets": written(model.targets, new_targets), "noise": written(model.noise, new_noise),
+            "cholesky": chol, "block_inverses": inverses, "alpha": jnp.where(fits, alpha, model.alpha),
+            "count": jnp.where(fits, start + b, start), "ok": ok}
+
+
+def _append_arrays(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> "GPISP":
+    return dataclasses.replace(model, **_appended(model, new_points, new_mask, new_targets, new_noise))
 
 
 append_rows = jax.jit(_append_arrays)
@@ -197,21 +202,28 @@ computes, on rows already packed by :func:`gpjax_isp.observations.pack_observati
 (past capacity, not positive definite) only clears ``ok``. Jitted."""
 
 
-@partial(jax.jit, donate_argnums=(1, 2))
-def _append_donated(rest, cholesky, block_inverses, new_points, new_mask, new_targets, new_noise):
-    model = dataclasses.replace(rest, cholesky=cholesky, block_inverses=block_inverses)
-    return _append_arrays(model, new_points, new_mask, new_targets, new_noise)
+APPENDED = ("points", "mask", "targets", "noise", "cholesky", "block_inverses", "alpha", "count", "ok")
+DONATED = APPENDED[:7]  # what append_rows_in_place donates: the arrays an add rewrites, not its scalars
+
+
+@partial(jax.jit, donate_argnums=1)
+def _append_donated(rest, donated, new_points, new_mask, new_targets, new_noise):
+    model = dataclasses.replace(rest, **dict(zip(DONATED, donated)))
+    return _appended(model, new_points, new_mask, new_targets, new_noise)
 
 
 def append_rows_in_place(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> "GPISP":
-    """As :func:`append_rows`, donating the model's factor and block inverses, so the
-    factor (R, R) is updated where it lies instead of copied. Only those two buffers
-    are donated (the kernel and other small arrays, which models made by ``add`` share,
-    are not): the model passed in, and any model holding the same factor (e.g. one made
-    by :meth:`GPISP.with_prior_mean`), must not be used afterwards."""
-    rest = dataclasses.replace(model, cholesky=None, block_inverses=None)
-    return _append_donated(rest, model.cholesky, model.block_inverses, new_points, new_mask, new_targets,
-                           new_noise)
+    """As :func:`append_rows`, donating the arrays the add rewrites (:data:`DONATED`: the
+    factor, its block inverses, the weights and the observations' rows), so the factor
+    (R, R) is updated where it lies instead of copied, and returning only the fields it
+    changed, so no unchanged array is copied either (each copy is a launch on a GPU). The
+    kernel, the prior and the other small arrays, which models made by ``add`` share, are
+    not donated: the model passed in, and any model holding the same factor (e.g. one
+    made by :meth:`GPISP.with_prior_mean`), must not be used afterwards."""
+    rest = dataclasses.replace(model, **dict.fromkeys(DONATED))
+    changed = _append_donated(rest, tuple(getattr(model, k) for k in DONATED), new_points, new_mask, new_targets,
+                              new_noise)
+    return dataclasses.replace(model, **changed)
 
 
 def check_solver(solver) -> str:
@@ -410,8 +422,9 @@ class GPISP(ModelMethods):
         default to the model's defaults. Raises ``ValueError`` past capacity.
 
         Args:
-          in_place: donate this model's factor and block inverses, so the factor (R, R)
-            is updated where it lies instead of copied (on one H200 at 2048 3-D
+          in_place: donate the arrays the add rewrites (the factor, its block inverses,
+            the weights, the observations' rows), so the factor (R, R) is updated where
+            it lies instead of copied (on one H200 at 2048 3-D
             contacts 1.8 -> 1.3 ms): ``self``, and any model holding the same factor,
             must not be used afterwards (:func:`append_rows_in_place`). Host calls
             only; under ``jax.jit`` donate to the enclosing function instead.

@@ -110,10 +110,9 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
 
         (L_{jj}^{-1})_S = D^{-1} \left(E_S - C (L_{jj}^{-1})_P\right),
 
-    with E_S the identity rows of S: no pass over the factor and no re-inversion; only k
-    rows of each touched block are written. The products of all touched blocks are one
-    matrix product with the stacked inverses (nb B, B), read where they lie (O(k R B)),
-    so that no block is copied out. Other blocks are returned as they were.
+    with E_S the identity rows of S: O(k B^2) per block, no pass over the factor and no
+    re-inversion; only k rows of each touched block are written. Other blocks are
+    returned as they were.
 
     ``product``: for a single block (nb = 1) the caller may pass C L^-1 (k, R), which it
     may hold already (an add's V^T L^-1 = (L^-T V)^T, with V = L^-1 G12 the slab's
@@ -134,30 +133,23 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
     touched = [jnp.minimum(first_row // block + t, nb - 1) for t in range(math.ceil(count / block) + 1)]
     touched.append(jnp.where(last_row >= rows - block, jnp.int32(nb - 1), touched[0]))
     written = min(count, block)  # rows of a block the slab can cover
-    js = jnp.stack(touched[:1] if nb == 1 else touched)  # (T,), all computed from the inverses given
-    starts = jnp.minimum(js * block, rows - block)
-    slab_local = first_row + jnp.arange(count, dtype=jnp.int32)[None, :] - starts[:, None]  # (T, k) block rows
-    in_block = (slab_local >= 0) & (slab_local < block)
-    d = jnp.where(in_block[:, :, None] & in_block[:, None, :], own, jnp.eye(count, dtype=slab.dtype))
-    before = local[None, :] < (first_row - starts)[:, None]  # P: block rows before the slab
-    columns = jax.vmap(lambda s: jax.lax.dynamic_slice(slab, (zero, s), (count, block)))(starts)
-    c = jnp.where(in_block[:, :, None] & before[:, None, :], columns, 0)  # (T, k, B)
-    e = (in_block[:, :, None] & (local[None, None, :] == slab_local[:, :, None])).astype(slab.dtype)
-    if product is not None:
-        times_old = product[None]
-    else:  # one product for all touched blocks, the inverses read where they lie (no block copied out)
-        at_block = (js[:, None] == jnp.arange(nb, dtype=jnp.int32)[None, :]).astype(slab.dtype)  # (T, nb)
-        wide = (c[:, :, None, :] * at_block[:, None, :, None]).reshape(-1, nb * block)
-        times_old = jnp.matmul(wide, inverses.reshape(nb * block, block), precision=HIGHEST).reshape(c.shape)
-    x = jax.vmap(small_solve)(d, e - times_old)  # (T, k, B): the new rows
-    at = jnp.clip(first_row - starts, 0, block - written)  # the block rows [at, at + written) written
-    offset = at[:, None] + jnp.arange(written, dtype=jnp.int32)[None, :] - (first_row - starts)[:, None]
-    inside = apply & (offset >= 0) & (offset < count)  # (T, written): the block rows that are slab rows
-    new = jnp.where(inside[:, :, None], jnp.take_along_axis(x, jnp.clip(offset, 0, count - 1)[:, :, None], 1),
-                    jax.vmap(lambda j, a: jax.lax.dynamic_slice(inverses, (j, a, zero), (1, written, block))[0])(js, at))
-    # a block touched twice (clamped indices) gets the same rows twice: its rows P, which both read, are not written
-    for t in range(js.shape[0]):
-        inverses = jax.lax.dynamic_update_slice(inverses, new[t][None], (js[t], at[t], zero))
+    for j in touched[:1] if nb == 1 else touched:
+        start = jnp.minimum(j * block, rows - block)
+        old = inverses[j]
+        slab_local = first_row + jnp.arange(count, dtype=jnp.int32) - start  # block row of each slab row
+        in_block = (slab_local >= 0) & (slab_local < block)
+        d = jnp.where(in_block[:, None] & in_block[None, :], own, jnp.eye(count, dtype=slab.dtype))
+        before = local < first_row - start  # P: block rows before the slab
+        c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
+        e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
+        times_old = jnp.matmul(c, old, precision=HIGHEST) if product is None else product
+        x = small_solve(d, e - times_old)  # (k, B): the new rows
+        at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
+        offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
+        inside = apply & (offset >= 0) & (offset < count)
+        kept = jax.lax.dynamic_slice(old, (at, zero), (written, block))
+        new = jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], kept)
+        inverses = jax.lax.dynamic_update_slice(inverses, new[None], (j, at, zero))
     return inverses
 
 

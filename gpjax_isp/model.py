@@ -209,7 +209,10 @@ DONATED = APPENDED[:7]  # what append_rows_in_place donates: the arrays an add r
 @partial(jax.jit, donate_argnums=1)
 def _append_donated(rest, donated, new_points, new_mask, new_targets, new_noise):
     model = dataclasses.replace(rest, **dict(zip(DONATED, donated)))
-    return _appended(model, new_points, new_mask, new_targets, new_noise)
+    changed = _appended(model, new_points, new_mask, new_targets, new_noise)
+    # in the donated order: JAX pairs each donated buffer with the first output of its shape, and a dict's outputs
+    # come sorted by name (the noise before the targets), which made XLA copy both
+    return tuple(changed[k] for k in APPENDED)
 
 
 def append_rows_in_place(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> "GPISP":
@@ -223,7 +226,7 @@ def append_rows_in_place(model: "GPISP", new_points, new_mask, new_targets, new_
     rest = dataclasses.replace(model, **dict.fromkeys(DONATED))
     changed = _append_donated(rest, tuple(getattr(model, k) for k in DONATED), new_points, new_mask, new_targets,
                               new_noise)
-    return dataclasses.replace(model, **changed)
+    return dataclasses.replace(model, **dict(zip(APPENDED, changed)))
 
 
 def check_solver(solver) -> str:

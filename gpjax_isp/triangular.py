@@ -203,18 +203,17 @@ def blocked_on_this_backend() -> bool:
     return jax.default_backend() != "cpu"
 
 
-# opt-in: the donated add at 2048 contacts took 1.18 against 1.49 ms with XLA's panels (one H200, same process,
-# benchmarks/results/gpu_2026-12-24_add_profile/), but the whole add with the kernel has not run against a fresh fit
-# on a GPU, and JAX deprecates Pallas' Triton backend
-PANELS_ON_GPU = False
+# the donated add at 2048 contacts on one H100, same process: 1.17 ms with the kernel solves against 1.40 ms through
+# XLA (benchmarks/results/gpu_2026-12-25_add_kernels/); equal to the library solves and to a fresh fit there, also
+# under vmap. Pallas' Triton backend is deprecated in JAX: without it, set this False (the XLA path is the same maths)
+PANELS_ON_GPU = True
 DIAGONAL_TILING = PANEL_TILING  # the kernel solves' diagonal_times (rows a program, rows a step, -, warps)
 
 
 def panels_on_this_backend() -> bool:
     """Whether the blocked solves with several blocks run as the Pallas kernels of
-    :mod:`gpjax_isp.panel_kernels` by default: on GPUs once :data:`PANELS_ON_GPU` is set
-    (off until the compiled kernels have been checked and timed on a card), else through
-    XLA. One block (the whole inverse) is one XLA product either way: at 16 contacts on one
+    :mod:`gpjax_isp.panel_kernels` by default: on GPUs while :data:`PANELS_ON_GPU` is set
+    (the default), else through XLA. One block (the whole inverse) is one XLA product either way: at 16 contacts on one
     H200 the add took 1.17 against 0.84 ms through a kernel
     (``benchmarks/results/gpu_2026-12-24_add_profile/``)."""
     return PANELS_ON_GPU and jax.default_backend() == "gpu"

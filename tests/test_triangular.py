@@ -244,7 +244,7 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve():
     x32 = solve(chol32, T.diagonal_inverses(chol32, 64), rhs.astype(jnp.float32))
     assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
     np.testing.assert_allclose(x32, ref_lower, rtol=1e-4, atol=1e-5)
-    assert not T.panels_on_this_backend()  # the CPU, and GPUs until PANELS_ON_GPU is set
+    assert T.panels_on_this_backend() == (jax.default_backend() == "gpu")  # GPUs only, while PANELS_ON_GPU is set
     for fn in (T.solve_lower, T.solve_lower_transposed):  # 2 nb - 1 kernels, nothing else between them
         lowered = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True, interpret=False)).trace(
             chol, inverses, rhs).lower(lowering_platforms=("cuda",))

@@ -427,8 +427,8 @@ class GPISP(ModelMethods):
         Args:
           in_place: donate the arrays the add rewrites (the factor, its block inverses,
             the weights, the observations' rows), so the factor (R, R) is updated where
-            it lies instead of copied (on one H200 at 2048 3-D
-            contacts 1.8 -> 1.3 ms): ``self``, and any model holding the same factor,
+            it lies instead of copied (on one H100 at 2048 3-D contacts 1.85 -> 1.24
+            ms): ``self``, and any model holding the same factor,
             must not be used afterwards (:func:`append_rows_in_place`). Host calls
             only; under ``jax.jit`` donate to the enclosing function instead.
 

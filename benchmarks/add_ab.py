@@ -188,27 +188,34 @@ def settings(**values):
         jax.clear_caches()
 
 
-def kernel_counts(model, obs) -> str:
-    """The compiled add's (model donated) top-level instructions by kind: each fusion and library call
-    (custom call) is at least one kernel launch, which bounds how fast a small add can be."""
-    donated = jax.jit(lambda m, *a: append_rows(m, *a), donate_argnums=0)  # as append_rows_in_place
+def compiled_instructions(model, obs):
+    """(kind, line) of each top-level instruction of the compiled add (model donated, as
+    ``append_rows_in_place``) that launches work: every fusion and library call (custom
+    call) is at least one kernel launch, which bounds how fast a small add can be."""
+    donated = jax.jit(lambda m, *a: append_rows(m, *a), donate_argnums=0)
     text = donated.lower(model, obs.points, obs.mask, obs.targets, obs.noise).compile().as_text()
     entry = text[text.index("\nENTRY"):]
-    entry = entry[:entry.index("\n}")]
-    kinds = collections.Counter()
-    for line in entry.splitlines()[1:]:
+    for line in entry[:entry.index("\n}")].splitlines()[1:]:
         found = re.search(r" = .*?\s([a-z][a-z0-9-]*)\(", line)
         if found and found.group(1) not in ("parameter", "constant", "tuple", "get-tuple-element", "bitcast"):
-            target = re.search(r'custom_call_target="([^"]+)"', line)
-            kinds[found.group(1) + (f" {target.group(1)}" if target else "")] += 1
+            yield found.group(1), line
+
+
+def kernel_counts(model, obs) -> str:
+    """The compiled add's top-level instructions by kind (:func:`compiled_instructions`)."""
+    kinds = collections.Counter()
+    for kind, line in compiled_instructions(model, obs):
+        target = re.search(r'custom_call_target="([^"]+)"', line)
+        kinds[kind + (f" {target.group(1)}" if target else "")] += 1
     return ", ".join(f"{k} {v}" for k, v in kinds.most_common())
 
 
 def kernels_against_xla(n, model, obs, rounds=5):
     """``--kernels-ab``: the donated add with XLA's panels against the kernel solves of
     :mod:`gpjax_isp.panel_kernels` (two kernels a block), and the latter with the (d + 1)-row
-    Cholesky and solves unrolled, interleaved over ``rounds``; the first two's drift from a fresh fit and its compiled instructions by operation (the A/B
-    line before it has the refit of the same process)."""
+    Cholesky and solves unrolled, interleaved over ``rounds``; the first two's drift from a
+    fresh fit and compiled instructions by operation (the A/B line before it has the refit
+    of the same process)."""
     variants = {"XLA panels": (model, {}), "kernel solves": (model, {"PANELS_ON_GPU": True}),
                 "kernel solves, small pieces unrolled": (model, {"PANELS_ON_GPU": True, "UNROLL_ROWS_ON_GPU": 8})}
     for name, (_, values) in list(variants.items())[:2]:
@@ -219,20 +226,12 @@ def kernels_against_xla(n, model, obs, rounds=5):
 
 
 def thunk_sources(model, obs) -> str:
-    """The compiled donated add's top-level instructions (each at least one launch),
-    counted by kind and by the operation that made them (its JAX name path)."""
-    donated = jax.jit(lambda m, *a: append_rows(m, *a), donate_argnums=0)
-    text = donated.lower(model, obs.points, obs.mask, obs.targets, obs.noise).compile().as_text()
-    entry = text[text.index("\nENTRY"):]
-    entry = entry[:entry.index("\n}")]
+    """The compiled add's top-level instructions (:func:`compiled_instructions`), counted by
+    kind and by the operation that made them (its JAX name path)."""
     found = collections.Counter()
-    for line in entry.splitlines()[1:]:
-        kind = re.search(r" = .*?\s([a-z][a-z0-9-]*)\(", line)
-        if not kind or kind.group(1) in ("parameter", "constant", "tuple", "get-tuple-element", "bitcast"):
-            continue
+    for kind, line in compiled_instructions(model, obs):
         where = re.search(r'op_name="([^"]*)"', line)  # the compiled text keeps op names, not source lines
-        place = "/".join(where.group(1).split("/")[2:]) if where else "?"
-        found[kind.group(1), place] += 1
+        found[kind, "/".join(where.group(1).split("/")[2:]) if where else "?"] += 1
     return "\n".join(f"    {v:3d} {k} {p}" for (k, p), v in sorted(found.items(), key=lambda kv: -kv[1]))
 
 

@@ -12,12 +12,12 @@ fit, repeat the A/B with the small (d + 1)-row Cholesky and solves unrolled
 (``UNROLL_ROWS_ON_GPU = 8``; the library calls by default there), time the donated add
 with 1, 2 and 4 diagonal blocks (1: the whole inverse; ``--blocks``: only these after the
 A/B line; ``--panel-drift``: only the drift and the donated add, with XLA's panels and
-with ``panel_times``; ``--blocks-ab``: 8 against 4 blocks, interleaved; ``--unrolled-ab``:
+with the kernel solves; ``--blocks-ab``: 8 against 4 blocks, interleaved; ``--unrolled-ab``:
 the small pieces as library calls against unrolled, with either panels, interleaved),
 and time the two blocked solves with their panel products
 from XLA (each panel copied out of the factor, then a matrix-vector product) against
-:func:`gpjax_isp.triangular.panel_times` (one Pallas kernel reading the panel in place),
-and ``panel_times``' tilings (``--tilings``). The add before the kernel is this script
+:mod:`gpjax_isp.panel_kernels` (Pallas kernels reading the panels in place),
+and their tilings (``--tilings``). The add before the kernel is this script
 run from the tree of an earlier commit in the same call.
 
 ``--kernels-ab``: XLA's panels against the kernel solves (:mod:`gpjax_isp.panel_kernels`),
@@ -97,10 +97,12 @@ def main(argv=None):
             whole(model, obs)
             continue
         if panel_drift:
-            drift(n)
+            with settings(PANELS_ON_GPU=False):
+                drift(n)
             with settings(PANELS_ON_GPU=True):
                 drift(n)
-                print(f"  add in place with panel_times: {1e3 * in_place_add_seconds(model, obs, 9):.3f} ms", flush=True)
+                print(f"  add in place with the kernel solves: {1e3 * in_place_add_seconds(model, obs, 9):.3f} ms",
+                      flush=True)
             continue
         drift(n)
         with settings(UNROLL_ROWS_ON_GPU=8):
@@ -123,26 +125,27 @@ def with_blocks(model, count: int):
 def whole(model, obs, counts=(1, 2, 4)):
     """Prints the donated add with fewer, larger diagonal blocks than
     :func:`gpjax_isp.triangular.block_rows`' (``counts`` blocks; 1: the whole inverse,
-    B = R), with XLA's panels and with ``panel_times``, and the inverses' cost in a fit."""
+    B = R), with XLA's panels and with the kernel solves, and the inverses' cost in a fit."""
     print(f"  the blocks of block_rows: computing them {med(triangular.diagonal_inverses, model.cholesky):.3f} ms",
           flush=True)
     for count in counts:
         fewer = with_blocks(model, count)
-        xla = 1e3 * in_place_add_seconds(fewer, obs, 9)
+        with settings(PANELS_ON_GPU=False):
+            xla = 1e3 * in_place_add_seconds(fewer, obs, 9)
         with settings(PANELS_ON_GPU=True):
             kernel = 1e3 * in_place_add_seconds(fewer, obs, 9)
         print(f"  {fewer.block_inverses.shape[0]} blocks of {fewer.block_inverses.shape[-1]} rows: add in place "
-              f"{xla:.3f} ms (XLA panels), {kernel:.3f} ms (panel_times); computing them "
+              f"{xla:.3f} ms (XLA panels), {kernel:.3f} ms (kernel solves); computing them "
               f"{med(block_inverses_of(count), model.cholesky):.3f} ms", flush=True)
 
 
 def block_variants(model, counts=(8, 4)) -> dict:
-    """:func:`interleaved` variants: ``count`` diagonal blocks, with XLA's panels and with ``panel_times``."""
+    """:func:`interleaved` variants: ``count`` diagonal blocks, with XLA's panels and with the kernel solves."""
     out = {}
     for count in counts:
         m = with_blocks(model, count)
-        out[f"{count} blocks, XLA panels"] = (m, {})
-        out[f"{count} blocks, panel_times"] = (m, {"PANELS_ON_GPU": True})
+        out[f"{count} blocks, XLA panels"] = (m, {"PANELS_ON_GPU": False})
+        out[f"{count} blocks, kernel solves"] = (m, {"PANELS_ON_GPU": True})
     return out
 
 
@@ -151,7 +154,8 @@ def unrolled_variants(model) -> dict:
     library calls (the GPU default) or unrolled, with either panels."""
     return {f"{small}, {panels}": (model, {**unroll, **kernel})
             for small, unroll in (("library calls", {}), ("unrolled", {"UNROLL_ROWS_ON_GPU": 8}))
-            for panels, kernel in (("XLA panels", {}), ("panel_times", {"PANELS_ON_GPU": True}))}
+            for panels, kernel in (("XLA panels", {"PANELS_ON_GPU": False}),
+                                   ("kernel solves", {"PANELS_ON_GPU": True}))}
 
 
 def interleaved(variants: dict, obs, rounds=3):
@@ -216,7 +220,7 @@ def kernels_against_xla(n, model, obs, rounds=5):
     Cholesky and solves unrolled, interleaved over ``rounds``; the first two's drift from a
     fresh fit and compiled instructions by operation (the A/B line before it has the refit
     of the same process)."""
-    variants = {"XLA panels": (model, {}), "kernel solves": (model, {"PANELS_ON_GPU": True}),
+    variants = {"XLA panels": (model, {"PANELS_ON_GPU": False}), "kernel solves": (model, {"PANELS_ON_GPU": True}),
                 "kernel solves, small pieces unrolled": (model, {"PANELS_ON_GPU": True, "UNROLL_ROWS_ON_GPU": 8})}
     for name, (_, values) in list(variants.items())[:2]:
         with settings(**values):
@@ -256,8 +260,8 @@ def drift(n, adds=64):
 
 
 def panels(model, obs, tilings: bool):
-    """Prints the solves with XLA's panels against panel_times', the add with
-    panel_times (:data:`gpjax_isp.triangular.PANELS_ON_GPU` set for it) and
+    """Prints the solves with XLA's panels against the kernel solves', the add with
+    the kernel solves (:data:`gpjax_isp.triangular.PANELS_ON_GPU` set for it) and
     (``tilings``) the two solves under each of :data:`TILINGS`."""
     chol, inv = model.cholesky, model.block_inverses
     rhs = jnp.asarray(np.random.default_rng(1).normal(size=(chol.shape[0], 4)))
@@ -271,11 +275,11 @@ def panels(model, obs, tilings: bool):
         blocked = med(append_rows, model, obs.points, obs.mask, obs.targets, obs.noise)
         in_place = 1e3 * in_place_add_seconds(model, obs, 9)
     with settings(PANELS_ON_GPU=True, UNROLL_ROWS_ON_GPU=8):
-        print(f"  add with panel_times, in place, small blocks unrolled: "
+        print(f"  add with the kernel solves, in place, small blocks unrolled: "
               f"{1e3 * in_place_add_seconds(model, obs, 9):.3f} ms", flush=True)
-    print(f"  solves, XLA panels -> panel_times: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
+    print(f"  solves, XLA panels -> kernel solves: L {times['lower', False]:.3f} -> {times['lower', True]:.3f} ms, "
           f"L^T {times['upper', False]:.3f} -> {times['upper', True]:.3f} ms (relative error {err:.1e}); "
-          f"add with panel_times {blocked:.3f} ms, in place {in_place:.3f} ms", flush=True)
+          f"add with the kernel solves {blocked:.3f} ms, in place {in_place:.3f} ms", flush=True)
     if not tilings:
         return
     for tiling in TILINGS:

@@ -131,7 +131,7 @@ def trace(sizes, calls: int = 10, first_only: bool = False):
                                 model.default_point_noise, model.default_normal_noise, model.dtype)
         rows = model.cholesky.shape[0]
         panels = dict(PANELS_ON_GPU=True)
-        variants = [("XLA panels", model, {})]
+        variants = [("XLA panels", model, dict(PANELS_ON_GPU=False))]
         if not first_only:
             variants.append(("kernel solves", model, panels))
             for nb in (4, 16) if rows > triangular.SINGLE_BLOCK_ROWS else ():

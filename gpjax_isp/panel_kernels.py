@@ -108,7 +108,8 @@ def panel_partials(matrix, vec, rows, cols, *, transpose=False, offset=0, tiling
     check_tiling(tiling)
     _check_panel(matrix, vec, rows, cols, transpose, offset)
     if vec.shape[1] != triton_columns(vec.shape[1]):
-        raise ValueError(f"vec must have triton_columns(q) = {triton_columns(vec.shape[1])} columns, got {vec.shape[1]}")
+        raise ValueError(f"vec must have triton_columns(q) = {triton_columns(vec.shape[1])} columns, "
+                         f"got {vec.shape[1]}")
     (r0, nr), (c0, nc) = rows, cols
     tile, chunk, split, num_warps = tiling
     out_n, red_n = (nc, nr) if transpose else (nr, nc)

@@ -37,6 +37,7 @@ import math
 
 import jax
 import jax.numpy as jnp
+
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns
 from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
@@ -213,9 +214,9 @@ DIAGONAL_TILING = PANEL_TILING  # the kernel solves' diagonal_times (rows a prog
 def panels_on_this_backend() -> bool:
     """Whether the blocked solves with several blocks run as the Pallas kernels of
     :mod:`gpjax_isp.panel_kernels` by default: on GPUs while :data:`PANELS_ON_GPU` is set
-    (the default), else through XLA. One block (the whole inverse) is one XLA product either way: at 16 contacts on one
-    H200 the add took 1.17 against 0.84 ms through a kernel
-    (``benchmarks/results/gpu_2026-12-24_add_profile/``)."""
+    (the default), else through XLA. One block (the whole inverse) is one XLA product
+    either way: at 16 contacts on one H200 the add took 1.17 against 0.84 ms through a
+    kernel (``benchmarks/results/gpu_2026-12-24_add_profile/``)."""
     return PANELS_ON_GPU and jax.default_backend() == "gpu"
 
 
@@ -228,7 +229,8 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
     """x = L^-1 rhs for the lower factor L (R, R), its :func:`diagonal_inverses`
     (nb, B, B) and rhs (R,) or (R, m). ``panels``: with several blocks, each step as the
     two Pallas kernels of :mod:`gpjax_isp.panel_kernels` (None:
-    :func:`panels_on_this_backend`); ``tiling`` and ``interpret`` as there."""
+    :func:`panels_on_this_backend`); ``tiling`` and ``interpret`` as there (the diagonal
+    kernels take :data:`DIAGONAL_TILING` unless ``tiling`` is given)."""
     b, vector = _as_matrix(rhs)
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     panels = panels_on_this_backend() if panels is None else panels

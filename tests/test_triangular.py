@@ -159,8 +159,9 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
     append_rows.clear_cache()
     kernels = start.add(0.05 * nrm[250:], nrm[250:])
     append_rows.clear_cache()
+    scale = float(jnp.max(jnp.abs(lapack.alpha)))
     for got in (blocked, kernels):
-        np.testing.assert_allclose(got.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * float(jnp.max(jnp.abs(lapack.alpha))))
+        np.testing.assert_allclose(got.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * scale)
         np.testing.assert_allclose(got.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
         np.testing.assert_allclose(got.block_inverses, lapack.block_inverses,
                                    atol=1e-9 * float(jnp.max(jnp.abs(lapack.block_inverses))))

@@ -269,6 +269,10 @@ def test_diagonal_times_writes_its_block_only():
             np.testing.assert_allclose(got[s:s + 48], want, rtol=1e-12, atol=1e-12)
             np.testing.assert_array_equal(np.delete(np.asarray(got), np.s_[s:s + 48], 0),
                                           np.delete(np.asarray(out), np.s_[s:s + 48], 0))
+    partial_sums = K.panel_partials(chol, out, (48, 48), (0, 48), tiling=tiling, interpret=True)
+    np.testing.assert_allclose(jnp.sum(partial_sums, 0)[:48], chol[48:96, :48] @ out[:48], rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="triton_columns"):  # the solves pad once, outside their loop
+        K.panel_partials(chol, out[:, :5], (48, 48), (0, 48), tiling=tiling, interpret=True)
     got = K.diagonal_times(inverses, rhs, None, out, block_index=0, start=0, tiling=tiling, interpret=True)
     np.testing.assert_allclose(got[:48], inverses[0] @ rhs[:48], rtol=1e-12, atol=1e-12)
     bad = [dict(block_index=4), dict(start=103), dict(start=1.0), dict(partials=partials[:, :40]),

@@ -34,6 +34,7 @@ reading the factor's lower half once takes about 0.06 ms at the card's bandwidth
 from __future__ import annotations
 
 import math
+from functools import partial
 
 import jax
 import jax.numpy as jnp
@@ -229,44 +230,52 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
     """x = L^-1 rhs for the lower factor L (R, R), its :func:`diagonal_inverses`
     (nb, B, B) and rhs (R,) or (R, m). ``panels``: with several blocks, each step as the
     two Pallas kernels of :mod:`gpjax_isp.panel_kernels` (None:
-    :func:`panels_on_this_backend`); ``tiling`` and ``interpret`` as there (the diagonal
-    kernels take :data:`DIAGONAL_TILING` unless ``tiling`` is given)."""
-    b, vector = _as_matrix(rhs)
-    rows, block = cholesky.shape[-1], inverses.shape[-1]
-    panels = panels_on_this_backend() if panels is None else panels
-    if panels and inverses.shape[0] > 1:
-        x = _kernel_solve(cholesky, inverses, b, False, tiling, interpret)
-        return x[:, 0] if vector else x
-    x = jnp.zeros_like(b)
-    for j, s in enumerate(block_starts(rows, block)):
-        r = b[:block] if s == 0 else b[s:s + block] - jnp.matmul(cholesky[s:s + block, :s], x[:s], precision=HIGHEST)
-        x = x.at[s:s + block].set(jnp.matmul(inverses[j], r, precision=HIGHEST))
-    return x[:, 0] if vector else x
+    :func:`panels_on_this_backend`), whose derivatives are those of the XLA products;
+    ``tiling`` and ``interpret`` as there (the diagonal kernels take
+    :data:`DIAGONAL_TILING` unless ``tiling`` is given)."""
+    return _solve(cholesky, inverses, rhs, False, panels, tiling, interpret)
 
 
 def solve_lower_transposed(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, panels: bool | None = None,
                            tiling=PANEL_TILING, interpret: bool | None = None) -> jax.Array:
     """y = L^-T rhs for the lower factor L (R, R), its :func:`diagonal_inverses` and
     rhs (R,) or (R, m); ``panels``, ``tiling`` and ``interpret`` as in :func:`solve_lower`."""
-    c, vector = _as_matrix(rhs)
-    rows, block = cholesky.shape[-1], inverses.shape[-1]
+    return _solve(cholesky, inverses, rhs, True, panels, tiling, interpret)
+
+
+def _solve(cholesky, inverses, rhs, transpose, panels, tiling, interpret):
+    b, vector = _as_matrix(rhs)
     panels = panels_on_this_backend() if panels is None else panels
     if panels and inverses.shape[0] > 1:
-        y = _kernel_solve(cholesky, inverses, c, True, tiling, interpret)
-        return y[:, 0] if vector else y
-    y = jnp.zeros_like(c)
-    for j, s in reversed(list(enumerate(block_starts(rows, block)))):
+        x = _kernel_solve(cholesky, inverses, b, transpose, tiling, interpret)
+    else:
+        x = _xla_solve(cholesky, inverses, b, transpose)
+    return x[:, 0] if vector else x
+
+
+def _xla_solve(cholesky, inverses, rhs, transpose):
+    """The blocked solve (module docstring) as XLA products, rhs (R, p)."""
+    rows, block = cholesky.shape[-1], inverses.shape[-1]
+    x = jnp.zeros_like(rhs)
+    steps = list(enumerate(block_starts(rows, block)))
+    for j, s in reversed(steps) if transpose else steps:
         e = s + block
-        r = c[s:e] if e == rows else c[s:e] - jnp.matmul(y[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
-        y = y.at[s:e].set(jnp.matmul(r.T, inverses[j], precision=HIGHEST).T)
-    return y[:, 0] if vector else y
+        if transpose:
+            r = rhs[s:e] if e == rows else rhs[s:e] - jnp.matmul(x[e:].T, cholesky[e:, s:e], precision=HIGHEST).T
+            x = x.at[s:e].set(jnp.matmul(r.T, inverses[j], precision=HIGHEST).T)
+        else:
+            r = rhs[:block] if s == 0 else rhs[s:e] - jnp.matmul(cholesky[s:e, :s], x[:s], precision=HIGHEST)
+            x = x.at[s:e].set(jnp.matmul(inverses[j], r, precision=HIGHEST))
+    return x
 
 
+@partial(jax.custom_jvp, nondiff_argnums=(3, 4, 5))
 def _kernel_solve(cholesky, inverses, rhs, transpose, tiling, interpret):
     """L^-1 rhs (or L^-T rhs), rhs (R, p): per block one :func:`panel_partials` (none for
     the first block of the solve) and one :func:`diagonal_times`, which writes the block's
     rows of the solution in place; 2 nb - 1 kernels, besides the padding of rhs to
-    Triton's columns and the slice back."""
+    Triton's columns and the slice back. Pallas cannot differentiate a kernel that writes
+    in place, so the derivatives are :func:`_xla_solve`'s (the same linear map)."""
     rows, block = cholesky.shape[-1], inverses.shape[-1]
     p = rhs.shape[1]
     q = triton_columns(p)
@@ -284,3 +293,9 @@ def _kernel_solve(cholesky, inverses, rhs, transpose, tiling, interpret):
         x = diagonal_times(inverses, rhs, partials, x, block_index=j, start=s, transpose=transpose,
                            tiling=DIAGONAL_TILING if tiling == PANEL_TILING else tiling, interpret=interpret)
     return x[:, :p]
+
+
+@_kernel_solve.defjvp
+def _kernel_solve_jvp(transpose, tiling, interpret, primals, tangents):
+    _, tangent = jax.jvp(lambda c, i, r: _xla_solve(c, i, r, transpose), primals, tangents)
+    return _kernel_solve(*primals, transpose, tiling, interpret), tangent

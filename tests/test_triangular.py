@@ -245,6 +245,15 @@ def test_solves_through_the_panel_kernel_equal_the_library_solve():
     x32 = solve(chol32, T.diagonal_inverses(chol32, 64), rhs.astype(jnp.float32))
     assert x32.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(x32)))
     np.testing.assert_allclose(x32, ref_lower, rtol=1e-4, atol=1e-5)
+    for fn, lower in ((T.solve_lower, True), (T.solve_lower_transposed, False)):  # derivatives: the XLA products'
+        loss = lambda c, r, fn=fn, use=True: jnp.sum(fn(c, inverses, r, panels=use, interpret=True) ** 2)  # noqa: E731
+        grads = jax.grad(loss, argnums=(0, 1))(chol, rhs)
+        xla = jax.grad(lambda c, r, fn=fn: loss(c, r, fn, False), argnums=(0, 1))(chol, rhs)
+        library = jax.grad(lambda r, lo=lower: jnp.sum(jax.scipy.linalg.solve_triangular(
+            chol if lo else chol.T, r, lower=lo) ** 2))(rhs)
+        np.testing.assert_allclose(grads[1], library, rtol=1e-10, atol=1e-12)
+        # in L the blocked solve's derivative leaves out the diagonal blocks, which the inverses stand for
+        np.testing.assert_allclose(grads[0], xla[0], rtol=1e-10, atol=1e-12)
     assert T.panels_on_this_backend() == (jax.default_backend() == "gpu")  # GPUs only, while PANELS_ON_GPU is set
     for fn in (T.solve_lower, T.solve_lower_transposed):  # 2 nb - 1 kernels, nothing else between them
         lowered = jax.jit(lambda c, i, r, fn=fn: fn(c, i, r, panels=True, interpret=False)).trace(

@@ -135,10 +135,11 @@ def panel_times(matrix, vec, rows, cols, *, transpose=False, offset=0, tiling=PA
     columns (rows with ``transpose``), so a solve passes its whole solution vector;
     ``offset`` (a static int) is the matrix column (row) of vec's first row, so
     ``vec[c0 - offset:]`` is read instead. The partial sums of :func:`panel_partials`,
-    summed. ``interpret``: run in Pallas' interpreter (None: where the backend is not a GPU).
+    summed (which check the arguments). ``interpret``: run in Pallas' interpreter (None:
+    where the backend is not a GPU).
     """
-    check_tiling(tiling)
-    _check_panel(matrix, vec, rows, cols, transpose, offset)
+    if getattr(vec, "ndim", None) != 2:
+        raise ValueError(f"vec must be 2-D, got shape {getattr(vec, 'shape', None)}")
     p = vec.shape[1]
     p_pad = triton_columns(p)
     vec = jnp.pad(vec, ((0, 0), (0, p_pad - p))) if p_pad > p else vec

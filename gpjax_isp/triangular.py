@@ -42,7 +42,7 @@ import jax.numpy as jnp
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns
 from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
-__all__ = ["DIAGONAL_TILING", "MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
            "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
@@ -209,7 +209,6 @@ def blocked_on_this_backend() -> bool:
 # XLA (benchmarks/results/gpu_2026-12-25_add_kernels/); equal to the library solves and to a fresh fit there, also
 # under vmap. Pallas' Triton backend is deprecated in JAX: without it, set this False (the XLA path is the same maths)
 PANELS_ON_GPU = True
-DIAGONAL_TILING = PANEL_TILING  # the kernel solves' diagonal_times (rows a program, rows a step, -, warps)
 
 
 def panels_on_this_backend() -> bool:
@@ -231,8 +230,7 @@ def solve_lower(cholesky: jax.Array, inverses: jax.Array, rhs: jax.Array, *, pan
     (nb, B, B) and rhs (R,) or (R, m). ``panels``: with several blocks, each step as the
     two Pallas kernels of :mod:`gpjax_isp.panel_kernels` (None:
     :func:`panels_on_this_backend`), whose derivatives are those of the XLA products;
-    ``tiling`` and ``interpret`` as there (the diagonal kernels take
-    :data:`DIAGONAL_TILING` unless ``tiling`` is given)."""
+    ``tiling`` and ``interpret`` as there."""
     return _solve(cholesky, inverses, rhs, False, panels, tiling, interpret)
 
 
@@ -290,8 +288,8 @@ def _kernel_solve(cholesky, inverses, rhs, transpose, tiling, interpret):
         else:
             partials = None if s == 0 else panel_partials(cholesky, x, (s, block), (0, s), tiling=tiling,
                                                           interpret=interpret)
-        x = diagonal_times(inverses, rhs, partials, x, block_index=j, start=s, transpose=transpose,
-                           tiling=DIAGONAL_TILING if tiling == PANEL_TILING else tiling, interpret=interpret)
+        x = diagonal_times(inverses, rhs, partials, x, block_index=j, start=s, transpose=transpose, tiling=tiling,
+                           interpret=interpret)
     return x[:, :p]
 
 

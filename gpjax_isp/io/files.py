@@ -15,8 +15,8 @@ import os
 import tempfile
 from pathlib import Path
 
-__all__ = ["append_jsonl", "atomic_path", "changed_settings", "read_jsonl", "save_animation", "save_figure", "save_image", "write_bytes",
-           "write_json", "write_text"]
+__all__ = ["append_jsonl", "atomic_path", "changed_settings", "read_jsonl", "save_animation", "save_figure",
+           "save_image", "write_bytes", "write_json", "write_text"]
 
 
 def _umask() -> int:

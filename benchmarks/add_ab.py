@@ -193,9 +193,11 @@ def settings(**values):
 
 
 def compiled_instructions(model, obs):
-    """(kind, line) of each top-level instruction of the compiled add (model donated, as
-    ``append_rows_in_place``) that launches work: every fusion and library call (custom
-    call) is at least one kernel launch, which bounds how fast a small add can be."""
+    """(kind, line) of each top-level instruction of the compiled add that launches work:
+    every fusion and library call (custom call) is at least one kernel launch, which bounds
+    how fast a small add can be. The whole model is donated here, so unchanged fields are
+    forwarded as ``append_rows_in_place`` (which donates only what the add rewrites)
+    forwards them by not returning them."""
     donated = jax.jit(lambda m, *a: append_rows(m, *a), donate_argnums=0)
     text = donated.lower(model, obs.points, obs.mask, obs.targets, obs.noise).compile().as_text()
     entry = text[text.index("\nENTRY"):]

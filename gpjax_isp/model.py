@@ -140,8 +140,10 @@ def _appended(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> d
     complement S = G22 - V^T V = L22 L22^T, the weights follow from the block
     inverse: alpha2 = S^-1 (y2 - G12^T alpha1), alpha1' = alpha1 - L^-T (V alpha2).
     Unused rows of L are identity and unused rows of G12 zero, so the padded
-    factor can be used as is. With the whole inverse stored (one block), L^-T V gives
-    both alpha1' and the inverse's new rows, so the add reads the inverse twice. On
+    factor can be used as is. alpha1' is computed as alpha1 - (L^-T V) alpha2: L^-T V
+    also gives the stored inverses' new rows (:func:`~gpjax_isp.triangular.refresh_inverses`),
+    so no diagonal block is read for them (on a GPU the (d + 1)-column solve costs what
+    a one-column one does: Triton pads both to 8 columns). On
     accelerators both solves with L are the blocked ones
     of :mod:`gpjax_isp.triangular` (on one H200 at 8196 rows, 2.2 and 2.6 ms with the
     library triangular solve, 0.87 and 0.79 ms blocked), on the CPU LAPACK's
@@ -166,17 +168,13 @@ def _appended(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> d
     l22 = triangular.small_cholesky(block - v.T @ v)
     y2 = residual_rows(model.prior, model.bias, new_points, new_targets, new_mask)
     alpha2 = triangular.small_solve(l22, triangular.small_solve(l22, y2 - cross.T @ model.alpha), transposed=True)
-    if model.block_inverses.shape[0] == 1:  # the whole inverse: L^-T V also gives its new rows
-        inverse_times_v = upper(v)
-        alpha1 = model.alpha - jnp.matmul(inverse_times_v, alpha2, precision=HIGHEST)
-        product = inverse_times_v.T
-    else:
-        alpha1, product = model.alpha - upper(v @ alpha2), None
+    inverse_times_v = upper(v)  # L^-T V: the weights' correction, and the inverses' new rows (refresh_inverses)
+    alpha1 = model.alpha - jnp.matmul(inverse_times_v, alpha2, precision=HIGHEST)
     alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))  # the new rows of L
     row = jnp.minimum(start, c - b) * d1  # past capacity: the last rows, written back unchanged
     slab = jnp.where(fits, slab, jax.lax.dynamic_slice(model.cholesky, (row, zero), slab.shape))
-    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits, product=product)
+    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits, product=inverse_times_v.T)
     chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (row, zero))
     rows = jnp.minimum(start, c - b)  # past capacity: the last b rows, written back unchanged
 

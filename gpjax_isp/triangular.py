@@ -113,19 +113,22 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         (L_{jj}^{-1})_S = D^{-1} \left(E_S - C (L_{jj}^{-1})_P\right),
 
     with E_S the identity rows of S: O(k B^2) per block, no pass over the factor and no
-    re-inversion; only k rows of each touched block are written. Other blocks are
-    returned as they were.
+    re-inversion; only k rows of each touched block are written (the touched blocks'
+    k x k solves are one batched solve). Other blocks are returned as they were.
 
-    ``product``: for a single block (nb = 1) the caller may pass C L^-1 (k, R), which it
-    may hold already (an add's V^T L^-1 = (L^-T V)^T, with V = L^-1 G12 the slab's
-    columns before it), saving this function's one pass over the (R, R) inverse.
+    ``product`` (k, R), optional: X = C' L^-1, with C' the slab's entries left of
+    ``first_row`` and L the factor before the append, whose rows from ``first_row`` on
+    are identity. Its columns of block j are C (L_jj^-1)_P (L^-1 is lower triangular,
+    and its diagonal blocks are the blocks' inverses), so each touched block's product
+    is read from X instead of a pass over that block. An add holds X already: with
+    V = L^-1 G12 (zero from ``first_row`` on), C' = V^T and X = (L^-T V)^T, which its
+    weights need anyway.
     """
     rows = slab.shape[-1]
     nb, block = inverses.shape[0], inverses.shape[-1]
     count = slab.shape[0]
-    if product is not None and (nb != 1 or product.shape != (count, block)):
-        raise ValueError(f"product must be (k, R) = {(count, block)} for a single block, got shape "
-                         f"{product.shape} with {nb} blocks")
+    if product is not None and product.shape != slab.shape:
+        raise ValueError(f"product must be (k, R) = {slab.shape}, like the slab, got shape {product.shape}")
     first_row = jnp.asarray(first_row, jnp.int32)
     last_row = first_row + count - 1
     zero = jnp.zeros((), jnp.int32)
@@ -134,22 +137,29 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
     # the regular blocks first_row // B .. last_row // B, then the overlapping last block
     touched = [jnp.minimum(first_row // block + t, nb - 1) for t in range(math.ceil(count / block) + 1)]
     touched.append(jnp.where(last_row >= rows - block, jnp.int32(nb - 1), touched[0]))
+    touched = touched[:1] if nb == 1 else touched
     written = min(count, block)  # rows of a block the slab can cover
-    for j in touched[:1] if nb == 1 else touched:
+    factors, rhs, places = [], [], []
+    for j in touched:
         start = jnp.minimum(j * block, rows - block)
-        old = inverses[j]
         slab_local = first_row + jnp.arange(count, dtype=jnp.int32) - start  # block row of each slab row
         in_block = (slab_local >= 0) & (slab_local < block)
-        d = jnp.where(in_block[:, None] & in_block[None, :], own, jnp.eye(count, dtype=slab.dtype))
-        before = local < first_row - start  # P: block rows before the slab
-        c = jnp.where(in_block[:, None] & before[None, :], jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
+        factors.append(jnp.where(in_block[:, None] & in_block[None, :], own, jnp.eye(count, dtype=slab.dtype)))
+        before = in_block[:, None] & (local < first_row - start)[None, :]  # P: block rows before the slab
+        if product is None:
+            c = jnp.where(before, jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
+            times_old = jnp.matmul(c, inverses[j], precision=HIGHEST)
+        else:
+            times_old = jnp.where(before, jax.lax.dynamic_slice(product, (zero, start), (count, block)), 0)
         e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
-        times_old = jnp.matmul(c, old, precision=HIGHEST) if product is None else product
-        x = small_solve(d, e - times_old)  # (k, B): the new rows
+        rhs.append(e - times_old)
+        places.append((j, start))
+    new_rows = jax.vmap(small_solve)(jnp.stack(factors), jnp.stack(rhs))  # (touched, k, B)
+    for (j, start), x in zip(places, new_rows):
         at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
         offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
         inside = apply & (offset >= 0) & (offset < count)
-        kept = jax.lax.dynamic_slice(old, (at, zero), (written, block))
+        kept = jax.lax.dynamic_slice(inverses, (j, at, zero), (1, written, block))[0]
         new = jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], kept)
         inverses = jax.lax.dynamic_update_slice(inverses, new[None], (j, at, zero))
     return inverses

@@ -87,13 +87,14 @@ def test_refreshed_inverses_equal_the_appended_factors(rows, first, count, block
     kept = jax.jit(T.refresh_inverses)(inverses, after[first:first + count], jnp.int32(first), jnp.bool_(False))
     np.testing.assert_array_equal(kept, inverses)  # apply=False (past capacity): unchanged
     slab = after[first:first + count]
-    if inverses.shape[0] == 1:  # one block: the caller's product C L^-1 stands in for the pass over it
-        product = slab[:, :first] @ inverses[0][:first]
-        given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product)
-        np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
-    else:
-        with pytest.raises(ValueError, match="product"):
-            T.refresh_inverses(inverses, slab, first, product=jnp.zeros((count, inverses.shape[-1])))
+    # the caller's product C' L^-1 (the slab left of its diagonal, times the old factor's inverse, as an add's
+    # (L^-T V)^T) stands in for the pass over each touched block, with one block or several
+    left = jnp.where(jnp.arange(rows) < first, slab, 0)
+    product = jax.scipy.linalg.solve_triangular(before, left.T, lower=True, trans="T").T
+    given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product)
+    np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
+    with pytest.raises(ValueError, match="product"):
+        T.refresh_inverses(inverses, slab, first, product=jnp.zeros((count, rows + 1)))
 
 
 def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
@@ -168,9 +169,9 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
 
 
 def test_add_with_the_whole_inverse_takes_its_rows_from_the_weights_product(monkeypatch):
-    """With one block (the whole inverse: up to SINGLE_BLOCK_ROWS, here forced at 1056 rows)
-    the add hands L^-T V, which its weights need anyway, to refresh_inverses: on both solve
-    paths the result equals the add with blocks and a fresh inverse of the new factor."""
+    """The add hands L^-T V, which its weights need anyway, to refresh_inverses; with one
+    block (the whole inverse: up to SINGLE_BLOCK_ROWS, here forced at 1056 rows) on both
+    solve paths the result equals the add with blocks and a fresh inverse of the new factor."""
     rng = np.random.default_rng(7)
     nrm = rng.normal(size=(264, 3))
     nrm /= np.linalg.norm(nrm, axis=1, keepdims=True)

@@ -30,6 +30,7 @@ import jax.numpy as jnp
 
 from gpjax_isp import posterior
 from gpjax_isp.kernels import SquaredExponential, cross_covariance_times, gram
+from gpjax_isp.triangular import library_solve
 
 __all__ = ["CGResult", "CGStatus", "NystromPreconditioner", "apply_lower_bound", "apply_preconditioner",
            "conjugate_gradients", "farthest_point_indices", "gram_matvec", "nystrom_preconditioner",
@@ -163,7 +164,7 @@ def preconditioner_rows(kernel, inducing, inducing_mask, inducing_cholesky, poin
     ((b (d+1),)) for observation points (b, d) with their mask and D (b (d+1),): what
     :func:`nystrom_preconditioner` builds for all points and an addition for new ones."""
     k_xu = gram(kernel, points, mask, inducing, inducing_mask)
-    phi = jax.scipy.linalg.solve_triangular(inducing_cholesky, k_xu.T, lower=True).T
+    phi = library_solve(inducing_cholesky, k_xu.T).T
     diagonal = noise + row_variances(kernel, mask) - jnp.sum(phi * phi, 1)
     return phi, jnp.maximum(diagonal, noise)  # rounding: K - Q is positive semi-definite
 

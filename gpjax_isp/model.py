@@ -111,8 +111,7 @@ _UNCHANGED = object()  # with_hyperparameters: prior not given (None means the c
 
 
 def _solve(cholesky, rhs):
-    z = jax.scipy.linalg.solve_triangular(cholesky, rhs, lower=True)
-    return jax.scipy.linalg.solve_triangular(cholesky.T, z, lower=False)
+    return triangular.library_solve(cholesky, triangular.library_solve(cholesky, rhs), transposed=True)
 
 
 @partial(jax.jit)
@@ -161,8 +160,8 @@ def _appended(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> d
         lower = partial(triangular.solve_lower, model.cholesky, model.block_inverses)
         upper = partial(triangular.solve_lower_transposed, model.cholesky, model.block_inverses)
     else:
-        lower = partial(jax.scipy.linalg.solve_triangular, model.cholesky, lower=True)
-        upper = partial(jax.scipy.linalg.solve_triangular, model.cholesky.T, lower=False)
+        lower = partial(triangular.library_solve, model.cholesky)
+        upper = partial(triangular.library_solve, model.cholesky, transposed=True)
     v = lower(cross)
     block = gram(kernel, new_points, new_mask) + jnp.diag(noise_diagonal(kernel, new_noise, new_mask, model.jitter))
     l22 = triangular.small_cholesky(block - v.T @ v)

@@ -34,6 +34,7 @@ import numpy as np
 from gpjax_isp import validation as V
 from gpjax_isp.kernels import cross_covariance, cross_covariance_times
 from gpjax_isp.kernels.fused import fused_available
+from gpjax_isp.triangular import library_solve
 
 __all__ = [
     "map_chunks",
@@ -181,9 +182,9 @@ def _hessian_chunk(model, x):
 def _variance_chunk(model, x, with_gradient):
     kx = cross_covariance(model.kernel, x, model.points, model.mask)  # (M, R)
     if hasattr(model, "cholesky"):
-        v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)  # (R, M)
+        v = library_solve(model.cholesky, kx.T)  # (R, M)
         raw = model.kernel.prior_variance - jnp.sum(v * v, 0)
-        beta = jax.scipy.linalg.solve_triangular(model.cholesky.T, v, lower=False) if with_gradient else None
+        beta = library_solve(model.cholesky, v, transposed=True) if with_gradient else None
     else:  # a matrix-free model: its Nystrom lower bound Q + D <= G in place of G (gpjax_isp.iterative)
         beta = model.preconditioned(kx.T)
         raw = model.kernel.prior_variance - jnp.sum(kx.T * beta, 0)
@@ -265,7 +266,7 @@ def variance_single(model, x):
     """v(x) of one point (d,) -> () = sp2 - |L^-1 k_x|^2; autodiff base (dense models)."""
     _dense_only(model, "variance_single")
     kx = cross_covariance(model.kernel, x[None], model.points, model.mask)[0]
-    v = jax.scipy.linalg.solve_triangular(model.cholesky, kx, lower=True)
+    v = library_solve(model.cholesky, kx)
     return jnp.maximum(model.kernel.prior_variance - v @ v, 0.0)
 
 
@@ -315,7 +316,7 @@ def posterior_covariance(model, x):
     kxx = gram(model.kernel, xb, jnp.zeros((xb.shape[0], model.dim + 1), bool).at[:, 0].set(True))
     kxx = kxx.reshape(xb.shape[0], model.dim + 1, xb.shape[0], model.dim + 1)[:, 0, :, 0]
     kx = cross_covariance(model.kernel, xb, model.points, model.mask)
-    v = jax.scipy.linalg.solve_triangular(model.cholesky, kx.T, lower=True)
+    v = library_solve(model.cholesky, kx.T)
     return mean(model, xb), kxx - v.T @ v
 
 

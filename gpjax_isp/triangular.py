@@ -44,7 +44,8 @@ from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
 __all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
            "block_rows", "block_starts",
-           "blocked_on_this_backend", "diagonal_inverses", "refresh_inverses", "panels_on_this_backend",
+           "blocked_on_this_backend", "diagonal_inverses", "library_solve", "refresh_inverses",
+           "panels_on_this_backend",
            "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 4096 rows only beyond this)
@@ -163,6 +164,19 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         new = jnp.where(inside[:, None], x[jnp.clip(offset, 0, count - 1)], kept)
         inverses = jax.lax.dynamic_update_slice(inverses, new[None], (j, at, zero))
     return inverses
+
+
+def library_solve(cholesky: jax.Array, rhs: jax.Array, *, transposed: bool = False) -> jax.Array:
+    """L^-1 rhs (or L^-T rhs with ``transposed``) by the library triangular solve, for a
+    lower factor L (R, R) and rhs (R,) or (R, m).
+
+    Both are written as solves with L^T, which a row-major L is as a column-major array:
+    XLA's CPU LAPACK call wants column-major operands, so ``solve_triangular(L, b,
+    lower=True)`` first copies L transposed (at 8448 rows on two cores 351 ms, against
+    43 ms for this form, equal to 1e-15)."""
+    if transposed:
+        return jax.scipy.linalg.solve_triangular(cholesky.T, rhs, lower=False)
+    return jax.scipy.linalg.solve_triangular(cholesky.T, rhs, lower=False, trans="T")
 
 
 def small_cholesky(matrix: jax.Array, *, unroll: int | None = None) -> jax.Array:

@@ -40,17 +40,19 @@ import jax
 import jax.numpy as jnp
 
 from gpjax_isp.kernels.fused import HIGHEST, triton_columns
+from gpjax_isp import panel_kernels
 from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
 __all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
            "block_rows", "block_starts",
            "blocked_on_this_backend", "diagonal_inverses", "library_solve", "refresh_inverses",
            "panels_on_this_backend",
-           "small_cholesky", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
+           "SMALL_KERNEL_ON_GPU", "small_cholesky", "small_cholesky_solve", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 4096 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 UNROLL_ROWS = 8  # small_cholesky / small_solve on the CPU: unrolled scalar steps up to here (0: the library calls)
+SMALL_KERNEL_ON_GPU = False  # small_cholesky_solve as one Pallas kernel on GPUs
 UNROLL_ROWS_ON_GPU = 0  # accelerators: the library calls (one H100, add in place unrolled 1.15 vs 0.79 ms at 16 contacts)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 4096, 4
 
@@ -212,6 +214,24 @@ def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False,
         done = [k for k in range(m) if x[k] is not None]
         x[i] = (rhs[i] - sum(entry(i, k) * x[k] for k in done)) / factor[i, i]
     return jnp.stack(x)
+
+
+def small_cholesky_solve(matrix: jax.Array, rhs: jax.Array, *, kernel: bool | None = None
+                         ) -> tuple[jax.Array, jax.Array]:
+    """(F, x): :func:`small_cholesky` of ``matrix`` (m, m) and x = matrix^-1 rhs for rhs
+    (m,), by :func:`small_solve` twice, or with ``kernel`` (None: on GPUs while
+    :data:`SMALL_KERNEL_ON_GPU` is set) and m <= 16 as one kernel
+    (:func:`gpjax_isp.panel_kernels.small_cholesky_solve`, the matrix padded with identity
+    rows to a power of two; in Pallas' interpreter elsewhere than on a GPU)."""
+    m = matrix.shape[-1]
+    kernel = SMALL_KERNEL_ON_GPU and jax.default_backend() == "gpu" if kernel is None else kernel
+    if kernel and m <= 16:
+        p = 1 << (m - 1).bit_length()
+        padded = jnp.eye(p, dtype=matrix.dtype).at[:m, :m].set(matrix)
+        factor, x = panel_kernels.small_cholesky_solve(padded, jnp.zeros(p, rhs.dtype).at[:m].set(rhs))
+        return factor[:m, :m], x[:m]
+    factor = small_cholesky(matrix)
+    return factor, small_solve(factor, small_solve(factor, rhs), transposed=True)
 
 
 def unroll_rows() -> int:

@@ -333,3 +333,22 @@ def test_small_cholesky_and_solves_equal_the_library_ones(m):
         bad = spd[0].at[m - 1, m - 1].set(-1.0)
         assert bool(jnp.all(jnp.isnan(T.small_cholesky(bad)[-1, -1])))
         assert bool(jnp.isnan(jnp.linalg.cholesky(bad)[-1, -1]))
+
+
+@pytest.mark.parametrize("m", [1, 3, 4, 8])
+def test_small_cholesky_solve_kernel_equals_the_library_pieces(m):
+    """The add's (d + 1)-row Cholesky and solve as one kernel (interpreted here): equal to
+    the library's, padded when m is not a power of two, NaN where not positive definite,
+    under vmap, and named errors."""
+    rng = np.random.default_rng(m)
+    a = rng.normal(size=(2, m, m))
+    a = jnp.asarray(a @ np.swapaxes(a, 1, 2) + m * np.eye(m))
+    r = jnp.asarray(rng.normal(size=(2, m)))
+    factor, x = jax.vmap(lambda a, r: T.small_cholesky_solve(a, r, kernel=True))(a, r)
+    np.testing.assert_allclose(factor, np.linalg.cholesky(a), rtol=1e-12, atol=1e-13)
+    np.testing.assert_allclose(x, np.linalg.solve(a, r[..., None])[..., 0], rtol=1e-11, atol=1e-13)
+    library = T.small_cholesky_solve(a[0], r[0], kernel=False)
+    np.testing.assert_allclose(library[1], x[0], rtol=1e-11, atol=1e-13)
+    assert bool(jnp.isnan(T.small_cholesky_solve(-a[0], r[0], kernel=True)[0][0, 0]))
+    with pytest.raises(ValueError, match="power of two"):
+        K.small_cholesky_solve(jnp.eye(3), jnp.ones(3))

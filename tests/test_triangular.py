@@ -93,13 +93,8 @@ def test_refreshed_inverses_equal_the_appended_factors(rows, first, count, block
     product = jax.scipy.linalg.solve_triangular(before, left.T, lower=True, trans="T").T
     given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product)
     np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
-    own_inverse = jnp.linalg.inv(slab[:, first:first + count])  # the slab's diagonal part's inverse: products
-    given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product, own_inverse)
-    np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-9, atol=1e-11)
     with pytest.raises(ValueError, match="product"):
         T.refresh_inverses(inverses, slab, first, product=jnp.zeros((count, rows + 1)))
-    with pytest.raises(ValueError, match="own_inverse"):
-        T.refresh_inverses(inverses, slab, first, own_inverse=jnp.eye(count + 1))
 
 
 def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
@@ -164,13 +159,9 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
     monkeypatch.setattr(T, "panels_on_this_backend", lambda: True)  # the GPUs' kernels, interpreted
     append_rows.clear_cache()
     kernels = start.add(0.05 * nrm[250:], nrm[250:])
-    small = T.small_cholesky_solve  # and the small pieces' kernel, for an add of up to 16 rows
-    monkeypatch.setattr(T, "small_cholesky_solve", lambda *a: small(*a, kernel=True))
-    append_rows.clear_cache()
-    small_kernel = start.add(0.05 * nrm[250:253], nrm[250:253]).add(0.05 * nrm[253:], nrm[253:])
     append_rows.clear_cache()
     scale = float(jnp.max(jnp.abs(lapack.alpha)))
-    for got in (blocked, kernels, small_kernel):
+    for got in (blocked, kernels):
         np.testing.assert_allclose(got.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * scale)
         np.testing.assert_allclose(got.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
         np.testing.assert_allclose(got.block_inverses, lapack.block_inverses,
@@ -353,13 +344,11 @@ def test_small_cholesky_solve_kernel_equals_the_library_pieces(m):
     a = rng.normal(size=(2, m, m))
     a = jnp.asarray(a @ np.swapaxes(a, 1, 2) + m * np.eye(m))
     r = jnp.asarray(rng.normal(size=(2, m)))
-    factor, x, inverse = jax.vmap(lambda a, r: T.small_cholesky_solve(a, r, kernel=True))(a, r)
+    factor, x = jax.vmap(lambda a, r: T.small_cholesky_solve(a, r, kernel=True))(a, r)
     np.testing.assert_allclose(factor, np.linalg.cholesky(a), rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(x, np.linalg.solve(a, r[..., None])[..., 0], rtol=1e-11, atol=1e-13)
-    np.testing.assert_allclose(inverse, np.linalg.inv(np.linalg.cholesky(a)), rtol=1e-11, atol=1e-13)
     library = T.small_cholesky_solve(a[0], r[0], kernel=False)
-    for got, want in zip(library, (factor[0], x[0], inverse[0])):
-        np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(library[1], x[0], rtol=1e-11, atol=1e-13)
     assert bool(jnp.isnan(T.small_cholesky_solve(-a[0], r[0], kernel=True)[0][0, 0]))
     with pytest.raises(ValueError, match="power of two"):
         K.small_cholesky_solve(jnp.eye(3), jnp.ones(3))

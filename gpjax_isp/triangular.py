@@ -43,16 +43,17 @@ from gpjax_isp.kernels.fused import HIGHEST, triton_columns
 from gpjax_isp import panel_kernels
 from gpjax_isp.panel_kernels import PANEL_TILING, diagonal_times, panel_partials
 
-__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
-           "block_rows", "block_starts",
-           "blocked_on_this_backend", "diagonal_inverses", "library_solve", "refresh_inverses",
-           "panels_on_this_backend",
-           "SMALL_KERNEL_ON_GPU", "small_cholesky", "small_cholesky_solve", "small_solve", "solve_lower", "unroll_rows", "solve_lower_transposed"]
+__all__ = ["MAX_BLOCKS", "SINGLE_BLOCK_ROWS", "PANELS_ON_GPU", "SMALL_KERNEL_ON_GPU", "UNROLL_ROWS", "UNROLL_ROWS_ON_GPU",
+           "block_rows", "block_starts", "blocked_on_this_backend", "diagonal_inverses", "library_solve",
+           "refresh_inverses", "panels_on_this_backend", "small_cholesky", "small_cholesky_solve", "small_solve",
+           "solve_lower", "unroll_rows", "solve_lower_transposed"]
 
 MAX_BLOCKS = 32  # unrolled steps per solve (the block grows past 4096 rows only beyond this)
 SINGLE_BLOCK_ROWS = 1024  # up to here one block: the whole inverse, each solve one product
 UNROLL_ROWS = 8  # small_cholesky / small_solve on the CPU: unrolled scalar steps up to here (0: the library calls)
-SMALL_KERNEL_ON_GPU = False  # small_cholesky_solve as one Pallas kernel on GPUs
+# small_cholesky_solve as one Pallas kernel on GPUs: the chained donated add at 2048 contacts on one H200, same
+# process, 0.971 against 1.078 ms with the library calls (benchmarks/results/gpu_2026-12-25_add_host/)
+SMALL_KERNEL_ON_GPU = True
 UNROLL_ROWS_ON_GPU = 0  # accelerators: the library calls (one H100, add in place unrolled 1.15 vs 0.79 ms at 16 contacts)
 _MIN_BLOCK, _MAX_BLOCK, _TARGET_BLOCKS = 64, 4096, 4
 
@@ -225,13 +226,28 @@ def small_cholesky_solve(matrix: jax.Array, rhs: jax.Array, *, kernel: bool | No
     rows to a power of two; in Pallas' interpreter elsewhere than on a GPU)."""
     m = matrix.shape[-1]
     kernel = SMALL_KERNEL_ON_GPU and jax.default_backend() == "gpu" if kernel is None else kernel
-    if kernel and m <= 16:
-        p = 1 << (m - 1).bit_length()
-        padded = jnp.eye(p, dtype=matrix.dtype).at[:m, :m].set(matrix)
-        factor, x = panel_kernels.small_cholesky_solve(padded, jnp.zeros(p, rhs.dtype).at[:m].set(rhs))
-        return factor[:m, :m], x[:m]
+    return _small_kernel(matrix, rhs) if kernel and m <= 16 else _small_pieces(matrix, rhs)
+
+
+def _small_pieces(matrix, rhs):
     factor = small_cholesky(matrix)
     return factor, small_solve(factor, small_solve(factor, rhs), transposed=True)
+
+
+@jax.custom_jvp
+def _small_kernel(matrix, rhs):
+    """The kernel of :func:`small_cholesky_solve`, with the library pieces' derivatives."""
+    m = matrix.shape[-1]
+    p = 1 << (m - 1).bit_length()
+    padded = jnp.eye(p, dtype=matrix.dtype).at[:m, :m].set(matrix)
+    factor, x = panel_kernels.small_cholesky_solve(padded, jnp.zeros(p, rhs.dtype).at[:m].set(rhs))
+    return factor[:m, :m], x[:m]
+
+
+@_small_kernel.defjvp
+def _small_kernel_jvp(primals, tangents):
+    _, tangent = jax.jvp(_small_pieces, primals, tangents)
+    return _small_kernel(*primals), tangent
 
 
 def unroll_rows() -> int:

@@ -159,9 +159,13 @@ def test_add_through_the_blocked_solves_equals_the_lapack_add(monkeypatch):
     monkeypatch.setattr(T, "panels_on_this_backend", lambda: True)  # the GPUs' kernels, interpreted
     append_rows.clear_cache()
     kernels = start.add(0.05 * nrm[250:], nrm[250:])
+    small = T.small_cholesky_solve  # and the small pieces' kernel, for an add of up to 16 rows
+    monkeypatch.setattr(T, "small_cholesky_solve", lambda *a: small(*a, kernel=True))
+    append_rows.clear_cache()
+    small_kernel = start.add(0.05 * nrm[250:253], nrm[250:253]).add(0.05 * nrm[253:], nrm[253:])
     append_rows.clear_cache()
     scale = float(jnp.max(jnp.abs(lapack.alpha)))
-    for got in (blocked, kernels):
+    for got in (blocked, kernels, small_kernel):
         np.testing.assert_allclose(got.alpha, lapack.alpha, rtol=1e-8, atol=1e-10 * scale)
         np.testing.assert_allclose(got.cholesky, lapack.cholesky, atol=1e-10 * float(jnp.max(lapack.cholesky)))
         np.testing.assert_allclose(got.block_inverses, lapack.block_inverses,
@@ -350,5 +354,9 @@ def test_small_cholesky_solve_kernel_equals_the_library_pieces(m):
     library = T.small_cholesky_solve(a[0], r[0], kernel=False)
     np.testing.assert_allclose(library[1], x[0], rtol=1e-11, atol=1e-13)
     assert bool(jnp.isnan(T.small_cholesky_solve(-a[0], r[0], kernel=True)[0][0, 0]))
+    loss = lambda a, r, kernel: jnp.sum(T.small_cholesky_solve(a, r, kernel=kernel)[1] ** 2)  # noqa: E731
+    for argnum in (0, 1):  # the kernel's derivatives are the library pieces'
+        np.testing.assert_allclose(jax.grad(loss, argnum)(a[0], r[0], True), jax.grad(loss, argnum)(a[0], r[0], False),
+                                   rtol=1e-10, atol=1e-12)
     with pytest.raises(ValueError, match="power of two"):
         K.small_cholesky_solve(jnp.eye(3), jnp.ones(3))

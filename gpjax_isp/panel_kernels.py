@@ -21,6 +21,7 @@ gpu_2026-12-24_add_profile/``), so here a step is two kernels:
   updated in place (``input_output_aliases``).
 
 The transposed solve ``L^T y = c`` is the same with ``L_{>j,j}^T`` and ``L_{jj}^{-T}``.
+:func:`small_cholesky_solve` is an add's (d + 1)-row Cholesky and solve in one program.
 Edges are masked loads, so no operand is padded or copied. Elsewhere than on a GPU the
 kernels run in Pallas' interpreter (tests).
 """

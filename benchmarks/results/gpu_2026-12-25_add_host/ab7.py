@@ -1,0 +1,111 @@
+"""Issue 15 item 4: the donated add timed in a chain (each add takes the buffers the last one
+gave back, as successive touches do, so the factor stays where it lies) and on fresh copies,
+for the tree at 7456655 (.gpu/*_head2.py) against this one and its unrolled small pieces;
+the compiled HLO of this tree's add, and a trace of the chain with the host's spans."""
+from benchmarks import common as T  # noqa: F401  (x64)
+import collections, dataclasses, importlib.util, os, sys, time
+import jax, jax.numpy as jnp, numpy as np
+from gpjax_isp import GPISP, model as M, triangular as new
+from gpjax_isp.observations import pack_observations
+
+
+def load(name, path):
+    spec = importlib.util.spec_from_file_location(name, path)
+    mod = importlib.util.module_from_spec(spec); sys.modules[name] = mod; spec.loader.exec_module(mod)
+    return mod
+
+
+head_tri = load("head_triangular", ".gpu/tri_head2.py")
+head_model = load("head_model", ".gpu/model_head2.py")
+head_model.triangular = head_tri
+mid_model = load("mid_model", ".gpu/model_mid.py")  # ca15490: L^-T V for the inverses, no barrier before the writes
+n, spare = 2048, 64
+out_dir = os.environ.get("OUT", "/tmp") + "/r"
+tag = sys.argv[1] if len(sys.argv) > 1 else "default"
+rng = np.random.default_rng(0)
+u = rng.normal(size=(n + spare, 3)); u /= np.linalg.norm(u, axis=1, keepdims=True)
+kw = dict(width=0.02, bias=0.02, point_noise=1e-6, normal_noise=1e-2, capacity=n + spare, solver="dense")
+base = T.block(GPISP.fit(u[:n] * 0.05, u[:n], **kw))
+obs = [pack_observations(jnp.asarray(u[i:i + 1] * 0.05), jnp.asarray(u[i:i + 1]), None, 1e-6, 1e-2,
+                         base.default_point_noise, base.default_normal_noise, base.dtype) for i in range(n, n + spare)]
+plain_chol, plain_solve = new.small_cholesky, new.small_solve
+unrolled_chol = lambda m, unroll=None: plain_chol(m, unroll=8)  # noqa: E731
+unrolled_solve = lambda f, r, transposed=False, unroll=None: plain_solve(f, r, transposed=transposed, unroll=8)  # noqa
+VARIANTS = {
+    "before (7456655)": (head_model, head_tri, {}),
+    "ca15490 (no barrier)": (mid_model, new, {}),
+    "now": (M, new, {}),
+    "now, small solves unrolled": (M, new, dict(small_solve=unrolled_solve)),
+}
+
+
+def compile_variant(name):
+    mod, target, flags = VARIANTS[name]
+    saved = {k: getattr(target, k) for k in flags}
+    for k, v in flags.items(): setattr(target, k, v)
+    jax.clear_caches()
+    rest = dataclasses.replace(base, **dict.fromkeys(mod.DONATED))
+    o = obs[0]
+    t0 = time.perf_counter()
+    exe = mod._append_donated.lower(rest, tuple(getattr(base, k) for k in mod.DONATED), o.points, o.mask, o.targets,
+                                    o.noise).compile()
+    compile_s = time.perf_counter() - t0
+    for k, v in saved.items(): setattr(target, k, v)
+    if name in ("now", "ca15490 (no barrier)"):
+        with open(f"{out_dir}/hlo_{name.split()[0]}_{tag}.txt", "w") as f:
+            f.write(exe.as_text())
+
+    def add(m, o):
+        changed = exe(dataclasses.replace(m, **dict.fromkeys(mod.DONATED)), tuple(getattr(m, k) for k in mod.DONATED),
+                      o.points, o.mask, o.targets, o.noise)
+        return dataclasses.replace(m, **dict(zip(mod.APPENDED, changed)))
+    print(f"{name}: compile {compile_s:.1f} s", flush=True)
+    return add
+
+
+adds = {name: compile_variant(name) for name in VARIANTS}
+chain_t, fresh_t, last = collections.defaultdict(list), collections.defaultdict(list), {}
+for rnd in range(5):
+    for name, add in adds.items():
+        m = T.block(jax.tree.map(jnp.copy, base))
+        ts = []
+        for o in obs[:12]:
+            t0 = time.perf_counter(); m = T.block(add(m, o)); ts.append(time.perf_counter() - t0)
+        chain_t[name].append(np.median(ts[1:]))
+        last[name] = m
+        ts = []
+        for _ in range(6):
+            m = T.block(jax.tree.map(jnp.copy, base))
+            t0 = time.perf_counter(); T.block(add(m, obs[0])); ts.append(time.perf_counter() - t0)
+        fresh_t[name].append(np.median(ts[1:]))
+refit_s = []
+for _ in range(7):
+    t0 = time.perf_counter(); T.block(base.refit()); refit_s.append(time.perf_counter() - t0)
+refit = np.median(refit_s[1:])
+full = GPISP.fit(u[:n + 12] * 0.05, u[:n + 12], **kw)
+rel = lambda a, b: float(jnp.max(abs(a - b)) / jnp.max(abs(b)))  # noqa: E731
+print(f"[{tag}] XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r} {jax.devices()[0].device_kind}, jax {jax.__version__}, "
+      f"{n} contacts, capacity {n + spare} ({base.cholesky.shape[0]} rows, blocks {base.block_inverses.shape}); "
+      f"refit {1e3 * refit:.3f} ms", flush=True)
+for name in adds:
+    c, f = 1e3 * np.median(chain_t[name]), 1e3 * np.median(fresh_t[name])
+    print(f"[{tag}] {name}: chained add {c:.3f} ms (rounds {', '.join(f'{1e3 * x:.3f}' for x in chain_t[name])}), "
+          f"refit/add {1e3 * refit / c:.1f}x; on a fresh copy {f:.3f} ms (rounds "
+          f"{', '.join(f'{1e3 * x:.3f}' for x in fresh_t[name])}); 12 adds vs a fresh fit: alpha "
+          f"{rel(last[name].alpha, full.alpha):.1e}, inverses {rel(last[name].block_inverses, full.block_inverses):.1e}",
+          flush=True)
+
+if "--trace" in sys.argv:
+    from benchmarks.profile_add import device_events, per_call
+    for name in ("before (7456655)", "now"):
+        state = [T.block(jax.tree.map(jnp.copy, base))]
+        step = iter(obs[:12])
+        fn = lambda _: state.__setitem__(0, adds[name](state[0], next(step))) or state[0]  # noqa: E731
+        walls, device, host = device_events(fn, [(None,)] * 11)
+        calls = len(walls)
+        print(f"[{tag}] {name} chained, traced: wall {1e3 * np.median(walls):.3f} ms, {len(device) / calls:.0f} "
+              f"device events summing to {sum(d for _, d in device) / 1e6 / calls:.3f} ms a call", flush=True)
+        for kname, ms, count in per_call(device, calls, 12):
+            print(f"    device {ms:8.4f} ms  x{count:4.1f}  {kname[:90]}", flush=True)
+        for kname, ms, count in per_call(host, calls, 25):
+            print(f"    host   {ms:8.4f} ms  x{count:4.1f}  {kname[:90]}", flush=True)

@@ -227,14 +227,14 @@ def _small_kernel(a_ref, r_ref, f_ref, x_ref, *, m):
     a, r = a_ref[...], r_ref[...]
     rows = jax.lax.broadcasted_iota(jnp.int32, (m, m), 0)
     cols = jax.lax.broadcasted_iota(jnp.int32, (m, m), 1)
-    at = lambda v, i: jnp.sum(jnp.where(jax.lax.broadcasted_iota(jnp.int32, (m,), 0) == i, v, 0.0))  # noqa: E731
+    index = jax.lax.broadcasted_iota(jnp.int32, (m,), 0)
+    at = lambda v, i: jnp.sum(jnp.where(index == i, v, 0.0))  # noqa: E731  (entry i of a vector: no scalar indexing)
     factor = jnp.zeros_like(a)
     for j in range(m):
         row_j = jnp.sum(jnp.where(rows == j, factor, 0.0), 0)  # L[j, :], zero from column j on
         column = jnp.sum(jnp.where(cols == j, a, 0.0), 1) - jnp.sum(factor * row_j[None, :], 1)
-        column = jnp.where(jax.lax.broadcasted_iota(jnp.int32, (m,), 0) >= j, column / jnp.sqrt(at(column, j)), 0.0)
+        column = jnp.where(index >= j, column / jnp.sqrt(at(column, j)), 0.0)
         factor = factor + jnp.where(cols == j, column[:, None], 0.0)
-    index = jax.lax.broadcasted_iota(jnp.int32, (m,), 0)
     diagonal = jnp.sum(jnp.where(rows == cols, factor, 0.0), 1)
     z = jnp.zeros_like(r)
     for i in range(m):  # L z = r

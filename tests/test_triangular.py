@@ -354,6 +354,9 @@ def test_small_cholesky_solve_kernel_equals_the_library_pieces(m):
     library = T.small_cholesky_solve(a[0], r[0], kernel=False)
     np.testing.assert_allclose(library[1], x[0], rtol=1e-11, atol=1e-13)
     assert bool(jnp.isnan(T.small_cholesky_solve(-a[0], r[0], kernel=True)[0][0, 0]))
+    f32, x32 = T.small_cholesky_solve(a[0].astype(jnp.float32), r[0].astype(jnp.float32), kernel=True)
+    assert f32.dtype == x32.dtype == jnp.float32  # float32: a few ulps of the well-conditioned m x m system
+    np.testing.assert_allclose(x32, x[0], rtol=1e-4, atol=1e-5)
     loss = lambda a, r, kernel: jnp.sum(T.small_cholesky_solve(a, r, kernel=kernel)[1] ** 2)  # noqa: E731
     for argnum in (0, 1):  # the kernel's derivatives are the library pieces'
         np.testing.assert_allclose(jax.grad(loss, argnum)(a[0], r[0], True), jax.grad(loss, argnum)(a[0], r[0], False),

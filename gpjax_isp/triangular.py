@@ -19,8 +19,9 @@ twice, to the same values). The loops are unrolled over the static nb (at most
 :data:`MAX_BLOCKS`), so no step waits on a device-side loop condition.
 
 The stored inverses follow an appended slab of k rows through :func:`refresh_inverses`,
-which writes only those rows of the blocks the slab touches (O(k B^2) each), so they
-follow :meth:`GPISP.add <gpjax_isp.GPISP.add>` without a pass over the factor.
+which writes only those rows of the blocks the slab touches (O(k^2 B) each with the
+product an add holds, O(k B^2) without), so they follow :meth:`GPISP.add
+<gpjax_isp.GPISP.add>` without a pass over the factor.
 
 On GPUs each step can run as two Pallas (Triton) kernels (``panels=True`` or
 :data:`PANELS_ON_GPU`; :mod:`gpjax_isp.panel_kernels`): the panel product, read where the
@@ -116,8 +117,8 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
 
         (L_{jj}^{-1})_S = D^{-1} \left(E_S - C (L_{jj}^{-1})_P\right),
 
-    with E_S the identity rows of S: O(k B^2) per block, no pass over the factor and no
-    re-inversion; only k rows of each touched block are written (the touched blocks'
+    with E_S the identity rows of S: O(k B^2) per block (O(k^2 B) with ``product``), no
+    pass over the factor and no re-inversion; only k rows of each touched block are written (the touched blocks'
     k x k solves are one batched solve). Other blocks are returned as they were.
 
     ``product`` (k, R), optional: X = C' L^-1, with C' the slab's entries left of
@@ -226,7 +227,7 @@ def small_cholesky_solve(matrix: jax.Array, rhs: jax.Array, *, kernel: bool | No
     rows to a power of two; in Pallas' interpreter elsewhere than on a GPU)."""
     m = matrix.shape[-1]
     kernel = SMALL_KERNEL_ON_GPU and jax.default_backend() == "gpu" if kernel is None else kernel
-    return _small_kernel(matrix, rhs) if kernel and m <= 16 else _small_pieces(matrix, rhs)
+    return _small_by_kernel(matrix, rhs) if kernel and m <= 16 else _small_pieces(matrix, rhs)
 
 
 def _small_pieces(matrix, rhs):
@@ -235,7 +236,7 @@ def _small_pieces(matrix, rhs):
 
 
 @jax.custom_jvp
-def _small_kernel(matrix, rhs):
+def _small_by_kernel(matrix, rhs):
     """The kernel of :func:`small_cholesky_solve`, with the library pieces' derivatives."""
     m = matrix.shape[-1]
     p = 1 << (m - 1).bit_length()
@@ -244,10 +245,10 @@ def _small_kernel(matrix, rhs):
     return factor[:m, :m], x[:m]
 
 
-@_small_kernel.defjvp
-def _small_kernel_jvp(primals, tangents):
+@_small_by_kernel.defjvp
+def _small_by_kernel_jvp(primals, tangents):
     _, tangent = jax.jvp(_small_pieces, primals, tangents)
-    return _small_kernel(*primals), tangent
+    return _small_by_kernel(*primals), tangent
 
 
 def unroll_rows() -> int:

@@ -165,16 +165,14 @@ def _appended(model: "GPISP", new_points, new_mask, new_targets, new_noise) -> d
     v = lower(cross)
     block = gram(kernel, new_points, new_mask) + jnp.diag(noise_diagonal(kernel, new_noise, new_mask, model.jitter))
     y2 = residual_rows(model.prior, model.bias, new_points, new_targets, new_mask)
-    l22, alpha2, l22_inverse = triangular.small_cholesky_solve(block - v.T @ v, y2 - cross.T @ model.alpha)
+    l22, alpha2 = triangular.small_cholesky_solve(block - v.T @ v, y2 - cross.T @ model.alpha)
     inverse_times_v = upper(v)  # L^-T V: the weights' correction, and the inverses' new rows (refresh_inverses)
     alpha1 = model.alpha - jnp.matmul(inverse_times_v, alpha2, precision=HIGHEST)
     alpha = jax.lax.dynamic_update_slice(alpha1, alpha2, (start * d1,))
     slab = jax.lax.dynamic_update_slice(v.T, l22, (zero, start * d1))  # the new rows of L
     row = jnp.minimum(start, c - b) * d1  # past capacity: the last rows, written back unchanged
     slab = jnp.where(fits, slab, jax.lax.dynamic_slice(model.cholesky, (row, zero), slab.shape))
-    # (past capacity the slab is the old rows, which l22_inverse does not invert, but apply=False keeps the inverses)
-    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits, product=inverse_times_v.T,
-                                           own_inverse=l22_inverse)
+    inverses = triangular.refresh_inverses(model.block_inverses, slab, row, apply=fits, product=inverse_times_v.T)
     chol = jax.lax.dynamic_update_slice(model.cholesky, slab, (row, zero))
     rows = jnp.minimum(start, c - b)  # past capacity: the last b rows, written back unchanged
 

@@ -222,8 +222,8 @@ def diagonal_times(inverses, rhs, partials, out, *, block_index: int, start: int
     )(*operands)
 
 
-def _small_kernel(a_ref, r_ref, f_ref, x_ref, inv_ref, *, m):
-    """One program: the m x m Cholesky factor by columns, its inverse by rows, and x, on (m, m) tiles."""
+def _small_kernel(a_ref, r_ref, f_ref, x_ref, *, m):
+    """One program: the m x m Cholesky factor by columns and both substitutions, on (m, m) tiles."""
     a, r = a_ref[...], r_ref[...]
     rows = jax.lax.broadcasted_iota(jnp.int32, (m, m), 0)
     cols = jax.lax.broadcasted_iota(jnp.int32, (m, m), 1)
@@ -235,33 +235,34 @@ def _small_kernel(a_ref, r_ref, f_ref, x_ref, inv_ref, *, m):
         column = jnp.sum(jnp.where(cols == j, a, 0.0), 1) - jnp.sum(factor * row_j[None, :], 1)
         column = jnp.where(index >= j, column / jnp.sqrt(at(column, j)), 0.0)
         factor = factor + jnp.where(cols == j, column[:, None], 0.0)
-    inverse = jnp.zeros_like(a)
-    for i in range(m):  # row i of L^-1: (e_i - L[i, :i] L^-1[:i, :]) / L[i, i]
+    diagonal = jnp.sum(jnp.where(rows == cols, factor, 0.0), 1)
+    z = jnp.zeros_like(r)
+    for i in range(m):  # L z = r
         row_i = jnp.sum(jnp.where(rows == i, factor, 0.0), 0)
-        new = (jnp.where(index == i, 1.0, 0.0) - jnp.sum(row_i[:, None] * inverse, 0)) / at(row_i, i)
-        inverse = inverse + jnp.where(rows == i, new[None, :], 0.0)
-    z = jnp.sum(inverse * r[None, :], 1)  # L^-1 r
+        z = z + jnp.where(index == i, (at(r, i) - jnp.sum(row_i * z)) / at(diagonal, i), 0.0)
+    x = jnp.zeros_like(r)
+    for i in reversed(range(m)):  # L^T x = z
+        column_i = jnp.sum(jnp.where(cols == i, factor, 0.0), 1)
+        x = x + jnp.where(index == i, (at(z, i) - jnp.sum(column_i * x)) / at(diagonal, i), 0.0)
     f_ref[...] = factor
-    x_ref[...] = jnp.sum(inverse * z[:, None], 0)  # L^-T L^-1 r
-    inv_ref[...] = inverse
+    x_ref[...] = x
 
 
 def small_cholesky_solve(matrix, rhs, *, interpret=None):
-    """(L, x, L^-1): the lower Cholesky factor L of ``matrix`` (m, m), x = matrix^-1 rhs =
-    L^-T L^-1 rhs for ``rhs`` (m,) and L's inverse, in one single-program kernel (m a power
-    of two, at most 16): an add's (d + 1)-row pieces, which as library calls are a Cholesky
-    and triangular solves whose host-side launches cost more than their work. A matrix
-    that is not positive definite gives NaNs, as ``jnp.linalg.cholesky`` does. Batches
-    under vmap."""
+    """(L, x): the lower Cholesky factor L of ``matrix`` (m, m) and x = matrix^-1 rhs =
+    L^-T L^-1 rhs for ``rhs`` (m,), in one single-program kernel (m a power of two, at most
+    16): an add's (d + 1)-row pieces, which as library calls are a Cholesky and two
+    triangular solves whose host-side launches cost more than their work. A matrix that is
+    not positive definite gives NaNs, as ``jnp.linalg.cholesky`` does. Batches under vmap."""
     m = matrix.shape[-1]
     if matrix.shape != (m, m) or rhs.shape != (m,) or m > 16 or m & (m - 1):
         raise ValueError(f"matrix must be (m, m) and rhs (m,) with m a power of two <= 16, got shapes "
                          f"{matrix.shape} and {rhs.shape}")
     interpret = _interpret(interpret)
-    square, vector = jax.ShapeDtypeStruct((m, m), matrix.dtype), jax.ShapeDtypeStruct((m,), matrix.dtype)
-    whole_square, whole_vector = pl.BlockSpec((m, m), lambda i: (0, 0)), pl.BlockSpec((m,), lambda i: (0,))
     return pl.pallas_call(
-        partial(_small_kernel, m=m), grid=(1,), out_shape=(square, vector, square),
-        in_specs=[whole_square, whole_vector], out_specs=(whole_square, whole_vector, whole_square),
+        partial(_small_kernel, m=m), grid=(1,),
+        out_shape=(jax.ShapeDtypeStruct((m, m), matrix.dtype), jax.ShapeDtypeStruct((m,), matrix.dtype)),
+        in_specs=[pl.BlockSpec((m, m), lambda i: (0, 0)), pl.BlockSpec((m,), lambda i: (0,))],
+        out_specs=(pl.BlockSpec((m, m), lambda i: (0, 0)), pl.BlockSpec((m,), lambda i: (0,))),
         interpret=interpret, **triton_params(interpret, 1, 1),
     )(matrix, rhs)

@@ -102,8 +102,7 @@ def diagonal_inverses(cholesky: jax.Array, block: int | None = None) -> jax.Arra
     return jax.scipy.linalg.solve_triangular(blocks, eye, lower=True)
 
 
-def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True, product=None,
-                     own_inverse=None) -> jax.Array:
+def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True, product=None) -> jax.Array:
     r"""The stored inverses once an appended slab (k, R) becomes rows
     ``[first_row, first_row + k)`` of the factor (``first_row`` and ``apply`` may be
     traced; with ``apply`` False the inverses come back unchanged).
@@ -129,19 +128,12 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
     is read from X instead of a pass over that block. An add holds X already: with
     V = L^-1 G12 (zero from ``first_row`` on), C' = V^T and X = (L^-T V)^T, which its
     weights need anyway.
-
-    ``own_inverse`` (k, k), optional: the inverse of the slab's diagonal part
-    L[first_row:, first_row:][:k, :k] (an add's L22^-1). Each block's D^-1 is then its
-    rows and columns of it (the diagonal blocks of a triangular matrix's inverse are the
-    inverses of its diagonal blocks), so the k x k solves become products.
     """
     rows = slab.shape[-1]
     nb, block = inverses.shape[0], inverses.shape[-1]
     count = slab.shape[0]
     if product is not None and product.shape != slab.shape:
         raise ValueError(f"product must be (k, R) = {slab.shape}, like the slab, got shape {product.shape}")
-    if own_inverse is not None and own_inverse.shape != (count, count):
-        raise ValueError(f"own_inverse must be (k, k) = {(count, count)}, got shape {own_inverse.shape}")
     first_row = jnp.asarray(first_row, jnp.int32)
     last_row = first_row + count - 1
     zero = jnp.zeros((), jnp.int32)
@@ -157,9 +149,7 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         start = jnp.minimum(j * block, rows - block)
         slab_local = first_row + jnp.arange(count, dtype=jnp.int32) - start  # block row of each slab row
         in_block = (slab_local >= 0) & (slab_local < block)
-        square = in_block[:, None] & in_block[None, :]
-        own_part = own if own_inverse is None else own_inverse
-        factors.append(jnp.where(square, own_part, jnp.eye(count, dtype=slab.dtype)))
+        factors.append(jnp.where(in_block[:, None] & in_block[None, :], own, jnp.eye(count, dtype=slab.dtype)))
         before = in_block[:, None] & (local < first_row - start)[None, :]  # P: block rows before the slab
         if product is None:
             c = jnp.where(before, jax.lax.dynamic_slice(slab, (zero, start), (count, block)), 0)
@@ -169,10 +159,7 @@ def refresh_inverses(inverses: jax.Array, slab: jax.Array, first_row, apply=True
         e = (in_block[:, None] & (local[None, :] == slab_local[:, None])).astype(slab.dtype)
         rhs.append(e - times_old)
         places.append((j, start))
-    if own_inverse is None:
-        new_rows = jax.vmap(small_solve)(jnp.stack(factors), jnp.stack(rhs))  # (touched, k, B)
-    else:
-        new_rows = jnp.matmul(jnp.stack(factors), jnp.stack(rhs), precision=HIGHEST)
+    new_rows = jax.vmap(small_solve)(jnp.stack(factors), jnp.stack(rhs))  # (touched, k, B)
     for (j, start), x in zip(places, new_rows):
         at = jnp.clip(first_row - start, 0, block - written)  # the block rows [at, at + written) written
         offset = at + jnp.arange(written, dtype=jnp.int32) - (first_row - start)  # their slab rows
@@ -232,9 +219,9 @@ def small_solve(factor: jax.Array, rhs: jax.Array, *, transposed: bool = False,
 
 
 def small_cholesky_solve(matrix: jax.Array, rhs: jax.Array, *, kernel: bool | None = None
-                         ) -> tuple[jax.Array, jax.Array, jax.Array]:
-    """(F, x, F^-1): :func:`small_cholesky` of ``matrix`` (m, m), x = matrix^-1 rhs for rhs
-    (m,) and F's inverse, by :func:`small_solve`, or with ``kernel`` (None: on GPUs while
+                         ) -> tuple[jax.Array, jax.Array]:
+    """(F, x): :func:`small_cholesky` of ``matrix`` (m, m) and x = matrix^-1 rhs for rhs
+    (m,), by :func:`small_solve` twice, or with ``kernel`` (None: on GPUs while
     :data:`SMALL_KERNEL_ON_GPU` is set) and m <= 16 as one kernel
     (:func:`gpjax_isp.panel_kernels.small_cholesky_solve`, the matrix padded with identity
     rows to a power of two; in Pallas' interpreter elsewhere than on a GPU)."""
@@ -245,8 +232,7 @@ def small_cholesky_solve(matrix: jax.Array, rhs: jax.Array, *, kernel: bool | No
 
 def _small_pieces(matrix, rhs):
     factor = small_cholesky(matrix)
-    inverse = small_solve(factor, jnp.eye(matrix.shape[-1], dtype=factor.dtype))
-    return factor, small_solve(factor, small_solve(factor, rhs), transposed=True), inverse
+    return factor, small_solve(factor, small_solve(factor, rhs), transposed=True)
 
 
 @jax.custom_jvp
@@ -255,8 +241,8 @@ def _small_by_kernel(matrix, rhs):
     m = matrix.shape[-1]
     p = 1 << (m - 1).bit_length()
     padded = jnp.eye(p, dtype=matrix.dtype).at[:m, :m].set(matrix)
-    factor, x, inverse = panel_kernels.small_cholesky_solve(padded, jnp.zeros(p, rhs.dtype).at[:m].set(rhs))
-    return factor[:m, :m], x[:m], inverse[:m, :m]
+    factor, x = panel_kernels.small_cholesky_solve(padded, jnp.zeros(p, rhs.dtype).at[:m].set(rhs))
+    return factor[:m, :m], x[:m]
 
 
 @_small_by_kernel.defjvp

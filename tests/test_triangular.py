@@ -93,13 +93,8 @@ def test_refreshed_inverses_equal_the_appended_factors(rows, first, count, block
     product = jax.scipy.linalg.solve_triangular(before, left.T, lower=True, trans="T").T
     given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product)
     np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-10, atol=1e-12)
-    own_inverse = jnp.linalg.inv(slab[:, first:first + count])  # the slab's diagonal part's inverse: products
-    given = jax.jit(T.refresh_inverses)(inverses, slab, jnp.int32(first), True, product, own_inverse)
-    np.testing.assert_allclose(given, T.diagonal_inverses(after, block), rtol=1e-9, atol=1e-11)
     with pytest.raises(ValueError, match="product"):
         T.refresh_inverses(inverses, slab, first, product=jnp.zeros((count, rows + 1)))
-    with pytest.raises(ValueError, match="own_inverse"):
-        T.refresh_inverses(inverses, slab, first, own_inverse=jnp.eye(count + 1))
 
 
 def test_add_keeps_the_inverses_of_a_fresh_fit_also_in_place(tmp_path):
@@ -353,19 +348,16 @@ def test_small_cholesky_solve_kernel_equals_the_library_pieces(m):
     a = rng.normal(size=(2, m, m))
     a = jnp.asarray(a @ np.swapaxes(a, 1, 2) + m * np.eye(m))
     r = jnp.asarray(rng.normal(size=(2, m)))
-    factor, x, inverse = jax.vmap(lambda a, r: T.small_cholesky_solve(a, r, kernel=True))(a, r)
+    factor, x = jax.vmap(lambda a, r: T.small_cholesky_solve(a, r, kernel=True))(a, r)
     np.testing.assert_allclose(factor, np.linalg.cholesky(a), rtol=1e-12, atol=1e-13)
     np.testing.assert_allclose(x, np.linalg.solve(a, r[..., None])[..., 0], rtol=1e-11, atol=1e-13)
-    np.testing.assert_allclose(inverse, np.linalg.inv(np.linalg.cholesky(a)), rtol=1e-11, atol=1e-13)
     library = T.small_cholesky_solve(a[0], r[0], kernel=False)
-    for got, want in zip(library, (factor[0], x[0], inverse[0])):
-        np.testing.assert_allclose(got, want, rtol=1e-11, atol=1e-13)
+    np.testing.assert_allclose(library[1], x[0], rtol=1e-11, atol=1e-13)
     assert bool(jnp.isnan(T.small_cholesky_solve(-a[0], r[0], kernel=True)[0][0, 0]))
-    f32, x32, inverse32 = T.small_cholesky_solve(a[0].astype(jnp.float32), r[0].astype(jnp.float32), kernel=True)
-    assert f32.dtype == x32.dtype == inverse32.dtype == jnp.float32  # float32: a few ulps of the well-conditioned m x m system
+    f32, x32 = T.small_cholesky_solve(a[0].astype(jnp.float32), r[0].astype(jnp.float32), kernel=True)
+    assert f32.dtype == x32.dtype == jnp.float32  # float32: a few ulps of the well-conditioned m x m system
     np.testing.assert_allclose(x32, x[0], rtol=1e-4, atol=1e-5)
-    np.testing.assert_allclose(inverse32, inverse[0], rtol=1e-4, atol=1e-5)
-    loss = lambda a, r, kernel: sum(jnp.sum(part ** 2) for part in T.small_cholesky_solve(a, r, kernel=kernel)[1:])  # noqa: E731
+    loss = lambda a, r, kernel: jnp.sum(T.small_cholesky_solve(a, r, kernel=kernel)[1] ** 2)  # noqa: E731
     for argnum in (0, 1):  # the kernel's derivatives are the library pieces'
         np.testing.assert_allclose(jax.grad(loss, argnum)(a[0], r[0], True), jax.grad(loss, argnum)(a[0], r[0], False),
                                    rtol=1e-10, atol=1e-12)

@@ -14,7 +14,8 @@ run by default), was first drawn after many decisions had looked at ``held_out``
 Methods, each from the home posture:
 
 * ``feedback``: the potential-field controller (FeedbackConfig()) on the true analytic
-  potential (scale 10 /m; single-primitive objects only);
+  potential (scale 10 /m; for the cup, bottle and L-block the union of their primitives'
+  potentials, :class:`~gpjax_isp.shape_union.ShapeUnion`; none for capsules);
 * ``planned``: the planner (K = 8, T = 16) on the same true potential;
 * ``belief60`` (and ``--contacts`` others): the planner on a GPISP belief fitted to N
   contacts drawn on the visible true surface (the explorer's belief settings), for
@@ -76,6 +77,7 @@ from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.objects import held_out_primitives
 from gpjax_isp.robot.scene import BLOCK_SIZE, Primitive, belief_scene, build_scene
+from gpjax_isp.shape_union import ShapeUnion
 
 LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z -> world x
 OBJECTS = {
@@ -116,11 +118,22 @@ def placements(name: str, seed0: int, count: int, robot) -> list:
 
 
 def true_potential(env):
-    """The object's analytic potential at scale 10 /m, or None for capsules and unions."""
+    """The object's analytic potential at scale 10 /m, or None for capsules and unions
+    (the shape the criterion scores with; None: MuJoCo's nearest points)."""
     if len(env.potentials) != 1 or env.potentials[0] is None:
         return None
     pot = env.potentials[0]
     return dataclasses.replace(pot, scale=jnp.asarray(SCALE, pot.scale.dtype))
+
+
+def planning_potential(env):
+    """What the true-shape methods plan on: :func:`true_potential`, or for an object of
+    several analytic primitives (cup, bottle, L-block) their union at scale 10 /m
+    (:class:`~gpjax_isp.shape_union.ShapeUnion`); None when a primitive has no analytic
+    potential (capsules)."""
+    if len(env.potentials) == 1 or any(p is None for p in env.potentials):
+        return true_potential(env)
+    return ShapeUnion.create(env.potentials, scale=SCALE)
 
 
 def score(robot, q, traj, scene, shape) -> dict:
@@ -153,24 +166,24 @@ def run(args) -> None:
             envs = placements(name, seed0, args.placements, robot)
             for i, env in enumerate(envs):
                 scene = build_scene(env.primitives, env.position, env.quat, robot=robot, free_joint=True)
-                shape = true_potential(env)
+                shape, known = true_potential(env), planning_potential(env)
                 beliefs = {}
                 for method in args.methods:
                     key = (name, set_name, i, method)
-                    if key in done or (shape is None and method.startswith(("feedback", "planned"))):
+                    if key in done or (known is None and method.startswith(("feedback", "planned"))):
                         continue
                     rec = dict(object=name, set=set_name, placement=i, method=method,
                                x=float(env.position[0]), y=float(env.position[1]), yaw=env.yaw)
                     t0 = time.perf_counter()
                     if method == "feedback":
-                        res = run_feedback(robot, shape, q0, FeedbackConfig())
+                        res = run_feedback(robot, known, q0, FeedbackConfig())
                         q, traj = np.asarray(res.q_final), None
                         rec.update(feedback_status=int(res.status))
                     else:
                         base = method.removesuffix("_verified")
                         cfg = cfgs[("planned" if base == "planned" else "belief") + method[len(base):]]  # "_verified" or ""
                         if base == "planned":
-                            potential = shape
+                            potential = known
                         else:
                             n = int(base[len("belief"):])
                             if n not in beliefs:

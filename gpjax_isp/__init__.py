@@ -21,6 +21,7 @@ from gpjax_isp.likelihood import log_marginal_likelihood
 from gpjax_isp.model import GPISP, Hyperparameters, default_hyperparameters
 from gpjax_isp.potentials import OptimisticPotential, ScaledPotential
 from gpjax_isp.priors import Ellipsoid, PriorChoice, fit_default, fit_prior
+from gpjax_isp.shape_union import ShapeUnion
 from gpjax_isp.shapes import Box, FiniteCylinder, InfiniteCylinder, Sphere, phi
 
 __all__ = [
@@ -36,6 +37,7 @@ __all__ = [
     "OptimisticPotential",
     "PriorChoice",
     "ScaledPotential",
+    "ShapeUnion",
     "Sphere",
     "default_hyperparameters",
     "fit_hyperparameters",

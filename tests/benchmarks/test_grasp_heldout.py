@@ -36,7 +36,16 @@ def test_objects_and_placements(bench):
         assert 0.40 <= env.position[0] <= 0.80 and abs(env.position[1]) <= 0.25
     shape = bench.true_potential(a[0])
     assert float(shape.scale) == bench.SCALE
-    assert bench.true_potential(bench.placements("cup", 30000, 1, robot)[0]) is None   # a union
+    cup = bench.placements("cup", 30000, 1, robot)[0]
+    assert bench.true_potential(cup) is None   # a union: the criterion takes MuJoCo's nearest points
+    union = bench.planning_potential(cup)      # the true-shape plans take the primitives' union
+    assert len(union.members) == len(cup.primitives) and float(union.scale) == bench.SCALE
+    x = np.random.default_rng(0).uniform(cup.bounds(0.02)[0], cup.bounds(0.02)[1], size=(200, 3))
+    np.testing.assert_allclose(np.asarray(union.distance(x)) / bench.SCALE, cup.signed_distance(x), atol=1e-12)
+    single = bench.planning_potential(a[0])    # one primitive: its own potential, as the criterion's
+    assert type(single) is type(shape) and float(single.scale) == bench.SCALE
+    capsule = bench.placements("capsule_lying", 30000, 1, robot)[0]
+    assert bench.planning_potential(capsule) is None   # no analytic capsule potential
 
 
 def test_confusion_counts(bench):

@@ -1,6 +1,7 @@
 """Probe (issue 20): the verified planner's 32 candidates on a 60-contact belief and on the true shape (the
 primitives' union), each posture checked by the criterion in the true scene and by the lift test in the true and
-in the belief's scene. Run from the repository root: PYTHONPATH=. python PATH/probe_candidates.py OBJECT PLACEMENT..."""
+in the belief's scene. Run from the repository root: PYTHONPATH=. python PATH/probe_candidates.py OBJECT PLACEMENT...
+[set=tuning] [prior=support]"""
 from benchmarks import common as T  # noqa: F401  (configures JAX: float64)
 import sys, numpy as np, jax, jax.numpy as jnp, argparse
 from benchmarks import grasp_heldout as G
@@ -14,14 +15,15 @@ robot = load_robot(); q0 = jnp.asarray(robot.q_home)
 args = argparse.Namespace(directions=8, via_steps=G.P.PlannerConfig().via_steps, selection="cost", funnel_slope=2.0,
                           axis_precision=0.0, interior_centre=False, path_std=0.0, verified_directions=32)
 cfgs = G.planner_configs(args)
-obj = sys.argv[1]; placements = [int(a) for a in sys.argv[2:]]
-seed0 = G.SEED_SETS['held_out']
+options = dict(a.split("=", 1) for a in sys.argv[1:] if "=" in a)  # set=tuning prior=support
+obj, placements = sys.argv[1], [int(a) for a in sys.argv[2:] if "=" not in a]
+seed0 = G.SEED_SETS[options.get("set", "held_out")]
 envs = G.placements(obj, seed0, 10, robot)
 for i in placements:
     env = envs[i]
     S = build_scene(env.primitives, env.position, env.quat, robot=robot, free_joint=True)
     pts, nrm = sample_object_surface(env, 60, seed0 + 7919 * i + 60, robot=robot)
-    b = BeliefConfig().fit(pts, nrm, G.BELIEF_CAPACITY)
+    b = BeliefConfig(prior=options.get("prior", "constant")).fit(pts, nrm, G.BELIEF_CAPACITY)
     B = belief_scene(b, robot=robot)
     for label, pot, cfg, scene in (("belief", b, cfgs["belief_verified"], B), ("true", G.planning_potential(env), cfgs["planned_verified"], S)):
         out = make_verified_planner(robot, cfg)(pot, q0, jax.random.PRNGKey(0), scene)

@@ -1,7 +1,7 @@
 """Probe (issue 20): the verified planner's 32 candidates on a 60-contact belief and on the true shape (the
 primitives' union), each posture checked by the criterion in the true scene and by the lift test in the true and
 in the belief's scene. Run from the repository root: PYTHONPATH=. python PATH/probe_candidates.py OBJECT PLACEMENT...
-[set=tuning] [prior=support]"""
+[set=tuning] [prior=support] [scale=10]"""
 from benchmarks import common as T  # noqa: F401  (configures JAX: float64)
 import sys, numpy as np, jax, jax.numpy as jnp, argparse
 from benchmarks import grasp_heldout as G
@@ -18,6 +18,8 @@ cfgs = G.planner_configs(args)
 options = dict(a.split("=", 1) for a in sys.argv[1:] if "=" in a)  # set=tuning prior=support
 obj, placements = sys.argv[1], [int(a) for a in sys.argv[2:] if "=" not in a]
 seed0 = G.SEED_SETS[options.get("set", "held_out")]
+if "scale" in options:  # the belief plans' PlannerConfig.potential_scale
+    cfgs["belief_verified"] = G.dataclasses.replace(cfgs["belief_verified"], potential_scale=float(options["scale"]))
 envs = G.placements(obj, seed0, 10, robot)
 for i in placements:
     env = envs[i]

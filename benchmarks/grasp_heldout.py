@@ -223,7 +223,7 @@ def planner_configs(args) -> dict:
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=HORIZON, via_steps=args.via_steps)
     belief_cfg = dataclasses.replace(true_cfg, selection=args.selection, funnel_slope=args.funnel_slope,
                                      axis_precision=args.axis_precision, interior_centre=args.interior_centre,
-                                     path_std=args.path_std)
+                                     path_std=args.path_std, potential_scale=args.potential_scale)
     verified = dict(n_directions=args.verified_directions)
     return dict(planned=true_cfg, belief=belief_cfg, planned_verified=dataclasses.replace(true_cfg, **verified),
                 belief_verified=dataclasses.replace(belief_cfg, **verified))
@@ -379,6 +379,8 @@ def main(argv=None):
                    help=f"PlannerConfig.via_steps of every plan (0: no via point; below the horizon, {HORIZON})")
     p.add_argument("--path-std", type=float, default=P.PlannerConfig().path_std,
                    help="the belief plans' path check on m - c sigma = 0 (PlannerConfig.path_std; default 0)")
+    p.add_argument("--potential-scale", type=float, default=P.PlannerConfig().potential_scale,
+                   help="PlannerConfig.potential_scale of the belief plans (the belief is planned on as this x m)")
     p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
                    help="PlannerConfig.axis_precision of the belief plans (0: the hand's roll is free)")
     p.add_argument("--block-size", type=float, default=BLOCK_SIZE,

@@ -8,6 +8,7 @@ import dataclasses
 from typing import NamedTuple
 
 import jax
+import numpy as np
 
 from gpjax_isp.tasks import grasp as tv
 from gpjax_isp.tasks.collision import PathClearance
@@ -264,6 +265,16 @@ class PlannerConfig:
                      "axis_precision"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
+        if not (np.isfinite(self.potential_scale) and self.potential_scale > 0):
+            raise ValueError(f"potential_scale must be a positive finite number, got {self.potential_scale!r}")
+        if not self.variance_precision >= 0:
+            raise ValueError(f"variance_precision must be non-negative, got {self.variance_precision!r}")
+        if not -np.pi / 2 <= self.min_elevation < np.pi / 2:
+            raise ValueError(f"min_elevation must be an angle in [-pi/2, pi/2) (radians), got {self.min_elevation!r}")
+        if not isinstance(self.reverse, bool):
+            raise ValueError(f"reverse must be a bool, got {self.reverse!r}")
+        if not isinstance(self.weights, tv.GraspWeights):
+            raise TypeError(f"weights must be a GraspWeights, got {type(self.weights).__name__}")
         if self.funnel_slope > 0 and not self.funnel_margin > 0:
             raise ValueError(f"funnel_margin must be positive with a funnel, got {self.funnel_margin!r}")
         for name in ("optimism", "path_std"):

@@ -87,6 +87,8 @@ def test_a_normal_noise_that_is_not_positive_is_refused_before_any_file(bench, t
     for bad in ("0", "-0.05", "nan"):
         with pytest.raises(SystemExit):
             bench.main(["--normal-noise", bad, "--placements", "1", "--out", str(out)])
+        with pytest.raises(SystemExit):
+            bench.main(["--potential-scale", bad, "--placements", "1", "--out", str(out)])
     assert not out.exists()
 
 
@@ -95,8 +97,9 @@ def test_verified_plans_take_their_own_directions(bench, tmp_path):
 
     args = bench.argparse.Namespace(directions=8, verified_directions=VERIFIED_DIRECTIONS, via_steps=4,
                                     selection="cost", funnel_slope=2.0, axis_precision=0.0,
-                                    interior_centre=False, path_std=0.0)
+                                    interior_centre=False, path_std=0.0, potential_scale=16.5)
     cfgs = bench.planner_configs(args)
+    assert cfgs["belief_verified"].potential_scale == 16.5  # the belief plans' only; a true shape takes none
     assert cfgs["planned"].n_directions == cfgs["belief"].n_directions == 8
     assert cfgs["planned_verified"].n_directions == cfgs["belief_verified"].n_directions == VERIFIED_DIRECTIONS
     assert cfgs["belief_verified"].funnel_slope == cfgs["belief"].funnel_slope == 2.0

@@ -223,7 +223,8 @@ def planner_configs(args) -> dict:
     true_cfg = P.PlannerConfig(n_directions=args.directions, horizon=HORIZON, via_steps=args.via_steps)
     belief_cfg = dataclasses.replace(true_cfg, selection=args.selection, funnel_slope=args.funnel_slope,
                                      axis_precision=args.axis_precision, interior_centre=args.interior_centre,
-                                     path_std=args.path_std, potential_scale=args.potential_scale)
+                                     path_std=args.path_std, potential_scale=args.potential_scale,
+                                     funnel_reach=args.funnel_reach)
     verified = dict(n_directions=args.verified_directions)
     return dict(planned=true_cfg, belief=belief_cfg, planned_verified=dataclasses.replace(true_cfg, **verified),
                 belief_verified=dataclasses.replace(belief_cfg, **verified))
@@ -379,6 +380,8 @@ def main(argv=None):
                    help=f"PlannerConfig.via_steps of every plan (0: no via point; below the horizon, {HORIZON})")
     p.add_argument("--path-std", type=float, default=P.PlannerConfig().path_std,
                    help="the belief plans' path check on m - c sigma = 0 (PlannerConfig.path_std; default 0)")
+    p.add_argument("--funnel-reach", type=float, default=P.PlannerConfig().funnel_reach,
+                   help="PlannerConfig.funnel_reach of the belief plans (m; 0: the funnel's ball around all contacts)")
     p.add_argument("--potential-scale", type=float, default=P.PlannerConfig().potential_scale,
                    help="PlannerConfig.potential_scale of the belief plans (the belief is planned on as this x m)")
     p.add_argument("--axis-precision", type=float, default=P.PlannerConfig().axis_precision,
@@ -412,7 +415,8 @@ def main(argv=None):
     args.methods = args.methods or methods
     if args.fit_prior and (args.fit_width or args.prior != "constant"):
         p.error("--fit-prior chooses the prior and fits its width itself: leave out --fit-width and --prior")
-    for name in ("funnel_slope", "axis_precision", "robust_std", "block_size", "robust_friction", "verify_std"):
+    for name in ("funnel_slope", "funnel_reach", "axis_precision", "robust_std", "block_size", "robust_friction",
+                 "verify_std"):
         if not (np.isfinite(getattr(args, name)) and getattr(args, name) >= 0):
             p.error(f"--{name.replace('_', '-')} must be a finite number >= 0")
     if args.robust_friction > 1:
@@ -439,7 +443,7 @@ def main(argv=None):
                                           horizon=HORIZON, selection=args.selection, funnel_slope=args.funnel_slope,
                                           axis_precision=args.axis_precision, via_steps=args.via_steps,
                                           interior_centre=args.interior_centre, path_std=args.path_std,
-                                          belief_potential_scale=args.potential_scale),
+                                          belief_potential_scale=args.potential_scale, funnel_reach=args.funnel_reach),
                    feedback="FeedbackConfig()",
                    belief_scene_block_size=args.block_size or None, robust_friction=args.robust_friction,
                    verify_posture=args.verify_posture, verify_std=args.verify_std,

@@ -18,6 +18,7 @@ import jax.numpy as jnp
 __all__ = ["FunnelPotential", "OptimisticPotential", "ScaledPotential", "unwrap", "with_optimism", "without_optimism"]
 
 RADIAL_FLOOR = 1e-6  # m: r = sqrt(|x - c|^2 + floor^2) in FunnelPotential, finite at the centre
+FAR_CENTRE = 1e3  # m: the distance FunnelPotential gives an inactive centre
 STD_FLOOR = 1e-12  # variance floor, a fraction of the prior variance: sigma's gradient stays finite at the data
 
 
@@ -140,6 +141,12 @@ class FunnelPotential(_Wrapper):
     softplus's width tau. Inside the ball (r < R - a few tau) f = p, so a belief's zero
     surface inside it stays where it is; outside, f grows by kappa per metre.
 
+    With several centres c_i (``centre`` (C, d), ``active`` (C,) bool), r is the distance
+    to the nearest active one, r = min_i |x - c_i|: the union of balls of radius R around
+    each contact, so the funnel rises away from every touched patch instead of from the
+    contacts' mean (a long or L-shaped object's ball reaches far beyond its faces). Its
+    derivatives are the nearest centre's (they jump where two are equally near).
+
     Why: a GPISP mean with a constant bias is not monotone away from a flat face. Along
     its normal it rises past the bias (on a 6 cm cube's 60-contact belief to 2.6 times
     the 4 cm bias, 5 cm above the top), then falls back to it. A descent of f from a
@@ -153,10 +160,11 @@ class FunnelPotential(_Wrapper):
 
     Attributes:
       potential: the wrapped potential.
-      centre: (d,) c.
+      centre: (d,) c, or (C, d) the c_i.
       radius: () R (m).
       slope: () kappa >= 0.
       softness: () tau > 0 (m).
+      active: (C,) bool, which c_i count (with a (C, d) centre; None: all).
     """
 
     potential: Any
@@ -164,10 +172,20 @@ class FunnelPotential(_Wrapper):
     radius: jax.Array
     slope: jax.Array
     softness: jax.Array
+    active: jax.Array | None = None
 
     def _radial(self, x):
-        offset = x - self.centre
-        r = jnp.sqrt(jnp.sum(offset**2, -1) + RADIAL_FLOOR**2)  # smooth at the centre; exact derivatives
+        if self.centre.ndim == 1:
+            offset = x - self.centre
+            r = jnp.sqrt(jnp.sum(offset**2, -1) + RADIAL_FLOOR**2)  # smooth at the centre; exact derivatives
+            return offset, r, (r - self.radius) / self.softness
+        offsets = x[..., None, :] - self.centre  # (..., C, d)
+        squared = jnp.sum(offsets**2, -1) + RADIAL_FLOOR**2
+        if self.active is not None:  # an inactive centre is far away (finite: kappa 0 with none active stays 0)
+            squared = jnp.where(self.active, squared, FAR_CENTRE**2)
+        nearest = jnp.argmin(squared, -1)
+        offset = jnp.take_along_axis(offsets, nearest[..., None, None], -2)[..., 0, :]
+        r = jnp.sqrt(jnp.take_along_axis(squared, nearest[..., None], -1)[..., 0])
         return offset, r, (r - self.radius) / self.softness
 
     def mean(self, x):

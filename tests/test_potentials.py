@@ -173,6 +173,33 @@ def test_funnel_keeps_the_surface_and_makes_a_flat_face_rise_outwards():
     assert np.all(np.asarray(f.mean(pts - 0.01 * nrm))[inside] < 0)
 
 
+def test_funnel_around_each_contact():
+    """Centres (C, d): the funnel of the distance to the nearest active centre (the union
+    of balls), its derivatives against autodiff and finite differences away from ties, an
+    inactive centre ignored, none active with slope 0 adds nothing, under jit."""
+    inner = belief()
+    centres = jnp.asarray([[0.05, 0.0, 0.0], [-0.05, 0.0, 0.0], [0.0, 0.3, 0.0]])
+    active = jnp.asarray([True, True, False])
+    f = FunnelPotential(inner, centres, jnp.asarray(0.02), jnp.asarray(2.0), jnp.asarray(0.004), active=active)
+    x = jnp.asarray(np.random.default_rng(11).uniform(-0.12, 0.12, size=(24, 3)) * [1.0, 1.0, 0.5])
+    x = x[np.abs(np.abs(np.asarray(x[:, 0])) - 0.0) > 0.01]  # keep clear of the tie plane x = 0
+    r = np.min(np.linalg.norm(np.asarray(x)[:, None, :] - np.asarray(centres[:2]), axis=-1), -1)
+    added = 2.0 * 0.004 * np.logaddexp(0.0, (np.sqrt(r**2 + 1e-12) - 0.02) / 0.004)
+    np.testing.assert_allclose(f.mean(x), inner.mean(x) + added, rtol=1e-12)
+    np.testing.assert_allclose(f.gradient(x), jax.vmap(jax.grad(lambda p: f.mean(p)))(x), rtol=1e-8, atol=1e-10)
+    np.testing.assert_allclose(f.hessian(x), jax.vmap(jax.hessian(lambda p: f.mean(p)))(x), rtol=1e-7, atol=1e-8)
+    h = 1e-6
+    for e in range(3):
+        step = jnp.zeros(3).at[e].set(h)
+        np.testing.assert_allclose(f.gradient(x)[:, e], (f.mean(x + step) - f.mean(x - step)) / (2 * h),
+                                   rtol=1e-5, atol=1e-8)
+    np.testing.assert_allclose(f.mean(x[0]), f.mean(x)[0], rtol=1e-13)
+    none = FunnelPotential(inner, centres, jnp.asarray(0.02), jnp.asarray(0.0), jnp.asarray(0.004),
+                           active=jnp.zeros(3, bool))
+    np.testing.assert_allclose(jax.jit(lambda p, y: p.mean(y))(none, x), inner.mean(x), rtol=1e-14)
+    assert np.all(np.isfinite(np.asarray(none.hessian(x))))
+
+
 def test_with_optimism_lowers_the_innermost_belief_and_keeps_its_wrappers():
     from gpjax_isp.potentials import with_optimism
 

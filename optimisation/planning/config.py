@@ -144,6 +144,11 @@ class PlannerConfig:
         p = 0.012; ``benchmarks/results/grasp_heldout_funnel/``). Off by default, because
         a belief of a few touches would be cut down to the touched region.
       funnel_margin: metres between the farthest contact and where the funnel starts.
+      funnel_reach: 0 for the ball above; > 0 (m): the funnel rises instead with the
+        distance to the nearest contact beyond ``funnel_reach``, so it also lifts the far
+        field above the faces of a long or L-shaped object, which a ball around all its
+        contacts holds inside. It should exceed half the spacing of the contacts, or it
+        lifts the belief's surface between them.
       axis_precision: rho_e >= 0 of a stage-1a term ``sqrt(rho_e) u . (a e)`` that turns
         the hand about its approach axis until it closes across a GPISP belief's long
         horizontal axis: u the hand's closing axis (:func:`~gpjax_isp.optimisation.planning.planner.closing_axis`), e the
@@ -211,6 +216,7 @@ class PlannerConfig:
     reach_precision: float = 0.0
     funnel_slope: float = 0.0
     funnel_margin: float = 0.01
+    funnel_reach: float = 0.0
     axis_precision: float = 0.0
     via_steps: int = 4
     via_precision: float = 100.0
@@ -262,7 +268,7 @@ class PlannerConfig:
             raise ValueError(f"via_precision must be positive, got {self.via_precision!r}")
         for name in ("standoff", "posture_metric", "transition_metric", "bias_metric", "ray_length",
                      "max_task_cost", "path_tolerance", "reach_precision", "funnel_slope", "funnel_margin",
-                     "axis_precision"):
+                     "funnel_reach", "axis_precision"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be non-negative, got {getattr(self, name)}")
         if not (np.isfinite(self.potential_scale) and self.potential_scale > 0):

@@ -321,7 +321,8 @@ def planning_potential(potential, config: PlannerConfig, dtype):
         if config.optimism > 0:
             potential = OptimisticPotential(potential, jnp.asarray(config.optimism, dtype))
         if config.funnel_slope > 0:
-            potential = contact_funnel(belief, potential, config.funnel_slope, config.funnel_margin, dtype)
+            potential = contact_funnel(belief, potential, config.funnel_slope, config.funnel_margin, dtype,
+                                       reach=config.funnel_reach)
         return ScaledPotential(potential, jnp.asarray(config.potential_scale, dtype))
     return potential
 
@@ -329,18 +330,22 @@ def planning_potential(potential, config: PlannerConfig, dtype):
 FUNNEL_SOFTNESS = 0.2  # tau of the funnel's softplus, a fraction of the margin: 2.7e-5 m of the funnel at slope 2 is left at the farthest contact
 
 
-def contact_funnel(belief, potential, slope: float, margin: float, dtype) -> FunnelPotential:
+def contact_funnel(belief, potential, slope: float, margin: float, dtype, reach: float = 0.0) -> FunnelPotential:
     """``potential`` in a :class:`~gpjax_isp.potentials.FunnelPotential` around the
     belief's contacts (held points with an observed normal): centre their mean, radius
     the farthest one's distance plus ``margin``, softness ``FUNNEL_SOFTNESS * margin``;
-    slope 0 while the belief holds no contact (traceable: no recompilation when
-    contacts arrive)."""
+    or with ``reach`` > 0 (m) around each contact, radius ``reach``, softness
+    ``FUNNEL_SOFTNESS * reach``. Slope 0 while the belief holds no contact (traceable: no
+    recompilation when contacts arrive)."""
     w = contact_weights(belief).astype(dtype)
     count = jnp.sum(w)
+    kappa = jnp.where(count > 0, slope, 0.0).astype(dtype)
+    if reach > 0:
+        return FunnelPotential(potential, belief.points.astype(dtype), jnp.asarray(reach, dtype), kappa,
+                               jnp.asarray(FUNNEL_SOFTNESS * reach, dtype), active=w > 0)
     centre = weighted_mean(w, belief.points)
     radius = jnp.max(w * jnp.linalg.norm(belief.points - centre, axis=-1)) + margin
-    return FunnelPotential(potential, centre.astype(dtype), radius.astype(dtype),
-                           jnp.where(count > 0, slope, 0.0).astype(dtype),
+    return FunnelPotential(potential, centre.astype(dtype), radius.astype(dtype), kappa,
                            jnp.asarray(FUNNEL_SOFTNESS * margin, dtype))
 
 

@@ -97,7 +97,8 @@ def test_verified_plans_take_their_own_directions(bench, tmp_path):
 
     args = bench.argparse.Namespace(directions=8, verified_directions=VERIFIED_DIRECTIONS, via_steps=4,
                                     selection="cost", funnel_slope=2.0, axis_precision=0.0,
-                                    interior_centre=False, path_std=0.0, potential_scale=16.5)
+                                    interior_centre=False, path_std=0.0, potential_scale=16.5,
+                                    funnel_reach=0.0)
     cfgs = bench.planner_configs(args)
     assert cfgs["belief_verified"].potential_scale == 16.5  # the belief plans' only; a true shape takes none
     assert cfgs["planned"].n_directions == cfgs["belief"].n_directions == 8

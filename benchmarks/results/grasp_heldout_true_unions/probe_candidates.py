@@ -1,7 +1,7 @@
 """Probe (issue 20): the verified planner's 32 candidates on a 60-contact belief and on the true shape (the
 primitives' union), each posture checked by the criterion in the true scene and by the lift test in the true and
 in the belief's scene. Run from the repository root: PYTHONPATH=. python PATH/probe_candidates.py OBJECT PLACEMENT...
-[set=tuning] [prior=support] [scale=10]"""
+[set=tuning] [prior=support] [scale=10] [reach=0.025]"""
 from benchmarks import common as T  # noqa: F401  (configures JAX: float64)
 import sys, numpy as np, jax, jax.numpy as jnp, argparse
 from benchmarks import grasp_heldout as G
@@ -13,11 +13,14 @@ from gpjax_isp.optimisation.exploration.belief import BeliefConfig
 from gpjax_isp.optimisation.planning.verify import make_verified_planner
 robot = load_robot(); q0 = jnp.asarray(robot.q_home)
 args = argparse.Namespace(directions=8, via_steps=G.P.PlannerConfig().via_steps, selection="cost", funnel_slope=2.0,
-                          axis_precision=0.0, interior_centre=False, path_std=0.0, verified_directions=32)
+                          axis_precision=0.0, interior_centre=False, path_std=0.0, verified_directions=32,
+                          potential_scale=10.0, funnel_reach=0.0)
 cfgs = G.planner_configs(args)
 options = dict(a.split("=", 1) for a in sys.argv[1:] if "=" in a)  # set=tuning prior=support
 obj, placements = sys.argv[1], [int(a) for a in sys.argv[2:] if "=" not in a]
 seed0 = G.SEED_SETS[options.get("set", "held_out")]
+if "reach" in options:  # the belief plans' PlannerConfig.funnel_reach
+    cfgs["belief_verified"] = G.dataclasses.replace(cfgs["belief_verified"], funnel_reach=float(options["reach"]))
 if "scale" in options:  # the belief plans' PlannerConfig.potential_scale
     cfgs["belief_verified"] = G.dataclasses.replace(cfgs["belief_verified"], potential_scale=float(options["scale"]))
 envs = G.placements(obj, seed0, 10, robot)

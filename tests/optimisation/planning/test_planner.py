@@ -236,7 +236,8 @@ def test_bad_config_and_inputs(robot, sphere, planner_config):
     with pytest.raises(ValueError, match="max_task_cost"):
         P.PlannerConfig(max_task_cost=-1.0)
     for field, value in (("potential_scale", 0.0), ("potential_scale", float("nan")), ("variance_precision", -1.0),
-                         ("min_elevation", float("nan")), ("min_elevation", 2.0), ("reverse", 1)):
+                         ("min_elevation", float("nan")), ("min_elevation", 2.0), ("reverse", 1),
+                         ("funnel_reach", -0.01)):
         with pytest.raises(ValueError, match=field):
             P.PlannerConfig(**{field: value})
     with pytest.raises(TypeError, match="weights"):

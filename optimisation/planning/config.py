@@ -148,7 +148,10 @@ class PlannerConfig:
         distance to the nearest contact beyond ``funnel_reach``, so it also lifts the far
         field above the faces of a long or L-shaped object, which a ball around all its
         contacts holds inside. It should exceed half the spacing of the contacts, or it
-        lifts the belief's surface between them.
+        lifts the belief's surface between them. Opt-in: on the held-out suite's tuning
+        seeds more candidates met the criterion, but fewer grasps held (lift holds 84 ->
+        81 of 120 at 2.5 cm, 70 at 4 cm; ``benchmarks/results/grasp_heldout_funnel/
+        funnel_reach/``).
       axis_precision: rho_e >= 0 of a stage-1a term ``sqrt(rho_e) u . (a e)`` that turns
         the hand about its approach axis until it closes across a GPISP belief's long
         horizontal axis: u the hand's closing axis (:func:`~gpjax_isp.optimisation.planning.planner.closing_axis`), e the

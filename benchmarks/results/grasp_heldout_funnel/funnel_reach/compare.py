@@ -1,3 +1,6 @@
+"""Pairs the belief60_verified records of two grasp_heldout runs on one seed set: per-object lift holds, McNemar
+(exact binomial) on the discordant placements, accepted, criterion, deep paths and plan time.
+Usage: python compare.py BASE.jsonl NEW.jsonl SET"""
 import json, sys, collections
 from scipy.stats import binomtest
 a_path, b_path = sys.argv[1], sys.argv[2]

@@ -2,6 +2,7 @@
 (A, B), paired, with McNemar (exact binomial) p-values:
 python compare.py A B [set] [method]   (defaults: tuning, belief60_verified)."""
 import json, sys, collections
+import numpy as np
 from scipy.stats import binomtest
 
 
@@ -35,3 +36,7 @@ print(method, s, "total", len(keys), "holds", sum(bool(a[k]["holds"]) for k in k
 fixed = sum(1 for k in keys if pen(a[k]) and not pen(b[k])); new = sum(1 for k in keys if pen(b[k]) and not pen(a[k]))
 print(method, s, "paths > 5 mm", sum(pen(a[k]) for k in keys), sum(pen(b[k]) for k in keys),
       "fixed", fixed, "new", new, "McNemar p", mcnemar(fixed, new))
+for name in ("accepted", "success"):  # a candidate held on a clear path in the belief's scene; the criterion
+    if all(name in r for k in keys for r in (a[k], b[k])):
+        print(method, s, name, sum(bool(a[k][name]) for k in keys), sum(bool(b[k][name]) for k in keys))
+print(method, s, "median solve_s", *(round(float(np.median([r[k]["solve_s"] for k in keys])), 2) for r in (a, b)))

@@ -77,7 +77,6 @@ from gpjax_isp.robot.grasp_check import check_grasp, path_check, physics_check
 from gpjax_isp.robot.model import load_robot
 from gpjax_isp.robot.objects import held_out_primitives
 from gpjax_isp.robot.scene import BLOCK_SIZE, Primitive, belief_scene, build_scene
-from gpjax_isp.shape_union import ShapeUnion
 
 LYING = (math.sqrt(0.5), 0.0, math.sqrt(0.5), 0.0)  # local z -> world x
 OBJECTS = {
@@ -120,20 +119,18 @@ def placements(name: str, seed0: int, count: int, robot) -> list:
 def true_potential(env):
     """The object's analytic potential at scale 10 /m, or None for capsules and unions
     (the shape the criterion scores with; None: MuJoCo's nearest points)."""
-    if len(env.potentials) != 1 or env.potentials[0] is None:
-        return None
-    pot = env.potentials[0]
-    return dataclasses.replace(pot, scale=jnp.asarray(SCALE, pot.scale.dtype))
+    return planning_potential(env) if len(env.potentials) == 1 else None
 
 
 def planning_potential(env):
-    """What the true-shape methods plan on: :func:`true_potential`, or for an object of
-    several analytic primitives (cup, bottle, L-block) their union at scale 10 /m
-    (:class:`~gpjax_isp.shape_union.ShapeUnion`); None when a primitive has no analytic
-    potential (capsules)."""
-    if len(env.potentials) == 1 or any(p is None for p in env.potentials):
-        return true_potential(env)
-    return ShapeUnion.create(env.potentials, scale=SCALE)
+    """What the true-shape methods plan on: the environment's analytic potential at scale
+    10 /m, for the cup, bottle and L-block the union of their primitives'
+    (:class:`~gpjax_isp.shape_union.ShapeUnion`); None when a primitive has none (capsules)."""
+    try:
+        pot = env.potential
+    except ValueError:
+        return None
+    return dataclasses.replace(pot, scale=jnp.asarray(SCALE, pot.scale.dtype))
 
 
 def score(robot, q, traj, scene, shape) -> dict:

@@ -35,6 +35,7 @@ from gpjax_isp.robot.objects import (HELD_OUT_KINDS, capsule_segments, capsule_s
                                      held_out_primitives, union_normal)
 from gpjax_isp.robot.model import Robot, load_robot, quat_matrix
 from gpjax_isp.robot.scene import Primitive, build_scene
+from gpjax_isp.shape_union import ShapeUnion
 from gpjax_isp.shapes import Box, FiniteCylinder, Sphere
 
 __all__ = [
@@ -128,11 +129,13 @@ class Environment(NamedTuple):
 
     @property
     def potential(self):
-        """The analytic potential of a one-primitive object (all kinds of ``KINDS``)."""
-        if len(self.potentials) != 1 or self.potentials[0] is None:
-            raise ValueError("the object has no single analytic potential; use "
+        """The object's analytic potential: its primitive's (all kinds of ``KINDS``), or
+        for several primitives their :class:`~gpjax_isp.shape_union.ShapeUnion` (the cup,
+        bottle and L-block). Raises ValueError when a primitive has none (capsules)."""
+        if any(p is None for p in self.potentials):
+            raise ValueError("the object has a primitive without an analytic potential (a capsule); use "
                              "potentials or signed_distance")
-        return self.potentials[0]
+        return self.potentials[0] if len(self.potentials) == 1 else ShapeUnion.create(self.potentials)
 
     def _distances(self, x: np.ndarray) -> np.ndarray:
         """(P, M) metric signed distance of (M, 3) points to each primitive."""

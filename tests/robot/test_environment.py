@@ -77,3 +77,18 @@ def test_bounds_above_the_table(robot):
     for bad in (float("nan"), grown[1, 2]):
         with pytest.raises(ValueError, match="table_top"):
             env.bounds(0.06, table_top=bad)
+
+
+def test_potential_of_a_union_and_of_a_capsule_object(robot):
+    """An object of several analytic primitives has their union as its potential (zero
+    where its signed distance is, the union's metric distance equal to it); one with a
+    capsule has none."""
+    from gpjax_isp.shape_union import ShapeUnion
+
+    cup = sample_environment(0, "cup", robot=robot)
+    union = cup.potential
+    assert isinstance(union, ShapeUnion) and len(union.members) == len(cup.primitives)
+    x = np.random.default_rng(1).uniform(*cup.bounds(0.02), size=(200, 3))
+    np.testing.assert_allclose(np.asarray(union.distance(x)) / float(union.scale), cup.signed_distance(x), atol=1e-12)
+    with pytest.raises(ValueError, match="capsule"):
+        sample_environment(0, "torus", robot=robot).potential
